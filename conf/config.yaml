@@ -1,0 +1,24 @@
+# The root config. Each stage's settings live in its group (conf/<stage>/default.yaml); a profile
+# (conf/profile/{ci,demo,paper}.yaml) then sets the sizes. Compose and inspect with
+#   shoepose show-config profile=ci
+defaults:
+  - shoepose_schema
+  - objects: default
+  - render: default
+  - render_single: default
+  - render_clutter: default
+  - tracking: default
+  - _self_
+  - profile: demo
+
+results_root: results
+results_dir: ${results_root}/${profile_name}
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: ${results_dir}/hydra/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: ${results_dir}/hydra/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}

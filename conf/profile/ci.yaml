@@ -1,0 +1,16 @@
+# @package _global_
+# Seconds per stage: what the tests run.
+profile_name: ci
+objects:
+  num_objects: 3
+  procedural:
+    voxel_size_m: 0.004
+render:
+  camera: {width: 160, height: 120, fx: 131.25, fy: 131.25, cx: 79.5, cy: 59.5}
+render_single:
+  num_scenes: 2
+  views_per_scene: 4
+render_clutter:
+  num_scenes: 2
+  objects_range: [2, 4]
+  views_range: [1, 2]

@@ -1,0 +1,263 @@
+"""The configuration: a Hydra-composed tree checked against the dataclasses below.
+
+``conf/config.yaml`` and its groups (one per stage, plus ``profile/{ci,demo,paper}``) give the
+values; the dataclasses give the schema. OmegaConf rejects unknown keys and wrong types when it
+merges; :func:`validate` then checks every value against the bounds in its field's metadata and
+returns the typed :class:`Config`. Every failure is a :class:`ConfigError` naming the full key, the
+value and what was expected.
+
+Units follow the names: ``_m`` metres, ``_deg`` degrees, ``_range`` a ``[low, high]`` pair.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional, TypeVar
+
+from hydra import compose as hydra_compose
+from hydra import initialize_config_dir
+from hydra.core.config_store import ConfigStore
+from hydra.errors import HydraException
+from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from shoepose.errors import ConfigError
+
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+PROFILES = ("ci", "demo", "paper")
+
+
+def _bounded(*, ge: float | None = None, le: float | None = None, gt: float | None = None) -> Any:
+    """A scalar field whose value must lie within the given bounds."""
+    return field(default=MISSING, metadata={"ge": ge, "le": le, "gt": gt})
+
+
+def _range(*, ge: float | None = None, le: float | None = None) -> Any:
+    """A ``[low, high]`` field: two numbers, low <= high, both within [ge, le]."""
+    return field(default=MISSING, metadata={"range": True, "ge": ge, "le": le})
+
+
+def _choice(*choices: str) -> Any:
+    return field(default=MISSING, metadata={"choices": choices})
+
+
+# --------------------------------------------------------------------------- the render settings
+
+
+@dataclass
+class CameraConfig:
+    """Pinhole intrinsics of the rendered camera, pixels (OpenCV frame, pixel centres at integers)."""
+
+    width: int = _bounded(ge=16, le=4096)
+    height: int = _bounded(ge=16, le=4096)
+    fx: float = _bounded(gt=0)
+    fy: float = _bounded(gt=0)
+    cx: float = _bounded(ge=0)
+    cy: float = _bounded(ge=0)
+
+
+@dataclass
+class DepthSensorConfig:
+    """Structured-light depth sensor model applied to the exact rendered depth.
+
+    Axial noise sigma(z) = noise_base_m + noise_quadratic_m * (z - 0.4 m)^2 (Nguyen, Izadi and
+    Lovell, 3DIMPVT 2012, measured on a Kinect); readings lost where the surface is seen at more
+    than ``grazing_angle_deg`` from its normal, and with probability ``edge_dropout_prob`` next to a
+    depth jump larger than ``edge_jump_m``; values quantised to ``quantisation_m``.
+    """
+
+    enabled: bool = MISSING
+    noise_base_m: float = _bounded(ge=0, le=0.05)
+    noise_quadratic_m: float = _bounded(ge=0, le=0.05)
+    grazing_angle_deg: float = _bounded(gt=0, le=90)
+    edge_jump_m: float = _bounded(gt=0)
+    edge_dropout_prob: float = _bounded(ge=0, le=1)
+    quantisation_m: float = _bounded(ge=0, le=0.01)
+
+
+@dataclass
+class LightingConfig:
+    """A directional light plus ambient term, drawn per view."""
+
+    ambient_range: list[float] = _range(ge=0, le=1)
+    intensity_range: list[float] = _range(ge=0, le=2)
+    elevation_deg_range: list[float] = _range(ge=0, le=90)
+    shadows: bool = MISSING
+
+
+@dataclass
+class RenderConfig:
+    """Group ``render``: the camera, the sensor, the light and the table shared by all scenes."""
+
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    sensor: DepthSensorConfig = field(default_factory=DepthSensorConfig)
+    lighting: LightingConfig = field(default_factory=LightingConfig)
+    table_size_m: float = _bounded(gt=0)
+    background_rgb: list[int] = MISSING
+    rgb_noise_std: float = _bounded(ge=0, le=50)
+
+
+# --------------------------------------------------------------------------- stages
+
+
+@dataclass
+class ProceduralShoeConfig:
+    """Ranges from which each generated shoe's shape is drawn; ratios are of the length."""
+
+    length_m_range: list[float] = _range(ge=0.05, le=1.0)
+    width_ratio_range: list[float] = _range(ge=0.1, le=1.0)
+    height_ratio_range: list[float] = _range(ge=0.1, le=1.0)
+    voxel_size_m: float = _bounded(gt=0.0005, le=0.02)
+
+
+@dataclass
+class ObjectsConfig:
+    """Group ``objects``: the object class, generated (``procedural``) or the user's meshes (``mesh_dir``)."""
+
+    source: str = _choice("procedural", "mesh_dir")
+    num_objects: int = _bounded(ge=1, le=10000)
+    seed: int = MISSING
+    mesh_dir: Optional[str] = MISSING
+    mesh_scale_to_m: float = _bounded(gt=0)
+    procedural: ProceduralShoeConfig = field(default_factory=ProceduralShoeConfig)
+
+
+@dataclass
+class OrbitConfig:
+    """Where the cameras look from: distance to the target and elevation above the table."""
+
+    distance_m_range: list[float] = _range(ge=0.05, le=10)
+    elevation_deg_range: list[float] = _range(ge=1, le=89)
+    target_jitter_m: float = _bounded(ge=0, le=1)
+
+
+@dataclass
+class RenderSingleConfig:
+    """Group ``render_single``: one shoe on the table per scene, an orbiting camera (DON layout)."""
+
+    num_scenes: int = _bounded(ge=1, le=100000)
+    views_per_scene: int = _bounded(ge=2, le=10000)
+    seed: int = MISSING
+    on_side_prob: float = _bounded(ge=0, le=1)
+    orbit: OrbitConfig = field(default_factory=OrbitConfig)
+    mask_height_m: float = _bounded(ge=0, le=0.1)
+    mask_box_half_size_m: float = _bounded(gt=0, le=5)
+
+
+@dataclass
+class RenderClutterConfig:
+    """Group ``render_clutter``: test scenes of several shoes, touching and stacked (BOP layout)."""
+
+    num_scenes: int = _bounded(ge=1, le=100000)
+    objects_range: list[int] = _range(ge=1, le=50)
+    views_range: list[int] = _range(ge=1, le=100)
+    seed: int = MISSING
+    on_side_prob: float = _bounded(ge=0, le=1)
+    spread_m: float = _bounded(gt=0, le=5)
+    orbit: OrbitConfig = field(default_factory=OrbitConfig)
+
+
+@dataclass
+class TrackingConfig:
+    """MLflow: the store (``MLFLOW_TRACKING_URI`` overrides ``uri``) and the experiment."""
+
+    uri: str = MISSING
+    experiment: str = MISSING
+
+
+@dataclass
+class Config:
+    """The whole configuration; ``results_dir`` is where every stage of this profile writes."""
+
+    profile_name: str = _choice(*PROFILES)
+    results_root: str = MISSING
+    results_dir: str = MISSING
+    objects: ObjectsConfig = field(default_factory=ObjectsConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+    render_single: RenderSingleConfig = field(default_factory=RenderSingleConfig)
+    render_clutter: RenderClutterConfig = field(default_factory=RenderClutterConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+
+
+ConfigStore.instance().store(name="shoepose_schema", node=Config)
+
+Section = TypeVar("Section")
+
+
+# --------------------------------------------------------------------------- checking
+
+
+def _check_value(key: str, value: Any, meta: dict) -> None:
+    def fail(expected: str) -> None:
+        raise ConfigError(f"{key} = {value!r}: expected {expected}")
+
+    if "choices" in meta:
+        if value not in meta["choices"]:
+            fail("one of " + ", ".join(meta["choices"]))
+        return
+    ge, le, gt = meta.get("ge"), meta.get("le"), meta.get("gt")
+    bounds = " and ".join(
+        s for s in (f">= {ge}" if ge is not None else "", f"> {gt}" if gt is not None else "", f"<= {le}" if le is not None else "") if s
+    )
+    numbers = list(value) if meta.get("range") else [value]
+    if meta.get("range") and len(numbers) != 2:
+        fail(f"a [low, high] pair{' with values ' + bounds if bounds else ''}")
+    for number in numbers:
+        if (ge is not None and number < ge) or (le is not None and number > le) or (gt is not None and number <= gt):
+            fail(("a [low, high] pair with values " if meta.get("range") else "a value ") + bounds)
+    if meta.get("range") and numbers[0] > numbers[1]:
+        fail("a [low, high] pair with low <= high")
+
+
+def _check_tree(node: Any, prefix: str) -> None:
+    for f in dataclasses.fields(node):
+        key = f"{prefix}{f.name}"
+        value = getattr(node, f.name)
+        if dataclasses.is_dataclass(value):
+            _check_tree(value, key + ".")
+        elif f.metadata and value is not None:
+            _check_value(key, value, dict(f.metadata))
+
+
+def _to_typed(schema: type[Section], cfg: DictConfig, prefix: str) -> Section:
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(schema), cfg)
+        typed = OmegaConf.to_object(merged)
+    except OmegaConfBaseException as error:
+        key = getattr(error, "full_key", None) or ""
+        raise ConfigError(f"{prefix}{key}: {error.msg if hasattr(error, 'msg') else error}") from None
+    _check_tree(typed, prefix)
+    return typed
+
+
+def validate(cfg: DictConfig) -> Config:
+    """Check a composed config against the schema and its bounds; the typed :class:`Config`."""
+    return _to_typed(Config, cfg, "")
+
+
+def section(schema: type[Section], values: dict, key: str) -> Section:
+    """One stage's settings (a dict, as a Snakemake rule's ``params`` has them), checked and typed."""
+    return _to_typed(schema, OmegaConf.create(values), key + ".")
+
+
+def compose(overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """Compose ``conf/config.yaml`` with Hydra ``overrides`` (e.g. ``["profile=ci"]``) and validate."""
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="shoepose"):
+            cfg = hydra_compose(config_name="config", overrides=list(overrides))
+    except (HydraException, OmegaConfBaseException) as error:
+        detail = f"{error}\n{error.__cause__}" if error.__cause__ else str(error)
+        raise ConfigError(f"overrides {list(overrides)}: {detail}") from None
+    return validate(cfg)
+
+
+def to_yaml(config: Config) -> str:
+    """The resolved config as YAML (what the Snakefile writes to ``results/<profile>/config.yaml``)."""
+    return OmegaConf.to_yaml(OmegaConf.structured(config), resolve=True)
+
+
+def as_dict(node: Any) -> dict:
+    """A config node as plain dict of builtins (for Snakemake params and MLflow params)."""
+    return OmegaConf.to_container(OmegaConf.structured(node), resolve=True)

@@ -1,0 +1,1 @@
+"""Cameras, rigid transforms and point clouds (metres, OpenCV camera frame)."""

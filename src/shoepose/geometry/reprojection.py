@@ -1,0 +1,44 @@
+"""Multi-view depth consistency: how well one view's depth, carried by the poses, predicts another's.
+
+Each pixel of view A with a depth reading is back-projected to a 3-D point, moved into view B's
+camera frame with ``T_camera_b_world @ T_world_camera_a``, and projected to B's nearest pixel (pixel
+centres at integer coordinates). Where that pixel is inside B's image and has a depth reading, one
+sample is ``|z of the point in B - B's depth|`` in metres.
+
+Occlusion rule: none is applied. A point of A that B sees behind a nearer surface, or one that lands
+on a depth edge, gives a large difference and is kept, so summarise the samples with robust
+statistics (median, percentiles), not the mean or the maximum.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shoepose.geometry.camera import PinholeCamera, depth_to_points, project
+from shoepose.geometry.transforms import invert_transform, transform_points
+
+
+def reprojection_depth_error(
+    camera_a: PinholeCamera,
+    depth_a_m: np.ndarray,
+    T_world_camera_a: np.ndarray,
+    camera_b: PinholeCamera,
+    depth_b_m: np.ndarray,
+    T_world_camera_b: np.ndarray,
+) -> np.ndarray:
+    """(N,) float64 absolute depth differences in metres, one per pixel of A that lands on a valid
+    pixel of B; depths are (H, W) metres with 0 (or NaN) = no reading, poses (4, 4)."""
+    depth_b = np.asarray(depth_b_m, dtype=np.float64)
+    if depth_b.shape != (camera_b.height, camera_b.width):
+        raise ValueError(f"depth_b_m: expected shape ({camera_b.height}, {camera_b.width}), got {depth_b.shape}")
+    points_a, _ = depth_to_points(camera_a, depth_a_m)
+    points_b = transform_points(invert_transform(T_world_camera_b) @ T_world_camera_a, points_a)
+    uv, z = project(camera_b, points_b)
+    in_front = z > 0
+    pixels = np.rint(uv[in_front]).astype(np.int64)
+    z = z[in_front]
+    u, v = pixels[:, 0], pixels[:, 1]
+    inside = (u >= 0) & (u < camera_b.width) & (v >= 0) & (v < camera_b.height)
+    measured = depth_b[v[inside], u[inside]]
+    valid = np.isfinite(measured) & (measured > 0)
+    return np.abs(z[inside][valid] - measured[valid])
