@@ -1,0 +1,1 @@
+"""Synthetic data: the shoe class generator, the ray-cast renderer and the scene generators."""
