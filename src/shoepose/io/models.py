@@ -33,15 +33,17 @@ def write_model_ply(mesh: ObjectMesh, path: str | Path) -> None:
     """Write ``mesh`` (metres) to ``path`` as binary PLY in millimetres, with normals and uchar colours."""
     path = Path(path)
     o3d_mesh = o3d.geometry.TriangleMesh(
-        o3d.utility.Vector3dVector(mesh.vertices_m * MM_PER_M), o3d.utility.Vector3iVector(mesh.triangles.astype(np.int32))
+        o3d.utility.Vector3dVector(mesh.vertices_m * MM_PER_M),
+        o3d.utility.Vector3iVector(mesh.triangles.astype(np.int32)),
     )
     o3d_mesh.vertex_colors = o3d.utility.Vector3dVector(np.clip(mesh.vertex_colors, 0.0, 1.0))
     o3d_mesh.compute_vertex_normals()
     partial = path.with_name(f".{path.stem}.partial-{os.getpid()}.ply")  # open3d picks the format by suffix
     try:
-        if not o3d.io.write_triangle_mesh(
-            str(partial), o3d_mesh, write_ascii=False, compressed=False, write_vertex_normals=True, write_vertex_colors=True
-        ):
+        written = o3d.io.write_triangle_mesh(
+            str(partial), o3d_mesh, write_ascii=False, write_vertex_normals=True, write_vertex_colors=True
+        )
+        if not written:
             raise OSError(f"{path}: open3d could not write the model")
         os.replace(partial, path)
     finally:
