@@ -1,0 +1,328 @@
+"""Scene generation: where the shoes rest, where the cameras look from, and what is written.
+
+World frame: the table top is the plane z = 0, z up. A shoe rests either upright (its object z
+axis along world z) or on its side (turned 90 degrees about its heel-to-toe x axis), at a random
+yaw. In clutter each shoe is dropped straight down onto the table and the shoes already placed,
+and rests where it first touches them (see :func:`drop_height_m`); it is not tipped over, so a shoe
+on top of another may rest on a single point of contact.
+
+Cameras orbit a target on the table: distance, elevation and azimuth from the orbit settings, with
+a small roll about the optical axis, like a wrist camera circling the scene.
+
+Single-shoe scenes are written in the DON layout (:mod:`shoepose.io.don`) with masks made as DON
+made them: every pixel whose rendered (noise-free) surface lies more than ``mask_height_m`` above
+the known table plane, inside a box of half-size ``mask_box_half_size_m`` around the shoe. The
+ground truth goes beside it under ``processed/ground_truth/``: ``object.yaml`` (obj_id and
+T_world_object), ``NNNNNN_exact_mask.png`` (the renderer's visible mask) and
+``NNNNNN_object_coords.png`` (:func:`shoepose.io.images.write_object_coords`).
+
+Clutter scenes are written in the BOP layout (:mod:`shoepose.io.bop`) with the noise-free depth in
+``depth_clean/`` and the object coordinates in ``object_coords/``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+from tqdm import tqdm
+
+from shoepose.config import OrbitConfig, RenderClutterConfig, RenderConfig, RenderSingleConfig
+from shoepose.geometry.camera import PinholeCamera, depth_to_points
+from shoepose.geometry.mesh import ObjectMesh
+from shoepose.geometry.transforms import axis_angle_to_matrix, invert_transform, look_at, make_transform, transform_points
+from shoepose.io.bop import BopGt, BopSceneWriter
+from shoepose.io.don import GROUND_TRUTH_DIR, DonSceneWriter
+from shoepose.io.images import PartialFolder, write_depth_m, write_mask, write_object_coords, write_yaml
+from shoepose.synth.objects import load_objects
+from shoepose.synth.renderer import PlacedObject, SceneRenderer, random_light, random_table
+from shoepose.synth.sensor import apply_depth_sensor
+
+log = logging.getLogger(__name__)
+
+MASK_BOX_HEIGHT_M = 0.5  # the DON-style mask box reaches this high above the table
+CLEAN_DEPTH_DIR = "depth_clean"  # BOP scenes: the noise-free depth, beside the sensor's depth/
+OBJECT_COORDS_DIR = "object_coords"  # BOP scenes: object-frame coordinates of the visible surface
+
+
+def camera_of(render: RenderConfig) -> PinholeCamera:
+    c = render.camera
+    return PinholeCamera(c.width, c.height, c.fx, c.fy, c.cx, c.cy)
+
+
+# --------------------------------------------------------------------------- resting poses
+
+
+def resting_rotation(rng: np.random.Generator, on_side_prob: float) -> np.ndarray:
+    """``R_world_object`` (3, 3) of a shoe at rest: upright or on either side, at a random yaw."""
+    yaw = axis_angle_to_matrix([0.0, 0.0, 1.0], rng.uniform(-np.pi, np.pi))
+    if rng.uniform() < on_side_prob:
+        return yaw @ axis_angle_to_matrix([1.0, 0.0, 0.0], rng.choice([-np.pi / 2, np.pi / 2]))
+    return yaw
+
+
+def _support_scene(meshes_world: list[tuple[np.ndarray, np.ndarray]]) -> o3d.t.geometry.RaycastingScene:
+    scene = o3d.t.geometry.RaycastingScene()
+    for vertices, triangles in meshes_world:
+        scene.add_triangles(
+            o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(triangles.astype(np.uint32))
+        )
+    return scene
+
+
+def _vertical_gaps_m(
+    from_vertices: np.ndarray, scene: o3d.t.geometry.RaycastingScene, direction_z: float
+) -> np.ndarray:
+    rays = np.zeros((len(from_vertices), 6), dtype=np.float32)
+    rays[:, :3] = from_vertices
+    rays[:, 5] = direction_z
+    return scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+
+
+def drop_height_m(
+    vertices_m: np.ndarray, triangles: np.ndarray, supports: list[tuple[np.ndarray, np.ndarray]]
+) -> float:
+    """How far (m) the shoe with world-frame ``vertices_m`` (V, 3) can fall straight down.
+
+    It falls until it touches the table (z = 0) or one of the ``supports`` (world-frame
+    ``(vertices, triangles)`` of the shoes already placed). Contact is found both ways: rays down
+    from the falling shoe's vertices onto the supports, and rays up from the supports' vertices
+    onto the falling shoe, so neither a vertex nor a face of either passes through the other;
+    the error is bounded by the meshes' vertex spacing.
+    """
+    gap = float(vertices_m[:, 2].min())
+    if supports:
+        down = _vertical_gaps_m(vertices_m, _support_scene(supports), -1.0)
+        support_vertices = np.concatenate([v for v, _ in supports])
+        up = _vertical_gaps_m(support_vertices, _support_scene([(vertices_m, triangles)]), 1.0)
+        gap = min(gap, float(np.min(down, initial=np.inf)), float(np.min(up, initial=np.inf)))
+    return gap
+
+
+def drop_onto(
+    mesh: ObjectMesh, R_world_object: np.ndarray, xy_m: np.ndarray, supports: list[tuple[np.ndarray, np.ndarray]]
+) -> np.ndarray:
+    """``T_world_object`` of ``mesh`` turned by ``R_world_object``, dropped at ``xy_m`` onto the supports."""
+    rotated = mesh.vertices_m @ R_world_object.T
+    top_of_supports = max([float(v[:, 2].max()) for v, _ in supports], default=0.0)
+    start_z = top_of_supports + 0.01 - rotated[:, 2].min()
+    T = make_transform(R_world_object, [xy_m[0], xy_m[1], start_z])
+    fall = drop_height_m(transform_points(T, mesh.vertices_m), mesh.triangles, supports)
+    T[2, 3] -= fall
+    return T
+
+
+# --------------------------------------------------------------------------- cameras
+
+
+def orbit_poses(
+    rng: np.random.Generator, orbit: OrbitConfig, target_world: np.ndarray, num_views: int, sweep: bool
+) -> list[np.ndarray]:
+    """``T_world_camera`` of ``num_views`` cameras looking at ``target_world`` from the orbit ranges.
+
+    ``sweep``: azimuths advance around the target as a camera circling it would (DON's
+    trajectories); otherwise they are independent.
+    """
+    start = rng.uniform(0, 2 * np.pi)
+    poses = []
+    for i in range(num_views):
+        azimuth = start + 2 * np.pi * i / num_views + rng.normal(0, 0.1) if sweep else rng.uniform(0, 2 * np.pi)
+        elevation = np.radians(rng.uniform(*orbit.elevation_deg_range))
+        distance = rng.uniform(*orbit.distance_m_range)
+        target = target_world + rng.normal(0, orbit.target_jitter_m, 3) * [1, 1, 0.5]
+        direction = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+        T_world_camera = look_at(target + distance * direction, target)
+        roll = make_transform(axis_angle_to_matrix([0, 0, 1], np.radians(rng.uniform(-8, 8))), np.zeros(3))
+        poses.append(T_world_camera @ roll)
+    return poses
+
+
+# --------------------------------------------------------------------------- single-shoe scenes
+
+
+def don_style_mask(
+    camera: PinholeCamera, depth_m: np.ndarray, T_world_camera: np.ndarray, centre_world: np.ndarray, cfg: RenderSingleConfig
+) -> np.ndarray:
+    """(H, W) bool: pixels whose surface is above the table plane, inside the box around the shoe."""
+    points_camera, uv = depth_to_points(camera, depth_m)
+    points = transform_points(T_world_camera, points_camera)
+    inside = (
+        (points[:, 2] > cfg.mask_height_m)
+        & (points[:, 2] < MASK_BOX_HEIGHT_M)
+        & (np.abs(points[:, 0] - centre_world[0]) < cfg.mask_box_half_size_m)
+        & (np.abs(points[:, 1] - centre_world[1]) < cfg.mask_box_half_size_m)
+    )
+    mask = np.zeros((camera.height, camera.width), dtype=bool)
+    mask[uv[inside, 1], uv[inside, 0]] = True
+    return mask
+
+
+@dataclass
+class _Counts:
+    frames: int = 0
+    seconds: float = 0.0
+    object_pixels: int = 0
+    valid_object_pixels: int = 0
+
+
+def _render_single_scene(
+    scene_dir: Path,
+    obj_id: int,
+    mesh: ObjectMesh,
+    render: RenderConfig,
+    cfg: RenderSingleConfig,
+    rng: np.random.Generator,
+    counts: _Counts,
+) -> None:
+    camera = camera_of(render)
+    xy = rng.uniform(-0.1, 0.1, 2)
+    T_world_object = drop_onto(mesh, resting_rotation(rng, cfg.on_side_prob), xy, [])
+    centre = transform_points(T_world_object, np.zeros((1, 3)))[0]
+    renderer = SceneRenderer(
+        [PlacedObject(1, mesh, T_world_object)], random_table(render.table_size_m, rng), tuple(render.background_rgb)
+    )
+    with DonSceneWriter(scene_dir, camera) as writer:
+        truth = writer.partial_dir / GROUND_TRUTH_DIR
+        write_yaml(truth / "object.yaml", {"obj_id": obj_id, "T_world_object": T_world_object.tolist()})
+        for index, T_world_camera in enumerate(orbit_poses(rng, cfg.orbit, centre, cfg.views_per_scene, sweep=True)):
+            start = time.perf_counter()
+            out = renderer.render(camera, T_world_camera, random_light(render.lighting, rng), rng, render.rgb_noise_std)
+            depth = apply_depth_sensor(out.depth_m, out.normals_camera, camera, render.sensor, rng)
+            counts.seconds += time.perf_counter() - start
+            exact = out.instance_id == 1
+            writer.add_frame(
+                index,
+                out.rgb,
+                depth,
+                T_world_camera,
+                mask=don_style_mask(camera, out.depth_m, T_world_camera, centre, cfg),
+                rendered_depth_m=out.depth_m,
+                timestamp=index,
+            )
+            write_mask(truth / f"{index:06d}_exact_mask.png", exact)
+            write_object_coords(truth / f"{index:06d}_object_coords.png", out.object_coords_m)
+            counts.frames += 1
+            counts.object_pixels += int(exact.sum())
+            counts.valid_object_pixels += int((exact & (depth > 0)).sum())
+
+
+def render_single_scenes(render: RenderConfig, cfg: RenderSingleConfig, models_dir: Path, out_dir: Path) -> dict[str, float]:
+    """Render ``cfg.num_scenes`` single-shoe scenes into ``out_dir/<scene>/`` (DON layout).
+
+    Scene s shows object ``s mod N + 1`` (every shoe of the class in turn). Returns metrics: frames,
+    render seconds (ray casting, shading and sensor model), frames per second, the mean object
+    pixels per frame and the fraction of them with a depth reading.
+    """
+    meshes = load_objects(models_dir)
+    obj_ids = sorted(meshes)
+    seeds = np.random.SeedSequence(cfg.seed).spawn(cfg.num_scenes)
+    counts = _Counts()
+    folder = PartialFolder(out_dir)
+    try:
+        for s in tqdm(range(cfg.num_scenes), desc="render_single", unit="scene"):
+            obj_id = obj_ids[s % len(obj_ids)]
+            scene_dir = folder.path / f"scene_{s:04d}_obj_{obj_id:06d}"
+            _render_single_scene(scene_dir, obj_id, meshes[obj_id], render, cfg, np.random.default_rng(seeds[s]), counts)
+        folder.commit()
+    except BaseException:
+        folder.discard()
+        raise
+    return _metrics(counts)
+
+
+def _metrics(counts: _Counts) -> dict[str, float]:
+    return {
+        "frames": counts.frames,
+        "render_seconds": counts.seconds,
+        "frames_per_second": counts.frames / counts.seconds if counts.seconds else 0.0,
+        "mean_object_pixels": counts.object_pixels / max(counts.frames, 1),
+        "valid_depth_fraction": counts.valid_object_pixels / max(counts.object_pixels, 1),
+    }
+
+
+# --------------------------------------------------------------------------- clutter scenes
+
+
+def place_clutter(
+    meshes: dict[int, ObjectMesh], obj_ids: list[int], rng: np.random.Generator, cfg: RenderClutterConfig
+) -> list[PlacedObject]:
+    """Drop the shoes ``obj_ids`` one by one around the origin; instance k is ``obj_ids[k - 1]``."""
+    placed: list[PlacedObject] = []
+    supports: list[tuple[np.ndarray, np.ndarray]] = []
+    for k, obj_id in enumerate(obj_ids, start=1):
+        mesh = meshes[obj_id]
+        xy = rng.normal(0.0, cfg.spread_m, 2)
+        T_world_object = drop_onto(mesh, resting_rotation(rng, cfg.on_side_prob), xy, supports)
+        placed.append(PlacedObject(k, mesh, T_world_object))
+        supports.append((transform_points(T_world_object, mesh.vertices_m), mesh.triangles))
+    return placed
+
+
+def _render_clutter_scene(
+    scene_dir: Path, meshes: dict[int, ObjectMesh], render: RenderConfig, cfg: RenderClutterConfig, rng: np.random.Generator, counts: _Counts
+) -> list[float]:
+    camera = camera_of(render)
+    n = int(rng.integers(cfg.objects_range[0], cfg.objects_range[1] + 1))
+    ids = sorted(meshes)
+    obj_ids = [int(i) for i in rng.choice(ids, size=n, replace=n > len(ids))]
+    placed = place_clutter(meshes, obj_ids, rng, cfg)
+    centre = np.mean([p.T_world_object[:3, 3] for p in placed], axis=0)
+    renderer = SceneRenderer(placed, random_table(render.table_size_m, rng), tuple(render.background_rgb))
+    num_views = int(rng.integers(cfg.views_range[0], cfg.views_range[1] + 1))
+    visible_fractions = []
+    with BopSceneWriter(scene_dir) as writer:
+        for im_id, T_world_camera in enumerate(orbit_poses(rng, cfg.orbit, centre, num_views, sweep=False)):
+            start = time.perf_counter()
+            out = renderer.render(camera, T_world_camera, random_light(render.lighting, rng), rng, render.rgb_noise_std)
+            depth = apply_depth_sensor(out.depth_m, out.normals_camera, camera, render.sensor, rng)
+            silhouettes = [renderer.silhouette(camera, T_world_camera, p.instance_id) for p in placed]
+            counts.seconds += time.perf_counter() - start
+            T_camera_world = invert_transform(T_world_camera)
+            visible = [out.instance_id == p.instance_id for p in placed]
+            info = writer.add_image(
+                im_id,
+                out.rgb,
+                depth,
+                camera,
+                T_camera_world,
+                [BopGt(obj_id, T_camera_world @ p.T_world_object) for p, obj_id in zip(placed, obj_ids)],
+                silhouettes,
+                visible,
+            )
+            write_depth_m(writer.partial_dir / CLEAN_DEPTH_DIR / f"{im_id:06d}.png", out.depth_m)
+            write_object_coords(writer.partial_dir / OBJECT_COORDS_DIR / f"{im_id:06d}.png", out.object_coords_m)
+            visible_fractions += [entry["visib_fract"] for entry in info]
+            counts.frames += 1
+            counts.object_pixels += int(sum(v.sum() for v in visible))
+            counts.valid_object_pixels += int(sum((v & (depth > 0)).sum() for v in visible))
+    return visible_fractions
+
+
+def render_clutter_scenes(render: RenderConfig, cfg: RenderClutterConfig, models_dir: Path, out_dir: Path) -> dict[str, float]:
+    """Render ``cfg.num_scenes`` cluttered scenes into ``out_dir/NNNNNN/`` (BOP layout).
+
+    Returns the metrics of :func:`render_single_scenes` plus the mean visible fraction of the
+    instances and the mean number of instances per scene.
+    """
+    meshes = load_objects(models_dir)
+    seeds = np.random.SeedSequence(cfg.seed).spawn(cfg.num_scenes)
+    counts = _Counts()
+    visible_fractions: list[float] = []
+    folder = PartialFolder(out_dir)
+    try:
+        for s in tqdm(range(cfg.num_scenes), desc="render_clutter", unit="scene"):
+            visible_fractions += _render_clutter_scene(
+                folder.path / f"{s:06d}", meshes, render, cfg, np.random.default_rng(seeds[s]), counts
+            )
+        folder.commit()
+    except BaseException:
+        folder.discard()
+        raise
+    metrics = _metrics(counts)
+    metrics["mean_visible_fraction"] = float(np.mean(visible_fractions)) if visible_fractions else 0.0
+    metrics["instances_per_view"] = len(visible_fractions) / max(counts.frames, 1)
+    return metrics

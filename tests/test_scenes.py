@@ -1,0 +1,118 @@
+"""The rendered scenes, checked from the files on disk alone (ci profile, sensor noise off)."""
+
+import itertools
+
+import numpy as np
+import open3d as o3d
+import pytest
+
+from shoepose.config import compose
+from shoepose.geometry.reprojection import reprojection_depth_error
+from shoepose.geometry.transforms import invert_transform, transform_points
+from shoepose.io.bop import read_bop_scene
+from shoepose.io.don import GROUND_TRUTH_DIR, read_don_scene
+from shoepose.io.images import read_mask, read_object_coords, read_yaml
+from shoepose.synth.objects import load_objects, make_objects
+from shoepose.synth.scenes import OBJECT_COORDS_DIR, render_clutter_scenes, render_single_scenes
+
+TABLE_TOLERANCE_M = 0.001
+PENETRATION_TOLERANCE_M = 0.003
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    root = tmp_path_factory.mktemp("scenes")
+    cfg = compose(["profile=ci", "render.sensor.enabled=false", "render.camera.width=320", "render.camera.height=240",
+                   "render.camera.fx=262.5", "render.camera.fy=262.5", "render.camera.cx=159.5", "render.camera.cy=119.5",
+                   "render_clutter.objects_range=[4,6]"])
+    make_objects(cfg.objects, root / "models", root / "models_info.json")
+    single = render_single_scenes(cfg.render, cfg.render_single, root / "models", root / "single")
+    clutter = render_clutter_scenes(cfg.render, cfg.render_clutter, root / "models", root / "clutter")
+    return cfg, root, single, clutter
+
+
+def test_single_scenes_are_multi_view_consistent(rendered):
+    cfg, root, metrics, _ = rendered
+    scene_dirs = sorted((root / "single").iterdir())
+    assert len(scene_dirs) == cfg.render_single.num_scenes
+    assert metrics["frames"] == cfg.render_single.num_scenes * cfg.render_single.views_per_scene
+    for scene_dir in scene_dirs:
+        scene = read_don_scene(scene_dir)
+        assert list(scene.frames) == list(range(cfg.render_single.views_per_scene))
+        for a, b in itertools.combinations(scene.frames, 2):
+            errors = reprojection_depth_error(
+                scene.camera, scene.depth_m(a), scene.frames[a].T_world_camera,
+                scene.camera, scene.depth_m(b), scene.frames[b].T_world_camera,
+            )
+            assert len(errors) > 1000
+            assert np.median(errors) < 0.001
+
+
+def test_single_scene_ground_truth_agrees_with_depth(rendered):
+    _, root, _, _ = rendered
+    scene_dir = sorted((root / "single").iterdir())[0]
+    scene = read_don_scene(scene_dir)
+    truth = read_yaml(scene_dir / GROUND_TRUTH_DIR / "object.yaml")
+    T_world_object = np.array(truth["T_world_object"])
+    for index, frame in scene.frames.items():
+        coords = read_object_coords(scene_dir / GROUND_TRUTH_DIR / f"{index:06d}_object_coords.png")
+        exact = read_mask(scene_dir / GROUND_TRUTH_DIR / f"{index:06d}_exact_mask.png")
+        don_mask = scene.mask(index)
+        assert exact.any()
+        np.testing.assert_array_equal(~np.isnan(coords[..., 0]), exact)
+        # the DON-style mask is the exact mask less the pixels touching the table
+        assert (don_mask & ~exact).sum() == 0
+        assert don_mask.sum() > 0.8 * exact.sum()
+        # object coordinates, mapped to the camera, have the rendered depth
+        v, u = np.nonzero(exact)
+        T_camera_object = invert_transform(frame.T_world_camera) @ T_world_object
+        z = transform_points(T_camera_object, coords[v, u].astype(np.float64))[:, 2]
+        assert np.median(np.abs(z - scene.depth_m(index)[v, u])) < 0.001
+
+
+def test_clutter_visible_fractions_match_masks(rendered):
+    cfg, root, metrics, clutter = rendered
+    assert 0 < clutter["mean_visible_fraction"] < 1
+    for scene_dir in sorted((root / "clutter").iterdir()):
+        scene = read_bop_scene(scene_dir)
+        assert 1 <= len(scene.images) <= cfg.render_clutter.views_range[1]
+        for im_id, image in scene.images.items():
+            assert cfg.render_clutter.objects_range[0] <= len(image.gts) <= cfg.render_clutter.objects_range[1]
+            coords = read_object_coords(scene_dir / OBJECT_COORDS_DIR / f"{im_id:06d}.png")
+            union = np.zeros(coords.shape[:2], dtype=bool)
+            for g, info in enumerate(image.gt_info):
+                mask, visib = scene.mask(im_id, g), scene.mask_visib(im_id, g)
+                assert not (visib & ~mask).any()
+                assert info["px_count_all"] == mask.sum()
+                assert info["px_count_visib"] == visib.sum()
+                if mask.sum():
+                    assert info["visib_fract"] == pytest.approx(visib.sum() / mask.sum())
+                assert not (union & visib).any(), "visible masks overlap"
+                union |= visib
+            np.testing.assert_array_equal(~np.isnan(coords[..., 0]), union)
+
+
+def test_clutter_shoes_rest_without_sinking(rendered):
+    _, root, _, _ = rendered
+    meshes = load_objects(root / "models")
+    for scene_dir in sorted((root / "clutter").iterdir()):
+        scene = read_bop_scene(scene_dir)
+        image = next(iter(scene.images.values()))
+        T_world_camera = invert_transform(image.T_camera_world)
+        placed = [
+            (meshes[gt.obj_id], transform_points(T_world_camera @ gt.T_camera_model, meshes[gt.obj_id].vertices_m))
+            for gt in image.gts
+        ]
+        for _mesh, vertices in placed:
+            assert vertices[:, 2].min() > -TABLE_TOLERANCE_M
+        gaps = {}
+        for (i, (_, vertices_a)), (j, (mesh_b, vertices_b)) in itertools.permutations(enumerate(placed), 2):
+            body_b = o3d.t.geometry.RaycastingScene()
+            body_b.add_triangles(o3d.core.Tensor(vertices_b.astype(np.float32)), o3d.core.Tensor(mesh_b.triangles.astype(np.uint32)))
+            gaps[i, j] = body_b.compute_signed_distance(o3d.core.Tensor(vertices_a.astype(np.float32))).numpy().min()
+            assert gaps[i, j] > -PENETRATION_TOLERANCE_M
+        # every shoe rests on something: the table or another shoe
+        for i, (_, vertices) in enumerate(placed):
+            on_table = vertices[:, 2].min() < TABLE_TOLERANCE_M
+            on_shoe = any(min(gaps[i, j], gaps[j, i]) < PENETRATION_TOLERANCE_M for j in range(len(placed)) if j != i)
+            assert on_table or on_shoe
