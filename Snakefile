@@ -1,0 +1,31 @@
+# The shoepose pipeline. Settings come from Hydra, composed once here:
+#   snakemake --cores 2 --config 'overrides=[profile=ci,render_single.num_scenes=3]'
+# Each rule gets its own settings as params, so changing a setting reruns exactly the stages
+# that use it (and those downstream); the resolved config is written to results/<profile>/config.yaml.
+from pathlib import Path
+
+from shoepose.config import as_dict, compose, to_yaml
+from shoepose.io.images import atomic_write_text
+from shoepose.paths import ResultPaths
+from shoepose.workflow import RUN_CONTEXT_KEY, overrides_of, prepare_job_environment, run_context_of
+
+CFG = compose(overrides_of(config))
+P = ResultPaths(Path(CFG.results_dir))
+config[RUN_CONTEXT_KEY] = run_context_of(CFG)
+prepare_job_environment(Path(workflow.basedir))
+
+if not P.config_yaml.exists() or P.config_yaml.read_text() != to_yaml(CFG):
+    atomic_write_text(P.config_yaml, to_yaml(CFG))
+
+
+include: "workflow/rules/objects.smk"
+include: "workflow/rules/render_single.smk"
+include: "workflow/rules/render_clutter.smk"
+
+
+rule all:
+    default_target: True
+    input:
+        rules.objects.output,
+        rules.render_single.output,
+        rules.render_clutter.output,

@@ -1,0 +1,124 @@
+"""``shoepose <command> [hydra overrides]``: every stage without Snakemake.
+
+A stage command composes ``conf/config.yaml`` through Hydra, so it takes Hydra's syntax and flags:
+``shoepose render-single profile=ci render_single.num_scenes=3``, ``--cfg job`` to print the
+config, ``-m`` for a multirun sweep (``shoepose objects -m objects.seed=0,1,2``). Outputs go to the
+paths of :class:`shoepose.paths.ResultPaths` under ``results_dir``; the inputs a stage reads must
+already be there (run the stages in DAG order, or let Snakemake do it).
+
+``shoepose import-redwood RGBD_DIR INTRINSICS_JSON SCENE_DIR`` converts a Redwood/Open3D RGB-D
+capture with a trajectory log into a DON-layout scene.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from shoepose.config import CONF_DIR, Config, validate
+from shoepose.errors import ShoeposeError
+from shoepose.paths import ResultPaths
+from shoepose.stages import StageContext, objects_stage, render_clutter_stage, render_single_stage
+
+
+def _context(config: Config) -> StageContext:
+    return StageContext(profile=config.profile_name, tracking=config.tracking)
+
+
+def _objects(config: Config) -> None:
+    paths = ResultPaths(Path(config.results_dir))
+    objects_stage(_context(config), config.objects, paths.models_dir, paths.models_info, paths.models_sheet)
+
+
+def _render_single(config: Config) -> None:
+    paths = ResultPaths(Path(config.results_dir))
+    render_single_stage(
+        _context(config), config.render, config.render_single, paths.models_dir, paths.single_scenes_dir, paths.single_sheet
+    )
+
+
+def _render_clutter(config: Config) -> None:
+    paths = ResultPaths(Path(config.results_dir))
+    render_clutter_stage(
+        _context(config), config.render, config.render_clutter, paths.models_dir, paths.clutter_scenes_dir, paths.clutter_sheet
+    )
+
+
+def _show_config(config: Config) -> None:
+    from shoepose.config import to_yaml
+
+    print(to_yaml(config), end="")
+
+
+STAGE_COMMANDS: dict[str, tuple[Callable[[Config], None], str]] = {
+    "objects": (_objects, "generate the object class (or load mesh_dir) as BOP models"),
+    "render-single": (_render_single, "render single-shoe scenes in the DON layout"),
+    "render-clutter": (_render_clutter, "render cluttered test scenes in the BOP layout"),
+    "show-config": (_show_config, "print the composed, validated, resolved config"),
+}
+
+
+def _run_hydra(command: str, task: Callable[[Config], None], overrides: list[str]) -> int:
+    import hydra
+    from omegaconf import DictConfig
+
+    def job(cfg: DictConfig) -> None:
+        try:
+            task(validate(cfg))
+        except ShoeposeError as error:
+            print(f"shoepose {command}: error: {error}", file=sys.stderr)
+            raise SystemExit(2) from None
+
+    job.__name__ = command.replace("-", "_")  # names Hydra's job and its log file
+    argv = sys.argv
+    sys.argv = [f"shoepose {command}", *overrides]
+    try:
+        hydra.main(config_path=str(CONF_DIR), config_name="config", version_base="1.3")(job)()
+    finally:
+        sys.argv = argv
+    return 0
+
+
+def _import_redwood(args: list[str]) -> int:
+    from shoepose.io.redwood import redwood_to_don
+
+    parser = argparse.ArgumentParser(prog="shoepose import-redwood", description="Redwood/Open3D RGB-D capture -> DON-layout scene")
+    parser.add_argument("rgbd_dir", type=Path, help="folder with color/, depth/ and the trajectory log")
+    parser.add_argument("intrinsics_json", type=Path, help="Open3D intrinsics JSON (intrinsic_matrix column-major)")
+    parser.add_argument("scene_dir", type=Path, help="DON scene folder to create")
+    parser.add_argument("--trajectory", default="trajectory.log", help="log file name inside rgbd_dir")
+    ns = parser.parse_args(args)
+    try:
+        redwood_to_don(ns.rgbd_dir, ns.intrinsics_json, ns.scene_dir, trajectory=ns.trajectory)
+    except ShoeposeError as error:
+        print(f"shoepose import-redwood: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _usage() -> str:
+    lines = ["usage: shoepose <command> [hydra overrides]", "", "commands:"]
+    lines += [f"  {name:<16}{text}" for name, (_, text) in STAGE_COMMANDS.items()]
+    lines.append(f"  {'import-redwood':<16}convert a Redwood/Open3D RGB-D capture to a DON-layout scene")
+    lines += ["", "Hydra flags work after the command: --cfg job, --help, -m (multirun)."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else list(argv)
+    if not args or args[0] in ("-h", "--help"):
+        print(_usage())
+        return 0
+    command, rest = args[0], args[1:]
+    if command == "import-redwood":
+        return _import_redwood(rest)
+    if command not in STAGE_COMMANDS:
+        print(f"shoepose: error: unknown command {command!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    return _run_hydra(command, STAGE_COMMANDS[command][0], rest)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,130 @@
+"""Pictures of the data for people: contact sheets of models and scenes, written as PNG.
+
+Every figure is saved atomically (rendered to memory, then written to a temporary name and
+renamed), so a half-written PNG never has its final name.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from shoepose.geometry.camera import PinholeCamera  # noqa: E402
+from shoepose.geometry.mesh import ObjectMesh  # noqa: E402
+from shoepose.geometry.transforms import look_at, make_transform  # noqa: E402
+from shoepose.io.bop import read_bop_scene  # noqa: E402
+from shoepose.io.don import GROUND_TRUTH_DIR, read_don_scene  # noqa: E402
+from shoepose.io.images import atomic_write_bytes, read_object_coords  # noqa: E402
+
+MAX_ROWS = 4
+
+
+def save_figure(fig: plt.Figure, path: Path) -> None:
+    """Write ``fig`` as a PNG to ``path`` atomically and close it."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def depth_to_colour(depth_m: np.ndarray) -> np.ndarray:
+    """(H, W, 3) float image of a depth map (metres; 0 = no reading, shown black)."""
+    valid = depth_m > 0
+    if not valid.any():
+        return np.zeros(depth_m.shape + (3,))
+    low, high = np.percentile(depth_m[valid], [1, 99])
+    scaled = np.clip((depth_m - low) / max(high - low, 1e-6), 0, 1)
+    colour = plt.get_cmap("turbo")(scaled)[..., :3]
+    colour[~valid] = 0
+    return colour
+
+
+def coords_to_colour(coords_m: np.ndarray, half_extent_m: float = 0.17) -> np.ndarray:
+    """(H, W, 3) float image of object coordinates (x, y, z -> r, g, b; NaN shown white)."""
+    colour = np.clip(coords_m / (2 * half_extent_m) + 0.5, 0, 1)
+    colour[np.isnan(coords_m).any(axis=-1)] = 1.0
+    return colour
+
+
+def labels_to_colour(masks: list[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
+    """(H, W, 3) float image with each mask in its own colour on black."""
+    colour = np.zeros(shape + (3,))
+    palette = plt.get_cmap("tab10")
+    for k, mask in enumerate(masks):
+        colour[mask] = palette(k % 10)[:3]
+    return colour
+
+
+def _grid(rows: list[list[tuple[str, np.ndarray]]], path: Path) -> None:
+    n_rows, n_cols = len(rows), max(len(r) for r in rows)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(3.2 * n_cols, 2.6 * n_rows), squeeze=False)
+    for ax_row, row in zip(axes, rows):
+        for ax in ax_row:
+            ax.axis("off")
+        for ax, (title, image) in zip(ax_row, row):
+            ax.imshow(image)
+            ax.set_title(title, fontsize=9)
+    save_figure(fig, path)
+
+
+def models_sheet(meshes: dict[int, ObjectMesh], path: Path, image_size: int = 256) -> None:
+    """Each model of the class rendered upright on a plain table from a three-quarter view."""
+    from shoepose.synth.renderer import Light, PlacedObject, SceneRenderer
+
+    camera = PinholeCamera(image_size, image_size, image_size * 1.1, image_size * 1.1, (image_size - 1) / 2, (image_size - 1) / 2)
+    light = Light(direction_world=np.array([0.3, -0.4, 0.87]) / np.linalg.norm([0.3, -0.4, 0.87]), intensity=0.8, ambient=0.35, shadows=True)
+    tiles = []
+    for obj_id, mesh in sorted(meshes.items()):
+        T_world_object = make_transform(np.eye(3), [0.0, 0.0, -mesh.aabb_min_m[2]])
+        renderer = SceneRenderer([PlacedObject(1, mesh, T_world_object)], None, (235, 235, 235))
+        target = np.array([0.0, 0.0, 0.5 * (mesh.aabb_max_m[2] - mesh.aabb_min_m[2])])
+        out = renderer.render(camera, look_at(target + [0.32, -0.38, 0.3], target), light, np.random.default_rng(0))
+        tiles.append((f"obj_{obj_id:06d}", out.rgb))
+    n_cols = min(4, len(tiles))
+    _grid([tiles[i : i + n_cols] for i in range(0, len(tiles), n_cols)], path)
+
+
+def single_scenes_sheet(scenes_dir: Path, path: Path) -> None:
+    """A row per single-shoe scene (up to four): RGB, sensor depth, DON-style mask, object coordinates."""
+    rows = []
+    for scene_dir in sorted(p for p in Path(scenes_dir).iterdir() if p.is_dir())[:MAX_ROWS]:
+        scene = read_don_scene(scene_dir)
+        index = next(iter(scene.frames))
+        coords = read_object_coords(scene_dir / GROUND_TRUTH_DIR / f"{index:06d}_object_coords.png")
+        rows.append(
+            [
+                (f"{scene_dir.name} rgb", scene.rgb(index)),
+                ("sensor depth", depth_to_colour(scene.depth_m(index, prefer_rendered=False))),
+                ("DON-style mask", scene.mask(index)),
+                ("object coordinates", coords_to_colour(coords)),
+            ]
+        )
+    _grid(rows, path)
+
+
+def clutter_scenes_sheet(scenes_dir: Path, path: Path) -> None:
+    """A row per clutter scene (up to four): RGB, sensor depth, visible masks, object coordinates."""
+    from shoepose.synth.scenes import OBJECT_COORDS_DIR
+
+    rows = []
+    for scene_dir in sorted(p for p in Path(scenes_dir).iterdir() if p.is_dir())[:MAX_ROWS]:
+        scene = read_bop_scene(scene_dir)
+        im_id = next(iter(scene.images))
+        image = scene.images[im_id]
+        masks = [scene.mask_visib(im_id, g) for g in range(len(image.gts))]
+        coords = read_object_coords(scene_dir / OBJECT_COORDS_DIR / f"{im_id:06d}.png")
+        rows.append(
+            [
+                (f"scene {scene_dir.name} rgb", scene.rgb(im_id)),
+                ("sensor depth", depth_to_colour(scene.depth_m(im_id))),
+                (f"visible masks ({len(masks)} shoes)", labels_to_colour(masks, coords.shape[:2])),
+                ("object coordinates", coords_to_colour(coords)),
+            ]
+        )
+    _grid(rows, path)

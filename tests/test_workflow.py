@@ -1,0 +1,118 @@
+"""The Snakemake DAG and the CLI on the ci profile, run for real into tmp_path."""
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import mlflow
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SNAKEMAKE = Path(sys.executable).with_name("snakemake")
+SHOEPOSE = Path(sys.executable).with_name("shoepose")
+RULES = {"objects", "render_single", "render_clutter"}
+
+
+def _env() -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if k not in ("MLFLOW_TRACKING_URI", "SHOEPOSE_PIPELINE_RUN_ID")}
+    env["PATH"] = f"{Path(sys.executable).parent}:{env.get('PATH', '')}"
+    return env
+
+
+def snakemake(workdir: Path, *args: str, overrides: str = "profile=ci") -> subprocess.CompletedProcess:
+    command = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(workdir), "--cores", "2",
+               "--config", f"overrides=[{overrides}]", *args]
+    return subprocess.run(command, capture_output=True, text=True, env=_env(), timeout=900)
+
+
+def planned_rules(result: subprocess.CompletedProcess) -> set[str]:
+    return set(re.findall(r"^(?:local)?rule (\w+):", result.stdout + result.stderr, flags=re.M)) - {"all"}
+
+
+def test_dry_run_lists_every_rule(tmp_path):
+    result = snakemake(tmp_path, "-n")
+    assert result.returncode == 0, result.stderr
+    assert planned_rules(result) == RULES
+
+
+def test_lint_is_clean():
+    result = subprocess.run([str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "--lint", "--config", "overrides=[profile=ci]"],
+                            capture_output=True, text=True, env=_env(), cwd=REPO, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_bad_override_stops_before_any_rule(tmp_path):
+    result = snakemake(tmp_path, "-n", overrides="profile=ci,render.camera.width=3")
+    assert result.returncode != 0
+    assert "render.camera.width = 3: expected a value >= 16" in result.stdout + result.stderr
+
+
+@pytest.fixture(scope="module")
+def pipeline(tmp_path_factory):
+    workdir = tmp_path_factory.mktemp("pipeline")
+    result = snakemake(workdir)
+    assert result.returncode == 0, result.stderr[-4000:]
+    return workdir
+
+
+def test_pipeline_writes_every_output(pipeline):
+    results = pipeline / "results" / "ci"
+    assert (results / "config.yaml").read_text().startswith("profile_name: ci")
+    assert len(list((results / "objects" / "models").glob("obj_*.ply"))) == 3
+    assert (results / "objects" / "models_info.json").is_file()
+    single = sorted(p for p in (results / "scenes" / "single").iterdir() if p.is_dir())
+    assert len(single) == 2 and all((p / "processed" / "images" / "pose_data.yaml").is_file() for p in single)
+    clutter = sorted(p for p in (results / "scenes" / "clutter").iterdir() if p.is_dir())
+    assert len(clutter) == 2 and all((p / "scene_gt.json").is_file() for p in clutter)
+    for sheet in ("objects/models_sheet.png", "scenes/single_contact_sheet.png", "scenes/clutter_contact_sheet.png"):
+        assert (results / sheet).stat().st_size > 10_000
+    for rule in RULES:
+        assert (results / "logs" / f"{rule}.log").is_file()
+    assert not list(results.rglob("*.partial"))
+
+
+def test_pipeline_logs_one_mlflow_run_per_stage(pipeline):
+    client = mlflow.tracking.MlflowClient(f"sqlite:///{pipeline}/results/mlflow.db")
+    experiment = client.get_experiment_by_name("shoepose")
+    runs = client.search_runs([experiment.experiment_id])
+    assert sorted(r.info.run_name for r in runs) == sorted(RULES)
+    assert {r.info.status for r in runs} == {"FINISHED"}
+    assert len({r.data.tags["shoepose.pipeline_run_id"] for r in runs}) == 1
+    render = next(r for r in runs if r.info.run_name == "render_single")
+    assert render.data.params["render.camera.width"] == "160"
+    assert render.data.metrics["frames"] == 8
+    assert [a.path for a in client.list_artifacts(render.info.run_id)] == ["single_contact_sheet.png"]
+
+
+def test_nothing_to_do_then_only_the_changed_stage(pipeline):
+    assert planned_rules(snakemake(pipeline, "-n")) == set()
+    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,render_clutter.num_scenes=3")) == {"render_clutter"}
+    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,render.rgb_noise_std=1.0")) == {
+        "render_single", "render_clutter"}
+    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,objects.seed=5")) == RULES
+
+
+def test_cli_runs_a_stage_and_reports_bad_settings(tmp_path):
+    env = _env()
+    env["MLFLOW_TRACKING_URI"] = f"sqlite:///{tmp_path}/mlflow.db"
+    ok = subprocess.run([str(SHOEPOSE), "objects", "profile=ci", f"results_root={tmp_path}", "objects.num_objects=1"],
+                        capture_output=True, text=True, env=env, timeout=300)
+    assert ok.returncode == 0, ok.stderr
+    assert (tmp_path / "ci" / "objects" / "models" / "obj_000001.ply").is_file()
+    bad = subprocess.run([str(SHOEPOSE), "objects", "profile=ci", "objects.num_objects=0"],
+                         capture_output=True, text=True, env=env, timeout=300)
+    assert bad.returncode == 2
+    assert "objects.num_objects = 0: expected a value >= 1" in bad.stderr
+
+
+def test_conda_env_pins_match_pyproject():
+    import tomllib
+
+    import yaml
+
+    pins = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
+    env = yaml.safe_load((REPO / "workflow" / "envs" / "shoepose.yaml").read_text())
+    (pip_section,) = [d["pip"] for d in env["dependencies"] if isinstance(d, dict)]
+    assert pip_section == pins

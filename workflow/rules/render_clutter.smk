@@ -1,0 +1,15 @@
+rule render_clutter:
+    input:
+        models=rules.objects.output.models,
+    output:
+        scenes=directory(str(P.clutter_scenes_dir)),
+        sheet=str(P.clutter_sheet),
+    params:
+        render=as_dict(CFG.render),
+        render_clutter=as_dict(CFG.render_clutter),
+    log:
+        str(P.logs_dir / "render_clutter.log"),
+    conda:
+        "../envs/shoepose.yaml"
+    script:
+        "../scripts/render_clutter.py"

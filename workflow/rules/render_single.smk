@@ -1,0 +1,15 @@
+rule render_single:
+    input:
+        models=rules.objects.output.models,
+    output:
+        scenes=directory(str(P.single_scenes_dir)),
+        sheet=str(P.single_sheet),
+    params:
+        render=as_dict(CFG.render),
+        render_single=as_dict(CFG.render_single),
+    log:
+        str(P.logs_dir / "render_single.log"),
+    conda:
+        "../envs/shoepose.yaml"
+    script:
+        "../scripts/render_single.py"
