@@ -116,3 +116,20 @@ def test_conda_env_pins_match_pyproject():
     env = yaml.safe_load((REPO / "workflow" / "envs" / "shoepose.yaml").read_text())
     (pip_section,) = [d["pip"] for d in env["dependencies"] if isinstance(d, dict)]
     assert pip_section == pins
+
+
+def test_cli_imports_the_real_redwood_capture(tmp_path):
+    realdata = REPO.parent / "shared" / "realdata"
+    if not (realdata / "RGBD" / "trajectory.log").is_file():
+        pytest.skip(f"real RGB-D test data not found: {realdata / 'RGBD'}")
+    from shoepose.io.don import read_don_scene
+
+    result = subprocess.run([str(SHOEPOSE), "import-redwood", str(realdata / "RGBD"), str(realdata / "camera_primesense.json"),
+                             str(tmp_path / "scene")], capture_output=True, text=True, env=_env(), timeout=300)
+    assert result.returncode == 0, result.stderr
+    scene = read_don_scene(tmp_path / "scene")
+    assert len(scene.frames) == 5 and scene.camera.fx == 525.0
+    missing = subprocess.run([str(SHOEPOSE), "import-redwood", str(tmp_path / "nowhere"), str(realdata / "camera_primesense.json"),
+                              str(tmp_path / "scene2")], capture_output=True, text=True, env=_env(), timeout=300)
+    assert missing.returncode == 2
+    assert "nowhere" in missing.stderr

@@ -2,7 +2,7 @@
 # .ply/.obj file in mesh_dir (sorted by name), scaled by mesh_scale_to_m, each already in the
 # class's object frame orientation (x heel->toe, z up out of the sole); shoepose re-centres them.
 source: procedural
-num_objects: 8
+num_objects: 12
 seed: 0
 mesh_dir: null
 mesh_scale_to_m: 1.0

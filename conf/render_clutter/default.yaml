@@ -1,6 +1,6 @@
 # Cluttered test scenes in the BOP layout: objects_range shoes (drawn uniformly), dropped onto the
 # table and onto each other, each scene seen from views_range cameras.
-num_scenes: 10
+num_scenes: 30
 objects_range: [1, 7]
 views_range: [1, 3]
 seed: 2

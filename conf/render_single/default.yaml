@@ -1,8 +1,8 @@
 # Single-shoe scenes in the Dense Object Nets layout: one shoe at a random resting pose, seen from
 # views_per_scene cameras orbiting it. Masks are made as DON made them: what lies more than
 # mask_height_m above the known table plane, inside a box of half-size mask_box_half_size_m.
-num_scenes: 12
-views_per_scene: 24
+num_scenes: 24
+views_per_scene: 30
 seed: 1
 on_side_prob: 0.2
 orbit:

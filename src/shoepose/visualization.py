@@ -83,8 +83,10 @@ def models_sheet(meshes: dict[int, ObjectMesh], path: Path, image_size: int = 25
     for obj_id, mesh in sorted(meshes.items()):
         T_world_object = make_transform(np.eye(3), [0.0, 0.0, -mesh.aabb_min_m[2]])
         renderer = SceneRenderer([PlacedObject(1, mesh, T_world_object)], None, (235, 235, 235))
-        target = np.array([0.0, 0.0, 0.5 * (mesh.aabb_max_m[2] - mesh.aabb_min_m[2])])
-        out = renderer.render(camera, look_at(target + [0.32, -0.38, 0.3], target), light, np.random.default_rng(0))
+        size_m = mesh.aabb_max_m - mesh.aabb_min_m
+        target = np.array([0.0, 0.0, 0.5 * size_m[2]])
+        eye = target + 1.3 * size_m[0] * np.array([0.55, -0.65, 0.52])
+        out = renderer.render(camera, look_at(eye, target), light, np.random.default_rng(0))
         tiles.append((f"obj_{obj_id:06d}", out.rgb))
     n_cols = min(4, len(tiles))
     _grid([tiles[i : i + n_cols] for i in range(0, len(tiles), n_cols)], path)
