@@ -7,6 +7,9 @@ defaults:
   - render: default
   - render_single: default
   - render_clutter: default
+  - composite_coco: default
+  - maskrcnn: default
+  - eval_maskrcnn: default
   - tracking: default
   - _self_
   - profile: demo

@@ -24,7 +24,6 @@ if ! "$PYTHON" -c 'import sys; sys.exit(sys.version_info < (3, 11))'; then
     exit 1
 fi
 [ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
-"$VENV/bin/python" -m pip install --quiet --upgrade pip
 "$VENV/bin/python" -m pip install --quiet -e '.[dev]'
 "$VENV/bin/python" -c 'import open3d, torch, torchvision, snakemake, mlflow, shoepose' \
     || { echo "setup: the installed packages do not import; see environment-notes.md" >&2; exit 1; }

@@ -14,3 +14,18 @@ render_clutter:
   num_scenes: 2
   objects_range: [2, 4]
   views_range: [1, 2]
+composite_coco:
+  num_train: 8
+  num_val: 4
+maskrcnn:
+  iterations: 4
+  batch_size: 2
+  lr_steps: [3]
+  warmup_iterations: 2
+  min_size: 120
+  max_size: 160
+  checkpoint_every: 2
+  log_every: 1
+eval_maskrcnn:
+  max_val_images: 4
+  overlay_images: 2

@@ -10,3 +10,24 @@ render_single:
   views_per_scene: 60
 render_clutter:
   num_scenes: 30
+composite_coco:
+  num_train: 10000
+  num_val: 2000
+maskrcnn:
+  # the report's Detectron schedule: lr 0.0025, weight decay 1e-4, gamma 0.1 at 30k and 40k,
+  # 60k iterations, mask resolution 28, RoIAlign sampling ratio 2, RPN batch 256, 2000 proposals
+  backbone: resnet50_fpn
+  iterations: 60000
+  batch_size: 2
+  base_lr: 0.0025
+  weight_decay: 0.0001
+  lr_steps: [30000, 40000]
+  gamma: 0.1
+  warmup_iterations: 500
+  warmup_factor: 0.3333333
+  min_size: 480
+  max_size: 640
+  checkpoint_every: 2000
+  log_every: 20
+eval_maskrcnn:
+  max_val_images: 2000

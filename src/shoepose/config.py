@@ -160,6 +160,70 @@ class RenderClutterConfig:
 
 
 @dataclass
+class CompositeCocoConfig:
+    """Group ``composite_coco``: the report's Algorithm 2 on the single-shoe images (COCO output).
+
+    Val composites are drawn from the last ``val_scene_fraction`` of the single-shoe scenes (in name
+    order) and train composites from the others; ``render_single`` shows the shoes in contiguous
+    blocks of scenes, so val measures generalisation to unseen shoes. An instance left with less
+    than ``min_visible_fraction`` of its pasted pixels is dropped.
+    """
+
+    num_train: int = _bounded(ge=1, le=1_000_000)
+    num_val: int = _bounded(ge=1, le=1_000_000)
+    instances_range: list[int] = _range(ge=1, le=50)
+    val_scene_fraction: float = _bounded(gt=0, le=0.9)
+    min_visible_fraction: float = _bounded(ge=0, le=1)
+    seed: int = MISSING
+
+
+@dataclass
+class MaskRCNNConfig:
+    """Group ``maskrcnn``: torchvision Mask R-CNN for one class, its training schedule and prediction.
+
+    The learning rate warms up linearly from ``warmup_factor * base_lr`` over ``warmup_iterations``,
+    then drops by ``gamma`` at each of ``lr_steps``. ``weights``: null trains from scratch; a path to
+    a local torchvision checkpoint fine-tunes from it (never downloaded).
+    """
+
+    backbone: str = _choice("resnet50_fpn", "resnet18_fpn", "mobilenet_v3_fpn")
+    norm: str = _choice("group_norm", "batch_norm", "frozen_batch_norm")
+    weights: Optional[str] = MISSING
+    iterations: int = _bounded(ge=1, le=10_000_000)
+    batch_size: int = _bounded(ge=1, le=1024)
+    base_lr: float = _bounded(gt=0, le=10)
+    momentum: float = _bounded(ge=0, le=0.999)
+    weight_decay: float = _bounded(ge=0, le=1)
+    lr_steps: list[int] = MISSING
+    gamma: float = _bounded(gt=0, le=1)
+    warmup_iterations: int = _bounded(ge=0)
+    warmup_factor: float = _bounded(gt=0, le=1)
+    grad_clip_norm: float = _bounded(gt=0)
+    min_size: int = _bounded(ge=32, le=4096)
+    max_size: int = _bounded(ge=32, le=8192)
+    mask_resolution: int = _bounded(ge=14, le=112)
+    roi_sampling_ratio: int = _bounded(ge=0, le=16)
+    rpn_batch_size_per_image: int = _bounded(ge=1, le=4096)
+    rpn_post_nms_top_n_train: int = _bounded(ge=1, le=100_000)
+    checkpoint_every: int = _bounded(ge=1)
+    log_every: int = _bounded(ge=1)
+    num_workers: int = _bounded(ge=0, le=64)
+    device: str = _choice("auto", "cpu", "cuda")
+    seed: int = MISSING
+    score_threshold: float = _bounded(ge=0, le=1)
+    mask_threshold: float = _bounded(gt=0, le=1)
+
+
+@dataclass
+class EvalMaskRCNNConfig:
+    """Group ``eval_maskrcnn``: COCO evaluation on the composite val set and the clutter scenes."""
+
+    max_val_images: int = _bounded(ge=1)
+    min_visible_pixels: int = _bounded(ge=0)
+    overlay_images: int = _bounded(ge=0, le=32)
+
+
+@dataclass
 class TrackingConfig:
     """MLflow: the store (``MLFLOW_TRACKING_URI`` overrides ``uri``) and the experiment."""
 
@@ -178,6 +242,9 @@ class Config:
     render: RenderConfig = field(default_factory=RenderConfig)
     render_single: RenderSingleConfig = field(default_factory=RenderSingleConfig)
     render_clutter: RenderClutterConfig = field(default_factory=RenderClutterConfig)
+    composite_coco: CompositeCocoConfig = field(default_factory=CompositeCocoConfig)
+    maskrcnn: MaskRCNNConfig = field(default_factory=MaskRCNNConfig)
+    eval_maskrcnn: EvalMaskRCNNConfig = field(default_factory=EvalMaskRCNNConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
 
 

@@ -213,7 +213,9 @@ def _render_single_scene(
 def render_single_scenes(render: RenderConfig, cfg: RenderSingleConfig, models_dir: Path, out_dir: Path) -> dict[str, float]:
     """Render ``cfg.num_scenes`` single-shoe scenes into ``out_dir/<scene>/`` (DON layout).
 
-    Scene s shows object ``s mod N + 1`` (every shoe of the class in turn). Returns metrics: frames,
+    Scenes show the N shoes in contiguous blocks (scene s shows the ``s * N // num_scenes``-th), so
+    that any tail of the scenes, taken in name order, shows shoes that no earlier scene shows: the
+    held-out scenes of a train/val split are held-out shoes. Returns metrics: frames,
     render seconds (ray casting, shading and sensor model), frames per second, the mean object
     pixels per frame and the fraction of them with a depth reading.
     """
@@ -224,7 +226,7 @@ def render_single_scenes(render: RenderConfig, cfg: RenderSingleConfig, models_d
     folder = PartialFolder(out_dir)
     try:
         for s in tqdm(range(cfg.num_scenes), desc="render_single", unit="scene"):
-            obj_id = obj_ids[s % len(obj_ids)]
+            obj_id = obj_ids[s * len(obj_ids) // cfg.num_scenes]
             scene_dir = folder.path / f"scene_{s:04d}_obj_{obj_id:06d}"
             _render_single_scene(scene_dir, obj_id, meshes[obj_id], render, cfg, np.random.default_rng(seeds[s]), counts)
         folder.commit()
