@@ -29,6 +29,7 @@ from shoepose.geometry.camera import PinholeCamera
 from shoepose.geometry.transforms import make_transform
 from shoepose.io.images import (
     PartialFolder,
+    PartialFolderWriter,
     image_size,
     read_depth_m,
     read_json,
@@ -252,7 +253,7 @@ def _rotation_translation_mm(T: np.ndarray) -> tuple[list[float], list[float]]:
     return T[:3, :3].reshape(-1).tolist(), (T[:3, 3] * 1000.0).tolist()
 
 
-class BopSceneWriter:
+class BopSceneWriter(PartialFolderWriter):
     """Writes a BOP scene into ``<scene_dir>.partial`` and renames it to ``scene_dir`` on close().
 
     Extra per-image files (say, object coordinates) may be written under ``partial_dir`` before
@@ -331,16 +332,3 @@ class BopSceneWriter:
         write_json(self.partial_dir / "scene_gt_info.json", self._scene_gt_info)
         self._folder.commit()
         self._closed = True
-
-    def __enter__(self) -> "BopSceneWriter":
-        return self
-
-    def __exit__(self, exc_type, exc, traceback) -> None:
-        if exc_type is not None:
-            self._folder.discard()
-            return
-        try:
-            self.close()
-        except BaseException:
-            self._folder.discard()
-            raise

@@ -34,6 +34,7 @@ from shoepose.geometry.camera import PinholeCamera
 from shoepose.geometry.transforms import make_transform, matrix_to_quaternion, quaternion_to_matrix
 from shoepose.io.images import (
     PartialFolder,
+    PartialFolderWriter,
     read_depth_m,
     read_mask,
     read_rgb,
@@ -224,7 +225,7 @@ def _camera_info(camera: PinholeCamera) -> dict:
     }
 
 
-class DonSceneWriter:
+class DonSceneWriter(PartialFolderWriter):
     """Writes a DON scene into ``<scene_dir>.partial`` and renames it to ``scene_dir`` on close().
 
     Extra files (our renderer's ground truth) go under ``partial_dir / GROUND_TRUTH_DIR`` before
@@ -300,16 +301,3 @@ class DonSceneWriter:
         write_yaml(images_dir / "pose_data.yaml", dict(sorted(self._pose_data.items())))
         self._folder.commit()
         self._closed = True
-
-    def __enter__(self) -> "DonSceneWriter":
-        return self
-
-    def __exit__(self, exc_type, exc, traceback) -> None:
-        if exc_type is not None:
-            self._folder.discard()
-            return
-        try:
-            self.close()
-        except BaseException:
-            self._folder.discard()
-            raise

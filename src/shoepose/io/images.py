@@ -102,6 +102,41 @@ class PartialFolder:
         """Delete the partial folder and everything in it."""
         shutil.rmtree(self.path, ignore_errors=True)
 
+    def __enter__(self) -> Path:
+        """The partial folder to write into; renamed to ``final_dir`` on success, deleted on an exception."""
+        return self.path
+
+    def __exit__(self, exc_type, exc, traceback) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+
+
+class PartialFolderWriter:
+    """Base of the scene writers: a :class:`PartialFolder` (``self._folder``) completed by ``close()``.
+
+    As a context manager it closes on success and deletes the partial folder on an exception.
+    """
+
+    _folder: PartialFolder
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, traceback) -> None:
+        if exc_type is not None:
+            self._folder.discard()
+            return
+        try:
+            self.close()
+        except BaseException:
+            self._folder.discard()
+            raise
+
 
 # --- reading helpers ----------------------------------------------------------------------------
 

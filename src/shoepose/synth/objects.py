@@ -67,14 +67,9 @@ def make_objects(cfg: ObjectsConfig, models_dir: Path, models_info_path: Path) -
     """
     meshes = _procedural(cfg) if cfg.source == "procedural" else _from_mesh_dir(cfg)
     objects = {obj_id: mesh for obj_id, mesh in enumerate(meshes, start=1)}
-    folder = PartialFolder(models_dir)
-    try:
+    with PartialFolder(models_dir) as partial_dir:
         for obj_id, mesh in objects.items():
-            write_model_ply(mesh, model_path(folder.path, obj_id))
-        folder.commit()
-    except BaseException:
-        folder.discard()
-        raise
+            write_model_ply(mesh, model_path(partial_dir, obj_id))
     write_json(models_info_path, {str(obj_id): models_info(mesh) for obj_id, mesh in objects.items()})
     return objects
 

@@ -223,16 +223,11 @@ def render_single_scenes(render: RenderConfig, cfg: RenderSingleConfig, models_d
     obj_ids = sorted(meshes)
     seeds = np.random.SeedSequence(cfg.seed).spawn(cfg.num_scenes)
     counts = _Counts()
-    folder = PartialFolder(out_dir)
-    try:
+    with PartialFolder(out_dir) as partial_dir:
         for s in tqdm(range(cfg.num_scenes), desc="render_single", unit="scene"):
             obj_id = obj_ids[s * len(obj_ids) // cfg.num_scenes]
-            scene_dir = folder.path / f"scene_{s:04d}_obj_{obj_id:06d}"
+            scene_dir = partial_dir / f"scene_{s:04d}_obj_{obj_id:06d}"
             _render_single_scene(scene_dir, obj_id, meshes[obj_id], render, cfg, np.random.default_rng(seeds[s]), counts)
-        folder.commit()
-    except BaseException:
-        folder.discard()
-        raise
     return _metrics(counts)
 
 
@@ -314,16 +309,11 @@ def render_clutter_scenes(render: RenderConfig, cfg: RenderClutterConfig, models
     seeds = np.random.SeedSequence(cfg.seed).spawn(cfg.num_scenes)
     counts = _Counts()
     visible_fractions: list[float] = []
-    folder = PartialFolder(out_dir)
-    try:
+    with PartialFolder(out_dir) as partial_dir:
         for s in tqdm(range(cfg.num_scenes), desc="render_clutter", unit="scene"):
             visible_fractions += _render_clutter_scene(
-                folder.path / f"{s:06d}", meshes, render, cfg, np.random.default_rng(seeds[s]), counts
+                partial_dir / f"{s:06d}", meshes, render, cfg, np.random.default_rng(seeds[s]), counts
             )
-        folder.commit()
-    except BaseException:
-        folder.discard()
-        raise
     metrics = _metrics(counts)
     metrics["mean_visible_fraction"] = float(np.mean(visible_fractions)) if visible_fractions else 0.0
     metrics["instances_per_view"] = len(visible_fractions) / max(counts.frames, 1)
