@@ -21,6 +21,8 @@ if not P.config_yaml.exists() or P.config_yaml.read_text() != to_yaml(CFG):
 include: "workflow/rules/objects.smk"
 include: "workflow/rules/render_single.smk"
 include: "workflow/rules/render_clutter.smk"
+include: "workflow/rules/composite_coco.smk"
+include: "workflow/rules/maskrcnn.smk"
 
 
 rule all:
@@ -29,3 +31,4 @@ rule all:
         rules.objects.output,
         rules.render_single.output,
         rules.render_clutter.output,
+        rules.eval_maskrcnn.output,

@@ -1,5 +1,6 @@
 """The Snakemake DAG and the CLI on the ci profile, run for real into tmp_path."""
 
+import json
 import os
 import re
 import subprocess
@@ -12,7 +13,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = Path(sys.executable).with_name("snakemake")
 SHOEPOSE = Path(sys.executable).with_name("shoepose")
-RULES = {"objects", "render_single", "render_clutter"}
+RULES = {"objects", "render_single", "render_clutter", "composite_coco", "train_maskrcnn", "eval_maskrcnn"}
 
 
 def _env() -> dict[str, str]:
@@ -66,7 +67,14 @@ def test_pipeline_writes_every_output(pipeline):
     assert len(single) == 2 and all((p / "processed" / "images" / "pose_data.yaml").is_file() for p in single)
     clutter = sorted(p for p in (results / "scenes" / "clutter").iterdir() if p.is_dir())
     assert len(clutter) == 2 and all((p / "scene_gt.json").is_file() for p in clutter)
-    for sheet in ("objects/models_sheet.png", "scenes/single_contact_sheet.png", "scenes/clutter_contact_sheet.png"):
+    assert len(list((results / "coco" / "train" / "images").glob("*.png"))) == 8
+    assert (results / "maskrcnn" / "model.pt").is_file()
+    for split in ("val", "clutter"):
+        evaluation = json.loads((results / "maskrcnn" / f"coco_eval_{split}.json").read_text())
+        assert set(evaluation["segm"]) >= {"AP", "AP50"} and evaluation["images"] > 0
+    assert "Segmentation metric on the rendered clutter scenes" in (results / "maskrcnn" / "tables.md").read_text()
+    for sheet in ("objects/models_sheet.png", "scenes/single_contact_sheet.png", "scenes/clutter_contact_sheet.png",
+                  "maskrcnn/overlays.png"):
         assert (results / sheet).stat().st_size > 10_000
     for rule in RULES:
         assert (results / "logs" / f"{rule}.log").is_file()
@@ -88,9 +96,11 @@ def test_pipeline_logs_one_mlflow_run_per_stage(pipeline):
 
 def test_nothing_to_do_then_only_the_changed_stage(pipeline):
     assert planned_rules(snakemake(pipeline, "-n")) == set()
-    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,render_clutter.num_scenes=3")) == {"render_clutter"}
-    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,render.rgb_noise_std=1.0")) == {
-        "render_single", "render_clutter"}
+    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,render_clutter.num_scenes=3")) == {
+        "render_clutter", "eval_maskrcnn"}
+    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,eval_maskrcnn.overlay_images=1")) == {
+        "eval_maskrcnn"}
+    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,render.rgb_noise_std=1.0")) == RULES - {"objects"}
     assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,objects.seed=5")) == RULES
 
 

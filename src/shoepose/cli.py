@@ -20,7 +20,15 @@ from pathlib import Path
 from shoepose.config import CONF_DIR, Config, validate
 from shoepose.errors import ShoeposeError
 from shoepose.paths import ResultPaths
-from shoepose.stages import StageContext, objects_stage, render_clutter_stage, render_single_stage
+from shoepose.stages import (
+    StageContext,
+    composite_coco_stage,
+    eval_maskrcnn_stage,
+    objects_stage,
+    render_clutter_stage,
+    render_single_stage,
+    train_maskrcnn_stage,
+)
 
 
 def _context(config: Config) -> StageContext:
@@ -46,6 +54,27 @@ def _render_clutter(config: Config) -> None:
     )
 
 
+def _composite_coco(config: Config) -> None:
+    paths = ResultPaths(Path(config.results_dir))
+    composite_coco_stage(_context(config), config.composite_coco, paths.single_scenes_dir, paths.coco_dir)
+
+
+def _train_maskrcnn(config: Config) -> None:
+    paths = ResultPaths(Path(config.results_dir))
+    train_maskrcnn_stage(
+        _context(config), config.maskrcnn, paths.coco_dir, paths.maskrcnn_train_state_dir, paths.maskrcnn_model,
+        paths.maskrcnn_loss_curve,
+    )
+
+
+def _eval_maskrcnn(config: Config) -> None:
+    paths = ResultPaths(Path(config.results_dir))
+    eval_maskrcnn_stage(
+        _context(config), config.maskrcnn, config.eval_maskrcnn, paths.maskrcnn_model, paths.coco_dir,
+        paths.clutter_scenes_dir, paths.maskrcnn_dir,
+    )
+
+
 def _show_config(config: Config) -> None:
     from shoepose.config import to_yaml
 
@@ -56,6 +85,9 @@ STAGE_COMMANDS: dict[str, tuple[Callable[[Config], None], str]] = {
     "objects": (_objects, "generate the object class (or load mesh_dir) as BOP models"),
     "render-single": (_render_single, "render single-shoe scenes in the DON layout"),
     "render-clutter": (_render_clutter, "render cluttered test scenes in the BOP layout"),
+    "composite-coco": (_composite_coco, "Algorithm 2 composites of single-shoe images as COCO train/val"),
+    "train-maskrcnn": (_train_maskrcnn, "train Mask R-CNN on the composites (resumes from a checkpoint)"),
+    "eval-maskrcnn": (_eval_maskrcnn, "COCO tables on the composite val set and the clutter scenes"),
     "show-config": (_show_config, "print the composed, validated, resolved config"),
 }
 

@@ -216,11 +216,16 @@ class MaskRCNNConfig:
 
 @dataclass
 class EvalMaskRCNNConfig:
-    """Group ``eval_maskrcnn``: COCO evaluation on the composite val set and the clutter scenes."""
+    """Group ``eval_maskrcnn``: COCO evaluation on the composite val set and the clutter scenes.
 
+    Detections down to ``score_threshold`` are scored (AP integrates over the score, so this is
+    lower than ``maskrcnn.score_threshold``, the operating point of later stages).
+    """
+
+    score_threshold: float = _bounded(ge=0, le=1)
     max_val_images: int = _bounded(ge=1)
     min_visible_pixels: int = _bounded(ge=0)
-    overlay_images: int = _bounded(ge=0, le=32)
+    overlay_images: int = _bounded(ge=1, le=32)
 
 
 @dataclass

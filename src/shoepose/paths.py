@@ -50,3 +50,36 @@ class ResultPaths:
     @property
     def clutter_sheet(self) -> Path:
         return self.results_dir / "scenes" / "clutter_contact_sheet.png"
+
+    @property
+    def coco_dir(self) -> Path:
+        return self.results_dir / "coco"
+
+    @property
+    def maskrcnn_dir(self) -> Path:
+        return self.results_dir / "maskrcnn"
+
+    @property
+    def maskrcnn_model(self) -> Path:
+        return self.maskrcnn_dir / "model.pt"
+
+    @property
+    def maskrcnn_train_state_dir(self) -> Path:
+        """Checkpoints of an unfinished training run (kept when the job dies, so a rerun resumes)."""
+        return self.maskrcnn_dir / "train_state"
+
+    @property
+    def maskrcnn_loss_curve(self) -> Path:
+        return self.maskrcnn_dir / "loss_curve.png"
+
+    def maskrcnn_eval(self, split: str) -> Path:
+        """``coco_eval_val.json`` or ``coco_eval_clutter.json``."""
+        return self.maskrcnn_dir / f"coco_eval_{split}.json"
+
+    @property
+    def maskrcnn_tables(self) -> Path:
+        return self.maskrcnn_dir / "tables.md"
+
+    @property
+    def maskrcnn_overlays(self) -> Path:
+        return self.maskrcnn_dir / "overlays.png"

@@ -6,6 +6,8 @@ rule, and the ``shoepose`` CLI with the paths of :class:`shoepose.paths.ResultPa
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
 import time
 from dataclasses import dataclass
@@ -13,10 +15,25 @@ from pathlib import Path
 
 import numpy as np
 
-from shoepose.config import ObjectsConfig, RenderClutterConfig, RenderConfig, RenderSingleConfig, TrackingConfig, as_dict
+from shoepose.config import (
+    CompositeCocoConfig,
+    EvalMaskRCNNConfig,
+    MaskRCNNConfig,
+    ObjectsConfig,
+    RenderClutterConfig,
+    RenderConfig,
+    RenderSingleConfig,
+    TrackingConfig,
+    as_dict,
+)
 from shoepose.tracking import stage_run
 
 log = logging.getLogger(__name__)
+
+
+def settings_hash(settings: dict) -> str:
+    """A short stable hash of a stage's settings (names the folder of its resumable state)."""
+    return hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
 
 
 @dataclass(frozen=True)
@@ -90,3 +107,54 @@ def render_clutter_stage(
         run.log_metrics(metrics)
         clutter_scenes_sheet(Path(out_dir), Path(sheet_path))
         run.log_artifact(sheet_path)
+
+
+def composite_coco_stage(ctx: StageContext, cfg: CompositeCocoConfig, single_scenes_dir: Path, coco_dir: Path) -> None:
+    """The ``composite_coco`` rule: Algorithm 2 composites of single-shoe images, COCO train/val."""
+    from shoepose.segmentation.composites import composite_coco
+
+    with stage_run("composite_coco", ctx.tracking, ctx.profile, {"composite_coco": as_dict(cfg)}) as run:
+        run.log_metrics(composite_coco(Path(single_scenes_dir), cfg, Path(coco_dir)))
+
+
+def train_maskrcnn_stage(
+    ctx: StageContext, cfg: MaskRCNNConfig, coco_dir: Path, train_state_dir: Path, model_path: Path, curve_path: Path
+) -> None:
+    """The ``train_maskrcnn`` rule: Mask R-CNN on the composite train set.
+
+    Checkpoints go to ``train_state_dir/<hash of the settings>/``: a run killed part-way resumes
+    from its last checkpoint when started again with the same settings, and different settings
+    start afresh. The finished model is moved to ``model_path``; the loss curves of this run (from
+    MLflow, so a resumed run shows the iterations after the resume) to ``curve_path``.
+    """
+    from shoepose.segmentation.maskrcnn import MODEL_NAME, train_maskrcnn
+    from shoepose.visualization import curves_figure
+
+    state_dir = Path(train_state_dir) / settings_hash(as_dict(cfg))
+    with stage_run("train_maskrcnn", ctx.tracking, ctx.profile, {"maskrcnn": as_dict(cfg)}) as run:
+        metrics = train_maskrcnn(cfg, Path(coco_dir) / "train", state_dir, run=run)
+        losses = [name for name in metrics if name.startswith("loss")]
+        curves_figure({name: run.metric_history(name) for name in losses}, Path(curve_path), "loss")
+        run.log_artifact(curve_path)
+        run.log_metrics(metrics)
+        (state_dir / MODEL_NAME).replace(model_path)
+
+
+def eval_maskrcnn_stage(
+    ctx: StageContext,
+    maskrcnn: MaskRCNNConfig,
+    cfg: EvalMaskRCNNConfig,
+    model_path: Path,
+    coco_dir: Path,
+    clutter_dir: Path,
+    out_dir: Path,
+) -> None:
+    """The ``eval_maskrcnn`` rule: COCO tables on the composite val set and the clutter scenes."""
+    from shoepose.segmentation.maskrcnn_eval import evaluate_maskrcnn
+
+    params = {"maskrcnn": as_dict(maskrcnn), "eval_maskrcnn": as_dict(cfg)}
+    with stage_run("eval_maskrcnn", ctx.tracking, ctx.profile, params) as run:
+        metrics = evaluate_maskrcnn(Path(model_path), maskrcnn, cfg, Path(coco_dir) / "val", Path(clutter_dir), Path(out_dir))
+        run.log_metrics(metrics)
+        for name in ("coco_eval_val.json", "coco_eval_clutter.json", "tables.md", "overlays.png"):
+            run.log_artifact(Path(out_dir) / name)

@@ -117,6 +117,12 @@ class StageRun:
         with self._locked():
             self._client.log_batch(self.run_id, metrics=items)
 
+    def metric_history(self, key: str) -> list[tuple[int, float]]:
+        """Every (step, value) logged for ``key`` in this run, by step."""
+        with self._locked():
+            history = self._client.get_metric_history(self.run_id, key)
+        return sorted((m.step, m.value) for m in history)
+
     def log_artifact(self, path: str | Path, artifact_path: str | None = None) -> None:
         """Copy a file (a plot, a table) into the run's artifacts."""
         with self._locked():

@@ -130,3 +130,19 @@ def clutter_scenes_sheet(scenes_dir: Path, path: Path) -> None:
             ]
         )
     _grid(rows, path)
+
+
+def curves_figure(curves: dict[str, list[tuple[int, float]]], path: Path, ylabel: str, log_y: bool = True) -> None:
+    """One line per named curve of (step, value) pairs, e.g. training losses."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, points in curves.items():
+        if points:
+            steps, values = zip(*points)
+            ax.plot(steps, values, label=name, linewidth=1.2)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel(ylabel)
+    if log_y:
+        ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    save_figure(fig, path)

@@ -1,0 +1,113 @@
+"""The ``eval_maskrcnn`` stage: the trained Mask R-CNN scored with COCOeval on two test sets.
+
+(a) the composite val set (the report's Tables I and II: synthetic composites of held-out shoes),
+(b) the rendered clutter scenes (real occlusion, shoes on their side, stacking: what the report
+could not measure), with ground truth from their visible masks.
+
+Writes ``coco_eval_val.json`` and ``coco_eval_clutter.json`` (the twelve numbers for bbox and segm,
+the inference time, the image and instance counts), ``tables.md`` (the four tables, the report's
+numbers beside the composite ones) and ``overlays.png`` (predicted masks on a few images of each).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from shoepose.config import EvalMaskRCNNConfig, MaskRCNNConfig  # noqa: E402
+from shoepose.io.coco import bop_scenes_to_coco, read_coco  # noqa: E402
+from shoepose.io.images import atomic_write_text, read_rgb, write_json  # noqa: E402
+from shoepose.segmentation.coco_eval import REPORT_TABLES, coco_evaluate, detection_results, format_table  # noqa: E402
+from shoepose.segmentation.maskrcnn import Detection, load_maskrcnn, predict  # noqa: E402
+from shoepose.visualization import save_figure  # noqa: E402
+
+log = logging.getLogger(__name__)
+
+
+def _evaluate_set(model, name: str, ground_truth: dict, paths: list[Path], score_threshold: float, mask_threshold: float):
+    results, seconds, examples = [], [], []
+    for image, path in tqdm(list(zip(ground_truth["images"], paths)), desc=f"eval_maskrcnn {name}", unit="image"):
+        rgb = read_rgb(path)
+        start = time.perf_counter()
+        detections = predict(model, rgb, score_threshold, mask_threshold)
+        seconds.append(time.perf_counter() - start)
+        results += detection_results(image["id"], [d.score for d in detections], [d.mask for d in detections])
+        examples.append((rgb, detections))
+    stats = coco_evaluate(ground_truth, results)
+    summary = {
+        "images": len(paths),
+        "instances": len(ground_truth["annotations"]),
+        "detections": len(results),
+        "inference_ms_per_image": 1000 * float(np.mean(seconds)) if seconds else 0.0,
+        **stats,
+    }
+    return summary, examples
+
+
+def overlay(rgb: np.ndarray, detections: list[Detection], threshold: float) -> np.ndarray:
+    """(H, W, 3) float image: each detection at or above ``threshold`` tinted in its own colour."""
+    image = rgb.astype(np.float64) / 255.0
+    palette = plt.get_cmap("tab10")
+    for k, detection in enumerate(d for d in detections if d.score >= threshold):
+        colour = np.array(palette(k % 10)[:3])
+        image[detection.mask] = 0.45 * image[detection.mask] + 0.55 * colour
+    return image
+
+
+def evaluate_maskrcnn(
+    model_path: Path,
+    maskrcnn: MaskRCNNConfig,
+    cfg: EvalMaskRCNNConfig,
+    coco_val_dir: Path,
+    clutter_dir: Path,
+    out_dir: Path,
+) -> dict[str, float]:
+    """Score the model on the composite val set and the clutter scenes; returns flat metrics."""
+    model, _ = load_maskrcnn(model_path, expected_cfg=maskrcnn)
+    val = read_coco(Path(coco_val_dir) / "annotations.json")
+    kept = val["images"][: cfg.max_val_images]
+    kept_ids = {image["id"] for image in kept}
+    val = {**val, "images": kept, "annotations": [a for a in val["annotations"] if a["image_id"] in kept_ids]}
+    val_paths = [Path(coco_val_dir) / image["file_name"] for image in kept]
+    clutter, clutter_paths = bop_scenes_to_coco(Path(clutter_dir), cfg.min_visible_pixels)
+
+    summaries, figure_rows = {}, []
+    for name, ground_truth, paths in (("val", val, val_paths), ("clutter", clutter, clutter_paths)):
+        summary, examples = _evaluate_set(model, name, ground_truth, paths, cfg.score_threshold, maskrcnn.mask_threshold)
+        summaries[name] = summary
+        write_json(Path(out_dir) / f"coco_eval_{name}.json", summary)
+        figure_rows.append((name, examples[: cfg.overlay_images]))
+
+    tables = ["# Mask R-CNN: COCO evaluation", ""]
+    for name, title in (("val", "composite val set"), ("clutter", "rendered clutter scenes")):
+        for iou_type, label in (("bbox", "Bounding box"), ("segm", "Segmentation")):
+            report = REPORT_TABLES[iou_type] if name == "val" else None
+            tables.append(format_table(summaries[name][iou_type], f"{label} metric on the {title}", report))
+    atomic_write_text(Path(out_dir) / "tables.md", "\n".join(tables))
+
+    columns = max(len(examples) for _, examples in figure_rows)
+    fig, axes = plt.subplots(len(figure_rows), columns, figsize=(3.2 * columns, 2.6 * len(figure_rows)), squeeze=False)
+    for ax_row, (name, examples) in zip(axes, figure_rows):
+        for ax in ax_row:
+            ax.axis("off")
+        for ax, (rgb, detections) in zip(ax_row, examples):
+            ax.imshow(overlay(rgb, detections, maskrcnn.score_threshold))
+            shown = sum(d.score >= maskrcnn.score_threshold for d in detections)
+            ax.set_title(f"{name}: {shown} shoes at score >= {maskrcnn.score_threshold}", fontsize=8)
+    save_figure(fig, Path(out_dir) / "overlays.png")
+
+    metrics = {}
+    for name, summary in summaries.items():
+        metrics[f"{name}_inference_ms_per_image"] = summary["inference_ms_per_image"]
+        for iou_type in ("bbox", "segm"):
+            for stat, value in summary[iou_type].items():
+                metrics[f"{name}_{iou_type}_{stat}"] = value
+    return metrics

@@ -1,0 +1,13 @@
+rule composite_coco:
+    input:
+        scenes=rules.render_single.output.scenes,
+    output:
+        coco=directory(str(P.coco_dir)),
+    params:
+        composite_coco=as_dict(CFG.composite_coco),
+    log:
+        str(P.logs_dir / "composite_coco.log"),
+    conda:
+        "../envs/shoepose.yaml"
+    script:
+        "../scripts/composite_coco.py"

@@ -1,0 +1,38 @@
+rule train_maskrcnn:
+    input:
+        coco=rules.composite_coco.output.coco,
+    output:
+        model=str(P.maskrcnn_model),
+        curve=str(P.maskrcnn_loss_curve),
+    params:
+        maskrcnn=as_dict(CFG.maskrcnn),
+        train_state=str(P.maskrcnn_train_state_dir),
+    resources:
+        gpu=1,
+    log:
+        str(P.logs_dir / "train_maskrcnn.log"),
+    conda:
+        "../envs/shoepose.yaml"
+    script:
+        "../scripts/train_maskrcnn.py"
+
+
+rule eval_maskrcnn:
+    input:
+        model=rules.train_maskrcnn.output.model,
+        coco=rules.composite_coco.output.coco,
+        clutter=rules.render_clutter.output.scenes,
+    output:
+        val=str(P.maskrcnn_eval("val")),
+        clutter=str(P.maskrcnn_eval("clutter")),
+        tables=str(P.maskrcnn_tables),
+        overlays=str(P.maskrcnn_overlays),
+    params:
+        maskrcnn=as_dict(CFG.maskrcnn),
+        eval_maskrcnn=as_dict(CFG.eval_maskrcnn),
+    log:
+        str(P.logs_dir / "eval_maskrcnn.log"),
+    conda:
+        "../envs/shoepose.yaml"
+    script:
+        "../scripts/eval_maskrcnn.py"
