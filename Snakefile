@@ -23,6 +23,7 @@ include: "workflow/rules/render_single.smk"
 include: "workflow/rules/render_clutter.smk"
 include: "workflow/rules/composite_coco.smk"
 include: "workflow/rules/maskrcnn.smk"
+include: "workflow/rules/slic.smk"
 
 
 rule all:
@@ -32,3 +33,4 @@ rule all:
         rules.render_single.output,
         rules.render_clutter.output,
         rules.eval_maskrcnn.output,
+        rules.optimize_slic.output,

@@ -10,6 +10,7 @@ defaults:
   - composite_coco: default
   - maskrcnn: default
   - eval_maskrcnn: default
+  - slic: default
   - tracking: default
   - _self_
   - profile: demo

@@ -8,12 +8,14 @@ import sys
 from pathlib import Path
 
 import mlflow
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = Path(sys.executable).with_name("snakemake")
 SHOEPOSE = Path(sys.executable).with_name("shoepose")
-RULES = {"objects", "render_single", "render_clutter", "composite_coco", "train_maskrcnn", "eval_maskrcnn"}
+RULES = {"objects", "render_single", "render_clutter", "composite_coco", "train_maskrcnn", "eval_maskrcnn",
+         "slic_crops", "optimize_slic"}
 
 
 def _env() -> dict[str, str]:
@@ -73,6 +75,9 @@ def test_pipeline_writes_every_output(pipeline):
         evaluation = json.loads((results / "maskrcnn" / f"coco_eval_{split}.json").read_text())
         assert set(evaluation["segm"]) >= {"AP", "AP50"} and evaluation["images"] > 0
     assert "Segmentation metric on the rendered clutter scenes" in (results / "maskrcnn" / "tables.md").read_text()
+    search = json.loads((results / "slic" / "search.json").read_text())
+    assert search["n_crops"] == len(np.load(results / "slic" / "crops.npz")["rgb"])
+    assert (results / "slic" / "loss_curve.png").stat().st_size > 0
     for sheet in ("objects/models_sheet.png", "scenes/single_contact_sheet.png", "scenes/clutter_contact_sheet.png",
                   "maskrcnn/overlays.png"):
         assert (results / sheet).stat().st_size > 10_000
@@ -100,6 +105,7 @@ def test_nothing_to_do_then_only_the_changed_stage(pipeline):
         "render_clutter", "eval_maskrcnn"}
     assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,eval_maskrcnn.overlay_images=1")) == {
         "eval_maskrcnn"}
+    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,slic.weight_missing=10")) == {"optimize_slic"}
     assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,render.rgb_noise_std=1.0")) == RULES - {"objects"}
     assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,objects.seed=5")) == RULES
 

@@ -29,3 +29,9 @@ maskrcnn:
 eval_maskrcnn:
   max_val_images: 4
   overlay_images: 2
+slic:
+  max_crop_images: 4
+  sample_size: 20
+  grid_points: 6
+  max_iterations: 3
+  examples: 2

@@ -26,7 +26,9 @@ from shoepose.stages import (
     eval_maskrcnn_stage,
     objects_stage,
     render_clutter_stage,
+    optimize_slic_stage,
     render_single_stage,
+    slic_crops_stage,
     train_maskrcnn_stage,
 )
 
@@ -75,6 +77,26 @@ def _eval_maskrcnn(config: Config) -> None:
     )
 
 
+def _slic_crops(config: Config) -> None:
+    paths = ResultPaths(Path(config.results_dir))
+    slic_crops_stage(
+        _context(config), config.maskrcnn, config.slic.crop_size, config.slic.max_crop_images, paths.maskrcnn_model,
+        paths.coco_dir, paths.slic_crops,
+    )
+
+
+def _optimize_slic(config: Config) -> None:
+    """Under ``-m`` (a sweep) each job writes to ``slic/multirun/<its overrides>/``, not over ``slic/``."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    paths = ResultPaths(Path(config.results_dir))
+    out_dir = paths.slic_dir
+    if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
+        out_dir = paths.slic_dir / "multirun" / (HydraConfig.get().job.override_dirname or str(HydraConfig.get().job.num))
+    optimize_slic_stage(_context(config), config.slic, paths.slic_crops, out_dir)
+
+
 def _show_config(config: Config) -> None:
     from shoepose.config import to_yaml
 
@@ -88,6 +110,8 @@ STAGE_COMMANDS: dict[str, tuple[Callable[[Config], None], str]] = {
     "composite-coco": (_composite_coco, "Algorithm 2 composites of single-shoe images as COCO train/val"),
     "train-maskrcnn": (_train_maskrcnn, "train Mask R-CNN on the composites (resumes from a checkpoint)"),
     "eval-maskrcnn": (_eval_maskrcnn, "COCO tables on the composite val set and the clutter scenes"),
+    "slic-crops": (_slic_crops, "Mask R-CNN detections on the val composites as 100x100 crops"),
+    "optimize-slic": (_optimize_slic, "the report's search for SLIC's k (sweep with -m slic.weight_missing=5,25,100)"),
     "show-config": (_show_config, "print the composed, validated, resolved config"),
 }
 

@@ -229,6 +229,55 @@ class EvalMaskRCNNConfig:
 
 
 @dataclass
+class SlicConfig:
+    """Group ``slic``: Algorithm 1 (superpixel mask refinement), its loss and the search for k.
+
+    Refinement: ``n_segments`` is k where no search result is given; ``compactness``, ``sigma``
+    (Gaussian pre-smoothing, pixels), ``colour_space`` and ``max_num_iter`` are scikit-image SLIC's;
+    ``mode`` refines at ``crop_size`` x ``crop_size`` and resizes back (``resize100``, the report's
+    way) or at the box's own resolution (``native``). Loss: (``weight_missing`` m + e) / n.
+    Search: avgLoss over ``sample_size`` crops drawn with ``seed`` (from at most
+    ``max_crop_images`` val composites); ``grid_points`` values of k at regular intervals over
+    ``grid_range``; then secant-slope descent inside ``window`` (or, with ``window_from_grid``, a
+    window as wide centred on the grid's best k) from ``descent_starts``, step t's learning rate
+    ``eta0 * eta_decay ** t`` in k per unit of slope (avgLoss per unit k), at most
+    ``max_iterations`` steps; ``examples`` crops in the before/after figure.
+    """
+
+    n_segments: int = _bounded(ge=0, le=100_000)
+    compactness: float = _bounded(gt=0)
+    sigma: float = _bounded(ge=0)
+    colour_space: str = _choice("lab", "rgb")
+    max_num_iter: int = _bounded(ge=1, le=1000)
+    mode: str = _choice("resize100", "native")
+    crop_size: int = _bounded(ge=8, le=4096)
+    weight_missing: float = _bounded(ge=0)
+    max_crop_images: int = _bounded(ge=1)
+    sample_size: int = _bounded(ge=1)
+    seed: int = MISSING
+    grid_points: int = _bounded(ge=2, le=10_000)
+    grid_range: list[int] = _range(ge=0, le=100_000)
+    window: list[int] = _range(ge=0, le=100_000)
+    window_from_grid: bool = MISSING
+    descent_starts: list[int] = MISSING
+    eta0: float = _bounded(gt=0)
+    eta_decay: float = _bounded(gt=0, le=1)
+    max_iterations: int = _bounded(ge=0, le=10_000)
+    examples: int = _bounded(ge=1, le=32)
+
+    def cross_checks(self) -> list[tuple[str, str]]:
+        """(field, expectation) for each setting that does not fit the others."""
+        problems = []
+        (g0, g1), (w0, w1) = self.grid_range, self.window
+        if not (g0 <= w0 and w1 <= g1):
+            problems.append(("window", f"a window inside grid_range {self.grid_range}"))
+        starts = self.descent_starts
+        if len(starts) != 2 or starts[0] == starts[1] or not all(w0 <= k <= w1 for k in starts):
+            problems.append(("descent_starts", f"two different values of k inside window {self.window}"))
+        return problems
+
+
+@dataclass
 class TrackingConfig:
     """MLflow: the store (``MLFLOW_TRACKING_URI`` overrides ``uri``) and the experiment."""
 
@@ -250,6 +299,7 @@ class Config:
     composite_coco: CompositeCocoConfig = field(default_factory=CompositeCocoConfig)
     maskrcnn: MaskRCNNConfig = field(default_factory=MaskRCNNConfig)
     eval_maskrcnn: EvalMaskRCNNConfig = field(default_factory=EvalMaskRCNNConfig)
+    slic: SlicConfig = field(default_factory=SlicConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
 
 
@@ -291,6 +341,8 @@ def _check_tree(node: Any, prefix: str) -> None:
             _check_tree(value, key + ".")
         elif f.metadata and value is not None:
             _check_value(key, value, dict(f.metadata))
+    for name, expected in getattr(node, "cross_checks", list)():
+        raise ConfigError(f"{prefix}{name} = {getattr(node, name)!r}: expected {expected}")
 
 
 def _to_typed(schema: type[Section], cfg: DictConfig, prefix: str) -> Section:

@@ -83,3 +83,15 @@ class ResultPaths:
     @property
     def maskrcnn_overlays(self) -> Path:
         return self.maskrcnn_dir / "overlays.png"
+
+    @property
+    def slic_dir(self) -> Path:
+        return self.results_dir / "slic"
+
+    @property
+    def slic_crops(self) -> Path:
+        return self.slic_dir / "crops.npz"
+
+    @property
+    def slic_search(self) -> Path:
+        return self.slic_dir / "search.json"

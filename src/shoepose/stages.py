@@ -23,6 +23,7 @@ from shoepose.config import (
     RenderClutterConfig,
     RenderConfig,
     RenderSingleConfig,
+    SlicConfig,
     TrackingConfig,
     as_dict,
 )
@@ -157,4 +158,39 @@ def eval_maskrcnn_stage(
         metrics = evaluate_maskrcnn(Path(model_path), maskrcnn, cfg, Path(coco_dir) / "val", Path(clutter_dir), Path(out_dir))
         run.log_metrics(metrics)
         for name in ("coco_eval_val.json", "coco_eval_clutter.json", "tables.md", "overlays.png"):
+            run.log_artifact(Path(out_dir) / name)
+
+
+def slic_crops_stage(
+    ctx: StageContext,
+    maskrcnn: MaskRCNNConfig,
+    crop_size: int,
+    max_images: int,
+    model_path: Path,
+    coco_dir: Path,
+    crops_path: Path,
+) -> None:
+    """The ``slic_crops`` rule: Mask R-CNN on the first ``max_images`` val composites, each detection
+    matched to a ground-truth instance as a ``crop_size`` squared crop (``slic.crop_size``,
+    ``slic.max_crop_images``; only these two of ``slic`` matter here, so only they rerun it)."""
+    from shoepose.segmentation.maskrcnn import load_maskrcnn
+    from shoepose.segmentation.slic_crops import build_crops, write_crops
+
+    params = {"maskrcnn": as_dict(maskrcnn), "slic": {"crop_size": crop_size, "max_crop_images": max_images}}
+    with stage_run("slic_crops", ctx.tracking, ctx.profile, params) as run:
+        model, _ = load_maskrcnn(Path(model_path), expected_cfg=maskrcnn)
+        crops = build_crops(model, Path(coco_dir) / "val", maskrcnn.score_threshold, maskrcnn.mask_threshold, crop_size, max_images)
+        write_crops(Path(crops_path), crops)
+        mean_iou = float(np.mean(crops["iou"])) if len(crops["iou"]) else 0.0
+        run.log_metrics({"crops": len(crops["rgb"]), "mean_match_iou": mean_iou})
+
+
+def optimize_slic_stage(ctx: StageContext, cfg: SlicConfig, crops_path: Path, out_dir: Path) -> None:
+    """The ``optimize_slic`` rule: the report's search for SLIC's k on the crop dataset."""
+    from shoepose.segmentation.slic_crops import read_crops
+    from shoepose.segmentation.slic_search import run_search
+
+    with stage_run("optimize_slic", ctx.tracking, ctx.profile, {"slic": as_dict(cfg)}) as run:
+        run.log_metrics(run_search(read_crops(Path(crops_path)), cfg, Path(out_dir)))
+        for name in ("search.json", "loss_curve.png", "examples.png"):
             run.log_artifact(Path(out_dir) / name)

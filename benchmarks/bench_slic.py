@@ -1,0 +1,61 @@
+"""SLIC refinement (Algorithm 1) time per instance: at 100x100 (the report's way) and at native size.
+
+Instances: the crops of ``results/demo/slic/crops.npz`` when ``make demo`` has made them, else
+synthetic blobs on a textured background at 60x90 and 200x300 pixels.
+Run: ``.venv/bin/python benchmarks/bench_slic.py`` (or ``make bench``).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from common import write_result
+from shoepose.config import compose
+from shoepose.segmentation.slic import refine_mask, slic_kwargs
+from shoepose.segmentation.slic_crops import native_crop, read_crops
+
+CROPS = Path(__file__).resolve().parents[1] / "results" / "demo" / "slic" / "crops.npz"
+REPEATS = 40
+
+
+def synthetic(height: int, width: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    v, u = np.mgrid[:height, :width]
+    mask = ((u - width / 2) / (0.35 * width)) ** 2 + ((v - height / 2) / (0.3 * height)) ** 2 < 1
+    rgb = rng.integers(60, 120, (height, width, 3)).astype(np.uint8)
+    rgb[mask] = (200, 60, 40)
+    return rgb, mask
+
+
+def ms_per_instance(instances: list[tuple[np.ndarray, np.ndarray]], k: int, kwargs: dict) -> float:
+    start = time.perf_counter()
+    for rgb, mask in instances:
+        refine_mask(rgb, mask, k, **kwargs)
+    return 1000 * (time.perf_counter() - start) / len(instances)
+
+
+def main() -> None:
+    slic = compose(["profile=demo"]).slic
+    kwargs = slic_kwargs(slic)
+    rng = np.random.default_rng(0)
+    if CROPS.is_file() and len(read_crops(CROPS)["rgb"]):
+        crops = read_crops(CROPS)
+        n = min(REPEATS, len(crops["rgb"]))
+        sets = {"100x100 (demo crops)": [(crops["rgb"][i], crops["pred"][i]) for i in range(n)],
+                "native (demo crops)": [native_crop(crops, i)[::2] for i in range(n)]}
+    else:
+        sets = {"100x100 (synthetic)": [synthetic(100, 100, rng) for _ in range(REPEATS)],
+                "native 60x90 (synthetic)": [synthetic(60, 90, rng) for _ in range(REPEATS)],
+                "native 200x300 (synthetic)": [synthetic(200, 300, rng) for _ in range(REPEATS)]}
+    rows = []
+    for name, instances in sets.items():
+        ms = ms_per_instance(instances, slic.n_segments, kwargs)
+        rows.append({"instances": name, "k": slic.n_segments, "ms_per_instance": round(ms, 2)})
+        print(f"{name}, k = {slic.n_segments}: {ms:.1f} ms per instance")
+    print("wrote", write_result("slic", {"rows": rows}))
+
+
+if __name__ == "__main__":
+    main()
