@@ -1,12 +1,15 @@
 """SLIC refinement (Algorithm 1) time per instance: at 100x100 (the report's way) and at native size.
 
 Instances: the crops of ``results/demo/slic/crops.npz`` when ``make demo`` has made them, else
-synthetic blobs on a textured background at 60x90 and 200x300 pixels.
+synthetic blobs on a textured background at 60x90 and 200x300 pixels. With the demo crops it also
+measures avgLoss for SLIC's compactness and sigma (the choice of the defaults in conf/slic/).
 Run: ``.venv/bin/python benchmarks/bench_slic.py`` (or ``make bench``).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import time
 from pathlib import Path
 
@@ -16,6 +19,7 @@ from common import write_result
 from shoepose.config import compose
 from shoepose.segmentation.slic import refine_mask, slic_kwargs
 from shoepose.segmentation.slic_crops import native_crop, read_crops
+from shoepose.segmentation.slic_search import average_loss, sample_indices
 
 CROPS = Path(__file__).resolve().parents[1] / "results" / "demo" / "slic" / "crops.npz"
 REPEATS = 40
@@ -54,7 +58,14 @@ def main() -> None:
         ms = ms_per_instance(instances, slic.n_segments, kwargs)
         rows.append({"instances": name, "k": slic.n_segments, "ms_per_instance": round(ms, 2)})
         print(f"{name}, k = {slic.n_segments}: {ms:.1f} ms per instance")
-    print("wrote", write_result("slic", {"rows": rows}))
+    settings = []
+    if CROPS.is_file() and len(read_crops(CROPS)["rgb"]):
+        indices = sample_indices(len(crops["rgb"]), slic.sample_size, slic.seed)
+        for k, compactness, sigma in itertools.product((34, 324), (5.0, 10.0, 20.0), (0.0, 1.0)):
+            loss = average_loss(crops, k, dataclasses.replace(slic, compactness=compactness, sigma=sigma), indices)
+            settings.append({"k": k, "compactness": compactness, "sigma": sigma, "avg_loss": round(loss, 4)})
+            print(f"k = {k}, compactness {compactness}, sigma {sigma}: avgLoss {loss:.3f}")
+    print("wrote", write_result("slic", {"rows": rows, "settings": settings}))
 
 
 if __name__ == "__main__":

@@ -3,7 +3,9 @@
 # over grid_range, then secant-slope descent in window from descent_starts (the report: 30 ks over
 # [0, 1000], descent in [250, 550] from 330 and 333). k = 0 means no refinement.
 n_segments: 324
-compactness: 10.0
+# compactness 5 and no smoothing: the lowest avgLoss on the demo crops at k = 34 and at k = 324 of
+# compactness 5, 10, 20 x sigma 0, 1 (benchmarks/bench_slic.py; results/slic.json there)
+compactness: 5.0
 sigma: 0.0
 colour_space: lab
 max_num_iter: 10
