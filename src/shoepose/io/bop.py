@@ -30,6 +30,7 @@ from shoepose.geometry.transforms import make_transform
 from shoepose.io.images import (
     PartialFolder,
     PartialFolderWriter,
+    finite_numbers,
     image_size,
     read_depth_m,
     read_json,
@@ -145,14 +146,7 @@ def _field(path: Path, entry: Any, key: str, where: str) -> Any:
 
 
 def _numbers(path: Path, entry: Any, key: str, count: int, where: str) -> np.ndarray:
-    values = _field(path, entry, key, where)
-    try:
-        array = np.asarray(values, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        array = np.empty(0)
-    if array.shape != (count,) or not np.isfinite(array).all():
-        raise DataFileError(path, f"{where}: {key}: expected {count} finite numbers, got {values!r}")
-    return array
+    return finite_numbers(path, _field(path, entry, key, where), count, f"{where}: {key}")
 
 
 def _transform_mm(path: Path, entry: Any, r_key: str, t_key: str, where: str) -> np.ndarray:

@@ -35,6 +35,7 @@ from shoepose.geometry.transforms import make_transform, matrix_to_quaternion, q
 from shoepose.io.images import (
     PartialFolder,
     PartialFolderWriter,
+    finite_numbers,
     read_depth_m,
     read_mask,
     read_rgb,
@@ -125,19 +126,9 @@ def _lookup(path: Path, mapping: Any, keys: str, where: str) -> Any:
     return value
 
 
-def _numbers(path: Path, values: Any, count: int, where: str) -> np.ndarray:
-    try:
-        array = np.asarray(values, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        array = np.empty(0)
-    if array.shape != (count,) or not np.isfinite(array).all():
-        raise DataFileError(path, f"{where}: expected {count} finite numbers, got {values!r}")
-    return array
-
-
 def _read_camera_info(path: Path) -> PinholeCamera:
     info = read_yaml(path)
-    K = _numbers(path, _lookup(path, info, "camera_matrix.data", "camera info"), 9, "camera_matrix.data")
+    K = finite_numbers(path, _lookup(path, info, "camera_matrix.data", "camera info"), 9, "camera_matrix.data")
     width = _lookup(path, info, "image_width", "camera info")
     height = _lookup(path, info, "image_height", "camera info")
     try:
@@ -150,8 +141,8 @@ def _read_pose(path: Path, index: int, entry: Any) -> np.ndarray:
     where = f"frame {index}"
     quaternion = [_lookup(path, entry, f"camera_to_world.quaternion.{k}", where) for k in "wxyz"]
     translation = [_lookup(path, entry, f"camera_to_world.translation.{k}", where) for k in "xyz"]
-    q_wxyz = _numbers(path, quaternion, 4, f"{where}: camera_to_world.quaternion")
-    t = _numbers(path, translation, 3, f"{where}: camera_to_world.translation")
+    q_wxyz = finite_numbers(path, quaternion, 4, f"{where}: camera_to_world.quaternion")
+    t = finite_numbers(path, translation, 3, f"{where}: camera_to_world.translation")
     if np.linalg.norm(q_wxyz) < 1e-6:
         raise DataFileError(path, f"{where}: camera_to_world.quaternion is zero")
     return make_transform(quaternion_to_matrix(q_wxyz), t)

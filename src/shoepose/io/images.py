@@ -141,6 +141,18 @@ class PartialFolderWriter:
 # --- reading helpers ----------------------------------------------------------------------------
 
 
+def finite_numbers(path: Path, values: Any, count: int, where: str) -> np.ndarray:
+    """``values`` (from a file's parsed YAML/JSON) as ``count`` finite float64 numbers, else a
+    DataFileError naming ``path`` and ``where`` in it."""
+    try:
+        array = np.asarray(values, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        array = np.empty(0)
+    if array.shape != (count,) or not np.isfinite(array).all():
+        raise DataFileError(path, f"{where}: expected {count} finite numbers, got {values!r}")
+    return array
+
+
 def _read_bytes(path: Path) -> bytes:
     if not path.is_file():
         raise DataFileError(path, "file not found")

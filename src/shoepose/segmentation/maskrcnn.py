@@ -138,15 +138,10 @@ def load_pretrained(model: MaskRCNN, path: Path) -> None:
     MobileNetV3 classifier (mapped onto ``backbone.body``), or one of our model/checkpoint files.
     Class-specific heads and anything else of another shape are skipped; both lists are logged.
     """
-    if not path.is_file():
-        raise DataFileError(path, "pretrained weights file not found (nothing is ever downloaded)")
-    try:
-        source = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:
-        raise DataFileError(path, f"not a readable torch state dict ({error})") from None
-    if isinstance(source, dict) and isinstance(source.get("state_dict", source.get("model")), dict):
+    source = _load(path)  # a local file only: nothing is ever downloaded
+    if isinstance(source.get("state_dict", source.get("model")), dict):
         source = source.get("state_dict", source.get("model"))
-    if not isinstance(source, dict) or not all(isinstance(v, torch.Tensor) for v in source.values()):
+    if not all(isinstance(v, torch.Tensor) for v in source.values()):
         raise DataFileError(path, "expected a state dict (names -> tensors)")
     if not any(key.startswith("backbone.") for key in source):  # an ImageNet classifier
         source = {"backbone.body." + key.removeprefix("features."): value for key, value in source.items()}
