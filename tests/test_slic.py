@@ -89,7 +89,7 @@ def test_refine_detection_contains_the_mask_and_keeps_the_outside(mode):
     mask[:, 60:] = False
     mask[0, 0] = True  # outside the box
     box = np.array([18.4, 13.2, 101.0, 76.7])
-    refined = refine_detection(rgb, box, mask, dataclasses.replace(SLIC, n_segments=60), mode)
+    refined = refine_detection(rgb, box, mask, dataclasses.replace(SLIC, n_segments=60, mode=mode))
     x0, y0, x1, y1 = pixel_box(box, rgb.shape[:2])
     outside = np.ones_like(mask)
     outside[y0:y1, x0:x1] = False

@@ -101,23 +101,23 @@ def refine_mask(
 
 
 def refine_detection(
-    rgb_full: np.ndarray, box_xyxy: np.ndarray, mask_full: np.ndarray, settings: SlicConfig, mode: str = "resize100"
+    rgb_full: np.ndarray, box_xyxy: np.ndarray, mask_full: np.ndarray, settings: SlicConfig
 ) -> np.ndarray:
     """One detection's mask (H, W) bool refined inside its box with k = ``settings.n_segments``.
 
-    ``mode="resize100"`` is the report's way: the box's RGB and mask are resized to
+    ``settings.mode == "resize100"`` is the report's way: the box's RGB and mask are resized to
     ``settings.crop_size`` squared, refined there, and the result resized back (nearest) into the
-    box. ``mode="native"`` refines at the box's own size. Either way the refined box is OR-ed into
+    box. ``"native"`` refines at the box's own size. Either way the refined box is OR-ed into
     ``mask_full`` (resampling never removes a pixel), so the result contains the input; pixels
     outside the box stay as they were.
     """
-    if mode not in MODES:
-        raise ValueError(f"mode: expected one of {MODES}, got {mode!r}")
+    if settings.mode not in MODES:
+        raise ValueError(f"settings.mode: expected one of {MODES}, got {settings.mode!r}")
     _check_rgb_mask(rgb_full, mask_full)
     box = pixel_box(box_xyxy, rgb_full.shape[:2])
     x0, y0, x1, y1 = box
     crop_rgb, crop_mask = rgb_full[y0:y1, x0:x1], mask_full[y0:y1, x0:x1]
-    if mode == "resize100":
+    if settings.mode == "resize100":
         side = (settings.crop_size, settings.crop_size)
         crop_rgb, crop_mask = resize_rgb(crop_rgb, side), resize_mask(crop_mask, side)
     refined = refine_mask(crop_rgb, crop_mask, settings.n_segments, **slic_kwargs(settings))

@@ -209,7 +209,7 @@ def compare_modes(
         whole = np.array([0.0, 0.0, rgb.shape[1], rgb.shape[0]])
         for mode in MODES:
             start = time.perf_counter()
-            refined = refine_detection(rgb, whole, pred, settings_k, mode)
+            refined = refine_detection(rgb, whole, pred, dataclasses.replace(settings_k, mode=mode))
             seconds[mode] += time.perf_counter() - start
             stats[mode].append(mask_stats(refined, gt))
     result = {name: summarise(s, settings.weight_missing) for name, s in stats.items()}
