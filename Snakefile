@@ -7,6 +7,7 @@ from pathlib import Path
 from shoepose.config import as_dict, compose, to_yaml
 from shoepose.io.images import atomic_write_text
 from shoepose.paths import ResultPaths
+from shoepose.pose.combinations import combinations
 from shoepose.workflow import RUN_CONTEXT_KEY, overrides_of, prepare_job_environment, run_context_of
 
 CFG = compose(overrides_of(config))
@@ -24,6 +25,9 @@ include: "workflow/rules/render_clutter.smk"
 include: "workflow/rules/composite_coco.smk"
 include: "workflow/rules/maskrcnn.smk"
 include: "workflow/rules/slic.smk"
+include: "workflow/rules/descriptors.smk"
+include: "workflow/rules/fuse_template.smk"
+include: "workflow/rules/poses.smk"
 
 
 rule all:
@@ -34,3 +38,6 @@ rule all:
         rules.render_clutter.output,
         rules.eval_maskrcnn.output,
         rules.optimize_slic.output,
+        rules.eval_descriptors.output,
+        rules.fuse_template.output,
+        rules.evaluate_poses.output,

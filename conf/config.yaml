@@ -11,6 +11,12 @@ defaults:
   - maskrcnn: default
   - eval_maskrcnn: default
   - slic: default
+  - descriptors: default
+  - eval_descriptors: default
+  - fuse_template: default
+  - registration: default
+  - estimate_poses: default
+  - evaluate_poses: default
   - tracking: default
   - _self_
   - profile: demo

@@ -181,14 +181,14 @@ def test_absent_weights_file_is_a_data_file_error(ci_cfg, tmp_path):
 
 def test_backbone_weights_load_and_heads_keep_their_init(ci_cfg, tmp_path):
     source = build_maskrcnn(ci_cfg)
-    source.roi_heads.box_predictor.cls_score = torch.nn.Linear(1024, 91)  # a COCO-sized classifier
+    source.roi_heads.box_predictor.cls_score = torch.nn.Linear(ci_cfg.box_head_dim, 91)  # a COCO-sized classifier
     path = tmp_path / "coco_like.pt"
     torch.save(source.state_dict(), path)
     torch.manual_seed(1)
     model = build_maskrcnn(dataclasses.replace(ci_cfg, weights=str(path)))
     for name, value in source.backbone.state_dict().items():
         torch.testing.assert_close(model.backbone.state_dict()[name], value, msg=name)
-    assert model.roi_heads.box_predictor.cls_score.weight.shape == (2, 1024)
+    assert model.roi_heads.box_predictor.cls_score.weight.shape == (2, ci_cfg.box_head_dim)
 
 
 def test_model_file_of_another_architecture_is_refused(trained, tmp_path):

@@ -9,13 +9,15 @@ from pathlib import Path
 
 import mlflow
 import numpy as np
+import open3d as o3d
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = Path(sys.executable).with_name("snakemake")
 SHOEPOSE = Path(sys.executable).with_name("shoepose")
 RULES = {"objects", "render_single", "render_clutter", "composite_coco", "train_maskrcnn", "eval_maskrcnn",
-         "slic_crops", "optimize_slic"}
+         "slic_crops", "optimize_slic", "train_descriptors", "eval_descriptors", "fuse_template",
+         "estimate_poses", "evaluate_poses"}
 
 
 def _env() -> dict[str, str]:
@@ -66,7 +68,7 @@ def test_pipeline_writes_every_output(pipeline):
     assert len(list((results / "objects" / "models").glob("obj_*.ply"))) == 3
     assert (results / "objects" / "models_info.json").is_file()
     single = sorted(p for p in (results / "scenes" / "single").iterdir() if p.is_dir())
-    assert len(single) == 2 and all((p / "processed" / "images" / "pose_data.yaml").is_file() for p in single)
+    assert len(single) == 3 and all((p / "processed" / "images" / "pose_data.yaml").is_file() for p in single)
     clutter = sorted(p for p in (results / "scenes" / "clutter").iterdir() if p.is_dir())
     assert len(clutter) == 2 and all((p / "scene_gt.json").is_file() for p in clutter)
     assert len(list((results / "coco" / "train" / "images").glob("*.png"))) == 8
@@ -78,8 +80,20 @@ def test_pipeline_writes_every_output(pipeline):
     search = json.loads((results / "slic" / "search.json").read_text())
     assert search["n_crops"] == len(np.load(results / "slic" / "crops.npz")["rgb"])
     assert (results / "slic" / "loss_curve.png").stat().st_size > 0
+    descriptors = json.loads((results / "descriptors" / "eval.json").read_text())
+    assert descriptors["within_scene"]["matches"] > 0 and descriptors["across_instances"]["matches"] > 0
+    template_points = np.asarray(o3d.io.read_point_cloud(str(results / "templates" / "template.ply")).points)
+    assert len(template_points) > 0
+    assert np.load(results / "templates" / "descriptors.npy").shape == (len(template_points), 3)
+    poses = json.loads((results / "poses" / "summary.json").read_text())["combinations"]
+    assert len(poses) == 16 and all((results / "poses" / f"{name}.csv").is_file() for name in poses)
+    assert poses["multilink-gt-oracle"]["registrations"] > 0
+    metrics = json.loads((results / "eval" / "pose_metrics.json").read_text())
+    assert set(metrics["ablation"]) == set(poses) and set(metrics["table3"]) == {"feature_icp", "multilink"}
+    assert "Table III" in (results / "eval" / "tables.md").read_text()
     for sheet in ("objects/models_sheet.png", "scenes/single_contact_sheet.png", "scenes/clutter_contact_sheet.png",
-                  "maskrcnn/overlays.png"):
+                  "maskrcnn/overlays.png", "descriptors/descriptor_images.png", "templates/template.png",
+                  "eval/overlays.png", "eval/error_curves.png"):
         assert (results / sheet).stat().st_size > 10_000
     for rule in RULES:
         assert (results / "logs" / f"{rule}.log").is_file()
@@ -95,17 +109,23 @@ def test_pipeline_logs_one_mlflow_run_per_stage(pipeline):
     assert len({r.data.tags["shoepose.pipeline_run_id"] for r in runs}) == 1
     render = next(r for r in runs if r.info.run_name == "render_single")
     assert render.data.params["render.camera.width"] == "160"
-    assert render.data.metrics["frames"] == 8
+    assert render.data.metrics["frames"] == 12
     assert [a.path for a in client.list_artifacts(render.info.run_id)] == ["single_contact_sheet.png"]
 
 
 def test_nothing_to_do_then_only_the_changed_stage(pipeline):
     assert planned_rules(snakemake(pipeline, "-n")) == set()
     assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,render_clutter.num_scenes=3")) == {
-        "render_clutter", "eval_maskrcnn"}
+        "render_clutter", "eval_maskrcnn", "estimate_poses", "evaluate_poses"}
     assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,eval_maskrcnn.overlay_images=1")) == {
         "eval_maskrcnn"}
-    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,slic.weight_missing=10")) == {"optimize_slic"}
+    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,slic.weight_missing=10")) == {
+        "optimize_slic", "estimate_poses", "evaluate_poses"}
+    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,fuse_template.num_points=200")) == {
+        "fuse_template", "estimate_poses", "evaluate_poses"}
+    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,descriptors.base_lr=0.001")) == {
+        "train_descriptors", "eval_descriptors", "fuse_template", "estimate_poses", "evaluate_poses"}
+    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,evaluate_poses.table3_views=5")) == {"evaluate_poses"}
     assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,render.rgb_noise_std=1.0")) == RULES - {"objects"}
     assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,objects.seed=5")) == RULES
 

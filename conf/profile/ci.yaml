@@ -8,7 +8,7 @@ objects:
 render:
   camera: {width: 160, height: 120, fx: 131.25, fy: 131.25, cx: 79.5, cy: 59.5}
 render_single:
-  num_scenes: 2
+  num_scenes: 3
   views_per_scene: 4
 render_clutter:
   num_scenes: 2
@@ -35,3 +35,19 @@ slic:
   grid_points: 6
   max_iterations: 3
   examples: 2
+descriptors:
+  val_scenes: 1
+  iterations: 4
+  matches_per_pair: 300
+  non_matches_per_match: 10
+  checkpoint_every: 2
+  log_every: 1
+eval_descriptors:
+  pairs: 2
+  matches_per_pair: 30
+  figure_views: 2
+fuse_template:
+  frames: 4
+  voxel_size_m: 0.004
+  sdf_trunc_m: 0.016
+  num_points: 300

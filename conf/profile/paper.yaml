@@ -17,6 +17,9 @@ maskrcnn:
   # the report's Detectron schedule: lr 0.0025, weight decay 1e-4, gamma 0.1 at 30k and 40k,
   # 60k iterations, mask resolution 28, RoIAlign sampling ratio 2, RPN batch 256, 2000 proposals
   backbone: resnet50_fpn
+  mask_head_channels: [256, 256, 256, 256]  # torchvision's (and Detectron's) heads
+  box_head_dim: 1024
+  rpn_post_nms_top_n_test: 1000
   iterations: 60000
   batch_size: 2
   base_lr: 0.0025
@@ -31,3 +34,14 @@ maskrcnn:
   log_every: 20
 eval_maskrcnn:
   max_val_images: 2000
+descriptors:
+  # DON's shoe runs: ResNet-34, D = 3, 3,500 iterations, Adam lr 1e-4 x 0.9 every 250 steps
+  backbone: resnet34
+  val_scenes: 10
+  iterations: 3500
+  checkpoint_every: 500
+  log_every: 20
+eval_descriptors:
+  pairs: 200
+fuse_template:
+  frames: 60

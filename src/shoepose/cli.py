@@ -23,12 +23,17 @@ from shoepose.paths import ResultPaths
 from shoepose.stages import (
     StageContext,
     composite_coco_stage,
+    eval_descriptors_stage,
+    estimate_poses_stage,
     eval_maskrcnn_stage,
+    evaluate_poses_stage,
+    fuse_template_stage,
     objects_stage,
     render_clutter_stage,
     optimize_slic_stage,
     render_single_stage,
     slic_crops_stage,
+    train_descriptors_stage,
     train_maskrcnn_stage,
 )
 
@@ -97,6 +102,54 @@ def _optimize_slic(config: Config) -> None:
     optimize_slic_stage(_context(config), config.slic, paths.slic_crops, out_dir)
 
 
+def _train_descriptors(config: Config) -> None:
+    paths = ResultPaths(Path(config.results_dir))
+    train_descriptors_stage(
+        _context(config), config.descriptors, paths.single_scenes_dir, paths.descriptors_train_state_dir,
+        paths.descriptors_model, paths.descriptors_loss_curve,
+    )
+
+
+def _eval_descriptors(config: Config) -> None:
+    paths = ResultPaths(Path(config.results_dir))
+    eval_descriptors_stage(
+        _context(config), config.descriptors, config.eval_descriptors, paths.descriptors_model, paths.single_scenes_dir,
+        paths.descriptors_dir,
+    )
+
+
+def _fuse_template(config: Config) -> None:
+    paths = ResultPaths(Path(config.results_dir))
+    fuse_template_stage(
+        _context(config), config.fuse_template, config.descriptors, paths.single_scenes_dir, paths.descriptors_model,
+        paths.models_dir, paths.templates_dir,
+    )
+
+
+def _pose_inputs(paths: ResultPaths) -> dict[str, Path]:
+    return {
+        "clutter": paths.clutter_scenes_dir, "single": paths.single_scenes_dir, "maskrcnn_model": paths.maskrcnn_model,
+        "slic_search": paths.slic_search, "descriptor_model": paths.descriptors_model, "template": paths.templates_dir,
+        "poses": paths.poses_dir, "models": paths.models_dir, "models_info": paths.models_info,
+    }
+
+
+def _estimate_poses(config: Config) -> None:
+    paths = ResultPaths(Path(config.results_dir))
+    estimate_poses_stage(
+        _context(config), config.estimate_poses, config.registration, config.maskrcnn, config.slic, config.descriptors,
+        _pose_inputs(paths), paths.poses_dir,
+    )
+
+
+def _evaluate_poses(config: Config) -> None:
+    paths = ResultPaths(Path(config.results_dir))
+    evaluate_poses_stage(
+        _context(config), config.evaluate_poses, config.estimate_poses, config.registration, config.descriptors,
+        _pose_inputs(paths), paths.pose_eval_dir,
+    )
+
+
 def _show_config(config: Config) -> None:
     from shoepose.config import to_yaml
 
@@ -112,6 +165,11 @@ STAGE_COMMANDS: dict[str, tuple[Callable[[Config], None], str]] = {
     "eval-maskrcnn": (_eval_maskrcnn, "COCO tables on the composite val set and the clutter scenes"),
     "slic-crops": (_slic_crops, "Mask R-CNN detections on the val composites as 100x100 crops"),
     "optimize-slic": (_optimize_slic, "the report's search for SLIC's k (sweep with -m slic.weight_missing=5,25,100)"),
+    "train-descriptors": (_train_descriptors, "train the Dense Object Net on the single-shoe scenes (resumes)"),
+    "eval-descriptors": (_eval_descriptors, "descriptor match errors within scenes and across shoes"),
+    "fuse-template": (_fuse_template, "TSDF template of one single-shoe scene, coloured by descriptor"),
+    "estimate-poses": (_estimate_poses, "poses of every shoe of the clutter scenes, per mask x descriptor x method"),
+    "evaluate-poses": (_evaluate_poses, "pose errors against ground truth, the ablation and Table III"),
     "show-config": (_show_config, "print the composed, validated, resolved config"),
 }
 

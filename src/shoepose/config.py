@@ -191,6 +191,7 @@ class MaskRCNNConfig:
     weights: Optional[str] = MISSING
     iterations: int = _bounded(ge=1, le=10_000_000)
     batch_size: int = _bounded(ge=1, le=1024)
+    optimizer: str = _choice("sgd", "adamw")
     base_lr: float = _bounded(gt=0, le=10)
     momentum: float = _bounded(ge=0, le=0.999)
     weight_decay: float = _bounded(ge=0, le=1)
@@ -202,9 +203,12 @@ class MaskRCNNConfig:
     min_size: int = _bounded(ge=32, le=4096)
     max_size: int = _bounded(ge=32, le=8192)
     mask_resolution: int = _bounded(ge=14, le=112)
+    mask_head_channels: list[int] = MISSING
+    box_head_dim: int = _bounded(ge=8, le=4096)
     roi_sampling_ratio: int = _bounded(ge=0, le=16)
     rpn_batch_size_per_image: int = _bounded(ge=1, le=4096)
     rpn_post_nms_top_n_train: int = _bounded(ge=1, le=100_000)
+    rpn_post_nms_top_n_test: int = _bounded(ge=1, le=100_000)
     checkpoint_every: int = _bounded(ge=1)
     log_every: int = _bounded(ge=1)
     num_workers: int = _bounded(ge=0, le=64)
@@ -226,6 +230,166 @@ class EvalMaskRCNNConfig:
     max_val_images: int = _bounded(ge=1)
     min_visible_pixels: int = _bounded(ge=0)
     overlay_images: int = _bounded(ge=1, le=32)
+
+
+@dataclass
+class PairMixConfig:
+    """Relative frequencies of the three kinds of training pair (normalised to sum to 1)."""
+
+    within_scene: float = _bounded(ge=0)
+    different_object: float = _bounded(ge=0)
+    synthetic_multi_object: float = _bounded(ge=0)
+
+
+@dataclass
+class DescriptorsConfig:
+    """Group ``descriptors``: the Dense Object Net and its training (train_descriptors).
+
+    The network: a ResNet (``backbone``) run fully convolutionally at output stride 8, a 1x1 head to
+    ``descriptor_dim`` channels, bilinearly upsampled to the input size. ``weights``: null trains
+    from scratch; a path to a local torchvision ImageNet ResNet state dict initialises the backbone.
+    Training: Adam (``base_lr``, ``weight_decay``), lr x ``lr_decay`` every ``lr_decay_every``
+    iterations, ``batch_size`` image pairs per iteration. The last ``val_scenes`` single-shoe scenes
+    (held-out shoes) are never trained on. Pairs: two views of one scene whose cameras are at least
+    ``min_camera_motion_m`` apart; ``matches_per_pair`` matches per pair, each rejected when it falls
+    outside the other image, on no depth, or where the other view's depth differs from the point's
+    by more than ``occlusion_margin_m`` (occluded, or a silhouette pixel rounded onto the background); ``non_matches_per_match`` non-matches per match, the fraction
+    ``background_non_match_fraction`` of them on the background. Loss: DON's pixelwise
+    contrastive loss with hinge ``non_match_margin``, scaled by the number of hard negatives.
+    Augmentation: background replaced by a random other image with ``background_replace_prob``,
+    each image rotated by 180 degrees with ``rotate_180_prob``.
+    """
+
+    backbone: str = _choice("resnet18", "resnet34", "resnet50")
+    descriptor_dim: int = _bounded(ge=1, le=512)
+    weights: Optional[str] = MISSING
+    val_scenes: int = _bounded(ge=1)
+    iterations: int = _bounded(ge=1, le=10_000_000)
+    batch_size: int = _bounded(ge=1, le=256)
+    base_lr: float = _bounded(gt=0, le=1)
+    weight_decay: float = _bounded(ge=0, le=1)
+    lr_decay: float = _bounded(gt=0, le=1)
+    lr_decay_every: int = _bounded(ge=1)
+    min_camera_motion_m: float = _bounded(ge=0)
+    matches_per_pair: int = _bounded(ge=1)
+    non_matches_per_match: int = _bounded(ge=1)
+    background_non_match_fraction: float = _bounded(ge=0, le=1)
+    occlusion_margin_m: float = _bounded(gt=0)
+    non_match_margin: float = _bounded(gt=0)
+    pair_mix: PairMixConfig = field(default_factory=PairMixConfig)
+    background_replace_prob: float = _bounded(ge=0, le=1)
+    rotate_180_prob: float = _bounded(ge=0, le=1)
+    checkpoint_every: int = _bounded(ge=1)
+    log_every: int = _bounded(ge=1)
+    num_workers: int = _bounded(ge=0, le=64)
+    device: str = _choice("auto", "cpu", "cuda")
+    seed: int = MISSING
+
+    def cross_checks(self) -> list[tuple[str, str]]:
+        """(field, expectation) for each setting that does not fit the others."""
+        mix = self.pair_mix
+        if mix.within_scene + mix.different_object + mix.synthetic_multi_object <= 0:
+            return [("pair_mix", "at least one kind of pair with a frequency > 0")]
+        return []
+
+
+@dataclass
+class EvalDescriptorsConfig:
+    """Group ``eval_descriptors``: best-match errors on the held-out single-shoe scenes.
+
+    ``pairs`` view pairs within scenes and ``pairs`` pairs of views of two different shoes, each
+    with up to ``matches_per_pair`` ground-truth matches (within a scene: from depth and poses;
+    across shoes: the pixel of nearest object-frame coordinate, kept when nearer than
+    ``max_cross_instance_distance_m``); ``figure_views`` descriptor images in the figure.
+    """
+
+    pairs: int = _bounded(ge=1)
+    matches_per_pair: int = _bounded(ge=1)
+    max_cross_instance_distance_m: float = _bounded(gt=0)
+    figure_views: int = _bounded(ge=1, le=16)
+    seed: int = MISSING
+
+
+@dataclass
+class FuseTemplateConfig:
+    """Group ``fuse_template``: the class template from one single-shoe scene (fuse_template).
+
+    ``scene``: the index, in name order, of the single-shoe scene to fuse (its shoe becomes the
+    template); ``frames``: at most this many of its frames, evenly spaced. TSDF: voxel
+    ``voxel_size_m``, truncation ``sdf_trunc_m``, depth beyond ``max_depth_m`` ignored, sensor depth
+    (the demo noise level) unless ``use_rendered_depth``. The table: points within
+    ``table_distance_m`` of the known plane z = 0 (world) or below it are removed; the largest
+    connected component is the shoe. Resampled to ``num_points`` points with normals. Colouring: a
+    vertex is visible in a view when its depth agrees with that view's depth within
+    ``visibility_margin_m``.
+    """
+
+    scene: int = _bounded(ge=0)
+    frames: int = _bounded(ge=1)
+    voxel_size_m: float = _bounded(gt=0, le=0.1)
+    sdf_trunc_m: float = _bounded(gt=0, le=0.5)
+    max_depth_m: float = _bounded(gt=0)
+    use_rendered_depth: bool = MISSING
+    table_distance_m: float = _bounded(ge=0)
+    num_points: int = _bounded(ge=10, le=1_000_000)
+    visibility_margin_m: float = _bounded(gt=0)
+    seed: int = MISSING
+
+    def cross_checks(self) -> list[tuple[str, str]]:
+        """(field, expectation) for each setting that does not fit the others."""
+        if self.sdf_trunc_m < self.voxel_size_m:
+            return [("sdf_trunc_m", f"at least voxel_size_m = {self.voxel_size_m} (a truncation under one voxel leaves holes)")]
+        return []
+
+
+MASK_SOURCES = ("none", "maskrcnn", "maskrcnn_slic", "gt")
+DESCRIPTOR_SOURCES = ("don", "oracle")
+METHODS = ("feature_icp", "multilink")
+
+
+@dataclass
+class EstimatePosesConfig:
+    """Group ``estimate_poses``: the whole method on the clutter scenes, for each combination.
+
+    Every combination of ``mask_sources`` (``none``: the whole depth image as one observation, the
+    report's failing case; ``maskrcnn``; ``maskrcnn_slic``: refined with k* of optimize_slic; ``gt``:
+    the true visible masks), ``descriptor_sources`` (``don``: the trained network; ``oracle``: the
+    renderer's object-frame coordinates, an upper bound) and ``methods`` writes one BOP results CSV.
+    At most ``max_images`` clutter images (all when 0) are used; the ``eval.pose`` figures show
+    ``overlay_images`` of them.
+    """
+
+    mask_sources: list[str] = MISSING
+    descriptor_sources: list[str] = MISSING
+    methods: list[str] = MISSING
+    max_images: int = _bounded(ge=0)
+
+    def cross_checks(self) -> list[tuple[str, str]]:
+        """(field, expectation) for each list with an unknown or repeated entry, or none at all."""
+        problems = []
+        for name, allowed in (("mask_sources", MASK_SOURCES), ("descriptor_sources", DESCRIPTOR_SOURCES), ("methods", METHODS)):
+            values = list(getattr(self, name))
+            if not values or len(set(values)) != len(values) or not set(values) <= set(allowed):
+                problems.append((name, f"a non-empty list of distinct entries from {', '.join(allowed)}"))
+        return problems
+
+
+@dataclass
+class EvaluatePosesConfig:
+    """Group ``evaluate_poses``: scores against ground truth, and the global-registration benchmark.
+
+    The benchmark (the report's Table III): ``table3_views`` instances of the clutter scenes with a
+    visible fraction within ``table3_visib_fract_range`` (heavy occlusion), each observed as every
+    depth point inside its visible box grown by ``table3_context_px`` on each side (the background
+    and the neighbours left in as outliers), with DON descriptors and no initial pose; drawn with
+    ``seed``. ``overlay_images`` images in the figures.
+    """
+
+    table3_views: int = _bounded(ge=1)
+    table3_visib_fract_range: list[float] = _range(ge=0, le=1)
+    table3_context_px: int = _bounded(ge=0)
+    overlay_images: int = _bounded(ge=1, le=16)
+    seed: int = MISSING
 
 
 @dataclass
@@ -286,6 +450,65 @@ class TrackingConfig:
 
 
 @dataclass
+class RegistrationConfig:
+    """Group ``registration``: the template registered to each instance (:mod:`shoepose.pose`).
+
+    Observation: the masked depth's points averaged per voxel of ``voxel_size_m`` (0: none), points
+    whose mean distance to their ``outlier_neighbours`` nearest (0: no removal) is more than
+    ``outlier_std_ratio`` standard deviations above the mean dropped, normals from the
+    ``normal_neighbours`` nearest; fewer than ``min_points`` points left: status too_few_points.
+    Template: farthest-point subsampled to ``template_points`` vertices. Feature ICP: at most
+    ``feature_icp_iterations`` Gauss-Newton iterations. Multi-link: descriptor kernel
+    ``sigma_descriptor`` (descriptor units); spatial sigma from ``sigma_init_m``, updated in closed
+    form, never below ``sigma_min_m``; ``outlier_weight``, CPD's mixture weight w < 1 of uniform
+    clutter; the kernel truncated at ``kernel_truncation_std`` standard deviations; a
+    point-to-plane M-step with ``point_to_point_weight`` times the point-to-point cost added when
+    ``point_to_plane`` (else weighted Kabsch); ``cull_back_faces``: only template vertices facing the
+    camera take part (here and in refinement); without an initial pose, ``hypotheses`` minimal-set
+    poses besides the descriptor-only one, each run for ``hypothesis_iterations`` (0: scored as
+    drawn); at most ``multilink_iterations`` EM iterations. Both stop when the pose update's twist
+    norm falls below ``tolerance``. ``refine``: point-to-plane ICP after either method, links up to
+    ``refine_max_distance_m``, at most ``refine_iterations``. Fitness (every method, the BOP score):
+    the fraction of template vertices within ``inlier_distance_m`` of an observation point.
+    ``seed``: the hypotheses' draws.
+    """
+
+    voxel_size_m: float = _bounded(ge=0, le=0.1)
+    outlier_neighbours: int = _bounded(ge=0, le=1000)
+    outlier_std_ratio: float = _bounded(gt=0)
+    normal_neighbours: int = _bounded(ge=3, le=1000)
+    min_points: int = _bounded(ge=3)
+    template_points: int = _bounded(ge=3, le=1_000_000)
+    inlier_distance_m: float = _bounded(gt=0, le=1)
+    tolerance: float = _bounded(gt=0)
+    feature_icp_iterations: int = _bounded(ge=1, le=10_000)
+    multilink_iterations: int = _bounded(ge=1, le=10_000)
+    sigma_descriptor: float = _bounded(gt=0)
+    sigma_init_m: float = _bounded(gt=0, le=1)
+    sigma_min_m: float = _bounded(gt=0, le=1)
+    outlier_weight: float = _bounded(gt=0, le=0.99)
+    kernel_truncation_std: float = _bounded(gt=0)
+    point_to_plane: bool = MISSING
+    point_to_point_weight: float = _bounded(ge=0)
+    cull_back_faces: bool = MISSING
+    hypotheses: int = _bounded(ge=0, le=10_000)
+    hypothesis_iterations: int = _bounded(ge=0, le=10_000)
+    refine: bool = MISSING
+    refine_max_distance_m: float = _bounded(gt=0, le=1)
+    refine_iterations: int = _bounded(ge=1, le=10_000)
+    seed: int = MISSING
+
+    def cross_checks(self) -> list[tuple[str, str]]:
+        """(field, expectation) for each setting that does not fit the others."""
+        problems = []
+        if self.sigma_min_m > self.sigma_init_m:
+            problems.append(("sigma_min_m", f"at most sigma_init_m = {self.sigma_init_m}"))
+        if self.hypothesis_iterations > self.multilink_iterations:
+            problems.append(("hypothesis_iterations", f"at most multilink_iterations = {self.multilink_iterations}"))
+        return problems
+
+
+@dataclass
 class Config:
     """The whole configuration; ``results_dir`` is where every stage of this profile writes."""
 
@@ -300,6 +523,12 @@ class Config:
     maskrcnn: MaskRCNNConfig = field(default_factory=MaskRCNNConfig)
     eval_maskrcnn: EvalMaskRCNNConfig = field(default_factory=EvalMaskRCNNConfig)
     slic: SlicConfig = field(default_factory=SlicConfig)
+    descriptors: DescriptorsConfig = field(default_factory=DescriptorsConfig)
+    eval_descriptors: EvalDescriptorsConfig = field(default_factory=EvalDescriptorsConfig)
+    fuse_template: FuseTemplateConfig = field(default_factory=FuseTemplateConfig)
+    registration: RegistrationConfig = field(default_factory=RegistrationConfig)
+    estimate_poses: EstimatePosesConfig = field(default_factory=EstimatePosesConfig)
+    evaluate_poses: EvaluatePosesConfig = field(default_factory=EvaluatePosesConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
 
 

@@ -95,3 +95,37 @@ class ResultPaths:
     @property
     def slic_search(self) -> Path:
         return self.slic_dir / "search.json"
+
+    @property
+    def descriptors_dir(self) -> Path:
+        return self.results_dir / "descriptors"
+
+    @property
+    def descriptors_model(self) -> Path:
+        return self.descriptors_dir / "model.pt"
+
+    @property
+    def descriptors_train_state_dir(self) -> Path:
+        """Checkpoints of an unfinished descriptor training run (a rerun resumes from them)."""
+        return self.descriptors_dir / "train_state"
+
+    @property
+    def descriptors_loss_curve(self) -> Path:
+        return self.descriptors_dir / "loss_curve.png"
+
+    @property
+    def descriptors_eval(self) -> Path:
+        return self.descriptors_dir / "eval.json"
+
+    @property
+    def templates_dir(self) -> Path:
+        return self.results_dir / "templates"
+
+    @property
+    def poses_dir(self) -> Path:
+        """BOP results CSVs, one per combination (``<method>-<masks>-<descriptors>.csv``), and summary.json."""
+        return self.results_dir / "poses"
+
+    @property
+    def pose_eval_dir(self) -> Path:
+        return self.results_dir / "eval"

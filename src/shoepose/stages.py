@@ -17,9 +17,15 @@ import numpy as np
 
 from shoepose.config import (
     CompositeCocoConfig,
+    DescriptorsConfig,
+    EvalDescriptorsConfig,
+    EstimatePosesConfig,
     EvalMaskRCNNConfig,
+    EvaluatePosesConfig,
+    FuseTemplateConfig,
     MaskRCNNConfig,
     ObjectsConfig,
+    RegistrationConfig,
     RenderClutterConfig,
     RenderConfig,
     RenderSingleConfig,
@@ -32,9 +38,11 @@ from shoepose.tracking import stage_run
 log = logging.getLogger(__name__)
 
 
-def settings_hash(settings: dict) -> str:
-    """A short stable hash of a stage's settings (names the folder of its resumable state)."""
-    return hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
+def settings_hash(settings: dict, free_keys: tuple[str, ...] = ()) -> str:
+    """A short stable hash of a stage's settings but ``free_keys`` (names the folder of its
+    resumable state, so changing a setting that a resumed run may change still resumes)."""
+    kept = {key: value for key, value in settings.items() if key not in free_keys}
+    return hashlib.sha1(json.dumps(kept, sort_keys=True).encode()).hexdigest()[:12]
 
 
 @dataclass(frozen=True)
@@ -128,10 +136,10 @@ def train_maskrcnn_stage(
     start afresh. The finished model is moved to ``model_path``; the loss curves of this run (from
     MLflow, so a resumed run shows the iterations after the resume) to ``curve_path``.
     """
-    from shoepose.segmentation.maskrcnn import MODEL_NAME, train_maskrcnn
+    from shoepose.segmentation.maskrcnn import MODEL_NAME, RESUME_FREE_KEYS, train_maskrcnn
     from shoepose.visualization import curves_figure
 
-    state_dir = Path(train_state_dir) / settings_hash(as_dict(cfg))
+    state_dir = Path(train_state_dir) / settings_hash(as_dict(cfg), RESUME_FREE_KEYS)
     with stage_run("train_maskrcnn", ctx.tracking, ctx.profile, {"maskrcnn": as_dict(cfg)}) as run:
         metrics = train_maskrcnn(cfg, Path(coco_dir) / "train", state_dir, run=run)
         losses = [name for name in metrics if name.startswith("loss")]
@@ -193,4 +201,105 @@ def optimize_slic_stage(ctx: StageContext, cfg: SlicConfig, crops_path: Path, ou
     with stage_run("optimize_slic", ctx.tracking, ctx.profile, {"slic": as_dict(cfg)}) as run:
         run.log_metrics(run_search(read_crops(Path(crops_path)), cfg, Path(out_dir)))
         for name in ("search.json", "loss_curve.png", "examples.png"):
+            run.log_artifact(Path(out_dir) / name)
+
+
+def train_descriptors_stage(
+    ctx: StageContext, cfg: DescriptorsConfig, single_scenes_dir: Path, train_state_dir: Path, model_path: Path, curve_path: Path
+) -> None:
+    """The ``train_descriptors`` rule: the Dense Object Net on the single-shoe scenes.
+
+    Resumable like :func:`train_maskrcnn_stage`: checkpoints in ``train_state_dir/<settings hash>/``.
+    """
+    from shoepose.descriptors.training import MODEL_NAME, RESUME_FREE_KEYS, train_descriptors
+    from shoepose.visualization import curves_figure
+
+    state_dir = Path(train_state_dir) / settings_hash(as_dict(cfg), RESUME_FREE_KEYS)
+    with stage_run("train_descriptors", ctx.tracking, ctx.profile, {"descriptors": as_dict(cfg)}) as run:
+        metrics = train_descriptors(cfg, Path(single_scenes_dir), state_dir, run=run)
+        losses = [name for name in metrics if name.endswith("loss")]
+        curves_figure({name: run.metric_history(name) for name in losses}, Path(curve_path), "loss")
+        run.log_artifact(curve_path)
+        run.log_metrics(metrics)
+        (state_dir / MODEL_NAME).replace(model_path)
+
+
+def eval_descriptors_stage(
+    ctx: StageContext, descriptors: DescriptorsConfig, cfg: EvalDescriptorsConfig, model_path: Path,
+    single_scenes_dir: Path, out_dir: Path,
+) -> None:
+    """The ``eval_descriptors`` rule: best-match errors within scenes and across shoes."""
+    from shoepose.descriptors.evaluation import evaluate_descriptors
+
+    params = {"descriptors": as_dict(descriptors), "eval_descriptors": as_dict(cfg)}
+    with stage_run("eval_descriptors", ctx.tracking, ctx.profile, params) as run:
+        run.log_metrics(evaluate_descriptors(cfg, descriptors, Path(model_path), Path(single_scenes_dir), Path(out_dir)))
+        for name in ("eval.json", "eval_cdf.png", "descriptor_images.png"):
+            run.log_artifact(Path(out_dir) / name)
+
+
+def fuse_template_stage(
+    ctx: StageContext, cfg: FuseTemplateConfig, descriptors: DescriptorsConfig, single_scenes_dir: Path,
+    model_path: Path, models_dir: Path, out_dir: Path,
+) -> None:
+    """The ``fuse_template`` rule: the class template (TSDF of one scene) coloured by descriptor."""
+    from shoepose.fusion.fuse_template import fuse_template
+
+    params = {"fuse_template": as_dict(cfg), "descriptors": as_dict(descriptors)}
+    with stage_run("fuse_template", ctx.tracking, ctx.profile, params) as run:
+        run.log_metrics(fuse_template(cfg, descriptors, Path(single_scenes_dir), Path(model_path), Path(models_dir), Path(out_dir)))
+        for name in ("template.ply", "descriptors.npy", "template.json", "template.png"):
+            run.log_artifact(Path(out_dir) / name)
+
+
+def estimate_poses_stage(
+    ctx: StageContext,
+    cfg: EstimatePosesConfig,
+    registration: RegistrationConfig,
+    maskrcnn: MaskRCNNConfig,
+    slic: SlicConfig,
+    descriptors: DescriptorsConfig,
+    inputs: dict[str, Path],
+    out_dir: Path,
+) -> None:
+    """The ``estimate_poses`` rule: one BOP results CSV per mask x descriptor x method combination.
+
+    ``inputs``: ``clutter``, ``single``, ``maskrcnn_model``, ``slic_search``, ``descriptor_model``, ``template``.
+    """
+    from shoepose.pose.pipeline import estimate_poses
+
+    params = {"estimate_poses": as_dict(cfg), "registration": as_dict(registration), "maskrcnn": as_dict(maskrcnn),
+              "slic": as_dict(slic), "descriptors": as_dict(descriptors)}
+    with stage_run("estimate_poses", ctx.tracking, ctx.profile, params) as run:
+        run.log_metrics(estimate_poses(
+            cfg, registration, maskrcnn, slic, descriptors, Path(inputs["clutter"]), Path(inputs["single"]),
+            Path(inputs["maskrcnn_model"]), Path(inputs["slic_search"]), Path(inputs["descriptor_model"]),
+            Path(inputs["template"]), Path(out_dir),
+        ))
+        run.log_artifact(Path(out_dir) / "summary.json")
+
+
+def evaluate_poses_stage(
+    ctx: StageContext,
+    cfg: EvaluatePosesConfig,
+    estimate: EstimatePosesConfig,
+    registration: RegistrationConfig,
+    descriptors: DescriptorsConfig,
+    inputs: dict[str, Path],
+    out_dir: Path,
+) -> None:
+    """The ``evaluate_poses`` rule: the ablation tables, Table III, error curves and overlays.
+
+    ``inputs``: ``poses``, ``clutter``, ``models``, ``models_info``, ``single``, ``descriptor_model``, ``template``.
+    """
+    from shoepose.evaluation.evaluate_poses import evaluate_poses
+
+    params = {"evaluate_poses": as_dict(cfg), "estimate_poses": as_dict(estimate), "registration": as_dict(registration)}
+    with stage_run("evaluate_poses", ctx.tracking, ctx.profile, params) as run:
+        run.log_metrics(evaluate_poses(
+            cfg, estimate, registration, descriptors, Path(inputs["poses"]), Path(inputs["clutter"]), Path(inputs["models"]),
+            Path(inputs["models_info"]), Path(inputs["single"]), Path(inputs["descriptor_model"]), Path(inputs["template"]),
+            Path(out_dir),
+        ))
+        for name in ("pose_metrics.json", "tables.md", "error_curves.png", "overlays.png"):
             run.log_artifact(Path(out_dir) / name)

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import bisect
 import dataclasses
-import io
 import json
 import logging
 import math
@@ -43,14 +42,16 @@ from torch import nn
 from torchvision.models.detection import MaskRCNN
 from torchvision.models.detection.anchor_utils import AnchorGenerator
 from torchvision.models.detection.backbone_utils import mobilenet_backbone, resnet_fpn_backbone
-from torchvision.models.detection.mask_rcnn import MaskRCNNHeads
+from torchvision.models.detection.faster_rcnn import FastRCNNPredictor, TwoMLPHead
+from torchvision.models.detection.mask_rcnn import MaskRCNNHeads, MaskRCNNPredictor
 from torchvision.ops import MultiScaleRoIAlign
 from torchvision.ops.misc import FrozenBatchNorm2d
 from tqdm import tqdm
 
 from shoepose.config import MaskRCNNConfig
 from shoepose.errors import DataFileError
-from shoepose.io.images import atomic_write_bytes, read_rgb
+from shoepose.io.images import read_rgb
+from shoepose.io.torch_files import load_torch_file, save_torch_file
 
 log = logging.getLogger(__name__)
 
@@ -58,7 +59,9 @@ NUM_CLASSES = 2  # background + shoe
 CHECKPOINT_NAME = "checkpoint.pt"
 MODEL_NAME = "model.pt"
 # settings that change the network or what it computes: a model file must agree on all of them
-ARCHITECTURE_KEYS = ("backbone", "norm", "mask_resolution", "roi_sampling_ratio", "min_size", "max_size")
+ARCHITECTURE_KEYS = (
+    "backbone", "norm", "mask_resolution", "mask_head_channels", "box_head_dim", "roi_sampling_ratio", "min_size", "max_size"
+)
 # settings a resumed run may change without changing its result
 RESUME_FREE_KEYS = ("checkpoint_every", "log_every", "num_workers", "device")
 # RoIs sampled per training image for the box and mask heads (torchvision: 512). With 1-7 shoes per
@@ -102,8 +105,13 @@ def build_maskrcnn(cfg: MaskRCNNConfig) -> MaskRCNN:
     torchvision's 800 px default. Anchors: one size per FPN level, 4x the level's stride (16-256 px
     for ResNet, 32-256 for MobileNet), aspect ratios 0.5, 1, 2. RoIAlign uses
     ``roi_sampling_ratio``; the mask branch pools ``mask_resolution / 2`` and its predictor
-    upsamples x2 to ``mask_resolution``. The mask head uses the config's norm (none when frozen).
+    upsamples x2 to ``mask_resolution``, after 3x3 convs of ``mask_head_channels`` (torchvision:
+    four of 256) with the config's norm (none when frozen). The box head is two fully connected
+    layers of ``box_head_dim`` (torchvision: 1024). On a CPU the mask head dominates a training
+    step: it runs on every positive RoI at ``mask_resolution / 2`` squared, whatever the image size.
     """
+    if not cfg.mask_head_channels:
+        raise ValueError("maskrcnn.mask_head_channels: expected at least one layer, got []")
     if cfg.mask_resolution % 2:
         raise ValueError(f"maskrcnn.mask_resolution: expected an even number, got {cfg.mask_resolution}")
     backbone = _backbone(cfg)
@@ -112,19 +120,24 @@ def build_maskrcnn(cfg: MaskRCNNConfig) -> MaskRCNN:
     anchors = AnchorGenerator(tuple((4 * s,) for s in strides), ((0.5, 1.0, 2.0),) * len(strides))
     pooled = [str(level) for level in range(len(strides) - 1)]
     head_norm = None if cfg.norm == "frozen_batch_norm" else _norm_layer(cfg.norm)
+    box_resolution = 7
     model = MaskRCNN(
         backbone,
-        num_classes=NUM_CLASSES,
+        num_classes=None,  # set by box_predictor
         min_size=cfg.min_size,
         max_size=cfg.max_size,
         rpn_anchor_generator=anchors,
         rpn_batch_size_per_image=cfg.rpn_batch_size_per_image,
         rpn_post_nms_top_n_train=cfg.rpn_post_nms_top_n_train,
+        rpn_post_nms_top_n_test=cfg.rpn_post_nms_top_n_test,
         box_batch_size_per_image=ROI_BATCH_PER_IMAGE,
         box_detections_per_img=DETECTIONS_PER_IMAGE,
-        box_roi_pool=MultiScaleRoIAlign(pooled, output_size=7, sampling_ratio=cfg.roi_sampling_ratio),
+        box_roi_pool=MultiScaleRoIAlign(pooled, output_size=box_resolution, sampling_ratio=cfg.roi_sampling_ratio),
+        box_head=TwoMLPHead(backbone.out_channels * box_resolution**2, cfg.box_head_dim),
+        box_predictor=FastRCNNPredictor(cfg.box_head_dim, NUM_CLASSES),
         mask_roi_pool=MultiScaleRoIAlign(pooled, output_size=cfg.mask_resolution // 2, sampling_ratio=cfg.roi_sampling_ratio),
-        mask_head=MaskRCNNHeads(backbone.out_channels, [256] * 4, 1, norm_layer=head_norm),
+        mask_head=MaskRCNNHeads(backbone.out_channels, list(cfg.mask_head_channels), 1, norm_layer=head_norm),
+        mask_predictor=MaskRCNNPredictor(cfg.mask_head_channels[-1], cfg.mask_head_channels[-1], NUM_CLASSES),
     )
     if cfg.weights is not None:
         load_pretrained(model, Path(cfg.weights))
@@ -138,7 +151,7 @@ def load_pretrained(model: MaskRCNN, path: Path) -> None:
     MobileNetV3 classifier (mapped onto ``backbone.body``), or one of our model/checkpoint files.
     Class-specific heads and anything else of another shape are skipped; both lists are logged.
     """
-    source = _load(path)  # a local file only: nothing is ever downloaded
+    source = load_torch_file(path)  # a local file only: nothing is ever downloaded
     if isinstance(source.get("state_dict", source.get("model")), dict):
         source = source.get("state_dict", source.get("model"))
     if not all(isinstance(v, torch.Tensor) for v in source.values()):
@@ -267,24 +280,6 @@ def _differing(stored: dict[str, Any], cfg: MaskRCNNConfig, keys: Sequence[str])
     return [f"{key} (file {stored.get(key)!r}, config {wanted[key]!r})" for key in keys if stored.get(key) != wanted[key]]
 
 
-def _save(path: Path, obj: dict) -> None:
-    buffer = io.BytesIO()
-    torch.save(obj, buffer)
-    atomic_write_bytes(path, buffer.getvalue())
-
-
-def _load(path: Path) -> dict:
-    if not path.is_file():
-        raise DataFileError(path, "file not found")
-    try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:
-        raise DataFileError(path, f"corrupt or not a torch file ({error})") from None
-    if not isinstance(obj, dict):
-        raise DataFileError(path, f"expected a dict, got {type(obj).__name__}")
-    return obj
-
-
 def _device(cfg: MaskRCNNConfig, local_rank: int) -> torch.device:
     if cfg.device == "cpu" or (cfg.device == "auto" and not torch.cuda.is_available()):
         return torch.device("cpu")
@@ -331,11 +326,18 @@ def train_maskrcnn(cfg: MaskRCNNConfig, coco_dir: Path, out_dir: Path, run: Any 
             dist.destroy_process_group()
 
 
+def _optimizer(cfg: MaskRCNNConfig, model: nn.Module) -> torch.optim.Optimizer:
+    """SGD with momentum (the report's), or AdamW (beta1 = ``momentum``), both with ``weight_decay``."""
+    if cfg.optimizer == "sgd":
+        return torch.optim.SGD(model.parameters(), lr=cfg.base_lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
+    return torch.optim.AdamW(model.parameters(), lr=cfg.base_lr, betas=(cfg.momentum, 0.999), weight_decay=cfg.weight_decay)
+
+
 def _train(cfg, coco_dir: Path, out_dir: Path, run, rank: int, world: int, device: torch.device) -> dict[str, float]:
     data = CocoInstances(coco_dir)
     torch.manual_seed(cfg.seed)  # the same initial weights on every rank
     model = build_maskrcnn(cfg).to(device)
-    optimizer = torch.optim.SGD(model.parameters(), lr=cfg.base_lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
+    optimizer = _optimizer(cfg, model)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, partial(lr_factor, cfg))
     torch.manual_seed(cfg.seed + rank)  # the samplers of the RPN and RoI heads
     start = 0
@@ -380,7 +382,7 @@ def _train(cfg, coco_dir: Path, out_dir: Path, run, rank: int, world: int, devic
     seconds = time.perf_counter() - began
     bar.close()
     if rank == 0:
-        _save(out_dir / MODEL_NAME, {"config": _config_dict(cfg), "state_dict": model.state_dict()})
+        save_torch_file(out_dir / MODEL_NAME, {"config": _config_dict(cfg), "state_dict": model.state_dict()})
     if world > 1:
         dist.barrier()
     metrics = {name: float(np.mean([r[name] for r in recent])) for name in recent[0]} if recent else {}
@@ -395,7 +397,7 @@ def _save_checkpoint(path: Path, cfg, model, optimizer, scheduler, iteration: in
     rng = {"torch": torch.get_rng_state()}
     if torch.cuda.is_available():
         rng["cuda"] = torch.cuda.get_rng_state_all()
-    _save(path, {
+    save_torch_file(path, {
         "config": _config_dict(cfg), "iteration": iteration, "model": model.state_dict(),
         "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "rng": rng,
     })
@@ -403,7 +405,7 @@ def _save_checkpoint(path: Path, cfg, model, optimizer, scheduler, iteration: in
 
 def _resume(path: Path, cfg, model, optimizer, scheduler, device: torch.device) -> int:
     """Restore a checkpoint into the given objects; the iteration it was written after."""
-    checkpoint = _load(path)
+    checkpoint = load_torch_file(path)
     missing = {"config", "iteration", "model", "optimizer", "scheduler", "rng"} - set(checkpoint)
     if missing:
         raise DataFileError(path, f"not a Mask R-CNN checkpoint: missing {sorted(missing)}")
@@ -437,7 +439,7 @@ def load_maskrcnn(model_path: Path, expected_cfg: MaskRCNNConfig | None = None) 
     ``expected_cfg`` in any of :data:`ARCHITECTURE_KEYS` (the message names them).
     """
     model_path = Path(model_path)
-    stored = _load(model_path)
+    stored = load_torch_file(model_path)
     if not isinstance(stored.get("config"), dict) or not isinstance(stored.get("state_dict"), dict):
         raise DataFileError(model_path, "expected {'config': dict, 'state_dict': dict}")
     fields = {f.name for f in dataclasses.fields(MaskRCNNConfig)}

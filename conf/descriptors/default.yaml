@@ -1,0 +1,32 @@
+# Dense Object Nets (Florence, Manuelli and Tedrake, CoRL 2018), trained from depth and camera poses
+# alone. DON: ResNet-34 at stride 8, D = 3, Adam lr 1e-4, weight decay 1e-4, lr x 0.9 every 250
+# steps, 3,500 iterations, margin 0.5, 150 non-matches per match, camera motion > 0.2 m; its shoe
+# runs mixed within-scene, different-object and synthetic multi-object pairs a third each.
+# These are the demo's sizes (about 15 minutes on the 2-core CPU); the paper profile sets DON's.
+backbone: resnet18
+descriptor_dim: 3
+weights: null
+val_scenes: 4
+iterations: 600
+batch_size: 1
+base_lr: 0.0001
+weight_decay: 0.0001
+lr_decay: 0.9
+lr_decay_every: 250
+min_camera_motion_m: 0.2
+matches_per_pair: 5000
+non_matches_per_match: 150
+background_non_match_fraction: 0.5
+occlusion_margin_m: 0.005
+non_match_margin: 0.5
+pair_mix:
+  within_scene: 1.0
+  different_object: 1.0
+  synthetic_multi_object: 1.0
+background_replace_prob: 0.5
+rotate_180_prob: 0.5
+checkpoint_every: 100
+log_every: 10
+num_workers: 0
+device: auto
+seed: 0

@@ -1,0 +1,54 @@
+# The template registered to each instance's observation: feature ICP (the report's baseline) or
+# multi-link (FilterReg-style EM), optionally then point-to-plane ICP. "Measured" below means
+# benchmarks/bench_registration.py (benchmarks/results/registration.json): 30 single views of a
+# shoe, 40 % cut away, 30 % clutter, descriptors = normalised object coordinates + 0.03 noise, no
+# initial pose; "harder": 60 % cut away, 50 % clutter. Times: 2 shared CPU cores, best of 3.
+# Observation: 5 mm voxels keep ~1500 points of a shoe seen from 0.6 m.
+voxel_size_m: 0.005
+outlier_neighbours: 20
+outlier_std_ratio: 2.0
+normal_neighbours: 20
+min_points: 50
+# Measured: 200 vertices 30/30 at 11.4 ms, 0.69 deg median error; 300: 30/30 at 12.8 ms, 0.67 deg.
+template_points: 200
+# Fitness counts template vertices within 1 cm (two voxels) of the observation (the BOP score).
+inlier_distance_m: 0.01
+# Twist norm (rad and m) and sigma change (m) below which an iteration loop stops.
+tolerance: 3.0e-4
+# Gauss-Newton on wrong matches converges linearly: 30 iterations end within 1.5 deg of its optimum.
+feature_icp_iterations: 30
+multilink_iterations: 30
+# Descriptor units (of the [0, 1] coordinates above, noise 0.03). Measured (separate runs): 0.025
+# 30/30 at 7.6 ms, 0.69 deg; 0.05 30/30 at 10.4 ms, 0.81 deg; 0.1 30/30 at 14.2 ms, 0.96 deg; other
+# shoes of the class 25/30, 21/30, 21/30. Must follow the descriptors' scale and noise: re-tune for DON.
+sigma_descriptor: 0.025
+# The chosen hypothesis starts within a few degrees. Measured (sigma_descriptor 0.05): 6 mm median
+# 9 EM iterations, 1 cm 10, same errors.
+sigma_init_m: 0.006
+sigma_min_m: 0.004
+# CPD's w, the mixture weight of uniform clutter. Measured (harder, sigma_descriptor 0.05): 0.1 and
+# 0.3 26/30, 0.5 29/30 at 1.7 deg median error, 0.8 29/30 at 1.6 deg, 0.95 29/30 at 1.4 deg.
+outlier_weight: 0.8
+# k = 3: each dropped link weighs < 0.011 (tolerance: pose/multilink.py). Measured: 3.5 also 30/30,
+# 0.68 deg, 12.0 ms (3: 11.4).
+kernel_truncation_std: 3.0
+# Measured: point-to-point (Kabsch) 30/30 at 0.80 deg, 1.7 mm; point-to-plane + 0.3 point-to-point
+# 0.69 deg, 1.0 mm; pure point-to-plane (weight 0) 0.76 deg, 1.2 mm, but on the tests' instances it
+# slid to 9 mm off and ran all 30 iterations on flat views; 0.3 never did.
+point_to_plane: true
+point_to_point_weight: 0.3
+# A single view sees only the vertices facing the camera. Measured: without culling 0.98 deg, 1.4 mm.
+cull_back_faces: true
+# Minimal-set hypotheses, scored as drawn. Measured (a second draw, best of 5 runs): 8 hypotheses
+# 30/30 at 10.2 ms, none 30/30 at 9.3 ms; harder: 8 30/30 at 8.2 ms, 4 29/30, none 28/30 at 10.6 ms
+# (30/30 at 11.3 ms with sigma_init_m 0.02); on the benchmark's own draw 29/30 with or without.
+# 2 EM iterations per hypothesis: 30/30 at 28 ms.
+hypotheses: 8
+hypothesis_iterations: 0
+# The report's final local refinement, off: it uses geometry alone and the clutter pulls it.
+# Measured with / without: 30/30 both, 1.77 / 0.69 deg median error; harder 27/30 / 29/30; other
+# shoes of the class 17/30 / 23/30; feature ICP 3/30 / 0/30. Re-measure with DON descriptors.
+refine: false
+refine_max_distance_m: 0.005
+refine_iterations: 30
+seed: 0

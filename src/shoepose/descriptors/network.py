@@ -1,0 +1,153 @@
+"""The Dense Object Net: an RGB image to a per-pixel descriptor image.
+
+Conventions, stated once:
+
+- Images in code are (H, W, 3) uint8 RGB; descriptor images are (H, W, D) float32, one D-vector
+  per pixel, at the input's resolution. Batched tensors are (B, 3, H, W) in, (B, D, H, W) out.
+- The network normalises its input itself, with DON's image statistics (``DON_IMAGE_MEAN``,
+  ``DON_IMAGE_STD``, per channel, of RGB in [0, 1]), so callers pass raw [0, 1] RGB.
+- Files: ``model.pt`` is ``{"config": dict, "state_dict": ...}``, loadable with
+  ``torch.load(..., weights_only=True)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torchvision
+from torch import nn
+from torch.nn import functional as F
+
+from shoepose.config import DescriptorsConfig
+from shoepose.errors import DataFileError
+from shoepose.io.torch_files import load_torch_file, save_torch_file
+
+# the mean and standard deviation of RGB in [0, 1] over DON's training images (its constants.py)
+DON_IMAGE_MEAN = (0.5573105812072754, 0.37420374155044556, 0.37020164728164673)
+DON_IMAGE_STD = (0.24336038529872894, 0.2987397611141205, 0.31875079870224)
+OUTPUT_STRIDE = 8
+# settings that change the network or what it computes: a model file must agree on all of them
+ARCHITECTURE_KEYS = ("backbone", "descriptor_dim")
+
+
+class DenseDescriptorNet(nn.Module):
+    """ResNet at output stride 8 (layers 3 and 4 dilated), 1x1 head to D, bilinear upsampling.
+
+    ``forward`` takes (B, 3, H, W) float RGB in [0, 1] and returns (B, D, H, W) descriptors.
+    """
+
+    def __init__(self, backbone: str, descriptor_dim: int) -> None:
+        super().__init__()
+        resnet = _dilated_resnet(backbone)
+        self.body = nn.Sequential(
+            resnet.conv1, resnet.bn1, resnet.relu, resnet.maxpool, resnet.layer1, resnet.layer2, resnet.layer3, resnet.layer4
+        )
+        self.head = nn.Conv2d(resnet.fc.in_features, descriptor_dim, kernel_size=1)
+        self.register_buffer("mean", torch.tensor(DON_IMAGE_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(DON_IMAGE_STD).view(1, 3, 1, 1), persistent=False)
+
+    def forward(self, rgb: torch.Tensor) -> torch.Tensor:
+        if rgb.ndim != 4 or rgb.shape[1] != 3:
+            raise ValueError(f"expected a (B, 3, H, W) image batch, got shape {tuple(rgb.shape)}")
+        features = self.body((rgb - self.mean) / self.std)
+        return F.interpolate(self.head(features), size=rgb.shape[-2:], mode="bilinear", align_corners=False)
+
+
+def _dilated_resnet(backbone: str) -> torchvision.models.ResNet:
+    """A randomly initialised ResNet with layers 3 and 4 at stride 1, dilation 2 and 4 (stride 8).
+
+    torchvision dilates bottleneck ResNets (50) itself; the BasicBlock ones (18, 34) are converted
+    here the same way: a stage's first conv keeps the previous stage's dilation.
+    """
+    if backbone == "resnet50":
+        return torchvision.models.resnet50(weights=None, replace_stride_with_dilation=[False, True, True])
+    resnet = getattr(torchvision.models, backbone)(weights=None)
+    for layer, dilation in ((resnet.layer3, 2), (resnet.layer4, 4)):
+        for i, block in enumerate(layer):
+            for conv in (block.conv1, block.conv2):
+                conv.stride = (1, 1)
+                conv.dilation = conv.padding = (dilation, dilation)
+            if i == 0:  # the first conv of the stage keeps the previous dilation, as torchvision does
+                block.conv1.dilation = block.conv1.padding = (dilation // 2, dilation // 2)
+            if block.downsample is not None:
+                block.downsample[0].stride = (1, 1)
+    return resnet
+
+
+def build_descriptor_net(cfg: DescriptorsConfig) -> DenseDescriptorNet:
+    """The network of ``cfg``; ``cfg.weights`` (a local torchvision ImageNet ResNet file) initialises
+    the backbone when given. Nothing is ever downloaded."""
+    model = DenseDescriptorNet(cfg.backbone, cfg.descriptor_dim)
+    if cfg.weights is not None:
+        _load_backbone(model, Path(cfg.weights))
+    return model
+
+
+def _load_backbone(model: DenseDescriptorNet, path: Path) -> None:
+    state = load_torch_file(path)
+    state = state.get("state_dict", state)
+    names = {"conv1": "0", "bn1": "1", "layer1": "4", "layer2": "5", "layer3": "6", "layer4": "7"}
+    mapped = {}
+    for key, value in state.items():
+        prefix, _, rest = key.partition(".")
+        if prefix in names and isinstance(value, torch.Tensor):
+            mapped[f"{names[prefix]}.{rest}"] = value
+    target = model.body.state_dict()
+    if set(mapped) != set(target) or any(mapped[k].shape != v.shape for k, v in target.items()):
+        raise DataFileError(path, f"expected a torchvision ImageNet {type(model).__name__} backbone state dict matching the configured ResNet")
+    model.body.load_state_dict(mapped)
+
+
+def save_descriptor_net(path: Path, model: DenseDescriptorNet, cfg: DescriptorsConfig) -> None:
+    """Write ``{"config", "state_dict"}`` atomically to ``path``."""
+    save_torch_file(path, {"config": dataclasses.asdict(cfg), "state_dict": model.state_dict()})
+
+
+def load_descriptor_net(path: Path, expected_cfg: DescriptorsConfig | None = None) -> DenseDescriptorNet:
+    """The network stored in ``path`` (CPU, eval mode).
+
+    DataFileError when the file is missing or corrupt, or was trained with another
+    ``backbone``/``descriptor_dim`` than ``expected_cfg`` (the message names them).
+    """
+    stored = load_torch_file(path)
+    config, state = stored.get("config"), stored.get("state_dict")
+    if not isinstance(config, dict) or not isinstance(state, dict) or not all(k in config for k in ARCHITECTURE_KEYS):
+        raise DataFileError(path, f"expected {{'config': dict with {list(ARCHITECTURE_KEYS)}, 'state_dict': dict}}")
+    if expected_cfg is not None:
+        differing = [
+            f"{key} (file {config[key]!r}, config {getattr(expected_cfg, key)!r})"
+            for key in ARCHITECTURE_KEYS if config[key] != getattr(expected_cfg, key)
+        ]
+        if differing:
+            raise DataFileError(path, f"descriptor network was trained with another architecture: {', '.join(differing)}")
+    model = DenseDescriptorNet(config["backbone"], config["descriptor_dim"])
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as error:
+        raise DataFileError(path, f"weights do not fit the stored config ({error})") from None
+    return model.eval()
+
+
+def _check_rgb(rgb: Any, name: str) -> None:
+    if not isinstance(rgb, np.ndarray) or rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+        got = f"shape {rgb.shape}, dtype {rgb.dtype}" if isinstance(rgb, np.ndarray) else type(rgb).__name__
+        raise ValueError(f"{name}: expected an (H, W, 3) uint8 RGB image, got {got}")
+
+
+def rgb_to_tensor(rgb: np.ndarray) -> torch.Tensor:
+    """(H, W, 3) uint8 RGB to a (3, H, W) float32 tensor in [0, 1]."""
+    _check_rgb(rgb, "rgb")
+    return torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float().div_(255)
+
+
+def compute_descriptors(model: DenseDescriptorNet, rgb: np.ndarray) -> np.ndarray:
+    """(H, W, D) float32 descriptor image of one (H, W, 3) uint8 RGB image (any size)."""
+    device = next(model.parameters()).device
+    model.eval()
+    with torch.inference_mode():
+        out = model(rgb_to_tensor(rgb).unsqueeze(0).to(device))[0]
+    return out.permute(1, 2, 0).cpu().numpy().astype(np.float32)

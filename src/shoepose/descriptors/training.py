@@ -1,0 +1,585 @@
+"""Training the Dense Object Net on single-object DON scenes: resumable, DDP under torchrun.
+
+Conventions, stated once:
+
+- Data: the scene folders of ``single_scenes_dir`` in name order, the last ``val_scenes`` held out
+  (:func:`~shoepose.descriptors.scenes.split_scenes`). Only the DON layout is read
+  (:mod:`shoepose.io.don`: RGB, depth, masks, camera poses; the rendered depth where a scene has
+  one, as DON trained), never our renderer's ground truth, so DON's own logs train too. Which object
+  a scene shows comes from its name (:func:`~shoepose.descriptors.scenes.object_id_of`). All
+  scenes must share one image size. Frames are read when a pair needs them, not kept: a 320x240
+  frame (RGB, depth and mask PNGs) reads in 3-5 ms, so the 2-4 frames of a pair cost under 2% of a
+  320x240 training step on the CPU (1.6 s on one thread), while keeping them would hold 0.6 MB a
+  frame (430 MB for the demo's 720, far more for DON's logs). With ``num_workers`` > 0 the reading
+  overlaps the step.
+- Pairs, DON's data types, drawn with the normalised ``pair_mix`` frequencies:
+
+  * ``within_scene``: two views of one scene whose cameras are ``min_camera_motion_m`` apart;
+    ``matches_per_pair`` pixels of A's mask matched in B
+    (:func:`~shoepose.descriptors.correspondences.find_matches`), kept where they land on B's mask
+    too (a match joins two object pixels; a replaced background in B would break one that does
+    not); object and background non-matches per match.
+  * ``different_object``: one view each of two scenes showing different objects; no matches,
+    ``CROSS_OBJECT_SAMPLES_PER_MATCH * matches_per_pair`` cross-object non-matches (DON's 10,000
+    at its 5,000 matches).
+  * ``synthetic_multi_object``: DON's merge of two within-scene pairs of two objects. The second
+    object's masked pixels are pasted over both views of the first, at a random shift per image
+    that keeps the pasted mask inside the image (our shoes are all rendered near the image centre:
+    in place, 64-78% of the smaller mask lies under the other on the ci scenes). Matches of both
+    objects, half the budget each, the first object's dropped where the paste covers them in either
+    image; object (on the union of both masks) and background non-matches, and cross-object
+    non-matches between the first object in one image and the second in the other, both ways.
+
+  A view pair that yields no match is redrawn, up to ``MAX_VIEW_DRAWS`` times.
+- Augmentation, per image: with ``background_replace_prob`` everything outside its object mask
+  becomes a random solid colour or two-colour gradient, half the time with uniform noise of
+  +-``BACKGROUND_NOISE`` levels (DON's code, ``domain_randomize_background``). Another training
+  frame would put our table and other shoes in the background, where they would count as
+  background non-matches of every shoe pixel. With ``rotate_180_prob`` the image is rotated by 180
+  degrees (DON's only geometric augmentation); flat index i becomes H*W - 1 - i.
+- Iteration ``it`` trains on ``batch_size`` pairs (summed over ranks); pair ``j`` is a pure
+  function of ``(seed, it, j)`` (:func:`sample_pair`). Nothing else is random during training
+  (no dropout), so with the model, optimizer and scheduler states of a checkpoint a resumed run
+  repeats an uninterrupted one exactly on the CPU with the same number of threads (on CUDA up to
+  the non-deterministic atomic adds of cuDNN's and ``index_select``'s backward). The loss of an
+  iteration is the mean over its pairs of :func:`~shoepose.descriptors.loss.pixelwise_contrastive_loss`.
+  Adam, lr x ``lr_decay`` every ``lr_decay_every`` iterations. ``step`` in logged metrics is the
+  number of completed iterations.
+- Files: ``out_dir/checkpoint.pt`` (model, optimizer, scheduler, iteration, RNG states, config) and
+  ``out_dir/model.pt`` (:func:`~shoepose.descriptors.network.save_descriptor_net`), both written
+  atomically and loadable with ``torch.load(..., weights_only=True)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import nn
+from tqdm import tqdm
+
+from shoepose.config import DescriptorsConfig, PairMixConfig
+from shoepose.descriptors.correspondences import (
+    find_matches,
+    flat_index,
+    pick_frame_pair,
+    sample_cross_object_pairs,
+    sample_non_matches,
+)
+from shoepose.descriptors.loss import LOSS_NAMES, pixelwise_contrastive_loss
+from shoepose.descriptors.network import build_descriptor_net, save_descriptor_net
+from shoepose.descriptors.scenes import object_id_of, split_scenes
+from shoepose.errors import ConfigError, DataFileError
+from shoepose.io.don import DonScene, read_don_scene
+from shoepose.io.torch_files import load_torch_file, save_torch_file
+
+log = logging.getLogger(__name__)
+
+MODEL_NAME = "model.pt"
+CHECKPOINT_NAME = "checkpoint.pt"
+# settings a resumed run may change without changing its result
+RESUME_FREE_KEYS = ("checkpoint_every", "log_every", "num_workers", "device")
+PAIR_KINDS = ("within_scene", "different_object", "synthetic_multi_object")
+MAX_VIEW_DRAWS = 10
+CROSS_OBJECT_SAMPLES_PER_MATCH = 2
+BACKGROUND_NOISE = 50
+RECENT_ITERATIONS = 20  # returned losses are means over this many last iterations
+LOGGED = LOSS_NAMES + ("hard_negative_fraction",)
+
+
+# --------------------------------------------------------------------------- the data
+
+
+@dataclass
+class Frame:
+    """One view: rgb (H, W, 3) uint8, depth_m (H, W) float32 metres, mask (H, W) bool, T_world_camera (4, 4)."""
+
+    rgb: np.ndarray
+    depth_m: np.ndarray
+    mask: np.ndarray
+    T_world_camera: np.ndarray
+
+
+class TrainingScenes:
+    """The training scenes: cameras, poses and object names read up front, frames on demand."""
+
+    def __init__(self, scene_dirs: list[Path]) -> None:
+        self.scenes: list[DonScene] = [read_don_scene(d) for d in scene_dirs]
+        self.object_ids = [object_id_of(d) for d in scene_dirs]
+        self.frame_indices = [sorted(scene.frames) for scene in self.scenes]
+        self.T_world_cameras = [
+            np.stack([scene.frames[i].T_world_camera for i in indices])
+            for scene, indices in zip(self.scenes, self.frame_indices)
+        ]
+        first = self.scenes[0].camera
+        for scene in self.scenes:
+            if (scene.camera.width, scene.camera.height) != (first.width, first.height):
+                raise DataFileError(
+                    scene.scene_dir,
+                    f"images are {scene.camera.width}x{scene.camera.height}, those of {self.scenes[0].scene_dir.name} "
+                    f"{first.width}x{first.height}: all training scenes must share one size",
+                )
+        self.width, self.height = first.width, first.height
+
+    def __len__(self) -> int:
+        return len(self.scenes)
+
+    def frame(self, scene: int, row: int) -> Frame:
+        """Frame number ``row`` (in index order) of scene number ``scene``."""
+        don, index = self.scenes[scene], self.frame_indices[scene][row]
+        return Frame(don.rgb(index), don.depth_m(index), don.mask(index), don.frames[index].T_world_camera)
+
+    def other_objects(self, scene: int) -> np.ndarray:
+        """The scene numbers showing another object than scene number ``scene``."""
+        return np.array([s for s, obj in enumerate(self.object_ids) if obj != self.object_ids[scene]], dtype=np.int64)
+
+
+@dataclass
+class TrainingPair:
+    """An image pair and its pixel pairs (flat indices ``v * W + u``, (N,) int64 each).
+
+    rgb_a, rgb_b: (H, W, 3) uint8 as the network sees them (augmented); matches: (index_a, index_b);
+    non_matches: kind -> (index_a, index_b), kinds of :data:`~shoepose.descriptors.loss.NON_MATCH_KINDS`.
+    """
+
+    kind: str
+    rgb_a: np.ndarray
+    rgb_b: np.ndarray
+    matches: tuple[np.ndarray, np.ndarray]
+    non_matches: dict[str, tuple[np.ndarray, np.ndarray]]
+
+
+def pair_kind_probabilities(mix: PairMixConfig) -> np.ndarray:
+    """(3,) probabilities of :data:`PAIR_KINDS`: the ``pair_mix`` frequencies normalised."""
+    weights = np.array([getattr(mix, kind) for kind in PAIR_KINDS], dtype=np.float64)
+    return weights / weights.sum()
+
+
+def random_background(height: int, width: int, rng: np.random.Generator) -> np.ndarray:
+    """(H, W, 3) uint8: a random solid colour or two-colour gradient, half the time with noise (DON's)."""
+    first = rng.integers(0, 256, 3).astype(np.float64)
+    if rng.random() < 0.5:
+        image = np.broadcast_to(first, (height, width, 3))
+    else:
+        second = rng.integers(0, 256, 3).astype(np.float64)
+        vertical = rng.random() < 0.5
+        t = np.linspace(0, 1, height)[:, None, None] if vertical else np.linspace(0, 1, width)[None, :, None]
+        image = first * (1 - t) + second * t + np.zeros((height, width, 1))
+    if rng.random() < 0.5:
+        shape = (height, width, 3)
+        image = image + rng.integers(0, BACKGROUND_NOISE, shape) - rng.integers(0, BACKGROUND_NOISE, shape)
+    return np.clip(image, 0, 255).astype(np.uint8)
+
+
+def replace_background(rgb: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """``rgb`` (H, W, 3) uint8 with every pixel outside ``mask`` (H, W) bool from :func:`random_background`."""
+    out = random_background(rgb.shape[0], rgb.shape[1], rng)
+    out[mask] = rgb[mask]
+    return out
+
+
+def random_offset(mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(2,) int64 shift (du, dv), uniform over the shifts that keep the non-empty (H, W) ``mask`` in the image."""
+    v, u = np.nonzero(mask)
+    height, width = mask.shape
+    return np.array([rng.integers(-u.min(), width - u.max()), rng.integers(-v.min(), height - v.max())], dtype=np.int64)
+
+
+def paste_object(
+    rgb: np.ndarray, rgb_top: np.ndarray, mask_top: np.ndarray, offset_uv: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Paste the ``mask_top`` pixels of ``rgb_top`` over ``rgb`` shifted by ``offset_uv`` (du, dv).
+
+    rgb, rgb_top: (H, W, 3) uint8; mask_top: (H, W) bool whose shifted pixels stay inside the image
+    (:func:`random_offset`). Returns the composite (H, W, 3) uint8 and the pasted pixels (H, W) bool.
+    """
+    v, u = np.nonzero(mask_top)
+    pasted_v, pasted_u = v + offset_uv[1], u + offset_uv[0]
+    out = rgb.copy()
+    out[pasted_v, pasted_u] = rgb_top[v, u]
+    pasted = np.zeros(mask_top.shape, dtype=bool)
+    pasted[pasted_v, pasted_u] = True
+    return out, pasted
+
+
+def _views_with_matches(
+    scenes: TrainingScenes, scene: int, cfg: DescriptorsConfig, num_samples: int, rng: np.random.Generator
+) -> tuple[Frame, Frame, np.ndarray, np.ndarray]:
+    """(frame A, frame B, uv_a, uv_b): a far-enough view pair and its matches that land on B's mask."""
+    camera = scenes.scenes[scene].camera
+    for _ in range(MAX_VIEW_DRAWS):
+        i, j = pick_frame_pair(scenes.T_world_cameras[scene], cfg.min_camera_motion_m, rng)
+        a, b = scenes.frame(scene, i), scenes.frame(scene, j)
+        uv_a, uv_b = find_matches(
+            camera, a.depth_m, a.T_world_camera, a.mask, camera, b.depth_m, b.T_world_camera,
+            num_samples, cfg.occlusion_margin_m, rng,
+        )
+        on_b = b.mask[uv_b[:, 1], uv_b[:, 0]]
+        if on_b.any() or num_samples == 0:
+            return a, b, uv_a[on_b], uv_b[on_b]
+    raise DataFileError(
+        scenes.scenes[scene].scene_dir,
+        f"{MAX_VIEW_DRAWS} view pairs at least descriptors.min_camera_motion_m = {cfg.min_camera_motion_m} m "
+        "apart gave no match on both object masks: are its masks empty or its depth images blank?",
+    )
+
+
+def _view_with_object(scenes: TrainingScenes, scene: int, rng: np.random.Generator) -> Frame:
+    for _ in range(MAX_VIEW_DRAWS):
+        frame = scenes.frame(scene, int(rng.integers(len(scenes.frame_indices[scene]))))
+        if frame.mask.any():
+            return frame
+    raise DataFileError(scenes.scenes[scene].scene_dir, f"{MAX_VIEW_DRAWS} random views all have an empty object mask")
+
+
+def _non_matches(
+    uv_a: np.ndarray, uv_b: np.ndarray, mask_b: np.ndarray, width: int, cfg: DescriptorsConfig, rng: np.random.Generator
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Object and background non-matches of the matches ``uv_a`` -> ``uv_b``, as flat index pairs."""
+    flat_a = flat_index(uv_a, width)
+    sampled = sample_non_matches(uv_b, mask_b, cfg.non_matches_per_match, cfg.background_non_match_fraction, rng)
+    return {kind: (flat_a[rows], flat_b) for kind, (rows, flat_b) in sampled.items()}
+
+
+def _augmented(
+    pair: TrainingPair, mask_a: np.ndarray, mask_b: np.ndarray, cfg: DescriptorsConfig, rng: np.random.Generator
+) -> TrainingPair:
+    """Background replacement and 180-degree rotation of each image, the pixel indices following."""
+    rgbs, rotated = [pair.rgb_a, pair.rgb_b], [False, False]
+    for side, mask in enumerate((mask_a, mask_b)):
+        replace, rotated[side] = rng.random() < cfg.background_replace_prob, rng.random() < cfg.rotate_180_prob
+        if replace:
+            rgbs[side] = replace_background(rgbs[side], mask, rng)
+        if rotated[side]:
+            rgbs[side] = np.ascontiguousarray(rgbs[side][::-1, ::-1])
+
+    def moved(index_a: np.ndarray, index_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return (
+            mask_a.size - 1 - index_a if rotated[0] else index_a,
+            mask_b.size - 1 - index_b if rotated[1] else index_b,
+        )
+
+    non_matches = {kind: moved(*indices) for kind, indices in pair.non_matches.items()}
+    return TrainingPair(pair.kind, rgbs[0], rgbs[1], moved(*pair.matches), non_matches)
+
+
+def _no_pixels() -> tuple[np.ndarray, np.ndarray]:
+    return np.zeros(0, np.int64), np.zeros(0, np.int64)
+
+
+def within_scene_pair(scenes: TrainingScenes, cfg: DescriptorsConfig, rng: np.random.Generator) -> TrainingPair:
+    """Two views of one random scene, their matches and non-matches (module docstring), augmented."""
+    scene = int(rng.integers(len(scenes)))
+    a, b, uv_a, uv_b = _views_with_matches(scenes, scene, cfg, cfg.matches_per_pair, rng)
+    width = scenes.width
+    pair = TrainingPair(
+        "within_scene", a.rgb, b.rgb, (flat_index(uv_a, width), flat_index(uv_b, width)),
+        _non_matches(uv_a, uv_b, b.mask, width, cfg, rng),
+    )
+    return _augmented(pair, a.mask, b.mask, cfg, rng)
+
+
+def different_object_pair(scenes: TrainingScenes, cfg: DescriptorsConfig, rng: np.random.Generator) -> TrainingPair:
+    """One view each of two scenes of different objects and their cross-object non-matches, augmented."""
+    scene_a = int(rng.integers(len(scenes)))
+    others = scenes.other_objects(scene_a)
+    scene_b = int(others[rng.integers(len(others))])
+    a, b = _view_with_object(scenes, scene_a, rng), _view_with_object(scenes, scene_b, rng)
+    cross = sample_cross_object_pairs(a.mask, b.mask, CROSS_OBJECT_SAMPLES_PER_MATCH * cfg.matches_per_pair, rng)
+    pair = TrainingPair("different_object", a.rgb, b.rgb, _no_pixels(), {"cross_object": cross})
+    return _augmented(pair, a.mask, b.mask, cfg, rng)
+
+
+def synthetic_multi_object_pair(
+    scenes: TrainingScenes, cfg: DescriptorsConfig, rng: np.random.Generator
+) -> TrainingPair:
+    """DON's synthetic multi-object pair (module docstring): a second object pasted into a within-scene pair."""
+    scene = int(rng.integers(len(scenes)))
+    others = scenes.other_objects(scene)
+    top_scene = int(others[rng.integers(len(others))])
+    base_count = math.ceil(cfg.matches_per_pair / 2)
+    a1, a2, base_1, base_2 = _views_with_matches(scenes, scene, cfg, base_count, rng)
+    b1, b2, top_1, top_2 = _views_with_matches(scenes, top_scene, cfg, cfg.matches_per_pair - base_count, rng)
+    offset_1, offset_2 = random_offset(b1.mask, rng), random_offset(b2.mask, rng)
+    rgb_1, pasted_1 = paste_object(a1.rgb, b1.rgb, b1.mask, offset_1)
+    rgb_2, pasted_2 = paste_object(a2.rgb, b2.rgb, b2.mask, offset_2)
+    uncovered = ~pasted_1[base_1[:, 1], base_1[:, 0]] & ~pasted_2[base_2[:, 1], base_2[:, 0]]
+    uv_1 = np.concatenate([base_1[uncovered], top_1 + offset_1])
+    uv_2 = np.concatenate([base_2[uncovered], top_2 + offset_2])
+    union_1, union_2 = a1.mask | pasted_1, a2.mask | pasted_2
+    width = scenes.width
+    non_matches = _non_matches(uv_1, uv_2, union_2, width, cfg, rng)
+    num_cross = CROSS_OBJECT_SAMPLES_PER_MATCH * cfg.matches_per_pair
+    base_to_top = sample_cross_object_pairs(a1.mask & ~pasted_1, pasted_2, num_cross // 2, rng)
+    top_to_base = sample_cross_object_pairs(pasted_1, a2.mask & ~pasted_2, num_cross - num_cross // 2, rng)
+    non_matches["cross_object"] = tuple(np.concatenate(side) for side in zip(base_to_top, top_to_base))
+    pair = TrainingPair(
+        "synthetic_multi_object", rgb_1, rgb_2, (flat_index(uv_1, width), flat_index(uv_2, width)), non_matches
+    )
+    return _augmented(pair, union_1, union_2, cfg, rng)
+
+
+_PAIR_MAKERS = {
+    "within_scene": within_scene_pair,
+    "different_object": different_object_pair,
+    "synthetic_multi_object": synthetic_multi_object_pair,
+}
+
+
+def sample_pair(scenes: TrainingScenes, cfg: DescriptorsConfig, iteration: int, slot: int) -> TrainingPair:
+    """Pair ``slot`` of ``iteration``'s batch: a pure function of ``(cfg.seed, iteration, slot)``."""
+    rng = np.random.default_rng([cfg.seed, iteration, slot])
+    kind = PAIR_KINDS[rng.choice(len(PAIR_KINDS), p=pair_kind_probabilities(cfg.pair_mix))]
+    return _PAIR_MAKERS[kind](scenes, cfg, rng)
+
+
+def check_pairs_possible(scenes: TrainingScenes, cfg: DescriptorsConfig) -> None:
+    """ConfigError naming the setting when a pair kind of non-zero frequency cannot be drawn from ``scenes``."""
+    probabilities = dict(zip(PAIR_KINDS, pair_kind_probabilities(cfg.pair_mix)))
+    objects = sorted(set(scenes.object_ids))
+    for kind in ("different_object", "synthetic_multi_object"):
+        if probabilities[kind] > 0 and len(objects) < 2:
+            raise ConfigError(
+                f"descriptors.pair_mix.{kind} = {getattr(cfg.pair_mix, kind)!r}: expected 0, the {len(scenes)} "
+                f"training scenes show fewer than two objects ({objects}); render more shoes or lower "
+                "descriptors.val_scenes"
+            )
+    if probabilities["within_scene"] > 0 or probabilities["synthetic_multi_object"] > 0:
+        for scene, T_world_cameras in zip(scenes.scenes, scenes.T_world_cameras):
+            try:
+                pick_frame_pair(T_world_cameras, cfg.min_camera_motion_m, np.random.default_rng(0))
+            except ValueError as error:
+                setting = f"descriptors.min_camera_motion_m = {cfg.min_camera_motion_m}"
+                raise ConfigError(f"{setting}: {scene.scene_dir}: {error}") from None
+
+
+class _IterationPairs(torch.utils.data.Dataset):
+    """Item ``i``: this rank's pairs of iteration ``start + i`` (slots rank, rank + world, ...)."""
+
+    def __init__(self, scenes: TrainingScenes, cfg: DescriptorsConfig, start: int, rank: int, world: int) -> None:
+        self.scenes, self.cfg, self.start, self.rank, self.world = scenes, cfg, start, rank, world
+
+    def __len__(self) -> int:
+        return self.cfg.iterations - self.start
+
+    def __getitem__(self, i: int) -> list[TrainingPair]:
+        slots = range(self.rank, self.cfg.batch_size, self.world)
+        return [sample_pair(self.scenes, self.cfg, self.start + i, j) for j in slots]
+
+
+def _as_list(batch: list) -> list:
+    return batch
+
+
+# --------------------------------------------------------------------------- training
+
+
+def _flatten(config: dict[str, Any]) -> dict[str, Any]:
+    """A settings dict with its nested groups as dotted keys (``pair_mix.within_scene``)."""
+    flat = {}
+    for key, value in config.items():
+        if isinstance(value, dict):
+            flat.update({f"{key}.{k}": v for k, v in value.items()})
+        else:
+            flat[key] = value
+    return flat
+
+
+def _device(cfg: DescriptorsConfig, local_rank: int) -> torch.device:
+    if cfg.device == "cpu" or (cfg.device == "auto" and not torch.cuda.is_available()):
+        return torch.device("cpu")
+    if not torch.cuda.is_available():
+        raise ConfigError("descriptors.device = 'cuda': no CUDA device is available")
+    return torch.device("cuda", local_rank)
+
+
+def _start_distributed() -> tuple[int, int, int, bool]:
+    """(rank, world size, local rank, whether this call initialised the process group)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return 0, 1, 0, False
+    started = not dist.is_initialized()
+    if started:
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    return dist.get_rank(), world, int(os.environ.get("LOCAL_RANK", "0")), started
+
+
+def train_descriptors(
+    cfg: DescriptorsConfig, single_scenes_dir: Path, out_dir: Path, run: Any = None
+) -> dict[str, float]:
+    """Train the descriptor network on the training scenes of ``single_scenes_dir`` (module docstring).
+
+    Writes ``out_dir/checkpoint.pt`` every ``checkpoint_every`` iterations and at the end, and
+    ``out_dir/model.pt``. A ``checkpoint.pt`` already in ``out_dir`` is resumed; its config must
+    agree with ``cfg`` except for :data:`RESUME_FREE_KEYS` (DataFileError naming the others).
+    ``run`` (a :class:`~shoepose.tracking.StageRun`) gets the loss terms, ``hard_negative_fraction``
+    and ``lr`` every ``log_every`` iterations. Under ``torchrun`` (WORLD_SIZE > 1) it trains with
+    DistributedDataParallel, each rank taking ``batch_size / world`` pairs of every iteration (the
+    values logged are means over ranks); only rank 0 writes files and logs.
+
+    Returns the mean of each loss term and ``hard_negative_fraction`` over the last (up to) 20
+    iterations of this call, ``iterations`` (the final count), ``seconds`` (wall time of this
+    call's iterations), ``pairs_per_second`` (over all ranks) and ``matches_per_pair`` (the mean
+    number of matches of this call's within-scene and synthetic pairs; 0 without any).
+    """
+    single_scenes_dir, out_dir = Path(single_scenes_dir), Path(out_dir)
+    rank, world, local_rank, started = _start_distributed()
+    try:
+        if cfg.batch_size % world:
+            raise ConfigError(f"descriptors.batch_size = {cfg.batch_size}: expected a multiple of the {world} ranks")
+        device = _device(cfg, local_rank)
+        return _train(cfg, single_scenes_dir, out_dir, run if rank == 0 else None, rank, world, device)
+    finally:
+        if started:
+            dist.destroy_process_group()
+
+
+def _pair_loss(
+    descriptors_a: torch.Tensor, descriptors_b: torch.Tensor, pair: TrainingPair, margin: float, device: torch.device
+) -> dict[str, torch.Tensor]:
+    """:func:`pixelwise_contrastive_loss` of one pair, its index arrays moved to ``device``."""
+    def tensor(index: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(index).to(device)
+
+    matches = (tensor(pair.matches[0]), tensor(pair.matches[1]))
+    non_matches = {kind: (tensor(a), tensor(b)) for kind, (a, b) in pair.non_matches.items()}
+    return pixelwise_contrastive_loss(descriptors_a, descriptors_b, matches, non_matches, margin)
+
+
+def _mean_over_ranks(values: dict[str, float], world: int, device: torch.device) -> dict[str, float]:
+    if world == 1:
+        return values
+    stacked = torch.tensor(list(values.values()), dtype=torch.float64, device=device)
+    dist.all_reduce(stacked)
+    return dict(zip(values, (stacked / world).tolist()))
+
+
+def _train(
+    cfg: DescriptorsConfig,
+    single_scenes_dir: Path,
+    out_dir: Path,
+    run: Any,
+    rank: int,
+    world: int,
+    device: torch.device,
+) -> dict[str, float]:
+    train_dirs, _ = split_scenes(single_scenes_dir, cfg.val_scenes)
+    scenes = TrainingScenes(train_dirs)
+    check_pairs_possible(scenes, cfg)
+    torch.manual_seed(cfg.seed)  # the same initial weights on every rank
+    model = build_descriptor_net(cfg).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.base_lr, weight_decay=cfg.weight_decay)
+    scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=cfg.lr_decay_every, gamma=cfg.lr_decay)
+    start = 0
+    checkpoint_path = out_dir / CHECKPOINT_NAME
+    if checkpoint_path.exists():
+        start = _resume(checkpoint_path, cfg, model, optimizer, scheduler)
+        log.info("%s: resuming at iteration %d of %d", checkpoint_path, start, cfg.iterations)
+    trained: nn.Module = model
+    if world > 1:
+        if device.type == "cuda":
+            model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
+        device_ids = [device.index] if device.type == "cuda" else None
+        trained = nn.parallel.DistributedDataParallel(model, device_ids=device_ids)
+    loader = torch.utils.data.DataLoader(  # its own generator: starting it leaves the torch RNG alone
+        _IterationPairs(scenes, cfg, start, rank, world), batch_size=None, shuffle=False,
+        num_workers=cfg.num_workers, collate_fn=_as_list, generator=torch.Generator().manual_seed(cfg.seed),
+    )
+    recent: list[dict[str, float]] = []
+    match_counts = torch.zeros(2, dtype=torch.float64)  # matches, pairs that have matches
+    model.train()
+    began = time.perf_counter()
+    bar = tqdm(loader, desc="train_descriptors", initial=start, total=cfg.iterations, disable=rank != 0, unit="it")
+    for it, pairs in enumerate(bar, start=start):
+        images = torch.from_numpy(np.stack([rgb for pair in pairs for rgb in (pair.rgb_a, pair.rgb_b)])).to(device)
+        descriptors = trained(images.permute(0, 3, 1, 2).float().div_(255))
+        losses = [
+            _pair_loss(descriptors[2 * k], descriptors[2 * k + 1], pair, cfg.non_match_margin, device)
+            for k, pair in enumerate(pairs)
+        ]
+        loss = torch.stack([terms["loss"] for terms in losses]).mean()
+        if not torch.isfinite(loss):
+            kinds = [pair.kind for pair in pairs]
+            raise FloatingPointError(f"iteration {it}: non-finite loss {loss.item()} (pair kinds {kinds})")
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        lr = optimizer.param_groups[0]["lr"]
+        optimizer.step()
+        scheduler.step()
+        values = {name: torch.stack([terms[name].detach() for terms in losses]).mean().item() for name in LOGGED}
+        values = _mean_over_ranks(values, world, device)
+        for pair, terms in zip(pairs, losses):
+            if pair.kind != "different_object":
+                match_counts += torch.tensor([float(terms["matches"]), 1.0], dtype=torch.float64)
+        recent = (recent + [values])[-RECENT_ITERATIONS:]
+        bar.set_postfix(loss=f"{values['loss']:.3f}", lr=f"{lr:.2g}")
+        done = it + 1
+        if run is not None and done % cfg.log_every == 0:
+            run.log_metrics(values | {"lr": lr}, step=done)
+        if rank == 0 and (done % cfg.checkpoint_every == 0 or done == cfg.iterations):
+            _save_checkpoint(checkpoint_path, cfg, model, optimizer, scheduler, done)
+    seconds = time.perf_counter() - began
+    bar.close()
+    if world > 1:
+        match_counts = match_counts.to(device)
+        dist.all_reduce(match_counts)
+    if rank == 0:
+        save_descriptor_net(out_dir / MODEL_NAME, model, cfg)
+    if world > 1:
+        dist.barrier()
+    metrics = {name: float(np.mean([r[name] for r in recent])) for name in LOGGED} if recent else {}
+    matches, with_matches = match_counts.tolist()
+    return metrics | {
+        "iterations": float(cfg.iterations),
+        "seconds": seconds,
+        "pairs_per_second": (cfg.iterations - start) * cfg.batch_size / seconds if seconds > 0 else 0.0,
+        "matches_per_pair": matches / with_matches if with_matches else 0.0,
+    }
+
+
+def _save_checkpoint(
+    path: Path, cfg: DescriptorsConfig, model: nn.Module, optimizer, scheduler, iteration: int
+) -> None:
+    rng = {"torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        rng["cuda"] = torch.cuda.get_rng_state_all()
+    save_torch_file(path, {
+        "config": dataclasses.asdict(cfg), "iteration": iteration, "model": model.state_dict(),
+        "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "rng": rng,
+    })
+
+
+def _resume(path: Path, cfg: DescriptorsConfig, model: nn.Module, optimizer, scheduler) -> int:
+    """Restore a checkpoint into the given objects (optimizer state follows the parameters' device);
+    the iteration it was written after."""
+    checkpoint = load_torch_file(path)
+    missing = {"config", "iteration", "model", "optimizer", "scheduler", "rng"} - set(checkpoint)
+    if missing or not isinstance(checkpoint["config"], dict):
+        raise DataFileError(path, f"not a descriptor training checkpoint: missing {sorted(missing) or ['config']}")
+    stored, wanted = _flatten(checkpoint["config"]), _flatten(dataclasses.asdict(cfg))
+    differing = [
+        f"{key} (file {stored.get(key)!r}, config {wanted[key]!r})"
+        for key in wanted if key not in RESUME_FREE_KEYS and stored.get(key) != wanted[key]
+    ]
+    if differing:
+        raise DataFileError(path, f"was written with other settings; delete it to start afresh: {', '.join(differing)}")
+    try:
+        model.load_state_dict(checkpoint["model"])
+        optimizer.load_state_dict(checkpoint["optimizer"])
+        scheduler.load_state_dict(checkpoint["scheduler"])
+    except (RuntimeError, ValueError, KeyError) as error:
+        raise DataFileError(path, f"does not fit this model ({error})") from None
+    torch.set_rng_state(checkpoint["rng"]["torch"])
+    cuda_states = checkpoint["rng"].get("cuda")
+    if cuda_states is not None and torch.cuda.is_available() and len(cuda_states) == torch.cuda.device_count():
+        torch.cuda.set_rng_state_all(cuda_states)
+    return int(checkpoint["iteration"])

@@ -1,0 +1,126 @@
+"""Pose estimates of the clutter scenes scored against their ground truth, instance by instance.
+
+Conventions, stated once: an estimate is a row of a BOP results CSV (:mod:`shoepose.io.bop_results`),
+``T_camera_model`` of the class's object frame (which every shoe shares: origin at the bounding-box
+centre, x heel to toe, z up). Every ground-truth instance of every image gets one
+:class:`InstanceResult`: matched to an estimate by :func:`match_estimates` (costs: ADD-S), or
+unmatched, which counts as a failure at every threshold. Errors are degrees, centimetres and metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from shoepose.errors import DataFileError
+from shoepose.evaluation.pose_errors import (
+    SuccessThreshold,
+    adds_m,
+    match_estimates,
+    rotation_error_deg,
+    translation_error_cm,
+)
+from shoepose.io.bop import read_bop_scene
+from shoepose.io.bop_results import PoseEstimate
+
+# the issue's thresholds; (10 deg, 2 cm) is the headline
+THRESHOLDS = (SuccessThreshold(5, 1), SuccessThreshold(10, 2), SuccessThreshold(15, 5))
+HEADLINE = THRESHOLDS[1]
+ADDS_DIAMETER_FRACTION = 0.1
+# visible-fraction bins: [low, high)
+VISIBILITY_BINS = ((0.0, 0.3), (0.3, 0.7), (0.7, 1.01))
+
+
+@dataclass
+class InstanceResult:
+    """One ground-truth instance and the errors of the estimate matched to it (NaN when unmatched)."""
+
+    scene_id: int
+    im_id: int
+    gt_index: int
+    obj_id: int
+    visib_fract: float
+    matched: bool
+    rotation_error_deg: float
+    translation_error_cm: float
+    adds_m: float
+    diameter_m: float
+
+    def success(self, threshold: SuccessThreshold) -> bool:
+        return self.matched and self.rotation_error_deg < threshold.deg and self.translation_error_cm < threshold.cm
+
+    def adds_success(self) -> bool:
+        return self.matched and self.adds_m < ADDS_DIAMETER_FRACTION * self.diameter_m
+
+
+def evaluate_estimates(
+    estimates: Sequence[PoseEstimate], clutter_dir: Path, model_points_m: dict[int, np.ndarray], diameters_m: dict[int, float]
+) -> list[InstanceResult]:
+    """One result per ground-truth instance of every image of every scene in ``clutter_dir``.
+
+    ``model_points_m``: per obj_id, (N, 3) object-frame points of its true mesh (for ADD-S);
+    ``diameters_m``: per obj_id, the mesh diameter. Estimates of images that are not in the scenes
+    are an error (a results file of another data set).
+    """
+    by_image: dict[tuple[int, int], list[PoseEstimate]] = {}
+    for estimate in estimates:
+        by_image.setdefault((estimate.scene_id, estimate.im_id), []).append(estimate)
+    results, seen = [], set()
+    for scene_dir in sorted(p for p in Path(clutter_dir).iterdir() if p.is_dir()):
+        scene = read_bop_scene(scene_dir)
+        scene_id = int(scene_dir.name)
+        for im_id, image in scene.images.items():
+            seen.add((scene_id, im_id))
+            image_estimates = by_image.get((scene_id, im_id), [])
+            costs = np.array([
+                [adds_m(e.T_camera_model, gt.T_camera_model, model_points_m[gt.obj_id]) for gt in image.gts]
+                for e in image_estimates
+            ]).reshape(len(image_estimates), len(image.gts))
+            matches = match_estimates(np.array([e.score for e in image_estimates]), costs)
+            for g, (gt, info) in enumerate(zip(image.gts, image.gt_info)):
+                e = matches.get(g)
+                T_est = image_estimates[e].T_camera_model if e is not None else None
+                results.append(InstanceResult(
+                    scene_id=scene_id, im_id=im_id, gt_index=g, obj_id=gt.obj_id, visib_fract=float(info["visib_fract"]),
+                    matched=e is not None,
+                    rotation_error_deg=rotation_error_deg(T_est, gt.T_camera_model) if e is not None else float("nan"),
+                    translation_error_cm=translation_error_cm(T_est, gt.T_camera_model) if e is not None else float("nan"),
+                    adds_m=float(costs[e, g]) if e is not None else float("nan"),
+                    diameter_m=float(diameters_m[gt.obj_id]),
+                ))
+    unknown = sorted(set(by_image) - seen)
+    if unknown:
+        raise DataFileError(Path(clutter_dir), f"estimates name images that are not in these scenes: {unknown[:5]}")
+    return results
+
+
+def success_rates(results: Sequence[InstanceResult], min_visib_fract: float = 0.0) -> dict[str, float]:
+    """Success rate at each threshold and at ADD-S < 0.1 d over instances at least that visible,
+    their count, and the median errors of the matched ones."""
+    kept = [r for r in results if r.visib_fract >= min_visib_fract]
+    rates: dict[str, float] = {"instances": float(len(kept))}
+    for threshold in THRESHOLDS:
+        rates[f"success_{threshold.name}"] = float(np.mean([r.success(threshold) for r in kept])) if kept else float("nan")
+    rates["success_adds_0.1d"] = float(np.mean([r.adds_success() for r in kept])) if kept else float("nan")
+    matched = [r for r in kept if r.matched]
+    rates["matched"] = float(len(matched))
+    for name in ("rotation_error_deg", "translation_error_cm", "adds_m"):
+        rates[f"median_{name}"] = float(np.median([getattr(r, name) for r in matched])) if matched else float("nan")
+    return rates
+
+
+def rates_by_visibility(results: Sequence[InstanceResult]) -> dict[str, dict[str, float]]:
+    """:func:`success_rates` for each visible-fraction bin, keyed ``"0.3-0.7"`` and so on."""
+    out = {}
+    for low, high in VISIBILITY_BINS:
+        in_bin = [r for r in results if low <= r.visib_fract < high]
+        out[f"{low:g}-{min(high, 1.0):g}"] = success_rates(in_bin)
+    return out
+
+
+def results_as_records(results: Sequence[InstanceResult]) -> list[dict]:
+    """The per-instance results as JSON-ready dicts (NaN as None)."""
+    return [{k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in asdict(r).items()} for r in results]

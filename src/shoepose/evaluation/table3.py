@@ -1,0 +1,122 @@
+"""The global-registration benchmark, the report's Table III, on views we can score.
+
+Each case is one shoe of a clutter image with a visible fraction in the configured range (heavy
+occlusion), observed as every depth pixel inside its visible box grown by ``context_px`` on each
+side: the table and the neighbouring shoes are left in as outliers, as in the report's Figure 12.
+Descriptors come from the trained network, and no initial pose is given. A registration succeeds
+at the headline threshold (10 deg, 2 cm) of the object frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from shoepose.config import EvaluatePosesConfig, RegistrationConfig
+from shoepose.evaluation.pose_errors import rotation_error_deg, translation_error_cm
+from shoepose.evaluation.pose_evaluation import HEADLINE
+from shoepose.io.bop import read_bop_scene
+from shoepose.pose.observation import build_observation
+from shoepose.pose.registration import METHODS, Template, register
+
+# the report's Table III: successes of 30 and milliseconds per registration
+REPORT_TABLE3 = {"multilink": (29, 13.0), "feature_icp": (25, 34.0)}
+
+
+@dataclass(frozen=True)
+class Table3Case:
+    """One benchmark view: the scene, image and ground-truth index, and the pixel box observed."""
+
+    scene_dir: Path
+    im_id: int
+    gt_index: int
+    visib_fract: float
+    box_xyxy: tuple[int, int, int, int]
+
+
+def select_cases(clutter_dir: Path, cfg: EvaluatePosesConfig) -> list[Table3Case]:
+    """``cfg.table3_views`` instances drawn with ``cfg.seed`` among those whose visible fraction lies
+    in ``cfg.table3_visib_fract_range`` (all of them when there are fewer)."""
+    low, high = cfg.table3_visib_fract_range
+    candidates = []
+    for scene_dir in sorted(p for p in Path(clutter_dir).iterdir() if p.is_dir()):
+        for im_id, image in read_bop_scene(scene_dir).images.items():
+            for g, info in enumerate(image.gt_info):
+                if low <= info["visib_fract"] <= high and info["px_count_visib"] > 0:
+                    x, y, w, h = info["bbox_visib"]
+                    c = cfg.table3_context_px
+                    box = (max(0, x - c), max(0, y - c), min(image.camera.width, x + w + 1 + c), min(image.camera.height, y + h + 1 + c))
+                    candidates.append(Table3Case(scene_dir, im_id, g, float(info["visib_fract"]), box))
+    rng = np.random.default_rng(cfg.seed)
+    picks = rng.choice(len(candidates), size=min(cfg.table3_views, len(candidates)), replace=False) if candidates else []
+    return [candidates[i] for i in sorted(picks)]
+
+
+def run_table3(
+    cases: list[Table3Case],
+    descriptor_image_of,
+    templates_don: Template,
+    T_template_model: np.ndarray,
+    registration: RegistrationConfig,
+) -> dict[str, dict]:
+    """Register every case with every method (and refinement as ``registration.refine`` says).
+
+    ``descriptor_image_of(scene_dir, im_id) -> (H, W, D)`` gives the network's descriptors.
+    Returns, per method: successes, cases, success rate, median and mean ms per registration, and
+    the per-case rotation/translation errors.
+    """
+    out: dict[str, dict] = {}
+    for method in METHODS:
+        errors, times, success = [], [], []
+        for case in cases:
+            scene = read_bop_scene(case.scene_dir)
+            image = scene.images[case.im_id]
+            depth_m = scene.depth_m(case.im_id)
+            x0, y0, x1, y1 = case.box_xyxy
+            box = np.zeros(depth_m.shape, bool)
+            box[y0:y1, x0:x1] = True
+            observation = build_observation(
+                image.camera, depth_m, box, descriptor_image_of(case.scene_dir, case.im_id), registration.voxel_size_m,
+                registration.outlier_neighbours, registration.outlier_std_ratio, registration.normal_neighbours,
+                registration.min_points,
+            )
+            rng = np.random.default_rng([registration.seed, case.im_id, case.gt_index])
+            result = register(method, templates_don, observation, registration, rng=rng)
+            T_gt = image.gts[case.gt_index].T_camera_model
+            if result.status == "ok":
+                T_est = result.T_camera_template @ T_template_model
+                rotation, translation = rotation_error_deg(T_est, T_gt), translation_error_cm(T_est, T_gt)
+            else:
+                rotation = translation = float("nan")
+            ok = bool(rotation < HEADLINE.deg and translation < HEADLINE.cm)
+            errors.append((rotation, translation))
+            times.append(result.seconds)
+            success.append(ok)
+        out[method] = {
+            "cases": len(cases),
+            "successes": int(np.sum(success)),
+            "success_rate": float(np.mean(success)) if cases else float("nan"),
+            "median_ms": 1000 * float(np.median(times)) if times else float("nan"),
+            "mean_ms": 1000 * float(np.mean(times)) if times else float("nan"),
+            "errors_deg_cm": errors,
+        }
+    return out
+
+
+def table3_markdown(table: dict[str, dict], refine: bool) -> str:
+    """Table III laid out as the report's, with its numbers beside ours."""
+    lines = [
+        f"## Global registration (the report's Table III){' with point-to-plane refinement' if refine else ''}",
+        "",
+        "| method | successes | success rate | median ms / registration | report: successes of 30 | report: ms |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for method, row in table.items():
+        report = REPORT_TABLE3.get(method)
+        lines.append(
+            f"| {method} | {row['successes']}/{row['cases']} | {row['success_rate']:.3f} | {row['median_ms']:.1f} | "
+            f"{report[0] if report else '-'} | {report[1] if report else '-'} |"
+        )
+    return "\n".join(lines) + "\n"

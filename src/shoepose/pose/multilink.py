@@ -1,0 +1,381 @@
+"""Multi-link registration: each template vertex pulled towards a Gaussian-weighted mean of observation points.
+
+The report's eqs. (2)-(3), solved as FilterReg (Gao and Tedrake, CVPR 2019) solves a Gaussian
+mixture registration: an EM loop whose E-step is a Gaussian filter and whose M-step is a weighted
+rigid fit.
+
+Conventions: template vertex ``v_i`` (M, 3) in the template frame with outward normal ``n_i`` and
+descriptor ``g_i`` (M, D); observation point ``u_j`` (N, 3) in the camera frame (camera at the
+origin) with descriptor ``f_j`` (N, D); metres, descriptor units. The pose is ``T_camera_template``
+(4, 4); ``p_i = T v_i``. Pose updates are left perturbations ``T <- exp(xi) @ T``.
+
+E-step. The joint kernel of a template vertex and an observation point is
+``K_ij = exp(-|g_i - f_j|^2 / (2 sigma_f^2) - |p_i - u_j|^2 / (2 sigma^2))`` (``sigma_f`` is
+``sigma_descriptor``), with sums ``m0_i = sum_j K_ij``, ``m1_i = sum_j K_ij u_j`` (3,) and
+``m2_i = sum_j K_ij |u_j|^2``. With ``sigma = inf`` (no pose yet) the kernel is the descriptor
+Gaussian alone. The outlier component is CPD's and FilterReg's: a uniform density over the
+observation's bounding boxes in space (V_x) and descriptor space (V_f) with mixture weight
+``w = outlier_weight``, which in kernel-mass units adds ``c = w / (1 - w) N kappa / V`` to every
+normaliser (``kappa``, the kernel's integral: ``(2 pi)^(D / 2) sigma_f^D``, times
+``(2 pi)^(3 / 2) sigma^3`` with the spatial part; ``V = V_f``, times ``V_x`` with it). The
+posterior of link ij is ``K_ij / (m0_i + c)``, vertex i's target is ``m1_i / m0_i`` and its weight
+``lambda_i = m0_i / (m0_i + c)``. With a pose and ``cull_back_faces``, only the vertices facing
+the camera (``n_i . p_i < 0`` after rotation) have links: a single view sees no others.
+
+The fast E-step (:func:`kernel_sums_truncated`) is a truncated kernel, FilterReg's permutohedral
+lattice replaced by KD-trees built once per registration: with a pose, the links of each vertex
+are the observation points within ``k sigma`` of it in space (``k`` is ``kernel_truncation_std``),
+each with its exact joint kernel; without one, those within ``k sigma_f`` in descriptor space.
+Every dropped link weighs less than ``exp(-k^2 / 2)`` (0.011 at k = 3). Tolerance against
+:func:`kernel_sums_brute_force`, measured at k = 3 on random data where every vertex has four
+copies among the observation points (half a kernel sigma of noise) and clutter around them
+(tests/test_registration.py): with a spatial kernel, ``m0`` within 1 % and the targets
+``m1 / m0`` within 0.03 sigma for every vertex; descriptor-only, ``m0`` within 5 % and the targets
+within 5 mm (in a 20 cm box). The truncated sums never exceed the exact ones.
+
+M-step. Weighted Kabsch, ``min_T sum_i lambda_i |T v_i - m1_i / m0_i|^2`` in closed form; or, with
+``point_to_plane``, one Gauss-Newton step on the twist of
+``sum_i lambda_i ((n_i . r_i)^2 + point_to_point_weight |r_i|^2)``, ``r_i = T v_i - m1_i / m0_i``
+and ``n_i`` rotated by the current pose (the point term keeps the descriptors' pull along the
+surface, without which the plane term slides on views of few planes). Then FilterReg's
+closed-form variance at the new pose,
+``sigma^2 = sum_i sum_j K_ij |p_i - u_j|^2 / (m0_i + c) / (3 sum_i lambda_i)``, kept at or above
+``sigma_min_m``. Converged when the update's twist norm (radians and metres) and the change of
+sigma (metres) are both below ``tolerance``; at most ``multilink_iterations`` iterations.
+
+Global registration (no initial pose): the descriptor-only E-step's soft links give one initial
+pose by weighted Kabsch. ``hypotheses`` more come from minimal sets of three of the best descriptor
+nearest-neighbour matches (the quarter of template vertices with the nearest matches), each kept
+only when its three template edges, at least a fifth of the template's extent, agree with the
+observation's within 10 %. Each candidate runs ``hypothesis_iterations`` EM iterations from
+``sigma_init_m`` (0: none); the one with the best descriptor fitness (over template vertices within
+``inlier_distance_m`` of their nearest observation point, the sum of those pairs' descriptor
+kernels) goes on to convergence.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from shoepose.config import RegistrationConfig
+from shoepose.geometry.transforms import invert_transform, make_transform, rotate_vectors, transform_points
+from shoepose.geometry.twist import transform_to_twist, twist_to_transform
+from shoepose.pose.feature_icp import point_to_point_normal_equations
+from shoepose.pose.observation import facing_camera
+
+_MATCH_FRACTION = 0.25  # minimal sets are drawn from this best fraction of descriptor matches
+_MIN_EDGE_FRACTION = 0.2  # a minimal set's edges: at least this fraction of the template's extent
+_EDGE_TOLERANCE = 0.1  # relative disagreement allowed between template and observation edge lengths
+_DRAWS_PER_HYPOTHESIS = 20  # minimal sets drawn per hypothesis wanted, before giving up
+
+
+class NoCorrespondences(Exception):
+    """Every template vertex is an outlier: the kernel sums vanish against the outlier weight."""
+
+
+class KernelSums(NamedTuple):
+    """Sums over observation points of the joint kernel K_ij, for each template vertex i.
+
+    m0: (M,) sum_j K_ij. m1: (M, 3) sum_j K_ij u_j, metres. m2: (M,) sum_j K_ij |u_j|^2, m^2.
+    """
+
+    m0: np.ndarray
+    m1: np.ndarray
+    m2: np.ndarray
+
+
+class ObservationIndex(NamedTuple):
+    """The observation's points (N, 3) metres and descriptors (N, D), each with its KD-tree."""
+
+    points_camera_m: np.ndarray
+    descriptors_camera: np.ndarray
+    tree_points: cKDTree
+    tree_descriptors: cKDTree
+
+
+def index_observation(points_camera_m: np.ndarray, descriptors_camera: np.ndarray) -> ObservationIndex:
+    """The :class:`ObservationIndex` of observation points (N, 3) metres with descriptors (N, D)."""
+    return ObservationIndex(points_camera_m, descriptors_camera, cKDTree(points_camera_m), cKDTree(descriptors_camera))
+
+
+def _sums(i: np.ndarray, j: np.ndarray, K: np.ndarray, points_camera_m: np.ndarray, M: int) -> KernelSums:
+    """:class:`KernelSums` of the links (template i, observation j) with kernel values K, each (L,)."""
+    u = points_camera_m[j]
+
+    def per_vertex(values: np.ndarray) -> np.ndarray:  # float64 even with no links
+        return np.bincount(i, values, M).astype(np.float64, copy=False)
+
+    m1 = np.stack([per_vertex(K * u[:, c]) for c in range(3)], axis=1)
+    return KernelSums(per_vertex(K), m1, per_vertex(K * np.einsum("ij,ij->i", u, u)))
+
+
+def kernel_sums_brute_force(
+    points_template_camera_m: np.ndarray,
+    descriptors_template: np.ndarray,
+    points_camera_m: np.ndarray,
+    descriptors_camera: np.ndarray,
+    sigma_m: float,
+    sigma_descriptor: float,
+) -> KernelSums:
+    """The exact :class:`KernelSums` over all M x N pairs (for tests); ``sigma_m = inf``: descriptor kernel only.
+
+    Template vertices at the current pose (M, 3) metres with descriptors (M, D); observation points
+    (N, 3) with (N, D).
+    """
+    d2 = ((descriptors_template[:, None, :] - descriptors_camera[None, :, :]) ** 2).sum(axis=2) / sigma_descriptor**2
+    if not np.isinf(sigma_m):
+        d2 = d2 + ((points_template_camera_m[:, None, :] - points_camera_m[None, :, :]) ** 2).sum(axis=2) / sigma_m**2
+    K = np.exp(-0.5 * d2)
+    return KernelSums(K.sum(axis=1), K @ points_camera_m, K @ (points_camera_m * points_camera_m).sum(axis=1))
+
+
+def kernel_sums_truncated(
+    points_template_camera_m: np.ndarray,
+    descriptors_template: np.ndarray,
+    index: ObservationIndex,
+    sigma_m: float,
+    sigma_descriptor: float,
+    truncation_std: float,
+) -> KernelSums:
+    """:class:`KernelSums` over the links within ``truncation_std`` standard deviations (module docstring).
+
+    Template vertices at the current pose (M, 3) metres with descriptors (M, D); ``index`` of the
+    observation. ``sigma_m = inf``: the descriptor kernel alone, links within ``truncation_std *
+    sigma_descriptor`` in descriptor space; else links within ``truncation_std * sigma_m`` in space,
+    each with its exact joint kernel.
+    """
+    M = len(points_template_camera_m)
+    if np.isinf(sigma_m):
+        links = cKDTree(descriptors_template).sparse_distance_matrix(
+            index.tree_descriptors, truncation_std * sigma_descriptor, output_type="ndarray"
+        )
+        K = np.exp(-0.5 * (links["v"] / sigma_descriptor) ** 2)
+        return _sums(links["i"], links["j"], K, index.points_camera_m, M)
+    links = cKDTree(points_template_camera_m).sparse_distance_matrix(
+        index.tree_points, truncation_std * sigma_m, output_type="ndarray"
+    )
+    i, j = links["i"], links["j"]
+    difference = descriptors_template[i] - index.descriptors_camera[j]
+    d2 = (links["v"] / sigma_m) ** 2 + np.einsum("ij,ij->i", difference, difference) / sigma_descriptor**2
+    return _sums(i, j, np.exp(-0.5 * d2), index.points_camera_m, M)
+
+
+def weighted_kabsch(points_template_m: np.ndarray, targets_camera_m: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """``T_camera_template`` (4, 4) minimising ``sum_i w_i |T v_i - u_i|^2`` over rigid transforms.
+
+    Points (M, 3) and targets (M, 3) metres, weights (M,) >= 0 with a positive sum (Umeyama's
+    closed form without scale: SVD of the weighted cross-covariance, reflection removed).
+    """
+    w = weights / weights.sum()
+    centre_template = w @ points_template_m
+    centre_camera = w @ targets_camera_m
+    H = (points_template_m - centre_template).T @ (w[:, None] * (targets_camera_m - centre_camera))
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0])
+    R = Vt.T @ D @ U.T
+    return make_transform(R, centre_camera - R @ centre_template)
+
+
+def point_to_plane_step(
+    T_camera_template: np.ndarray,
+    points_template_m: np.ndarray,
+    normals_template: np.ndarray,
+    targets_camera_m: np.ndarray,
+    weights: np.ndarray,
+    point_weight: float,
+) -> np.ndarray:
+    """The Gauss-Newton twist (6,) for ``sum_i w_i ((n_i . r_i)^2 + point_weight |r_i|^2)`` at ``xi = 0``,
+    ``r_i = exp(xi) T v_i - u_i``.
+
+    ``n_i`` are the template normals (M, 3) rotated by ``T``; a plane residual's Jacobian is the row
+    ``[p_i x n_i, n_i]``. The point-to-point term keeps the descriptors' pull along the surface, which
+    the plane term alone ignores (it slides on a view of few planes). Least squares, so a degenerate
+    set gets the minimum-norm step.
+    """
+    p = transform_points(T_camera_template, points_template_m)
+    n = rotate_vectors(T_camera_template, normals_template)
+    residuals = p - targets_camera_m
+    J = np.hstack([np.cross(p, n), n])
+    r = np.einsum("ij,ij->i", n, residuals)
+    A_point, b_point = point_to_point_normal_equations(p, residuals, weights)
+    A = J.T @ (weights[:, None] * J) + point_weight * A_point
+    b = J.T @ (weights * r) + point_weight * b_point
+    return np.linalg.lstsq(A, -b, rcond=None)[0]
+
+
+class _Problem(NamedTuple):
+    """One registration: the template, the indexed observation, and the volumes (m^3, descriptor
+    units^D) of the observation's bounding boxes in space and in descriptor space, where the
+    outlier component is uniform (a side shorter than its kernel's sigma counts as that sigma)."""
+
+    points_template_m: np.ndarray
+    normals_template: np.ndarray
+    descriptors_template: np.ndarray
+    index: ObservationIndex
+    volume_m3: float
+    volume_descriptor: float
+
+
+def _outlier_constant(problem: _Problem, sigma_m: float, cfg: RegistrationConfig) -> float:
+    """CPD's uniform component in kernel-mass units, ``c = w / (1 - w) N kappa / V`` (module docstring)."""
+    D = problem.descriptors_template.shape[1]
+    ratio = (2.0 * np.pi) ** (D / 2) * cfg.sigma_descriptor**D / problem.volume_descriptor
+    if not np.isinf(sigma_m):
+        ratio *= (2.0 * np.pi) ** 1.5 * sigma_m**3 / problem.volume_m3
+    w = cfg.outlier_weight
+    return w / (1.0 - w) * len(problem.index.points_camera_m) * ratio
+
+
+def _e_step(
+    problem: _Problem, T: np.ndarray | None, sigma_m: float, cfg: RegistrationConfig
+) -> tuple[KernelSums, float]:
+    """The kernel sums at pose ``T`` and ``sigma_m`` (descriptor-only when ``T`` is None), and c.
+
+    With ``cfg.cull_back_faces`` and a pose, vertices facing away from the camera get no links.
+    """
+    if T is None:
+        sums = kernel_sums_truncated(
+            problem.points_template_m, problem.descriptors_template, problem.index,
+            np.inf, cfg.sigma_descriptor, cfg.kernel_truncation_std,
+        )  # fmt: skip
+        return sums, _outlier_constant(problem, np.inf, cfg)
+    active = (
+        facing_camera(T, problem.points_template_m, problem.normals_template)
+        if cfg.cull_back_faces
+        else np.ones(len(problem.points_template_m), dtype=bool)
+    )
+    partial = kernel_sums_truncated(
+        transform_points(T, problem.points_template_m[active]), problem.descriptors_template[active], problem.index,
+        sigma_m, cfg.sigma_descriptor, cfg.kernel_truncation_std,
+    )  # fmt: skip
+    M = len(active)
+    m0, m1, m2 = np.zeros(M), np.zeros((M, 3)), np.zeros(M)
+    m0[active], m1[active], m2[active] = partial
+    return KernelSums(m0, m1, m2), _outlier_constant(problem, sigma_m, cfg)
+
+
+def _targets_and_weights(sums: KernelSums, outlier_constant: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each vertex's target ``m1 / m0`` (M, 3) (0 where m0 = 0) and its inlier weight ``m0 / (m0 + c)`` (M,)."""
+    m0 = sums.m0
+    targets = np.divide(sums.m1, m0[:, None], out=np.zeros_like(sums.m1), where=m0[:, None] > 0)
+    weights = m0 / (m0 + outlier_constant)
+    if weights.sum() <= 1e-9:
+        raise NoCorrespondences(f"all {len(weights)} template vertices are outliers (max kernel sum {m0.max():.3g})")
+    return targets, weights
+
+
+def _variance_m2(T: np.ndarray, points_template_m: np.ndarray, sums: KernelSums, outlier_constant: float) -> float:
+    """FilterReg's closed-form sigma^2 (m^2) of the links ``sums`` at the pose ``T``."""
+    p = transform_points(T, points_template_m)
+    m0 = sums.m0
+    # sum_j K_ij |p_i - u_j|^2 = m0_i |p_i|^2 - 2 p_i . m1_i + m2_i
+    spread = m0 * np.einsum("ij,ij->i", p, p) - 2.0 * np.einsum("ij,ij->i", p, sums.m1) + sums.m2
+    inlier_mass = (m0 / (m0 + outlier_constant)).sum()
+    return float((np.maximum(spread, 0.0) / (m0 + outlier_constant)).sum() / (3.0 * inlier_mass))
+
+
+def _em(
+    problem: _Problem, T: np.ndarray, sigma_m: float, iterations: int, cfg: RegistrationConfig
+) -> tuple[np.ndarray, float, int]:
+    """Up to ``iterations`` EM iterations from pose ``T`` and ``sigma_m``: (pose, sigma, iterations run).
+
+    Converged when both the pose update's twist norm and the change of sigma (metres) are below
+    ``cfg.tolerance``.
+    """
+    v = problem.points_template_m
+    for iteration in range(1, iterations + 1):
+        sums, c = _e_step(problem, T, sigma_m, cfg)
+        targets, weights = _targets_and_weights(sums, c)
+        if cfg.point_to_plane:
+            xi = point_to_plane_step(T, v, problem.normals_template, targets, weights, cfg.point_to_point_weight)
+            T_new = twist_to_transform(xi) @ T
+        else:
+            T_new = weighted_kabsch(v, targets, weights)
+            xi = transform_to_twist(T_new @ invert_transform(T))
+        sigma_new = max(np.sqrt(_variance_m2(T_new, v, sums, c)), cfg.sigma_min_m)
+        step = np.linalg.norm(xi)
+        converged = step < cfg.tolerance and abs(sigma_new - sigma_m) < cfg.tolerance
+        T, sigma_m = T_new, sigma_new
+        if converged:
+            return T, sigma_m, iteration
+    return T, sigma_m, iterations
+
+
+def _descriptor_fitness(problem: _Problem, poses: list[np.ndarray], cfg: RegistrationConfig) -> np.ndarray:
+    """The hypotheses' scores (P,) at ``poses`` (P of (4, 4)): over template vertices within
+    ``cfg.inlier_distance_m`` of their nearest observation point, the sum of the descriptor kernels
+    of those nearest pairs (one KD-tree query for all poses)."""
+    points = np.concatenate([transform_points(T, problem.points_template_m) for T in poses])
+    distances, nearest = problem.index.tree_points.query(points, distance_upper_bound=cfg.inlier_distance_m)
+    near = np.isfinite(distances)
+    descriptors_template = np.tile(problem.descriptors_template, (len(poses), 1))
+    difference = descriptors_template[near] - problem.index.descriptors_camera[nearest[near]]
+    kernel = np.zeros(len(points))
+    kernel[near] = np.exp(-0.5 * np.einsum("ij,ij->i", difference, difference) / cfg.sigma_descriptor**2)
+    return kernel.reshape(len(poses), -1).sum(axis=1)
+
+
+def _minimal_set_poses(problem: _Problem, count: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """Up to ``count`` poses ``T_camera_template`` solved from three descriptor matches each (module docstring)."""
+    v, u = problem.points_template_m, problem.index.points_camera_m
+    distances, nearest = problem.index.tree_descriptors.query(problem.descriptors_template)
+    best = np.argsort(distances)[: max(3, int(_MATCH_FRACTION * len(v)))]
+    draws = _DRAWS_PER_HYPOTHESIS * count
+    sets = best[rng.random((draws, len(best))).argsort(axis=1)[:, :3]]  # (draws, 3), distinct per row
+    a, b = v[sets], u[nearest[sets]]  # (draws, 3, 3)
+    edges_a = np.linalg.norm(a - np.roll(a, 1, axis=1), axis=2)
+    edges_b = np.linalg.norm(b - np.roll(b, 1, axis=1), axis=2)
+    extent = np.linalg.norm(np.ptp(v, axis=0))
+    valid = (edges_a.min(axis=1) >= _MIN_EDGE_FRACTION * extent) & (
+        np.abs(edges_a - edges_b) <= _EDGE_TOLERANCE * edges_a
+    ).all(axis=1)
+    return [weighted_kabsch(a[k], b[k], np.ones(3)) for k in np.flatnonzero(valid)[:count]]
+
+
+def multilink(
+    points_template_m: np.ndarray,
+    normals_template: np.ndarray,
+    descriptors_template: np.ndarray,
+    points_camera_m: np.ndarray,
+    descriptors_camera: np.ndarray,
+    T_init: np.ndarray | None,
+    cfg: RegistrationConfig,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, int]:
+    """``T_camera_template`` (4, 4) by multi-link EM, and the EM iterations on the returned pose's path.
+
+    Template vertices (M, 3) metres, outward unit normals (M, 3), descriptors (M, D); observation
+    points (N, 3) metres, descriptors (N, D). With ``T_init`` (4, 4): local EM from it. Without:
+    global registration from descriptor-only links and ``cfg.hypotheses`` minimal-set hypotheses
+    (module docstring), drawn with ``rng``. Raises :class:`NoCorrespondences` when no vertex has a link.
+    """
+    problem = _Problem(
+        points_template_m, normals_template, descriptors_template,
+        index_observation(points_camera_m, descriptors_camera),
+        float(np.prod(np.maximum(np.ptp(points_camera_m, axis=0), cfg.sigma_min_m))),
+        float(np.prod(np.maximum(np.ptp(descriptors_camera, axis=0), cfg.sigma_descriptor))),
+    )  # fmt: skip
+    if T_init is not None:
+        T_start = np.asarray(T_init, dtype=np.float64)
+        T, _, iterations = _em(problem, T_start, cfg.sigma_init_m, cfg.multilink_iterations, cfg)
+        return T, iterations
+    targets, weights = _targets_and_weights(*_e_step(problem, None, np.inf, cfg))
+    candidates = [weighted_kabsch(points_template_m, targets, weights)]
+    candidates += _minimal_set_poses(problem, cfg.hypotheses, rng) if cfg.hypotheses > 0 else []
+    short = min(cfg.hypothesis_iterations, cfg.multilink_iterations)
+    runs = []
+    for T in candidates:
+        try:
+            runs.append(_em(problem, T, cfg.sigma_init_m, short, cfg))
+        except NoCorrespondences:  # a far-off hypothesis: no vertex links within the kernel
+            continue
+    if not runs:
+        raise NoCorrespondences(f"none of the {len(candidates)} initial poses has a template vertex with links")
+    T, sigma_m, done = runs[int(np.argmax(_descriptor_fitness(problem, [run[0] for run in runs], cfg)))]
+    if 0 < done < short:  # converged already
+        return T, done
+    T, _, more = _em(problem, T, sigma_m, cfg.multilink_iterations - done, cfg)
+    return T, done + more

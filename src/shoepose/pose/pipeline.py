@@ -1,0 +1,207 @@
+"""The ``estimate_poses`` stage: every shoe of every clutter image, for each combination of mask
+source, descriptor source and registration method, as BOP results CSVs.
+
+Conventions, stated once:
+
+- The template is registered as ``T_camera_template``; the CSVs hold ``T_camera_model`` of the
+  class's object frame, ``T_camera_template @ T_template_model``. ``T_template_model`` places the
+  template's shoe's object frame in the template frame; it is read once from the template scene's
+  ground truth (for a user's own template this is the one-off choice of the class frame).
+- Mask sources: ``none`` (every pixel with depth, one observation per image: the report's failing
+  case), ``maskrcnn`` (detections at ``maskrcnn.score_threshold``), ``maskrcnn_slic`` (each
+  detection refined by Algorithm 1 with k* of ``optimize_slic``), ``gt`` (the true visible masks).
+- Descriptor sources: ``don`` (the trained network) and ``oracle`` (the renderer's object-frame
+  coordinates in units of ``ORACLE_UNIT_M``, an upper bound on what descriptors can give; the
+  template's are its points' coordinates in the template shoe's object frame; background pixels
+  get ``ORACLE_BACKGROUND``, far from every shoe).
+- Time per image (the CSV's ``time``): what producing that combination's estimates cost: the masks
+  (Mask R-CNN, SLIC), the descriptors (network inference) and, per instance, the observation and
+  the registration.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from shoepose.config import DescriptorsConfig, EstimatePosesConfig, MaskRCNNConfig, RegistrationConfig, SlicConfig
+from shoepose.descriptors.network import compute_descriptors, load_descriptor_net
+from shoepose.errors import DataFileError
+from shoepose.fusion.fuse_template import FusedTemplate, read_template
+from shoepose.geometry.transforms import invert_transform, transform_points
+from shoepose.io.bop import BopScene, read_bop_scene
+from shoepose.io.bop_results import PoseEstimate, write_bop_results
+from shoepose.io.don import GROUND_TRUTH_DIR
+from shoepose.io.images import read_json, read_object_coords, read_yaml, write_json
+from shoepose.pose.combinations import combinations
+from shoepose.pose.observation import build_observation
+from shoepose.pose.registration import Template, register, subsample_template
+from shoepose.segmentation.maskrcnn import load_maskrcnn, predict
+from shoepose.segmentation.slic import refine_detection
+from shoepose.synth.scenes import OBJECT_COORDS_DIR
+
+log = logging.getLogger(__name__)
+
+ORACLE_UNIT_M = 0.3  # oracle descriptors: object coordinates in units of 0.3 m, about a shoe length (the scale registration.sigma_descriptor was tuned at)
+ORACLE_BACKGROUND = 10.0  # the oracle descriptor of every background pixel (3 m from any shoe)
+CLASS_OBJ_ID = 1  # the obj_id written to the CSVs: every shoe is the one class
+
+
+def template_to_model(template: FusedTemplate, single_scenes_dir: Path) -> np.ndarray:
+    """``T_template_model`` (4, 4) from the template scene's ground truth ``object.yaml``."""
+    path = Path(single_scenes_dir) / str(template.metadata.get("scene")) / GROUND_TRUTH_DIR / "object.yaml"
+    truth = read_yaml(path)
+    if not isinstance(truth, dict) or "T_world_object" not in truth:
+        raise DataFileError(path, "expected {obj_id, T_world_object} (the template's object frame)")
+    T_world_object = np.asarray(truth["T_world_object"], dtype=np.float64)
+    if T_world_object.shape != (4, 4):
+        raise DataFileError(path, f"T_world_object: expected a 4x4 matrix, got shape {T_world_object.shape}")
+    return invert_transform(template.T_world_template) @ T_world_object
+
+
+def registration_templates(template: FusedTemplate, T_template_model: np.ndarray, cfg: RegistrationConfig) -> dict[str, Template]:
+    """The (subsampled) template with each descriptor source's descriptors."""
+    oracle = transform_points(invert_transform(T_template_model), template.points_m) / ORACLE_UNIT_M
+    full = {
+        "don": Template(template.points_m, template.normals, template.descriptors.astype(np.float64)),
+        "oracle": Template(template.points_m, template.normals, oracle),
+    }
+    return {name: subsample_template(t, cfg.template_points) for name, t in full.items()}
+
+
+def oracle_descriptors(scene: BopScene, im_id: int) -> np.ndarray:
+    """(H, W, 3) oracle descriptor image: object coordinates / ORACLE_UNIT_M, background ORACLE_BACKGROUND."""
+    coords = read_object_coords(scene.scene_dir / OBJECT_COORDS_DIR / f"{im_id:06d}.png") / ORACLE_UNIT_M
+    coords[~np.isfinite(coords).all(axis=-1)] = ORACLE_BACKGROUND
+    return coords
+
+
+class _Segmenter:
+    """Masks of one image from each source, with the seconds each took."""
+
+    def __init__(self, maskrcnn_model_path: Path | None, maskrcnn: MaskRCNNConfig, slic: SlicConfig) -> None:
+        self.model = load_maskrcnn(maskrcnn_model_path, expected_cfg=maskrcnn)[0] if maskrcnn_model_path else None
+        self.maskrcnn, self.slic = maskrcnn, slic
+
+    def masks(self, sources: list[str], scene: BopScene, im_id: int, rgb: np.ndarray, depth_m: np.ndarray):
+        out: dict[str, tuple[list[np.ndarray], float]] = {}
+        if "none" in sources:
+            out["none"] = ([np.isfinite(depth_m) & (depth_m > 0)], 0.0)
+        if "gt" in sources:
+            masks = [scene.mask_visib(im_id, g) for g in range(len(scene.images[im_id].gts))]
+            out["gt"] = ([m for m in masks if m.any()], 0.0)
+        if "maskrcnn" in sources or "maskrcnn_slic" in sources:
+            start = time.perf_counter()
+            detections = predict(self.model, rgb, self.maskrcnn.score_threshold, self.maskrcnn.mask_threshold)
+            detections = [d for d in detections if d.mask.any()]
+            seconds = time.perf_counter() - start
+            out["maskrcnn"] = ([d.mask for d in detections], seconds)
+            if "maskrcnn_slic" in sources:
+                start = time.perf_counter()
+                refined = [refine_detection(rgb, d.box_xyxy, d.mask, self.slic) for d in detections]
+                out["maskrcnn_slic"] = (refined, seconds + time.perf_counter() - start)
+        return out
+
+
+def estimate_poses(
+    cfg: EstimatePosesConfig,
+    registration: RegistrationConfig,
+    maskrcnn: MaskRCNNConfig,
+    slic: SlicConfig,
+    descriptors: DescriptorsConfig,
+    clutter_dir: Path,
+    single_scenes_dir: Path,
+    maskrcnn_model_path: Path,
+    slic_search_path: Path,
+    descriptor_model_path: Path,
+    template_dir: Path,
+    out_dir: Path,
+) -> dict[str, float]:
+    """Write ``out_dir/<method>-<masks>-<descriptors>.csv`` for every combination and
+    ``out_dir/summary.json`` (per combination: instances registered, statuses, mean seconds per
+    image and per registration); returns those as flat metrics."""
+    combos = combinations(cfg)
+    sources = sorted({c.masks for c in combos})
+    slic = _with_k_star(slic, Path(slic_search_path)) if "maskrcnn_slic" in sources else slic
+    uses_maskrcnn = bool({"maskrcnn", "maskrcnn_slic"} & set(sources))
+    segmenter = _Segmenter(Path(maskrcnn_model_path) if uses_maskrcnn else None, maskrcnn, slic)
+    network = load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors)
+    fused = read_template(Path(template_dir))
+    T_template_model = template_to_model(fused, Path(single_scenes_dir))
+    templates = registration_templates(fused, T_template_model, registration)
+
+    estimates: dict[str, list[PoseEstimate]] = {c.name: [] for c in combos}
+    stats = {c.name: {"registrations": 0, "ok": 0, "registration_seconds": 0.0, "image_seconds": 0.0} for c in combos}
+    images = [(d, im_id) for d in sorted(p for p in Path(clutter_dir).iterdir() if p.is_dir()) for im_id in read_bop_scene(d).images]
+    if cfg.max_images:
+        images = images[: cfg.max_images]
+    for scene_dir, im_id in tqdm(images, desc="estimate_poses", unit="image"):
+        scene = read_bop_scene(scene_dir)
+        camera = scene.images[im_id].camera
+        rgb, depth_m = scene.rgb(im_id), scene.depth_m(im_id)
+        masks = segmenter.masks(sources, scene, im_id, rgb, depth_m)
+        start = time.perf_counter()
+        descriptor_images = {"don": compute_descriptors(network, rgb)}
+        descriptor_seconds = {"don": time.perf_counter() - start, "oracle": 0.0}
+        if "oracle" in cfg.descriptor_sources:
+            descriptor_images["oracle"] = oracle_descriptors(scene, im_id)
+        for (mask_source, descriptor_source), group in itertools.groupby(combos, key=lambda c: (c.masks, c.descriptors)):
+            mask_list, mask_seconds = masks[mask_source]
+            observations = []
+            for mask in mask_list:
+                start = time.perf_counter()
+                observation = build_observation(
+                    camera, depth_m, mask, descriptor_images[descriptor_source], registration.voxel_size_m,
+                    registration.outlier_neighbours, registration.outlier_std_ratio, registration.normal_neighbours,
+                    registration.min_points,
+                )
+                observations.append((observation, time.perf_counter() - start))
+            for combo in group:
+                image_estimates, seconds = [], mask_seconds + descriptor_seconds[descriptor_source]
+                rng = np.random.default_rng([registration.seed, int(scene_dir.name), im_id])
+                for observation, observation_seconds in observations:
+                    result = register(combo.method, templates[descriptor_source], observation, registration, rng=rng)
+                    seconds += observation_seconds + result.seconds
+                    stats[combo.name]["registrations"] += 1
+                    stats[combo.name]["registration_seconds"] += result.seconds
+                    if result.status == "ok":
+                        stats[combo.name]["ok"] += 1
+                        image_estimates.append((result.fitness, result.T_camera_template @ T_template_model))
+                stats[combo.name]["image_seconds"] += seconds
+                estimates[combo.name] += [
+                    PoseEstimate(int(scene_dir.name), im_id, CLASS_OBJ_ID, score, T, seconds) for score, T in image_estimates
+                ]
+
+    out_dir = Path(out_dir)
+    summary = {}
+    for combo in combos:
+        write_bop_results(out_dir / f"{combo.name}.csv", estimates[combo.name])
+        s = stats[combo.name]
+        summary[combo.name] = {
+            "images": len(images),
+            "registrations": s["registrations"],
+            "registered": s["ok"],
+            "estimates": len(estimates[combo.name]),
+            "seconds_per_image": s["image_seconds"] / max(1, len(images)),
+            "ms_per_registration": 1000 * s["registration_seconds"] / max(1, s["registrations"]),
+        }
+    write_json(out_dir / "summary.json", {"k_star": slic.n_segments, "combinations": summary})
+    return {f"{name}.{key}": float(value) for name, values in summary.items() for key, value in values.items()}
+
+
+def _with_k_star(slic: SlicConfig, search_path: Path) -> SlicConfig:
+    """``slic`` with ``n_segments`` set to the k* that optimize_slic found (its search.json); the
+    configured ``slic.n_segments`` when the search had no crops to measure (its k_star is null)."""
+    search = read_json(search_path)
+    if not isinstance(search, dict) or "k_star" not in search or not isinstance(search["k_star"], (int, type(None))):
+        raise DataFileError(search_path, "expected optimize_slic's search.json with k_star (an integer or null)")
+    if search["k_star"] is None:
+        log.warning("%s: the SLIC search had no crops; refining with slic.n_segments = %d", search_path, slic.n_segments)
+        return slic
+    return replace(slic, n_segments=search["k_star"])

@@ -1,0 +1,159 @@
+"""One interface for every registration method: the template, the result, and :func:`register`.
+
+Conventions: the template lives in the template frame (the class template of
+:mod:`shoepose.fusion`), the observation in the OpenCV camera frame, metres; a pose is
+``T_camera_template`` (4, 4), mapping template points into the camera frame.
+
+Methods (``METHODS``): ``"feature_icp"`` (:mod:`shoepose.pose.feature_icp`, the report's baseline)
+and ``"multilink"`` (:mod:`shoepose.pose.multilink`), each followed by point-to-plane ICP
+(:mod:`shoepose.pose.refine`) when ``cfg.refine``.
+
+Fitness, the same for every method and usable as the BOP score: the fraction of the (subsampled)
+template's vertices whose nearest observation point, at the returned pose, lies within
+``cfg.inlier_distance_m``. A single view sees at most about half of a closed template, so a
+correct pose scores well below 1.
+
+Statuses (``STATUSES``): ``"ok"``; ``"too_few_points"`` (the observation's own status, or fewer
+than 3 points); ``"no_correspondences"`` (multi-link found no template vertex linked to the
+observation). A result that is not "ok" has a NaN pose and fitness 0.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+from scipy.spatial import cKDTree
+
+from shoepose.config import RegistrationConfig
+from shoepose.geometry.transforms import transform_points
+from shoepose.pose.feature_icp import feature_icp
+from shoepose.pose.multilink import NoCorrespondences, multilink
+from shoepose.pose.observation import Observation
+from shoepose.pose.refine import refine
+
+METHODS = ("feature_icp", "multilink")
+STATUSES = ("ok", "too_few_points", "no_correspondences")
+
+
+@dataclass(frozen=True)
+class Template:
+    """The class template, in the template frame (stored as float64).
+
+    points_m: (M, 3) metres. normals: (M, 3) unit vectors pointing out of the object (culling relies
+    on it). descriptors: (M, D), the descriptor of each vertex.
+    """
+
+    points_m: np.ndarray
+    normals: np.ndarray
+    descriptors: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("points_m", "normals", "descriptors"):
+            object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=np.float64))
+        m = len(self.points_m)
+        if self.points_m.ndim != 2 or self.points_m.shape[1] != 3 or m < 3:
+            raise ValueError(f"points_m: expected shape (M, 3) with M >= 3, got {self.points_m.shape}")
+        if self.normals.shape != (m, 3):
+            raise ValueError(f"normals: expected shape ({m}, 3) to match points_m, got {self.normals.shape}")
+        if self.descriptors.ndim != 2 or len(self.descriptors) != m:
+            raise ValueError(f"descriptors: expected shape ({m}, D) to match points_m, got {self.descriptors.shape}")
+
+
+@dataclass(frozen=True)
+class RegistrationResult:
+    """What :func:`register` returns.
+
+    T_camera_template: (4, 4) float64 (NaN when status is not "ok"). fitness: in [0, 1] (module
+    docstring). iterations: Gauss-Newton (feature ICP) or EM (multi-link, along the returned pose's
+    hypothesis) iterations; refinement's are not counted (Open3D does not report them). seconds:
+    wall time of the whole :func:`register` call. status: one of ``STATUSES``.
+    """
+
+    T_camera_template: np.ndarray
+    fitness: float
+    iterations: int
+    seconds: float
+    status: str
+
+
+def subsample_template(template: Template, num_points: int) -> Template:
+    """The template reduced to ``num_points`` vertices by farthest-point sampling (Open3D, from vertex
+    0, so deterministic); the template itself when it has no more than that."""
+    if num_points < 3:
+        raise ValueError(f"num_points: expected at least 3, got {num_points}")
+    if len(template.points_m) <= num_points:
+        return template
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(template.points_m))
+    kept = cloud.farthest_point_down_sample(num_points)
+    index = cKDTree(template.points_m).query(np.asarray(kept.points))[1]
+    return Template(template.points_m[index], template.normals[index], template.descriptors[index])
+
+
+def fitness(
+    points_template_m: np.ndarray, T_camera_template: np.ndarray, tree_camera: cKDTree, inlier_distance_m: float
+) -> float:
+    """The fraction of template vertices (M, 3) within ``inlier_distance_m`` of an observation point at
+    pose ``T_camera_template`` (4, 4); ``tree_camera`` holds the observation's points (metres)."""
+    points_camera_m = transform_points(T_camera_template, points_template_m)
+    distances, _ = tree_camera.query(points_camera_m, distance_upper_bound=inlier_distance_m)
+    return float(np.mean(np.isfinite(distances)))
+
+
+def _failed(status: str, start: float) -> RegistrationResult:
+    return RegistrationResult(np.full((4, 4), np.nan), 0.0, 0, time.perf_counter() - start, status)
+
+
+def register(
+    method: str,
+    template: Template,
+    observation: Observation,
+    cfg: RegistrationConfig,
+    T_init: np.ndarray | None = None,
+    rng: np.random.Generator | None = None,
+) -> RegistrationResult:
+    """Register ``template`` to ``observation`` with ``method`` (one of ``METHODS``), then refine when
+    ``cfg.refine``.
+
+    ``T_init`` (4, 4) ``T_camera_template``: start there (local registration); None: global
+    registration from the descriptors alone. ``rng`` draws multi-link's hypotheses (default:
+    ``numpy.random.default_rng(cfg.seed)``). A template with more than ``cfg.template_points``
+    vertices is subsampled inside the call (and inside its time): pass one from
+    :func:`subsample_template` to keep that out of every call.
+    """
+    start = time.perf_counter()
+    if method not in METHODS:
+        raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+    if observation.descriptors.shape[1] != template.descriptors.shape[1]:
+        raise ValueError(
+            f"observation.descriptors: expected shape (N, {template.descriptors.shape[1]}) to match "
+            f"template.descriptors, got {observation.descriptors.shape}"
+        )
+    if T_init is not None and np.shape(T_init) != (4, 4):
+        raise ValueError(f"T_init: expected shape (4, 4), got {np.shape(T_init)}")
+    if observation.status != "ok" or len(observation.points_camera_m) < 3:
+        return _failed("too_few_points", start)
+    template = subsample_template(template, cfg.template_points)
+    points_camera_m = observation.points_camera_m
+    if method == "feature_icp":
+        T, iterations = feature_icp(
+            template.points_m, template.descriptors, points_camera_m, observation.descriptors,
+            T_init, cfg.feature_icp_iterations, cfg.tolerance,
+        )  # fmt: skip
+    else:
+        try:
+            T, iterations = multilink(
+                template.points_m, template.normals, template.descriptors, points_camera_m, observation.descriptors,
+                T_init, cfg, np.random.default_rng(cfg.seed) if rng is None else rng,
+            )  # fmt: skip
+        except NoCorrespondences:
+            return _failed("no_correspondences", start)
+    if cfg.refine:
+        T = refine(
+            template.points_m, template.normals, points_camera_m, observation.normals_camera, T,
+            cfg.refine_max_distance_m, cfg.refine_iterations, cfg.cull_back_faces,
+        )  # fmt: skip
+    score = fitness(template.points_m, T, cKDTree(points_camera_m), cfg.inlier_distance_m)
+    return RegistrationResult(T, score, iterations, time.perf_counter() - start, "ok")

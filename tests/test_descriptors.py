@@ -1,0 +1,434 @@
+"""DON training: correspondences against the renderer's ground truth, the contrastive loss on known
+numbers, and the training loop (loss falls, resume repeats an uninterrupted run, bad input is named).
+
+Scenes are rendered for real into tmp_path with the ci profile and the sensor noise off: three
+single-shoe scenes of four views at 160x120 for the correspondences, and three of two views at
+80x60 for training (the smallest images the stride-8 network handles, to keep the steps cheap).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import torchvision
+from scipy.spatial import cKDTree
+
+from shoepose.config import compose
+from shoepose.descriptors.correspondences import (
+    NON_MATCH_EXCLUSION_RADIUS_PX,
+    camera_motion_m,
+    find_matches,
+    flat_index,
+    pick_frame_pair,
+    sample_cross_object_pairs,
+    sample_non_matches,
+)
+from shoepose.descriptors.loss import pixelwise_contrastive_loss
+from shoepose.descriptors.network import load_descriptor_net
+from shoepose.descriptors.scenes import split_scenes
+from shoepose.descriptors.training import (
+    PAIR_KINDS,
+    TrainingScenes,
+    paste_object,
+    random_offset,
+    replace_background,
+    sample_pair,
+    train_descriptors,
+)
+from shoepose.errors import ConfigError, DataFileError
+from shoepose.geometry.transforms import make_transform
+from shoepose.io.don import GROUND_TRUTH_DIR, read_don_scene
+from shoepose.io.images import read_object_coords
+from shoepose.synth.objects import make_objects
+from shoepose.synth.scenes import render_single_scenes
+
+# at 160x120 a pixel is 3-7 mm on the shoe; matches snap to the nearest pixel centre in B, so their
+# true points differ by up to about half a pixel diagonal there (measured: at most 6.9 mm)
+MATCH_TOLERANCE_M = 0.01
+SMALL_CAMERA = ["render.camera.width=80", "render.camera.height=60", "render.camera.fx=65.625",
+                "render.camera.fy=65.625", "render.camera.cx=39.5", "render.camera.cy=29.5"]
+
+
+def _render(root: Path, *overrides: str) -> Path:
+    cfg = compose(["profile=ci", "render.sensor.enabled=false", "render_single.num_scenes=3", *overrides])
+    make_objects(cfg.objects, root / "models", root / "models_info.json")
+    render_single_scenes(cfg.render, cfg.render_single, root / "models", root / "single")
+    return root / "single"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_torch_thread():
+    """One intra-op thread: on a shared 2-core machine a second one makes each step 4x slower."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def ci_scenes(tmp_path_factory) -> Path:
+    """Three scenes (three shoes) of four views at 160x120."""
+    return _render(tmp_path_factory.mktemp("ci_scenes"))
+
+
+@pytest.fixture(scope="module")
+def small_scenes(tmp_path_factory) -> Path:
+    """Three scenes (three shoes) of two views at 80x60."""
+    return _render(tmp_path_factory.mktemp("small_scenes"), "render_single.views_per_scene=2", *SMALL_CAMERA)
+
+
+def _descriptors(*overrides: str):
+    return compose([
+        "profile=ci", "descriptors.device=cpu", "descriptors.val_scenes=1", "descriptors.matches_per_pair=200",
+        "descriptors.non_matches_per_match=20", "descriptors.log_every=1", *overrides,
+    ]).descriptors
+
+
+class RecordingRun:
+    """Stands in for StageRun; raises KeyboardInterrupt once ``stop_after`` steps are logged."""
+
+    def __init__(self, stop_after: int | None = None) -> None:
+        self.metrics: list[tuple[int, dict[str, float]]] = []
+        self.stop_after = stop_after
+
+    def log_metrics(self, metrics: dict[str, float], step: int | None = None) -> None:
+        self.metrics.append((step, dict(metrics)))
+        if self.stop_after is not None and step >= self.stop_after:
+            raise KeyboardInterrupt
+
+
+def _matches(scene, a: int, b: int, num_samples: int, seed: int, depth_b_m=None):
+    depth_b_m = scene.depth_m(b) if depth_b_m is None else depth_b_m
+    return find_matches(
+        scene.camera, scene.depth_m(a), scene.frames[a].T_world_camera, scene.mask(a),
+        scene.camera, depth_b_m, scene.frames[b].T_world_camera, num_samples, 0.005, np.random.default_rng(seed),
+    )
+
+
+# --------------------------------------------------------------------------- correspondences
+
+
+def test_matches_show_the_same_object_point(ci_scenes):
+    errors, on_object = [], []
+    for scene_dir in sorted(ci_scenes.iterdir())[:2]:
+        scene = read_don_scene(scene_dir)
+        truth = scene_dir / GROUND_TRUTH_DIR
+        coords = {i: read_object_coords(truth / f"{i:06d}_object_coords.png") for i in scene.frames}
+        for a, b in itertools.permutations(scene.frames, 2):
+            uv_a, uv_b = _matches(scene, a, b, 2000, seed=a * 10 + b)
+            assert uv_a.dtype == uv_b.dtype == np.int64 and uv_a.shape == uv_b.shape
+            difference = coords[a][uv_a[:, 1], uv_a[:, 0]] - coords[b][uv_b[:, 1], uv_b[:, 0]]
+            on_object.append(~np.isnan(difference[:, 0]))
+            errors.append(np.linalg.norm(difference[on_object[-1]], axis=1))
+    errors, on_object = np.concatenate(errors), np.concatenate(on_object)
+    assert len(on_object) > 5000
+    # the rest land on the table right beside the sole, within the occlusion margin of the point
+    assert on_object.mean() > 0.995
+    assert errors.max() < MATCH_TOLERANCE_M and np.median(errors) < 0.004
+
+
+def test_points_hidden_in_b_find_no_match(ci_scenes):
+    hidden_pixels, matched_hidden = 0, 0
+    for scene_dir in sorted(ci_scenes.iterdir())[:2]:
+        scene = read_don_scene(scene_dir)
+        truth = scene_dir / GROUND_TRUTH_DIR
+        coords = {i: read_object_coords(truth / f"{i:06d}_object_coords.png") for i in scene.frames}
+        for a, b in itertools.permutations(scene.frames, 2):
+            # a point of A is hidden in B (behind the shoe itself, or out of view) when no pixel of B
+            # shows the shoe within 1.5 cm of it (visible points have one within half a pixel, < 7 mm)
+            visible_b = coords[b][~np.isnan(coords[b][..., 0])]
+            v, u = np.nonzero(scene.mask(a))
+            distance, _ = cKDTree(visible_b).query(coords[a][v, u])
+            hidden = np.zeros(scene.mask(a).shape, bool)
+            hidden[v[distance > 0.015], u[distance > 0.015]] = True
+            uv_a, _ = _matches(scene, a, b, scene.mask(a).sum(), seed=0)  # every pixel of A's mask
+            hidden_pixels += hidden.sum()
+            matched_hidden += hidden[uv_a[:, 1], uv_a[:, 0]].sum()
+    assert hidden_pixels > 5000 and matched_hidden == 0
+
+
+@pytest.mark.parametrize("box_depth_m", [0.05, 5.0], ids=["occluder_in_front", "shoe_missing"])
+def test_matches_are_rejected_where_b_sees_another_surface(ci_scenes, box_depth_m):
+    scene = read_don_scene(sorted(ci_scenes.iterdir())[0])
+    a, b = max(itertools.permutations(scene.frames, 2), key=lambda pair: len(_matches(scene, *pair, 1000, seed=0)[0]))
+    uv_a, uv_b = _matches(scene, a, b, 1000, seed=0)
+    centre = np.median(uv_b, axis=0).astype(int)
+    in_box = (np.abs(uv_b - centre) <= 8).all(axis=1)
+    assert in_box.sum() >= 50
+    depth_b = scene.depth_m(b)
+    box = (slice(centre[1] - 8, centre[1] + 9), slice(centre[0] - 8, centre[0] + 9))
+    depth_b[box] = box_depth_m  # something 5 cm from the camera, or a wall far behind where the shoe was
+    kept_a, kept_b = _matches(scene, a, b, 1000, seed=0, depth_b_m=depth_b)
+    # the same pixels of A are drawn (same seed); exactly those that land in the box are gone
+    np.testing.assert_array_equal(kept_a, uv_a[~in_box])
+    np.testing.assert_array_equal(kept_b, uv_b[~in_box])
+
+
+def test_matches_need_depth_in_both_views(ci_scenes):
+    scene = read_don_scene(sorted(ci_scenes.iterdir())[0])
+    no_depth = np.zeros((scene.camera.height, scene.camera.width), np.float32)
+    assert len(_matches(scene, 0, 1, 500, seed=0, depth_b_m=no_depth)[0]) == 0
+    with pytest.raises(ValueError, match=r"depth_b_m: expected shape \(120, 160\).*\(60, 80\)"):
+        _matches(scene, 0, 1, 500, seed=0, depth_b_m=no_depth[::2, ::2])
+
+
+def test_non_matches_lie_on_the_regions_asked_for():
+    rng = np.random.default_rng(0)
+    mask_b = np.zeros((30, 40), bool)
+    mask_b[5:20, 10:30] = True
+    uv_b = np.stack([rng.integers(10, 30, 50), rng.integers(5, 20, 50)], axis=1)
+    sampled = sample_non_matches(uv_b, mask_b, non_matches_per_match=10, background_fraction=0.3, rng=rng)
+    for kind, per_match, region in (("object", 7, mask_b), ("background", 3, ~mask_b)):
+        rows, flat_b = sampled[kind]
+        assert rows.dtype == flat_b.dtype == np.int64 and np.all(np.diff(rows) >= 0)
+        assert np.bincount(rows, minlength=50).max() <= per_match
+        assert len(rows) > 0.9 * 50 * per_match
+        assert region.reshape(-1)[flat_b].all()
+        v, u = np.divmod(flat_b, 40)
+        assert (np.hypot(u - uv_b[rows, 0], v - uv_b[rows, 1]) > NON_MATCH_EXCLUSION_RADIUS_PX).all()
+    # an object filling the image leaves no background to sample
+    full = sample_non_matches(uv_b, np.ones((30, 40), bool), 10, 0.3, rng)
+    assert len(full["background"][0]) == 0 and len(full["object"][0]) > 0
+
+
+def test_cross_object_pairs_pair_the_two_masks():
+    rng = np.random.default_rng(0)
+    mask_a, mask_b = np.zeros((6, 8), bool), np.zeros((6, 8), bool)
+    mask_a[1:3, 1:3], mask_b[4:, 5:] = True, True
+    flat_a, flat_b = sample_cross_object_pairs(mask_a, mask_b, 100, rng)
+    assert len(flat_a) == len(flat_b) == 100
+    assert mask_a.reshape(-1)[flat_a].all() and mask_b.reshape(-1)[flat_b].all()
+    assert len(sample_cross_object_pairs(mask_a, np.zeros_like(mask_b), 100, rng)[0]) == 0
+
+
+def test_frame_pairs_are_far_enough_apart():
+    poses = np.stack([make_transform(np.eye(3), [x, 0, 0]) for x in (0.0, 0.1, 0.5)])
+    assert camera_motion_m(poses[0], poses[2]) == pytest.approx(0.5)
+    rng = np.random.default_rng(0)
+    picks = {pick_frame_pair(poses, 0.3, rng) for _ in range(50)}
+    assert picks == {(0, 2), (2, 0), (1, 2), (2, 1)}
+    with pytest.raises(ValueError, match=r"no two of the 3 cameras are 1.0 m or more apart \(largest motion 0.500 m\)"):
+        pick_frame_pair(poses, 1.0, rng)
+
+
+# --------------------------------------------------------------------------- loss
+
+
+def _pixel_descriptors(height: int, width: int) -> torch.Tensor:
+    """(2, H, W): each pixel's own (u, v), so distinct pixels are at least 1 apart."""
+    v, u = torch.meshgrid(torch.arange(height), torch.arange(width), indexing="ij")
+    return torch.stack([u, v]).float()
+
+
+def _index(values) -> torch.Tensor:
+    return torch.tensor(values, dtype=torch.int64)
+
+
+def test_loss_is_zero_for_a_perfect_descriptor_map():
+    rng = np.random.default_rng(0)
+    descriptors = _pixel_descriptors(30, 40)
+    mask = np.zeros((30, 40), bool)
+    mask[5:25, 5:35] = True
+    uv = np.stack([rng.integers(5, 35, 100), rng.integers(5, 25, 100)], axis=1)
+    flat = torch.from_numpy(flat_index(uv, 40))
+    sampled = sample_non_matches(uv, mask, 20, 0.5, rng)
+    non_matches = {kind: (flat[torch.from_numpy(rows)], torch.from_numpy(b)) for kind, (rows, b) in sampled.items()}
+    terms = pixelwise_contrastive_loss(descriptors, descriptors.clone(), (flat, flat), non_matches, margin=0.5)
+    assert float(terms["loss"]) == 0 and float(terms["hard_negative_fraction"]) == 0
+    assert float(terms["non_matches"]) > 1500
+
+
+def test_collapsed_descriptors_are_penalised_by_every_non_match():
+    descriptors = torch.zeros(3, 4, 5)
+    non_matches = {"object": (_index([0, 1, 2]), _index([3, 4, 5])), "background": (_index([0]), _index([19]))}
+    matches = (_index([0, 7]), _index([0, 7]))
+    terms = pixelwise_contrastive_loss(descriptors, descriptors, matches, non_matches, margin=0.5)
+    assert float(terms["match_loss"]) == 0
+    # each hinge is (0.5 - 1e-6)^2: distances are floored at 1e-6 (loss.non_match_hinge)
+    assert float(terms["non_match_loss"]) == pytest.approx(0.25, abs=1e-5)
+    assert float(terms["loss"]) == pytest.approx(0.25, abs=1e-5)
+    assert float(terms["hard_negative_fraction"]) == 1
+
+
+def test_non_match_loss_is_scaled_by_the_hard_negatives():
+    descriptors_a = torch.zeros(1, 1, 4)
+    descriptors_b = torch.tensor([0.1, 0.3, 0.6, 1.0]).view(1, 1, 4)
+    non_matches = {
+        "object": (_index([0, 0]), _index([1, 2])),  # distances 0.3 and 0.6: hinges 0.04 and 0
+        "background": (_index([0, 0]), _index([0, 3])),  # 0.1 and 1.0: 0.16 and 0
+        "cross_object": (_index([1]), _index([1])),  # 0.3: 0.04
+    }
+    matches = (_index([0]), _index([0]))  # distance 0.1
+    terms = pixelwise_contrastive_loss(descriptors_a, descriptors_b, matches, non_matches, margin=0.5)
+    expected = {
+        "match_loss": 0.01, "object_non_match_loss": 0.04, "background_non_match_loss": 0.16,
+        "cross_object_non_match_loss": 0.04, "non_match_loss": 0.24 / 3, "loss": 0.01 + 0.24 / 3,
+        "hard_negative_fraction": 3 / 5, "hard_negatives": 3, "non_matches": 5, "matches": 1,
+    }
+    for name, value in expected.items():
+        assert float(terms[name]) == pytest.approx(value, abs=1e-6), name
+
+
+def test_loss_without_pixels_is_zero_and_keeps_the_graph():
+    descriptors = torch.randn(3, 4, 5, requires_grad=True)
+    empty = _index([])
+    terms = pixelwise_contrastive_loss(descriptors, descriptors, (empty, empty), {}, margin=0.5)
+    terms["loss"].backward()
+    assert terms["loss"].item() == 0 and torch.equal(descriptors.grad, torch.zeros_like(descriptors))
+
+
+def test_loss_rejects_flat_descriptors_and_bad_indices():
+    flat_shape = r"descriptors_a: expected a \(D, H, W\) descriptor image, got shape \(20, 3\)"
+    with pytest.raises(ValueError, match=flat_shape):
+        pixelwise_contrastive_loss(torch.zeros(20, 3), torch.zeros(3, 4, 5), (_index([0]), _index([0])), {}, 0.5)
+    with pytest.raises(ValueError, match="outside the images"):
+        pixelwise_contrastive_loss(torch.zeros(3, 4, 5), torch.zeros(3, 4, 5), (_index([0]), _index([20])), {}, 0.5)
+
+
+# --------------------------------------------------------------------------- training pairs
+
+
+def test_pairs_of_every_kind_index_their_images(ci_scenes):
+    cfg = _descriptors("descriptors.background_replace_prob=0", "descriptors.rotate_180_prob=0")
+    rotated_cfg = _descriptors("descriptors.background_replace_prob=0", "descriptors.rotate_180_prob=1")
+    scenes = TrainingScenes(split_scenes(ci_scenes, cfg.val_scenes)[0])
+    pixels = scenes.width * scenes.height
+    seen = set()
+    for iteration in range(12):
+        pair, rotated = sample_pair(scenes, cfg, iteration, 0), sample_pair(scenes, rotated_cfg, iteration, 0)
+        seen.add(pair.kind)
+        assert pair.rgb_a.shape == pair.rgb_b.shape == (scenes.height, scenes.width, 3)
+        assert (len(pair.matches[0]) > 0) == (pair.kind != "different_object")
+        kinds = {"different_object": {"cross_object"}, "within_scene": {"object", "background"}}
+        assert set(pair.non_matches) == kinds.get(pair.kind, {"object", "background", "cross_object"})
+        for index_a, index_b in [pair.matches, *pair.non_matches.values()]:
+            assert index_a.dtype == index_b.dtype == np.int64 and len(index_a) == len(index_b)
+            assert ((0 <= index_a) & (index_a < pixels) & (0 <= index_b) & (index_b < pixels)).all()
+        # rotating both images by 180 degrees moves every index i to H*W - 1 - i
+        np.testing.assert_array_equal(rotated.rgb_a, pair.rgb_a[::-1, ::-1])
+        np.testing.assert_array_equal(rotated.rgb_b, pair.rgb_b[::-1, ::-1])
+        for (index_a, index_b), (rotated_a, rotated_b) in zip(
+            [pair.matches, *pair.non_matches.values()], [rotated.matches, *rotated.non_matches.values()]
+        ):
+            np.testing.assert_array_equal(rotated_a, pixels - 1 - index_a)
+            np.testing.assert_array_equal(rotated_b, pixels - 1 - index_b)
+    assert seen == set(PAIR_KINDS)
+
+
+def test_background_replacement_keeps_the_object():
+    rng = np.random.default_rng(0)
+    rgb = np.full((30, 40, 3), 77, np.uint8)
+    mask = np.zeros((30, 40), bool)
+    mask[10:20, 10:30] = True
+    changed = [(replace_background(rgb, mask, rng) != rgb).any(axis=2) for _ in range(10)]
+    assert all(not c[mask].any() for c in changed)
+    assert np.mean([c[~mask].mean() for c in changed]) > 0.9
+
+
+def test_pasted_object_is_shifted_whole_into_the_image():
+    rng = np.random.default_rng(0)
+    top = np.random.default_rng(1).integers(0, 255, (30, 40, 3), dtype=np.uint8)
+    mask = np.zeros((30, 40), bool)
+    mask[20:28, 2:12] = True
+    for _ in range(20):
+        offset = random_offset(mask, rng)
+        composite, pasted = paste_object(np.zeros_like(top), top, mask, offset)
+        assert pasted.sum() == mask.sum()
+        v, u = np.nonzero(mask)
+        np.testing.assert_array_equal(composite[v + offset[1], u + offset[0]], top[v, u])
+        assert not composite[~pasted].any()
+
+
+# --------------------------------------------------------------------------- training
+
+
+def test_training_lowers_the_loss_and_logs_every_step(small_scenes, tmp_path):
+    # one training scene of two views, within-scene pairs only, no augmentation: every step sees the
+    # same view pair (either way round). From scratch Adam's first steps at DON's 1e-4 overshoot
+    # (the match loss jumps 40x before it settles), so this uses 1e-5.
+    cfg = _descriptors(
+        "descriptors.val_scenes=2", "descriptors.iterations=12", "descriptors.base_lr=1e-5",
+        "descriptors.pair_mix.different_object=0", "descriptors.pair_mix.synthetic_multi_object=0",
+        "descriptors.background_replace_prob=0", "descriptors.rotate_180_prob=0",
+    )
+    # the DON layout alone trains: the renderer's ground truth is left behind
+    don_scenes = tmp_path / "don_scenes"
+    shutil.copytree(small_scenes, don_scenes, ignore=shutil.ignore_patterns(GROUND_TRUTH_DIR.name))
+    run = RecordingRun()
+    metrics = train_descriptors(cfg, don_scenes, tmp_path / "out", run=run)
+    assert [step for step, _ in run.metrics] == list(range(1, 13))
+    losses = np.array([values["loss"] for _, values in run.metrics])
+    assert np.mean(losses[-4:]) < 0.5 * np.mean(losses[:4]), losses
+    assert {"loss", "match_loss", "non_match_loss", "object_non_match_loss", "background_non_match_loss",
+            "hard_negative_fraction", "lr"} <= set(run.metrics[0][1])
+    assert metrics["loss"] == pytest.approx(np.mean(losses))
+    assert metrics["iterations"] == 12 and metrics["pairs_per_second"] > 0 and metrics["matches_per_pair"] > 20
+
+
+@pytest.fixture(scope="module")
+def straight_run(small_scenes, tmp_path_factory):
+    """Four iterations of every pair kind, with augmentation, uninterrupted: (config, out_dir)."""
+    cfg = _descriptors("descriptors.iterations=4", "descriptors.checkpoint_every=2", "descriptors.lr_decay_every=2")
+    out_dir = tmp_path_factory.mktemp("straight")
+    train_descriptors(cfg, small_scenes, out_dir)
+    return cfg, out_dir
+
+
+def test_resumed_run_ends_where_an_uninterrupted_one_does(straight_run, small_scenes, tmp_path):
+    cfg, straight_dir = straight_run
+    with pytest.raises(KeyboardInterrupt):  # stops after step 3, the checkpoint is at 2
+        train_descriptors(cfg, small_scenes, tmp_path, run=RecordingRun(stop_after=3))
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["iteration"] == 2
+    resumed_run = RecordingRun()
+    # the settings a resume may change, changed: a worker process draws the pairs now
+    free = dataclasses.replace(cfg, checkpoint_every=3, num_workers=1)
+    metrics = train_descriptors(free, small_scenes, tmp_path, run=resumed_run)
+    assert [step for step, _ in resumed_run.metrics] == [3, 4] and metrics["iterations"] == 4
+    assert resumed_run.metrics[-1][1]["lr"] == pytest.approx(cfg.base_lr * cfg.lr_decay)
+
+    straight = torch.load(straight_dir / "checkpoint.pt", weights_only=True)
+    resumed = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    assert straight["iteration"] == resumed["iteration"] == 4
+    for name, value in straight["model"].items():
+        assert torch.equal(resumed["model"][name], value), name
+    model = load_descriptor_net(tmp_path / "model.pt", expected_cfg=cfg)
+    for name, value in model.state_dict().items():
+        assert torch.equal(value, straight["model"][name]), name
+
+
+def test_resume_refuses_a_checkpoint_of_other_settings(straight_run, small_scenes, tmp_path):
+    cfg, out_dir = straight_run
+    (tmp_path / "checkpoint.pt").write_bytes((out_dir / "checkpoint.pt").read_bytes())
+    other = _descriptors("descriptors.iterations=4", "descriptors.checkpoint_every=2", "descriptors.lr_decay_every=2",
+                         "descriptors.base_lr=0.001", "descriptors.pair_mix.within_scene=2")
+    with pytest.raises(DataFileError, match="base_lr") as error:
+        train_descriptors(other, small_scenes, tmp_path)
+    assert "pair_mix.within_scene (file 1.0, config 2.0)" in str(error.value)
+    assert "checkpoint_every" not in str(error.value) and error.value.path == tmp_path / "checkpoint.pt"
+
+
+def test_non_finite_loss_names_the_iteration(small_scenes, tmp_path):
+    resnet = torchvision.models.resnet18(weights=None)
+    with torch.no_grad():
+        resnet.conv1.weight.fill_(float("nan"))
+    torch.save(resnet.state_dict(), tmp_path / "nan_resnet18.pt")
+    cfg = _descriptors("descriptors.iterations=2", f"descriptors.weights={tmp_path / 'nan_resnet18.pt'}")
+    with pytest.raises(FloatingPointError, match="iteration 0: non-finite loss"):
+        train_descriptors(cfg, small_scenes, tmp_path / "out")
+
+
+def test_impossible_pairs_name_the_setting(ci_scenes, small_scenes, tmp_path):
+    with pytest.raises(ConfigError, match=r"min_camera_motion_m = 5.0: .*scene_0000_obj_000001.*largest motion"):
+        train_descriptors(_descriptors("descriptors.min_camera_motion_m=5.0"), ci_scenes, tmp_path)
+    # two held out of three: the one training shoe has no other to pair with
+    with pytest.raises(ConfigError, match=r"descriptors.pair_mix.different_object = 1.0: expected 0"):
+        train_descriptors(_descriptors("descriptors.val_scenes=2"), small_scenes, tmp_path)
+    with pytest.raises(ConfigError, match=r"descriptors.val_scenes = 3"):
+        train_descriptors(_descriptors("descriptors.val_scenes=3"), small_scenes, tmp_path)
+    assert not (tmp_path / "checkpoint.pt").exists()

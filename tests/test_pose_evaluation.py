@@ -1,0 +1,62 @@
+"""Pose errors on hand-computed cases, the BOP results CSV, and the matching rule."""
+
+import numpy as np
+import pytest
+
+from shoepose.errors import DataFileError
+from shoepose.evaluation.pose_errors import adds_m, match_estimates, rotation_error_deg, translation_error_cm
+from shoepose.geometry.transforms import axis_angle_to_matrix, make_transform
+from shoepose.io.bop_results import PoseEstimate, read_bop_results, write_bop_results
+
+
+def pose(axis, angle_deg, t_m):
+    return make_transform(axis_angle_to_matrix(np.asarray(axis, float), np.radians(angle_deg)), np.asarray(t_m, float))
+
+
+def test_rotation_and_translation_errors_by_hand():
+    T_gt = pose([0, 0, 1], 30, [0.1, 0.0, 0.5])
+    T_est = pose([0, 0, 1], 42, [0.1, 0.03, 0.54])
+    assert rotation_error_deg(T_est, T_gt) == pytest.approx(12.0)
+    assert translation_error_cm(T_est, T_gt) == pytest.approx(5.0)  # a 3-4-5 triangle, cm
+    with pytest.raises(ValueError, match=r"T_est: expected a \(4, 4\) transform, got shape \(3, 3\)"):
+        rotation_error_deg(np.eye(3), T_gt)
+
+
+def test_adds_by_hand():
+    points = np.array([[0.0, 0, 0], [0.1, 0, 0]])
+    T_gt = np.eye(4)
+    # shifted by 1 cm along y: every point's nearest estimated point is 1 cm away
+    assert adds_m(pose([1, 0, 0], 0, [0, 0.01, 0]), T_gt, points) == pytest.approx(0.01)
+    # flipped end to end about the midpoint: the two points swap, ADD-S is blind to it
+    flip = make_transform(axis_angle_to_matrix(np.array([0.0, 0, 1]), np.pi), np.array([0.1, 0, 0]))
+    assert adds_m(flip, T_gt, points) == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(ValueError, match="model_points_m"):
+        adds_m(T_gt, T_gt, np.zeros((0, 3)))
+
+
+def test_bop_results_round_trip(tmp_path):
+    estimates = [PoseEstimate(3, 7, 1, 0.875, pose([1, 2, 3], 77, [0.05, -0.02, 0.61]), 0.25),
+                 PoseEstimate(3, 8, 1, 0.5, np.eye(4), 0.125)]
+    path = tmp_path / "results.csv"
+    write_bop_results(path, estimates)
+    assert path.read_text().splitlines()[0] == "scene_id,im_id,obj_id,score,R,t,time"
+    back = read_bop_results(path)
+    assert [(e.scene_id, e.im_id, e.obj_id, e.score, e.time_s) for e in back] == [(3, 7, 1, 0.875, 0.25), (3, 8, 1, 0.5, 0.125)]
+    for a, b in zip(estimates, back):
+        np.testing.assert_allclose(b.T_camera_model, a.T_camera_model, atol=1e-8)
+    write_bop_results(path, [])
+    assert read_bop_results(path) == []
+    path.write_text("scene_id,im_id,obj_id,score,R,t,time\n1,2,3,0.5,1 0 0,0 0 0,0.1\n")
+    with pytest.raises(DataFileError, match="line 2"):
+        read_bop_results(path)
+
+
+def test_matching_two_estimates_one_ground_truth():
+    # both fit the one ground truth; the higher score takes it even though the other fits better
+    assert match_estimates(np.array([0.9, 0.4]), np.array([[0.05], [0.01]])) == {0: 0}
+
+
+def test_matching_one_estimate_two_ground_truths():
+    # the estimate takes the ground truth it fits best; the other stays unmatched (a failure)
+    assert match_estimates(np.array([0.7]), np.array([[0.2, 0.03]])) == {1: 0}
+    assert match_estimates(np.array([]), np.zeros((0, 2))) == {}

@@ -1,0 +1,350 @@
+"""Registration: twists, the observation, the fast E-step, feature ICP, multi-link and refinement.
+
+Synthetic instances: procedural shoe 0 of the ci profile (4 mm voxels), sampled area-uniformly with
+Open3D. A point's descriptor is its object-frame position normalised to [0, 1] over the shoe's box
+(a smooth, class-consistent descriptor, as DON learns); observations get 0.03 descriptor noise,
+2 mm point noise, a half-space crop and uniform clutter with uniformly random descriptors.
+The real-scan test uses ../shared/realdata/Feature/cloud_bin_0.pcd (an indoor scan fragment).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+import pytest
+from scipy.linalg import expm
+
+from shoepose.config import compose
+from shoepose.errors import ConfigError
+from shoepose.geometry.camera import PinholeCamera
+from shoepose.geometry.transforms import axis_angle_to_matrix, make_transform, rotation_angle_deg, transform_points
+from shoepose.geometry.twist import hat, transform_to_twist, twist_to_transform
+from shoepose.pose.feature_icp import feature_icp, point_to_point_cost, point_to_point_step
+from shoepose.pose.multilink import (
+    index_observation,
+    kernel_sums_brute_force,
+    kernel_sums_truncated,
+    point_to_plane_step,
+    weighted_kabsch,
+)
+from shoepose.pose.observation import build_observation, facing_camera, observation_from_points, voxel_average
+from shoepose.pose.registration import Template, register, subsample_template
+from shoepose.synth.shoes import generate_shoe
+
+SCAN = Path(__file__).resolve().parents[1].parent / "shared" / "realdata" / "Feature" / "cloud_bin_0.pcd"
+CAMERA = PinholeCamera(160, 120, 131.25, 131.25, 79.5, 59.5)
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return compose(["profile=ci"]).registration
+
+
+@pytest.fixture(scope="module")
+def shoe() -> o3d.geometry.TriangleMesh:
+    mesh = generate_shoe(0, compose(["profile=ci"]).objects.procedural)
+    vertices, triangles = o3d.utility.Vector3dVector(mesh.vertices_m), o3d.utility.Vector3iVector(mesh.triangles)
+    surface = o3d.geometry.TriangleMesh(vertices, triangles)
+    surface.compute_triangle_normals()
+    return surface
+
+
+def shoe_samples(shoe: o3d.geometry.TriangleMesh, count: int, seed: int):
+    """Points (count, 3), outward normals and [0, 1]-normalised-position descriptors (count, 3)."""
+    o3d.utility.random.seed(seed)
+    cloud = shoe.sample_points_uniformly(count, use_triangle_normal=True)
+    points = np.asarray(cloud.points)
+    low, high = shoe.get_min_bound(), shoe.get_max_bound()
+    return points, np.asarray(cloud.normals), (points - low) / (high - low)
+
+
+@pytest.fixture(scope="module")
+def template(shoe, cfg) -> Template:
+    return subsample_template(Template(*shoe_samples(shoe, 2000, 0)), cfg.template_points)
+
+
+def known_pose(rng: np.random.Generator) -> np.ndarray:
+    """``T_camera_template``: 30 to 60 deg about a random axis, 10 cm off a point 0.6 m ahead."""
+    R = axis_angle_to_matrix(rng.normal(size=3), np.radians(rng.uniform(30, 60)))
+    offset = rng.normal(size=3)
+    return make_transform(R, np.array([0.0, 0.0, 0.6]) + 0.1 * offset / np.linalg.norm(offset))
+
+
+def instance(shoe, T_camera_template, rng, seen_side_only: bool, crop_fraction: float, outlier_fraction: float):
+    """Camera-frame points and descriptors of the shoe at ``T_camera_template``: the side the camera
+    sees (hidden-point removal) or, without ``seen_side_only``, all of it; ``crop_fraction`` of that
+    cut by a random half-space, 2 mm noise, then ``outlier_fraction`` of uniform clutter."""
+    points, _, descriptors = shoe_samples(shoe, 6000, int(rng.integers(2**31)))
+    points = transform_points(T_camera_template, points)
+    if seen_side_only:
+        _, seen = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points)).hidden_point_removal(np.zeros(3), 100.0)
+        points, descriptors = points[seen], descriptors[seen]
+    offsets = (points - points.mean(axis=0)) @ rng.normal(size=3)
+    kept = offsets >= np.quantile(offsets, crop_fraction)
+    points = points[kept] + rng.normal(scale=0.002, size=(int(kept.sum()), 3))
+    descriptors = descriptors[kept] + rng.normal(scale=0.03, size=(int(kept.sum()), 3))
+    clutter = round(outlier_fraction / (1 - outlier_fraction) * len(points))
+    low, high = points.min(axis=0) - 0.05, points.max(axis=0) + 0.05
+    return np.vstack([points, rng.uniform(low, high, (clutter, 3))]), np.vstack([descriptors, rng.random((clutter, 3))])
+
+
+def observe(points, descriptors, cfg):
+    return observation_from_points(
+        points, descriptors, cfg.voxel_size_m, cfg.outlier_neighbours, cfg.outlier_std_ratio,
+        cfg.normal_neighbours, cfg.min_points,
+    )  # fmt: skip
+
+
+def pose_errors(T_estimate, T_true) -> tuple[float, float]:
+    degrees = rotation_angle_deg(T_estimate[:3, :3], T_true[:3, :3])
+    return degrees, float(np.linalg.norm(T_estimate[:3, 3] - T_true[:3, 3]))
+
+
+# --------------------------------------------------------------------------- twists and steps
+
+
+@pytest.mark.parametrize("angle_rad", [0.0, 1e-12, 1e-7, 1e-4, 0.3, 1.5, 3.0, np.pi - 1e-5, np.pi - 1e-9])
+def test_twist_exp_and_log_invert_each_other(angle_rad):
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        axis = rng.normal(size=3)
+        xi = np.concatenate([angle_rad * axis / np.linalg.norm(axis), rng.normal(scale=0.3, size=3)])
+        T = twist_to_transform(xi)
+        generator = np.zeros((4, 4))
+        generator[:3, :3], generator[:3, 3] = hat(xi[:3]), xi[3:]
+        np.testing.assert_allclose(T, expm(generator), atol=1e-12)
+        np.testing.assert_allclose(twist_to_transform(transform_to_twist(T)), T, atol=1e-12)
+        if angle_rad < np.pi - 1e-6:  # at pi the axis sign is free; the transform test above covers it
+            np.testing.assert_allclose(transform_to_twist(T), xi, atol=1e-9)
+
+
+def test_twist_rejects_wrong_shapes():
+    with pytest.raises(ValueError, match=r"xi: expected shape \(6\), got \(5,\)"):
+        twist_to_transform(np.zeros(5))
+    with pytest.raises(ValueError, match=r"T: expected shape \(4x4\), got \(3, 3\)"):
+        transform_to_twist(np.eye(3))
+
+
+def test_gauss_newton_steps_reduce_the_cost_and_reach_the_kabsch_optimum():
+    rng = np.random.default_rng(1)
+    points = rng.normal(scale=0.1, size=(200, 3))
+    T_true = make_transform(axis_angle_to_matrix([1.0, 2.0, 0.5], 1.0), [0.1, -0.2, 0.6])
+    targets = transform_points(T_true, points) + rng.normal(scale=0.01, size=(200, 3))  # a non-zero residual
+    T = np.eye(4)
+    costs = [point_to_point_cost(T, points, targets)]
+    for _ in range(8):
+        T = twist_to_transform(point_to_point_step(T, points, targets)) @ T
+        costs.append(point_to_point_cost(T, points, targets))
+    assert all(b < a for a, b in zip(costs, costs[1:]) if a - costs[-1] > 1e-12)
+    kabsch = weighted_kabsch(points, targets, np.ones(200))
+    np.testing.assert_allclose(T, kabsch, atol=1e-9)
+    T_icp, iterations = feature_icp(points, points, targets, points, None, 30, 1e-10)  # descriptors = positions
+    np.testing.assert_allclose(T_icp, kabsch, atol=1e-9)
+    assert iterations < 30
+
+
+@pytest.mark.parametrize("point_weight", [0.0, 0.3])
+def test_point_to_plane_steps_reduce_the_cost(point_weight):
+    rng = np.random.default_rng(2)
+    points = rng.normal(scale=0.1, size=(300, 3))
+    normals = rng.normal(size=(300, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    T_true = make_transform(axis_angle_to_matrix([0.3, -1.0, 0.2], 0.2), [0.02, 0.01, -0.03])
+    targets = transform_points(T_true, points)
+    weights = rng.uniform(0.5, 1.0, 300)
+
+    def cost(T):
+        residuals = transform_points(T, points) - targets
+        along_normals = np.einsum("ij,ij->i", normals @ T[:3, :3].T, residuals)
+        return float(weights @ (along_normals**2 + point_weight * np.einsum("ij,ij->i", residuals, residuals)))
+
+    T = np.eye(4)
+    for _ in range(3):
+        T_next = twist_to_transform(point_to_plane_step(T, points, normals, targets, weights, point_weight)) @ T
+        assert cost(T_next) < cost(T)
+        T = T_next
+    assert pose_errors(T, T_true)[0] < 0.05
+
+
+# --------------------------------------------------------------------------- the fast E-step
+
+
+@pytest.mark.parametrize("sigma_m", [np.inf, 0.02, 0.004])
+def test_truncated_e_step_matches_the_brute_force_sum(sigma_m, cfg):
+    """The tolerance of multilink's docstring at k = 3: each vertex has four copies among the
+    observation points (noise half a kernel sigma), plus 400 uniform clutter points."""
+    rng = np.random.default_rng(3)
+    sigma_descriptor, spread = 0.05, 0.02 if np.isinf(sigma_m) else sigma_m
+    p = rng.uniform(0, 0.2, (200, 3))
+    g = rng.uniform(0, 1, (200, 3))
+    u = np.repeat(p, 4, axis=0) + rng.normal(scale=spread / 2, size=(800, 3))
+    f = np.repeat(g, 4, axis=0) + rng.normal(scale=sigma_descriptor / 2, size=(800, 3))
+    u, f = np.vstack([u, rng.uniform(0, 0.2, (400, 3))]), np.vstack([f, rng.random((400, 3))])
+    fast = kernel_sums_truncated(p, g, index_observation(u, f), sigma_m, sigma_descriptor, 3.0)
+    exact = kernel_sums_brute_force(p, g, u, f, sigma_m, sigma_descriptor)
+    target_error_m = np.linalg.norm(fast.m1 / fast.m0[:, None] - exact.m1 / exact.m0[:, None], axis=1)
+    if np.isinf(sigma_m):
+        assert np.max(np.abs(fast.m0 - exact.m0) / exact.m0) < 0.05
+        assert target_error_m.max() < 0.005
+    else:
+        assert np.max(np.abs(fast.m0 - exact.m0) / exact.m0) < 0.01
+        assert target_error_m.max() < 0.03 * sigma_m
+    assert np.all(fast.m0 <= exact.m0 + 1e-12)  # truncation only drops links
+
+
+# --------------------------------------------------------------------------- the observation
+
+
+def test_build_observation_of_a_plane():
+    depth = np.full((CAMERA.height, CAMERA.width), 0.5)
+    depth[:, :10] = 0.0  # no reading
+    depth[:10, :] = np.nan
+    mask = np.zeros(depth.shape, dtype=bool)
+    mask[:, :100] = True
+    columns = np.tile(np.arange(CAMERA.width, dtype=np.float32), (CAMERA.height, 1))
+    descriptor_image = np.dstack([columns, np.ones(depth.shape)])
+    observation = build_observation(CAMERA, depth, mask, descriptor_image, 0.01, 0, 2.0, 10, 20)
+    assert observation.status == "ok"
+    assert observation.descriptors.shape[1] == 2
+    np.testing.assert_allclose(observation.points_camera_m[:, 2], 0.5, atol=1e-9)
+    towards_camera = np.broadcast_to([0.0, 0.0, -1.0], observation.normals_camera.shape)
+    np.testing.assert_allclose(observation.normals_camera, towards_camera, atol=1e-6)
+    # 90 x 110 valid pixels of 3.81 mm at 0.5 m: a 34.3 cm x 41.9 cm patch, 35 x 43 voxels of 1 cm at most
+    assert 34 * 41 <= len(observation.points_camera_m) <= 35 * 43
+    # a voxel's descriptor is the mean of its pixels' columns: it matches its mean x position
+    u_of_x = observation.points_camera_m[:, 0] / 0.5 * CAMERA.fx + CAMERA.cx
+    np.testing.assert_allclose(observation.descriptors[:, 0], u_of_x, atol=1e-6)
+
+
+def test_voxel_average_means_points_and_descriptors():
+    points = np.array([[0.001, 0.001, 0.001], [0.003, 0.002, 0.004], [0.012, 0.0, 0.0]])
+    descriptors = np.array([[1.0], [3.0], [7.0]])
+    averaged, means = voxel_average(points, descriptors, 0.005)
+    np.testing.assert_allclose(averaged, [[0.002, 0.0015, 0.0025], [0.012, 0.0, 0.0]])
+    np.testing.assert_allclose(means, [[2.0], [7.0]])
+
+
+def test_too_few_points_is_a_result(template, cfg):
+    depth = np.full((CAMERA.height, CAMERA.width), 0.5)
+    mask = np.zeros(depth.shape, dtype=bool)
+    mask[50:53, 50:53] = True
+    observation = build_observation(CAMERA, depth, mask, np.zeros((*depth.shape, 3)), 0.0, 0, 2.0, 3, cfg.min_points)
+    assert observation.status == "too_few_points" and len(observation.points_camera_m) == 9
+    assert np.isnan(observation.normals_camera).all()
+    for method in ("feature_icp", "multilink"):
+        result = register(method, template, observation, cfg)
+        assert result.status == "too_few_points" and result.fitness == 0.0 and np.isnan(result.T_camera_template).all()
+
+
+def test_no_descriptor_links_is_a_result(shoe, template, cfg):
+    """Background only (descriptors far from every template descriptor, as the oracle's 10.0)."""
+    rng = np.random.default_rng(7)
+    points, descriptors = instance(shoe, known_pose(rng), rng, True, crop_fraction=0.0, outlier_fraction=0.0)
+    result = register("multilink", template, observe(points, np.full_like(descriptors, 10.0), cfg), cfg)
+    assert result.status == "no_correspondences" and np.isnan(result.T_camera_template).all()
+
+
+def test_bad_inputs_name_the_argument(template, cfg):
+    depth = np.full((CAMERA.height, CAMERA.width), 0.5)
+    mask = np.ones(depth.shape, dtype=bool)
+    descriptors = np.zeros((*depth.shape, 3))
+    args = (0.005, 0, 2.0, 10, 10)
+    with pytest.raises(ValueError, match=r"mask: expected shape \(120, 160\) to match depth_m, got \(120, 159\)"):
+        build_observation(CAMERA, depth, mask[:, 1:], descriptors, *args)
+    with pytest.raises(ValueError, match=r"mask: expected dtype bool, got uint8"):
+        build_observation(CAMERA, depth, mask.astype(np.uint8), descriptors, *args)
+    expected = r"descriptor_image: expected shape \(120, 160, D\) to match depth_m, got \(60, 80, 3\)"
+    with pytest.raises(ValueError, match=expected):
+        build_observation(CAMERA, depth, mask, descriptors[::2, ::2], *args)
+    with pytest.raises(ValueError, match=r"depth_m: expected a float \(H, W\) image in metres, got uint16"):
+        build_observation(CAMERA, (depth * 1000).astype(np.uint16), mask, descriptors, *args)
+    expected = r"descriptors: expected shape \(5, D\) to match points_camera_m, got \(4, 3\)"
+    with pytest.raises(ValueError, match=expected):
+        observation_from_points(np.zeros((5, 3)), np.zeros((4, 3)), *args)
+    with pytest.raises(ValueError, match=r"normals: expected shape \(4, 3\) to match points_m, got \(4, 2\)"):
+        Template(np.zeros((4, 3)), np.zeros((4, 2)), np.zeros((4, 3)))
+    observation = build_observation(CAMERA, depth, mask, np.zeros((*depth.shape, 2)), *args)
+    expected = r"observation.descriptors: expected shape \(N, 3\) to match template.descriptors, got \(\d+, 2\)"
+    with pytest.raises(ValueError, match=expected):
+        register("multilink", template, observation, cfg)
+    with pytest.raises(ValueError, match=r"method: expected one of feature_icp, multilink, got 'icp'"):
+        register("icp", template, observation, cfg)
+    observation = build_observation(CAMERA, depth, mask, descriptors, *args)
+    with pytest.raises(ValueError, match=r"T_init: expected shape \(4, 4\), got \(3, 4\)"):
+        register("feature_icp", template, observation, cfg, np.eye(4)[:3])
+
+
+def test_config_cross_checks():
+    with pytest.raises(ConfigError, match=r"registration\.sigma_min_m = 0\.1: expected at most sigma_init_m"):
+        compose(["profile=ci", "registration.sigma_min_m=0.1"])
+    with pytest.raises(ConfigError, match=r"registration\.outlier_weight = 1\.0: expected a value > 0 and <= 0\.99"):
+        compose(["profile=ci", "registration.outlier_weight=1.0"])
+
+
+# --------------------------------------------------------------------------- recovering known poses
+
+
+@pytest.mark.parametrize("with_refine", [False, True])
+def test_multilink_recovers_a_pose_under_clutter_and_occlusion(shoe, template, cfg, with_refine):
+    """Global registration (no initial pose) of a single view with 40 % cut away and 30 % clutter."""
+    rng = np.random.default_rng(4)
+    settings = dataclasses.replace(cfg, refine=with_refine)
+    for _ in range(2):
+        T_true = known_pose(rng)
+        observation = observe(*instance(shoe, T_true, rng, True, crop_fraction=0.4, outlier_fraction=0.3), cfg)
+        result = register("multilink", template, observation, settings)
+        degrees, metres = pose_errors(result.T_camera_template, T_true)
+        assert result.status == "ok" and degrees < 5.0 and metres < 0.01, (degrees, metres)
+        assert 0.2 < result.fitness <= 1.0 and result.iterations >= 1 and result.seconds > 0
+
+
+@pytest.mark.parametrize("with_refine", [False, True])
+def test_feature_icp_recovers_a_pose_without_clutter(shoe, template, cfg, with_refine):
+    """The baseline needs every template vertex's match observed: the whole shoe, no clutter (a single
+    view, a crop or clutter bias its nearest-neighbour least squares; benchmarks/bench_registration.py)."""
+    rng = np.random.default_rng(5)
+    settings = dataclasses.replace(cfg, refine=with_refine)
+    for _ in range(2):
+        T_true = known_pose(rng)
+        observation = observe(*instance(shoe, T_true, rng, False, crop_fraction=0.0, outlier_fraction=0.0), cfg)
+        result = register("feature_icp", template, observation, settings)
+        degrees, metres = pose_errors(result.T_camera_template, T_true)
+        assert result.status == "ok" and degrees < 5.0 and metres < 0.01, (degrees, metres)
+
+
+def test_facing_camera_culls_the_far_side(template):
+    T = make_transform(np.eye(3), [0.0, 0.0, 0.6])
+    facing = facing_camera(T, template.points_m, template.normals)
+    assert 0.3 < facing.mean() < 0.7
+    assert template.normals[facing, 2].mean() < 0 < template.normals[~facing, 2].mean()  # towards the camera: -z
+
+
+def test_local_registration_on_a_real_scan(cfg):
+    """Geometry only (all descriptors 0, so multi-link is FilterReg's point cloud registration): the
+    scan fragment against a copy moved by 15 deg and 10 cm, 30 % cut away by a half-space, 5 mm noise,
+    voxel-averaged at 4 cm; from the identity. Distances scaled to the scan's 3 cm point spacing."""
+    if not SCAN.is_file():
+        pytest.skip(f"real scan not found: {SCAN} (../shared/realdata is not part of the repository)")
+    cloud = o3d.io.read_point_cloud(str(SCAN))
+    points, normals = np.asarray(cloud.points), np.asarray(cloud.normals)
+    rng = np.random.default_rng(6)
+    T_true = make_transform(axis_angle_to_matrix([0.2, 1.0, -0.3], np.radians(15)), [0.06, -0.05, 0.06])
+    moved = transform_points(T_true, points)
+    offsets = (moved - moved.mean(axis=0)) @ np.array([1.0, 0.3, 0.2])
+    moved = moved[offsets >= np.quantile(offsets, 0.3)]
+    moved = moved + rng.normal(scale=0.005, size=moved.shape)
+    scaled = dataclasses.replace(
+        cfg, voxel_size_m=0.04, sigma_init_m=0.15, sigma_min_m=0.03, inlier_distance_m=0.05, refine_max_distance_m=0.1,
+        template_points=500, cull_back_faces=False, multilink_iterations=60,
+    )  # fmt: skip
+    observation = observation_from_points(moved, np.zeros((len(moved), 1)), scaled.voxel_size_m, 0, 2.0, 20, 50)
+    template = Template(points, normals, np.zeros((len(points), 1)))
+    assert pose_errors(np.eye(4), T_true)[0] > 14
+    for method, with_refine in (("multilink", False), ("multilink", True)):
+        settings = dataclasses.replace(scaled, refine=with_refine)
+        result = register(method, template, observation, settings, T_init=np.eye(4))
+        degrees, metres = pose_errors(result.T_camera_template, T_true)
+        assert result.status == "ok" and degrees < 1.5 and metres < 0.03, (method, with_refine, degrees, metres)

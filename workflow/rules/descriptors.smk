@@ -1,0 +1,36 @@
+rule train_descriptors:
+    input:
+        scenes=rules.render_single.output.scenes,
+    output:
+        model=str(P.descriptors_model),
+        curve=str(P.descriptors_loss_curve),
+    params:
+        descriptors=as_dict(CFG.descriptors),
+        train_state=str(P.descriptors_train_state_dir),
+    resources:
+        gpu=1,
+    log:
+        str(P.logs_dir / "train_descriptors.log"),
+    conda:
+        "../envs/shoepose.yaml"
+    script:
+        "../scripts/train_descriptors.py"
+
+
+rule eval_descriptors:
+    input:
+        model=rules.train_descriptors.output.model,
+        scenes=rules.render_single.output.scenes,
+    output:
+        summary=str(P.descriptors_eval),
+        cdf=str(P.descriptors_dir / "eval_cdf.png"),
+        images=str(P.descriptors_dir / "descriptor_images.png"),
+    params:
+        descriptors=as_dict(CFG.descriptors),
+        eval_descriptors=as_dict(CFG.eval_descriptors),
+    log:
+        str(P.logs_dir / "eval_descriptors.log"),
+    conda:
+        "../envs/shoepose.yaml"
+    script:
+        "../scripts/eval_descriptors.py"
