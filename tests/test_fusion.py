@@ -16,7 +16,8 @@ import pytest
 from shoepose.config import compose
 from shoepose.descriptors.network import build_descriptor_net, save_descriptor_net
 from shoepose.errors import ConfigError, DataFileError
-from shoepose.fusion.colouring import colour_vertices, descriptors_to_rgb
+from shoepose.fusion.colouring import colour_vertices
+from shoepose.visualization import descriptors_to_colour
 from shoepose.fusion.fuse_template import (
     CHAMFER_POINTS_PER_M2,
     FusedTemplate,
@@ -277,17 +278,20 @@ def test_colouring_samples_the_nearest_pixel_centre():
         colour_vertices(points, camera, [depth], [], [descriptors], 0.001)
 
 
-def test_descriptors_to_rgb():
+def test_descriptors_to_colour():
     rng = np.random.default_rng(0)
     for dim in (1, 3, 8):
-        rgb = descriptors_to_rgb(rng.normal(size=(50, dim)))
-        assert rgb.shape == (50, 3)
+        rgb = descriptors_to_colour(rng.normal(size=(500, dim)))
+        assert rgb.shape == (500, 3)
         used = min(dim, 3)
         np.testing.assert_allclose(rgb[:, :used].min(axis=0), 0.0)
         np.testing.assert_allclose(rgb[:, :used].max(axis=0), 1.0)
         assert np.all(rgb[:, used:] == 0.0)
-    with pytest.raises(ValueError, match=r"finite \(N, D\)"):
-        descriptors_to_rgb(np.full((3, 3), np.nan))
+        # the 1st-99th percentile range spans [0, 1]: about 1 % of the points clip at each end
+        assert 0.005 < np.mean(rgb[:, 0] == 0.0) < 0.02
+    assert descriptors_to_colour(rng.normal(size=(4, 6, 3))).shape == (4, 6, 3)
+    with pytest.raises(ValueError, match=r"finite \(\.\.\., D\)"):
+        descriptors_to_colour(np.full((3, 3), np.nan))
 
 
 # --------------------------------------------------------------------------- real data

@@ -151,16 +151,19 @@ def curves_figure(curves: dict[str, list[tuple[int, float]]], path: Path, ylabel
 def descriptors_to_colour(descriptors: np.ndarray) -> np.ndarray:
     """(..., 3) float RGB in [0, 1] of (..., D) descriptors, one colour scale for the whole array.
 
-    D = 3: each channel min-max normalised over the array (1st to 99th percentile); otherwise the
-    first three principal components, normalised the same way (D < 3 pads with zeros).
+    D = 3: each channel min-max normalised over the array (over its 1st to 99th percentile, so a
+    few outliers do not wash the rest out); D > 3: the first three principal components, normalised
+    the same way; D < 3: the missing channels are 0.
     """
-    flat = np.asarray(descriptors, dtype=np.float64).reshape(-1, descriptors.shape[-1])
+    values = np.asarray(descriptors, dtype=np.float64)
+    if values.ndim < 2 or values.size == 0 or not np.isfinite(values).all():
+        raise ValueError(f"descriptors: expected a non-empty finite (..., D) array, got shape {values.shape}")
+    flat = values.reshape(-1, values.shape[-1])
     if flat.shape[1] > 3:
         centred = flat - flat.mean(axis=0)
         _, _, basis = np.linalg.svd(centred[:: max(1, len(centred) // 20000)], full_matrices=False)
         flat = centred @ basis[:3].T
-    elif flat.shape[1] < 3:
-        flat = np.concatenate([flat, np.zeros((len(flat), 3 - flat.shape[1]))], axis=1)
     low, high = np.percentile(flat, [1, 99], axis=0)
-    colour = np.clip((flat - low) / np.maximum(high - low, 1e-9), 0, 1)
-    return colour.reshape(descriptors.shape[:-1] + (3,))
+    colour = np.clip((flat - low) / np.where(high > low, high - low, 1.0), 0, 1)
+    colour = np.pad(colour, ((0, 0), (0, 3 - colour.shape[1])))
+    return colour.reshape(values.shape[:-1] + (3,))

@@ -7,6 +7,7 @@ rule train_descriptors:
     params:
         descriptors=as_dict(CFG.descriptors),
         train_state=str(P.descriptors_train_state_dir),
+    threads: workflow.cores
     resources:
         gpu=1,
     log:

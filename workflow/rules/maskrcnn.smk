@@ -7,6 +7,7 @@ rule train_maskrcnn:
     params:
         maskrcnn=as_dict(CFG.maskrcnn),
         train_state=str(P.maskrcnn_train_state_dir),
+    threads: workflow.cores
     resources:
         gpu=1,
     log:

@@ -55,7 +55,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -67,6 +66,7 @@ import torch.distributed as dist
 from torch import nn
 from tqdm import tqdm
 
+from shoepose.devices import start_distributed, torch_device
 from shoepose.config import DescriptorsConfig, PairMixConfig
 from shoepose.descriptors.correspondences import (
     find_matches,
@@ -394,25 +394,6 @@ def _flatten(config: dict[str, Any]) -> dict[str, Any]:
     return flat
 
 
-def _device(cfg: DescriptorsConfig, local_rank: int) -> torch.device:
-    if cfg.device == "cpu" or (cfg.device == "auto" and not torch.cuda.is_available()):
-        return torch.device("cpu")
-    if not torch.cuda.is_available():
-        raise ConfigError("descriptors.device = 'cuda': no CUDA device is available")
-    return torch.device("cuda", local_rank)
-
-
-def _start_distributed() -> tuple[int, int, int, bool]:
-    """(rank, world size, local rank, whether this call initialised the process group)."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    if world <= 1:
-        return 0, 1, 0, False
-    started = not dist.is_initialized()
-    if started:
-        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
-    return dist.get_rank(), world, int(os.environ.get("LOCAL_RANK", "0")), started
-
-
 def train_descriptors(
     cfg: DescriptorsConfig, single_scenes_dir: Path, out_dir: Path, run: Any = None
 ) -> dict[str, float]:
@@ -432,11 +413,11 @@ def train_descriptors(
     number of matches of this call's within-scene and synthetic pairs; 0 without any).
     """
     single_scenes_dir, out_dir = Path(single_scenes_dir), Path(out_dir)
-    rank, world, local_rank, started = _start_distributed()
+    rank, world, local_rank, started = start_distributed()
     try:
         if cfg.batch_size % world:
             raise ConfigError(f"descriptors.batch_size = {cfg.batch_size}: expected a multiple of the {world} ranks")
-        device = _device(cfg, local_rank)
+        device = torch_device(cfg.device, "descriptors.device", local_rank)
         return _train(cfg, single_scenes_dir, out_dir, run if rank == 0 else None, rank, world, device)
     finally:
         if started:

@@ -93,19 +93,3 @@ def colour_vertices(
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = total / views_seen[:, None]
     return mean.astype(np.float32), views_seen
-
-
-def descriptors_to_rgb(descriptors: np.ndarray) -> np.ndarray:
-    """(N, 3) RGB in [0, 1] showing (N, D) descriptors: for D > 3 their first three principal
-    components, then each channel min-max normalised over the N points; for D < 3 the missing
-    channels are 0."""
-    values = np.asarray(descriptors, dtype=np.float64)
-    if values.ndim != 2 or len(values) == 0 or not np.isfinite(values).all():
-        raise ValueError(f"descriptors: expected a non-empty finite (N, D) array, got shape {values.shape}")
-    if values.shape[1] > 3:
-        centred = values - values.mean(axis=0)
-        _, _, components = np.linalg.svd(centred, full_matrices=False)
-        values = centred @ components[:3].T
-    low, high = values.min(axis=0), values.max(axis=0)
-    scaled = (values - low) / np.where(high > low, high - low, 1.0)
-    return np.pad(scaled, ((0, 0), (0, 3 - scaled.shape[1])))

@@ -53,8 +53,9 @@ import torch  # noqa: E402
 from shoepose.config import DescriptorsConfig, FuseTemplateConfig  # noqa: E402
 from shoepose.descriptors.network import compute_descriptors, load_descriptor_net  # noqa: E402
 from shoepose.descriptors.scenes import scene_dirs  # noqa: E402
+from shoepose.devices import torch_device  # noqa: E402
 from shoepose.errors import ConfigError, DataFileError  # noqa: E402
-from shoepose.fusion.colouring import colour_vertices, descriptors_to_rgb  # noqa: E402
+from shoepose.fusion.colouring import colour_vertices  # noqa: E402
 from shoepose.fusion.template import (  # noqa: E402
     chamfer_distance_m,
     largest_component,
@@ -76,7 +77,7 @@ from shoepose.io.images import (  # noqa: E402
 )
 from shoepose.io.models import read_model_ply  # noqa: E402
 from shoepose.synth.objects import model_path  # noqa: E402
-from shoepose.visualization import save_figure  # noqa: E402
+from shoepose.visualization import descriptors_to_colour, save_figure  # noqa: E402
 
 CHAMFER_POINTS_PER_M2 = 4.0e6  # 0.5 mm mean spacing; sampling alone gives a chamfer mean of 0.25 mm
 VISIBILITY_TOLERANCE_M = 0.0005  # a true-surface point counts as seen when nothing is this much nearer
@@ -131,12 +132,6 @@ def _depth_m(scene: DonScene, index: int, use_rendered_depth: bool) -> np.ndarra
             f"frame {index} has no rendered depth; fuse_template.use_rendered_depth=true needs one per frame",
         )
     return scene.depth_m(index, prefer_rendered=use_rendered_depth)
-
-
-def _torch_device(cfg: DescriptorsConfig) -> torch.device:
-    if cfg.device == "cuda" or (cfg.device == "auto" and torch.cuda.is_available()):
-        return torch.device("cuda")
-    return torch.device("cpu")
 
 
 # --------------------------------------------------------------------------- ground truth
@@ -211,7 +206,7 @@ def template_figure(
     dim = descriptors.shape[1]
     how = "first 3 principal components" if dim > 3 else "per-channel min-max"
     descriptor_title = f"descriptors, D = {dim} ({how})"
-    _scatter(fig.add_subplot(1, 3, 3, projection="3d"), points_m, descriptors_to_rgb(descriptors), descriptor_title)
+    _scatter(fig.add_subplot(1, 3, 3, projection="3d"), points_m, descriptors_to_colour(descriptors), descriptor_title)
     save_figure(fig, path)
 
 
@@ -249,7 +244,7 @@ def build_template(
     points_world, normals, colours = sample_template(shoe, cfg.num_points, cfg.seed)
 
     model = load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors_cfg)
-    model.to(_torch_device(descriptors_cfg))
+    model.to(torch_device(descriptors_cfg.device, "descriptors.device"))
     descriptor_images = [compute_descriptors(model, rgb) for rgb in rgbs]
     descriptors, views_seen = colour_vertices(
         points_world, scene.camera, depths, T_world_cameras, descriptor_images, cfg.visibility_margin_m

@@ -27,7 +27,6 @@ import dataclasses
 import json
 import logging
 import math
-import os
 import time
 from dataclasses import dataclass
 from functools import partial
@@ -49,6 +48,7 @@ from torchvision.ops.misc import FrozenBatchNorm2d
 from tqdm import tqdm
 
 from shoepose.config import MaskRCNNConfig
+from shoepose.devices import start_distributed, torch_device
 from shoepose.errors import DataFileError
 from shoepose.io.images import read_rgb
 from shoepose.io.torch_files import load_torch_file, save_torch_file
@@ -280,26 +280,6 @@ def _differing(stored: dict[str, Any], cfg: MaskRCNNConfig, keys: Sequence[str])
     return [f"{key} (file {stored.get(key)!r}, config {wanted[key]!r})" for key in keys if stored.get(key) != wanted[key]]
 
 
-def _device(cfg: MaskRCNNConfig, local_rank: int) -> torch.device:
-    if cfg.device == "cpu" or (cfg.device == "auto" and not torch.cuda.is_available()):
-        return torch.device("cpu")
-    if not torch.cuda.is_available():
-        raise RuntimeError("maskrcnn.device is 'cuda' but no CUDA device is available")
-    return torch.device("cuda", local_rank)
-
-
-def _start_distributed() -> tuple[int, int, int, bool]:
-    """(rank, world size, local rank, whether this call initialised the process group)."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    if world <= 1:
-        return 0, 1, 0, False
-    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-    started = not dist.is_initialized()
-    if started:
-        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
-    return dist.get_rank(), world, local_rank, started
-
-
 def train_maskrcnn(cfg: MaskRCNNConfig, coco_dir: Path, out_dir: Path, run: Any = None) -> dict[str, float]:
     """Train on the COCO split folder ``coco_dir``; write ``out_dir/checkpoint.pt`` and ``model.pt``.
 
@@ -316,11 +296,11 @@ def train_maskrcnn(cfg: MaskRCNNConfig, coco_dir: Path, out_dir: Path, run: Any 
     ``images_per_second`` (over all ranks).
     """
     coco_dir, out_dir = Path(coco_dir), Path(out_dir)
-    rank, world, local_rank, started = _start_distributed()
+    rank, world, local_rank, started = start_distributed()
     try:
         if cfg.batch_size < world:
             raise ValueError(f"maskrcnn.batch_size {cfg.batch_size} is smaller than the world size {world}")
-        return _train(cfg, coco_dir, out_dir, run if rank == 0 else None, rank, world, _device(cfg, local_rank))
+        return _train(cfg, coco_dir, out_dir, run if rank == 0 else None, rank, world, torch_device(cfg.device, "maskrcnn.device", local_rank))
     finally:
         if started:
             dist.destroy_process_group()
