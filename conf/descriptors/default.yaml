@@ -2,14 +2,19 @@
 # alone. DON: ResNet-34 at stride 8, D = 3, Adam lr 1e-4, weight decay 1e-4, lr x 0.9 every 250
 # steps, 3,500 iterations, margin 0.5, 150 non-matches per match, camera motion > 0.2 m; its shoe
 # runs mixed within-scene, different-object and synthetic multi-object pairs a third each.
-# These are the demo's sizes (about 15 minutes on the 2-core CPU); the paper profile sets DON's.
+# The demo trains from random weights (DON started from ImageNet) for about 15 minutes on the 2-core
+# CPU, within-scene pairs only: the class template needs descriptors that agree across shoes, which
+# different-object non-matches push apart. Measured on the 4 held-out scenes (eval_descriptors):
+#   lr 1e-4, 600 its, a third of each kind:  median pixel error 46, 3-D 14.5 cm, false positives 7.0 %
+#   lr 3e-4, 700 its, within-scene only:      median pixel error 30, 3-D 10.0 cm, false positives 2.9 %
+# (across shoes 52 -> 33 px). The paper profile sets DON's schedule and mix.
 backbone: resnet18
 descriptor_dim: 3
 weights: null
 val_scenes: 4
-iterations: 600
+iterations: 700
 batch_size: 1
-base_lr: 0.0001
+base_lr: 0.0003
 weight_decay: 0.0001
 lr_decay: 0.9
 lr_decay_every: 250
@@ -21,8 +26,8 @@ occlusion_margin_m: 0.005
 non_match_margin: 0.5
 pair_mix:
   within_scene: 1.0
-  different_object: 1.0
-  synthetic_multi_object: 1.0
+  different_object: 0.0
+  synthetic_multi_object: 0.0
 background_replace_prob: 0.5
 rotate_180_prob: 0.5
 checkpoint_every: 100

@@ -39,6 +39,8 @@ descriptors:
   backbone: resnet34
   val_scenes: 10
   iterations: 3500
+  base_lr: 0.0001
+  pair_mix: {within_scene: 1.0, different_object: 1.0, synthetic_multi_object: 1.0}
   checkpoint_every: 500
   log_every: 20
 eval_descriptors:
