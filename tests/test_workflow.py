@@ -48,6 +48,15 @@ def test_lint_is_clean():
     assert result.returncode == 0, result.stdout + result.stderr
 
 
+def test_slurm_profile_plans_every_rule_with_its_resources(tmp_path):
+    result = snakemake(tmp_path, "-n", "--profile", str(REPO / "workflow" / "profiles" / "slurm"))
+    assert result.returncode == 0, result.stderr
+    assert planned_rules(result) == RULES
+    for rule in ("train_maskrcnn", "train_descriptors"):
+        block = re.search(rf"^rule {rule}:\n(.*?)\n\[", result.stdout + result.stderr, flags=re.M | re.S).group(1)
+        assert re.search(r"resources:.*\bgpu=1\b", block) and "cpus_per_task=8" in block
+
+
 def test_bad_override_stops_before_any_rule(tmp_path):
     result = snakemake(tmp_path, "-n", overrides="profile=ci,render.camera.width=3")
     assert result.returncode != 0
