@@ -18,7 +18,7 @@ from shoepose.config import EvaluatePosesConfig, RegistrationConfig
 from shoepose.evaluation.pose_errors import rotation_error_deg, translation_error_cm
 from shoepose.evaluation.pose_evaluation import HEADLINE
 from shoepose.io.bop import read_bop_scene
-from shoepose.pose.observation import build_observation
+from shoepose.pose.observation import observe
 from shoepose.pose.registration import METHODS, Template, register
 
 # the report's Table III: successes of 30 and milliseconds per registration
@@ -67,40 +67,36 @@ def run_table3(
     Returns, per method: successes, cases, success rate, median and mean ms per registration, and
     the per-case rotation/translation errors.
     """
-    out: dict[str, dict] = {}
-    for method in METHODS:
-        errors, times, success = [], [], []
-        for case in cases:
-            scene = read_bop_scene(case.scene_dir)
-            image = scene.images[case.im_id]
-            depth_m = scene.depth_m(case.im_id)
-            x0, y0, x1, y1 = case.box_xyxy
-            box = np.zeros(depth_m.shape, bool)
-            box[y0:y1, x0:x1] = True
-            observation = build_observation(
-                image.camera, depth_m, box, descriptor_image_of(case.scene_dir, case.im_id), registration.voxel_size_m,
-                registration.outlier_neighbours, registration.outlier_std_ratio, registration.normal_neighbours,
-                registration.min_points,
-            )
+    rows: dict[str, list[tuple[float, float, float]]] = {method: [] for method in METHODS}  # (deg, cm, seconds)
+    scenes = {scene_dir: read_bop_scene(scene_dir) for scene_dir in sorted({case.scene_dir for case in cases})}
+    for case in cases:
+        scene = scenes[case.scene_dir]
+        image = scene.images[case.im_id]
+        depth_m = scene.depth_m(case.im_id)
+        x0, y0, x1, y1 = case.box_xyxy
+        box = np.zeros(depth_m.shape, bool)
+        box[y0:y1, x0:x1] = True
+        observation = observe(image.camera, depth_m, box, descriptor_image_of(case.scene_dir, case.im_id), registration)
+        T_gt = image.gts[case.gt_index].T_camera_model
+        for method in METHODS:
             rng = np.random.default_rng([registration.seed, case.im_id, case.gt_index])
             result = register(method, templates_don, observation, registration, rng=rng)
-            T_gt = image.gts[case.gt_index].T_camera_model
             if result.status == "ok":
                 T_est = result.T_camera_template @ T_template_model
-                rotation, translation = rotation_error_deg(T_est, T_gt), translation_error_cm(T_est, T_gt)
+                rows[method].append((rotation_error_deg(T_est, T_gt), translation_error_cm(T_est, T_gt), result.seconds))
             else:
-                rotation = translation = float("nan")
-            ok = bool(rotation < HEADLINE.deg and translation < HEADLINE.cm)
-            errors.append((rotation, translation))
-            times.append(result.seconds)
-            success.append(ok)
+                rows[method].append((float("nan"), float("nan"), result.seconds))
+    out: dict[str, dict] = {}
+    for method, method_rows in rows.items():
+        success = [bool(deg < HEADLINE.deg and cm < HEADLINE.cm) for deg, cm, _ in method_rows]
+        times = [seconds for _, _, seconds in method_rows]
         out[method] = {
             "cases": len(cases),
             "successes": int(np.sum(success)),
             "success_rate": float(np.mean(success)) if cases else float("nan"),
             "median_ms": 1000 * float(np.median(times)) if times else float("nan"),
             "mean_ms": 1000 * float(np.mean(times)) if times else float("nan"),
-            "errors_deg_cm": errors,
+            "errors_deg_cm": [(deg, cm) for deg, cm, _ in method_rows],
         }
     return out
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 
+from shoepose.config import RegistrationConfig
 from shoepose.geometry.camera import PinholeCamera, depth_to_points
 from shoepose.geometry.transforms import rotate_vectors, transform_points
 
@@ -154,6 +155,16 @@ def build_observation(
         raise ValueError(f"descriptor_image: non-finite descriptors at {bad} masked pixels with depth")
     return observation_from_points(
         points_camera_m, descriptors, voxel_size_m, outlier_neighbours, outlier_std_ratio, normal_neighbours, min_points
+    )
+
+
+def observe(
+    camera: PinholeCamera, depth_m: np.ndarray, mask: np.ndarray, descriptor_image: np.ndarray, cfg: RegistrationConfig
+) -> Observation:
+    """:func:`build_observation` with the observation settings of ``cfg`` (the ``registration`` group)."""
+    return build_observation(
+        camera, depth_m, mask, descriptor_image, cfg.voxel_size_m, cfg.outlier_neighbours, cfg.outlier_std_ratio,
+        cfg.normal_neighbours, cfg.min_points,
     )
 
 

@@ -40,7 +40,7 @@ from shoepose.io.bop_results import PoseEstimate, write_bop_results
 from shoepose.io.don import GROUND_TRUTH_DIR
 from shoepose.io.images import read_json, read_object_coords, read_yaml, write_json
 from shoepose.pose.combinations import combinations
-from shoepose.pose.observation import build_observation
+from shoepose.pose.observation import observe
 from shoepose.pose.registration import Template, register, subsample_template
 from shoepose.segmentation.maskrcnn import load_maskrcnn, predict
 from shoepose.segmentation.slic import refine_detection
@@ -138,17 +138,20 @@ def estimate_poses(
 
     estimates: dict[str, list[PoseEstimate]] = {c.name: [] for c in combos}
     stats = {c.name: {"registrations": 0, "ok": 0, "registration_seconds": 0.0, "image_seconds": 0.0} for c in combos}
-    images = [(d, im_id) for d in sorted(p for p in Path(clutter_dir).iterdir() if p.is_dir()) for im_id in read_bop_scene(d).images]
+    scenes = {d: read_bop_scene(d) for d in sorted(p for p in Path(clutter_dir).iterdir() if p.is_dir())}
+    images = [(d, im_id) for d, scene in scenes.items() for im_id in scene.images]
     if cfg.max_images:
         images = images[: cfg.max_images]
     for scene_dir, im_id in tqdm(images, desc="estimate_poses", unit="image"):
-        scene = read_bop_scene(scene_dir)
+        scene = scenes[scene_dir]
         camera = scene.images[im_id].camera
         rgb, depth_m = scene.rgb(im_id), scene.depth_m(im_id)
         masks = segmenter.masks(sources, scene, im_id, rgb, depth_m)
-        start = time.perf_counter()
-        descriptor_images = {"don": compute_descriptors(network, rgb)}
-        descriptor_seconds = {"don": time.perf_counter() - start, "oracle": 0.0}
+        descriptor_images, descriptor_seconds = {}, {"oracle": 0.0}
+        if "don" in cfg.descriptor_sources:
+            start = time.perf_counter()
+            descriptor_images["don"] = compute_descriptors(network, rgb)
+            descriptor_seconds["don"] = time.perf_counter() - start
         if "oracle" in cfg.descriptor_sources:
             descriptor_images["oracle"] = oracle_descriptors(scene, im_id)
         for (mask_source, descriptor_source), group in itertools.groupby(combos, key=lambda c: (c.masks, c.descriptors)):
@@ -156,11 +159,7 @@ def estimate_poses(
             observations = []
             for mask in mask_list:
                 start = time.perf_counter()
-                observation = build_observation(
-                    camera, depth_m, mask, descriptor_images[descriptor_source], registration.voxel_size_m,
-                    registration.outlier_neighbours, registration.outlier_std_ratio, registration.normal_neighbours,
-                    registration.min_points,
-                )
+                observation = observe(camera, depth_m, mask, descriptor_images[descriptor_source], registration)
                 observations.append((observation, time.perf_counter() - start))
             for combo in group:
                 image_estimates, seconds = [], mask_seconds + descriptor_seconds[descriptor_source]
