@@ -66,6 +66,7 @@ import torch.distributed as dist
 from torch import nn
 from tqdm import tqdm
 
+from shoepose.checkpoints import resume_checkpoint, save_checkpoint
 from shoepose.devices import start_distributed, torch_device
 from shoepose.config import DescriptorsConfig, PairMixConfig
 from shoepose.descriptors.correspondences import (
@@ -80,7 +81,6 @@ from shoepose.descriptors.network import build_descriptor_net, save_descriptor_n
 from shoepose.descriptors.scenes import object_id_of, split_scenes
 from shoepose.errors import ConfigError, DataFileError
 from shoepose.io.don import DonScene, read_don_scene
-from shoepose.io.torch_files import load_torch_file, save_torch_file
 
 log = logging.getLogger(__name__)
 
@@ -383,17 +383,6 @@ def _as_list(batch: list) -> list:
 # --------------------------------------------------------------------------- training
 
 
-def _flatten(config: dict[str, Any]) -> dict[str, Any]:
-    """A settings dict with its nested groups as dotted keys (``pair_mix.within_scene``)."""
-    flat = {}
-    for key, value in config.items():
-        if isinstance(value, dict):
-            flat.update({f"{key}.{k}": v for k, v in value.items()})
-        else:
-            flat[key] = value
-    return flat
-
-
 def train_descriptors(
     cfg: DescriptorsConfig, single_scenes_dir: Path, out_dir: Path, run: Any = None
 ) -> dict[str, float]:
@@ -463,7 +452,9 @@ def _train(
     start = 0
     checkpoint_path = out_dir / CHECKPOINT_NAME
     if checkpoint_path.exists():
-        start = _resume(checkpoint_path, cfg, model, optimizer, scheduler)
+        start = resume_checkpoint(
+            checkpoint_path, dataclasses.asdict(cfg), RESUME_FREE_KEYS, model, optimizer, scheduler, "descriptor training"
+        )
         log.info("%s: resuming at iteration %d of %d", checkpoint_path, start, cfg.iterations)
     trained: nn.Module = model
     if world > 1:
@@ -507,7 +498,7 @@ def _train(
         if run is not None and done % cfg.log_every == 0:
             run.log_metrics(values | {"lr": lr}, step=done)
         if rank == 0 and (done % cfg.checkpoint_every == 0 or done == cfg.iterations):
-            _save_checkpoint(checkpoint_path, cfg, model, optimizer, scheduler, done)
+            save_checkpoint(checkpoint_path, dataclasses.asdict(cfg), model, optimizer, scheduler, done)
     seconds = time.perf_counter() - began
     bar.close()
     if world > 1:
@@ -525,42 +516,3 @@ def _train(
         "pairs_per_second": (cfg.iterations - start) * cfg.batch_size / seconds if seconds > 0 else 0.0,
         "matches_per_pair": matches / with_matches if with_matches else 0.0,
     }
-
-
-def _save_checkpoint(
-    path: Path, cfg: DescriptorsConfig, model: nn.Module, optimizer, scheduler, iteration: int
-) -> None:
-    rng = {"torch": torch.get_rng_state()}
-    if torch.cuda.is_available():
-        rng["cuda"] = torch.cuda.get_rng_state_all()
-    save_torch_file(path, {
-        "config": dataclasses.asdict(cfg), "iteration": iteration, "model": model.state_dict(),
-        "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "rng": rng,
-    })
-
-
-def _resume(path: Path, cfg: DescriptorsConfig, model: nn.Module, optimizer, scheduler) -> int:
-    """Restore a checkpoint into the given objects (optimizer state follows the parameters' device);
-    the iteration it was written after."""
-    checkpoint = load_torch_file(path)
-    missing = {"config", "iteration", "model", "optimizer", "scheduler", "rng"} - set(checkpoint)
-    if missing or not isinstance(checkpoint["config"], dict):
-        raise DataFileError(path, f"not a descriptor training checkpoint: missing {sorted(missing) or ['config']}")
-    stored, wanted = _flatten(checkpoint["config"]), _flatten(dataclasses.asdict(cfg))
-    differing = [
-        f"{key} (file {stored.get(key)!r}, config {wanted[key]!r})"
-        for key in wanted if key not in RESUME_FREE_KEYS and stored.get(key) != wanted[key]
-    ]
-    if differing:
-        raise DataFileError(path, f"was written with other settings; delete it to start afresh: {', '.join(differing)}")
-    try:
-        model.load_state_dict(checkpoint["model"])
-        optimizer.load_state_dict(checkpoint["optimizer"])
-        scheduler.load_state_dict(checkpoint["scheduler"])
-    except (RuntimeError, ValueError, KeyError) as error:
-        raise DataFileError(path, f"does not fit this model ({error})") from None
-    torch.set_rng_state(checkpoint["rng"]["torch"])
-    cuda_states = checkpoint["rng"].get("cuda")
-    if cuda_states is not None and torch.cuda.is_available() and len(cuda_states) == torch.cuda.device_count():
-        torch.cuda.set_rng_state_all(cuda_states)
-    return int(checkpoint["iteration"])

@@ -48,6 +48,7 @@ from torchvision.ops.misc import FrozenBatchNorm2d
 from tqdm import tqdm
 
 from shoepose.config import MaskRCNNConfig
+from shoepose.checkpoints import resume_checkpoint, save_checkpoint
 from shoepose.devices import start_distributed, torch_device
 from shoepose.errors import DataFileError
 from shoepose.io.images import read_rgb
@@ -323,7 +324,7 @@ def _train(cfg, coco_dir: Path, out_dir: Path, run, rank: int, world: int, devic
     start = 0
     checkpoint_path = out_dir / CHECKPOINT_NAME
     if checkpoint_path.exists():
-        start = _resume(checkpoint_path, cfg, model, optimizer, scheduler, device)
+        start = resume_checkpoint(checkpoint_path, _config_dict(cfg), RESUME_FREE_KEYS, model, optimizer, scheduler, "Mask R-CNN")
         log.info("%s: resuming at iteration %d of %d", checkpoint_path, start, cfg.iterations)
     trained = model
     if world > 1:
@@ -358,7 +359,7 @@ def _train(cfg, coco_dir: Path, out_dir: Path, run, rank: int, world: int, devic
         if run is not None and done % cfg.log_every == 0:
             run.log_metrics(values | {"lr": lr}, step=done)
         if rank == 0 and (done % cfg.checkpoint_every == 0 or done == cfg.iterations):
-            _save_checkpoint(checkpoint_path, cfg, model, optimizer, scheduler, done)
+            save_checkpoint(checkpoint_path, _config_dict(cfg), model, optimizer, scheduler, done)
     seconds = time.perf_counter() - began
     bar.close()
     if rank == 0:
@@ -371,42 +372,6 @@ def _train(cfg, coco_dir: Path, out_dir: Path, run, rank: int, world: int, devic
         "seconds": seconds,
         "images_per_second": (cfg.iterations - start) * cfg.batch_size / seconds if seconds > 0 else 0.0,
     }
-
-
-def _save_checkpoint(path: Path, cfg, model, optimizer, scheduler, iteration: int) -> None:
-    rng = {"torch": torch.get_rng_state()}
-    if torch.cuda.is_available():
-        rng["cuda"] = torch.cuda.get_rng_state_all()
-    save_torch_file(path, {
-        "config": _config_dict(cfg), "iteration": iteration, "model": model.state_dict(),
-        "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "rng": rng,
-    })
-
-
-def _resume(path: Path, cfg, model, optimizer, scheduler, device: torch.device) -> int:
-    """Restore a checkpoint into the given objects; the iteration it was written after."""
-    checkpoint = load_torch_file(path)
-    missing = {"config", "iteration", "model", "optimizer", "scheduler", "rng"} - set(checkpoint)
-    if missing:
-        raise DataFileError(path, f"not a Mask R-CNN checkpoint: missing {sorted(missing)}")
-    keys = [key for key in _config_dict(cfg) if key not in RESUME_FREE_KEYS]
-    differing = _differing(checkpoint["config"], cfg, keys)
-    if differing:
-        raise DataFileError(path, f"was written with other settings; delete it to start afresh: {', '.join(differing)}")
-    try:
-        model.load_state_dict(checkpoint["model"])
-        optimizer.load_state_dict(checkpoint["optimizer"])
-        scheduler.load_state_dict(checkpoint["scheduler"])
-    except (RuntimeError, ValueError, KeyError) as error:
-        raise DataFileError(path, f"does not fit this model ({error})") from None
-    for state in optimizer.state.values():  # optimizer.load_state_dict keeps the tensors on the CPU
-        for name, value in state.items():
-            if isinstance(value, torch.Tensor):
-                state[name] = value.to(device)
-    torch.set_rng_state(checkpoint["rng"]["torch"])
-    if "cuda" in checkpoint["rng"] and torch.cuda.is_available() and len(checkpoint["rng"]["cuda"]) == torch.cuda.device_count():
-        torch.cuda.set_rng_state_all(checkpoint["rng"]["cuda"])
-    return int(checkpoint["iteration"])
 
 
 # --------------------------------------------------------------------------- loading and prediction
