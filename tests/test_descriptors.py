@@ -47,6 +47,7 @@ from shoepose.io.don import GROUND_TRUTH_DIR, read_don_scene
 from shoepose.io.images import read_object_coords
 from shoepose.synth.objects import make_objects
 from shoepose.synth.scenes import render_single_scenes
+from recording_run import RecordingRun
 
 # at 160x120 a pixel is 3-7 mm on the shoe; matches snap to the nearest pixel centre in B, so their
 # true points differ by up to about half a pixel diagonal there (measured: at most 6.9 mm)
@@ -88,19 +89,6 @@ def _descriptors(*overrides: str):
         "profile=ci", "descriptors.device=cpu", "descriptors.val_scenes=1", "descriptors.matches_per_pair=200",
         "descriptors.non_matches_per_match=20", "descriptors.log_every=1", *overrides,
     ]).descriptors
-
-
-class RecordingRun:
-    """Stands in for StageRun; raises KeyboardInterrupt once ``stop_after`` steps are logged."""
-
-    def __init__(self, stop_after: int | None = None) -> None:
-        self.metrics: list[tuple[int, dict[str, float]]] = []
-        self.stop_after = stop_after
-
-    def log_metrics(self, metrics: dict[str, float], step: int | None = None) -> None:
-        self.metrics.append((step, dict(metrics)))
-        if self.stop_after is not None and step >= self.stop_after:
-            raise KeyboardInterrupt
 
 
 def _matches(scene, a: int, b: int, num_samples: int, seed: int, depth_b_m=None):

@@ -18,6 +18,7 @@ from pycocotools import mask as mask_utils
 from shoepose.config import compose
 from shoepose.errors import DataFileError
 from shoepose.segmentation.maskrcnn import Detection, build_maskrcnn, load_maskrcnn, predict, train_maskrcnn
+from recording_run import RecordingRun
 
 WIDTH, HEIGHT = 128, 96
 
@@ -52,19 +53,6 @@ def _write_coco(split_dir: Path, num_images: int, seed: int) -> None:
                                 "segmentation": rle, "area": float(mask.sum()), "bbox": bbox, "iscrowd": 0})
     categories = [{"id": 1, "name": "shoe"}]
     (split_dir / "annotations.json").write_text(json.dumps({"images": images, "annotations": annotations, "categories": categories}))
-
-
-class RecordingRun:
-    """Stands in for StageRun; raises KeyboardInterrupt once ``stop_after`` steps are logged."""
-
-    def __init__(self, stop_after: int | None = None) -> None:
-        self.metrics: list[tuple[int, dict[str, float]]] = []
-        self.stop_after = stop_after
-
-    def log_metrics(self, metrics: dict[str, float], step: int | None = None) -> None:
-        self.metrics.append((step, dict(metrics)))
-        if self.stop_after is not None and step >= self.stop_after:
-            raise KeyboardInterrupt
 
 
 @pytest.fixture(scope="module")
