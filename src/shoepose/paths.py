@@ -23,6 +23,10 @@ class ResultPaths:
     def logs_dir(self) -> Path:
         return self.results_dir / "logs"
 
+    def stage_benchmark(self, rule: str) -> Path:
+        """Snakemake's ``benchmark:`` record of one rule's run (wall time, memory): ``benchmarks/<rule>.tsv``."""
+        return self.results_dir / "benchmarks" / f"{rule}.tsv"
+
     @property
     def models_dir(self) -> Path:
         return self.results_dir / "objects" / "models"

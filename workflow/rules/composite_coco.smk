@@ -7,6 +7,8 @@ rule composite_coco:
         composite_coco=as_dict(CFG.composite_coco),
     log:
         str(P.logs_dir / "composite_coco.log"),
+    benchmark:
+        str(P.stage_benchmark("composite_coco")),
     conda:
         "../envs/shoepose.yaml"
     script:

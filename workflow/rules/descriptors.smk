@@ -12,6 +12,8 @@ rule train_descriptors:
         gpu=1,
     log:
         str(P.logs_dir / "train_descriptors.log"),
+    benchmark:
+        str(P.stage_benchmark("train_descriptors")),
     conda:
         "../envs/shoepose.yaml"
     script:
@@ -31,6 +33,8 @@ rule eval_descriptors:
         eval_descriptors=as_dict(CFG.eval_descriptors),
     log:
         str(P.logs_dir / "eval_descriptors.log"),
+    benchmark:
+        str(P.stage_benchmark("eval_descriptors")),
     conda:
         "../envs/shoepose.yaml"
     script:

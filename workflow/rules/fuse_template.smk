@@ -13,6 +13,8 @@ rule fuse_template:
         descriptors=as_dict(CFG.descriptors),
     log:
         str(P.logs_dir / "fuse_template.log"),
+    benchmark:
+        str(P.stage_benchmark("fuse_template")),
     conda:
         "../envs/shoepose.yaml"
     script:

@@ -12,6 +12,8 @@ rule train_maskrcnn:
         gpu=1,
     log:
         str(P.logs_dir / "train_maskrcnn.log"),
+    benchmark:
+        str(P.stage_benchmark("train_maskrcnn")),
     conda:
         "../envs/shoepose.yaml"
     script:
@@ -33,6 +35,8 @@ rule eval_maskrcnn:
         eval_maskrcnn=as_dict(CFG.eval_maskrcnn),
     log:
         str(P.logs_dir / "eval_maskrcnn.log"),
+    benchmark:
+        str(P.stage_benchmark("eval_maskrcnn")),
     conda:
         "../envs/shoepose.yaml"
     script:

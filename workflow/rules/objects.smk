@@ -7,6 +7,8 @@ rule objects:
         objects=as_dict(CFG.objects),
     log:
         str(P.logs_dir / "objects.log"),
+    benchmark:
+        str(P.stage_benchmark("objects")),
     conda:
         "../envs/shoepose.yaml"
     script:

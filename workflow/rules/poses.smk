@@ -17,6 +17,8 @@ rule estimate_poses:
         descriptors=as_dict(CFG.descriptors),
     log:
         str(P.logs_dir / "estimate_poses.log"),
+    benchmark:
+        str(P.stage_benchmark("estimate_poses")),
     conda:
         "../envs/shoepose.yaml"
     script:
@@ -44,6 +46,8 @@ rule evaluate_poses:
         descriptors=as_dict(CFG.descriptors),
     log:
         str(P.logs_dir / "evaluate_poses.log"),
+    benchmark:
+        str(P.stage_benchmark("evaluate_poses")),
     conda:
         "../envs/shoepose.yaml"
     script:

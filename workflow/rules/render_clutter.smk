@@ -9,6 +9,8 @@ rule render_clutter:
         render_clutter=as_dict(CFG.render_clutter),
     log:
         str(P.logs_dir / "render_clutter.log"),
+    benchmark:
+        str(P.stage_benchmark("render_clutter")),
     conda:
         "../envs/shoepose.yaml"
     script:

@@ -9,6 +9,8 @@ rule render_single:
         render_single=as_dict(CFG.render_single),
     log:
         str(P.logs_dir / "render_single.log"),
+    benchmark:
+        str(P.stage_benchmark("render_single")),
     conda:
         "../envs/shoepose.yaml"
     script:

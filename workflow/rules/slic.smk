@@ -10,6 +10,8 @@ rule slic_crops:
         max_images=CFG.slic.max_crop_images,
     log:
         str(P.logs_dir / "slic_crops.log"),
+    benchmark:
+        str(P.stage_benchmark("slic_crops")),
     conda:
         "../envs/shoepose.yaml"
     script:
@@ -27,6 +29,8 @@ rule optimize_slic:
         slic=as_dict(CFG.slic),
     log:
         str(P.logs_dir / "optimize_slic.log"),
+    benchmark:
+        str(P.stage_benchmark("optimize_slic")),
     conda:
         "../envs/shoepose.yaml"
     script:
