@@ -20,10 +20,11 @@ from hydra import compose as hydra_compose
 from hydra import initialize_config_dir
 from hydra.core.config_store import ConfigStore
 from hydra.errors import HydraException
+import yaml
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from shoepose.errors import ConfigError
+from shoepose.errors import ConfigError, DataFileError
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 PROFILES = ("ci", "demo", "paper")
@@ -604,6 +605,21 @@ def compose(overrides: list[str] | tuple[str, ...] = ()) -> Config:
         detail = f"{error}\n{error.__cause__}" if error.__cause__ else str(error)
         raise ConfigError(f"overrides {list(overrides)}: {detail}") from None
     return validate(cfg)
+
+
+def read_config(path: str | Path) -> Config:
+    """The config a results folder was made with (its ``config.yaml``, as :func:`to_yaml` wrote it), checked."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataFileError(path, "not found: expected the config.yaml that the pipeline writes into its results folder")
+    try:
+        cfg = OmegaConf.load(path)
+    except (OSError, yaml.YAMLError, OmegaConfBaseException) as error:
+        raise DataFileError(path, f"not a readable YAML config ({error})") from None
+    try:
+        return validate(cfg)
+    except ConfigError as error:
+        raise DataFileError(path, str(error)) from None
 
 
 def to_yaml(config: Config) -> str:

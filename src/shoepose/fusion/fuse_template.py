@@ -15,7 +15,7 @@ removed first and written last, so a folder holding template.json holds the file
     descriptors.npy  (N, D) float32; row i is the mean descriptor of point i of template.ply
     template.json    T_world_template (4x4 row-major), scene (folder name), obj_id (null without
                      ground truth), frames (indices fused), points (N), dropped_unseen, the fusion
-                     settings and descriptor_dim
+                     settings, descriptor_dim and metrics (the stage's metrics, below)
     template.png     an RGB view of the scene, the template's geometry and its descriptors as colour
 
 The template frame (:mod:`shoepose.fusion.template`): the world axes of the scene, origin at the
@@ -279,6 +279,7 @@ def build_template(
         "use_rendered_depth": cfg.use_rendered_depth,
         "table_distance_m": cfg.table_distance_m,
         "descriptor_dim": int(descriptors.shape[1]),
+        "metrics": metrics,
     }
     template = FusedTemplate(
         points_m=transform_points(invert_transform(T_world_template), points_world[seen]),

@@ -126,7 +126,9 @@ def _lookup(path: Path, mapping: Any, keys: str, where: str) -> Any:
     return value
 
 
-def _read_camera_info(path: Path) -> PinholeCamera:
+def read_camera_info(path: str | Path) -> PinholeCamera:
+    """The camera of a DON ``camera_info.yaml`` (ROS layout: ``camera_matrix.data``, ``image_width``, ``image_height``)."""
+    path = Path(path)
     info = read_yaml(path)
     K = finite_numbers(path, _lookup(path, info, "camera_matrix.data", "camera info"), 9, "camera_matrix.data")
     width = _lookup(path, info, "image_width", "camera info")
@@ -162,7 +164,7 @@ def read_don_scene(scene_dir: str | Path) -> DonScene:
     """Read a DON scene's camera and frame list (images are read on demand by DonScene's methods)."""
     scene_dir = Path(scene_dir)
     images_dir = scene_dir / IMAGES_DIR
-    camera = _read_camera_info(images_dir / "camera_info.yaml")
+    camera = read_camera_info(images_dir / "camera_info.yaml")
     pose_path = images_dir / "pose_data.yaml"
     pose_data = read_yaml(pose_path)
     if not isinstance(pose_data, dict) or not pose_data:

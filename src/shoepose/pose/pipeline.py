@@ -128,7 +128,7 @@ def estimate_poses(
     image and per registration); returns those as flat metrics."""
     combos = combinations(cfg)
     sources = sorted({c.masks for c in combos})
-    slic = _with_k_star(slic, Path(slic_search_path)) if "maskrcnn_slic" in sources else slic
+    slic = slic_with_k_star(slic, Path(slic_search_path)) if "maskrcnn_slic" in sources else slic
     uses_maskrcnn = bool({"maskrcnn", "maskrcnn_slic"} & set(sources))
     segmenter = _Segmenter(Path(maskrcnn_model_path) if uses_maskrcnn else None, maskrcnn, slic)
     network = load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors)
@@ -194,7 +194,7 @@ def estimate_poses(
     return {f"{name}.{key}": float(value) for name, values in summary.items() for key, value in values.items()}
 
 
-def _with_k_star(slic: SlicConfig, search_path: Path) -> SlicConfig:
+def slic_with_k_star(slic: SlicConfig, search_path: Path) -> SlicConfig:
     """``slic`` with ``n_segments`` set to the k* that optimize_slic found (its search.json); the
     configured ``slic.n_segments`` when the search had no crops to measure (its k_star is null)."""
     search = read_json(search_path)
