@@ -28,16 +28,10 @@ include: "workflow/rules/slic.smk"
 include: "workflow/rules/descriptors.smk"
 include: "workflow/rules/fuse_template.smk"
 include: "workflow/rules/poses.smk"
+include: "workflow/rules/report.smk"
 
 
 rule all:
     default_target: True
     input:
-        rules.objects.output,
-        rules.render_single.output,
-        rules.render_clutter.output,
-        rules.eval_maskrcnn.output,
-        rules.optimize_slic.output,
-        rules.eval_descriptors.output,
-        rules.fuse_template.output,
-        rules.evaluate_poses.output,
+        rules.report.output,

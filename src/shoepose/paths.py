@@ -28,6 +28,11 @@ class ResultPaths:
         return self.results_dir / "benchmarks" / f"{rule}.tsv"
 
     @property
+    def report_html(self) -> Path:
+        """The self-contained report of the whole run (:mod:`shoepose.report`)."""
+        return self.results_dir / "report.html"
+
+    @property
     def models_dir(self) -> Path:
         return self.results_dir / "objects" / "models"
 

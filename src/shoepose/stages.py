@@ -303,3 +303,12 @@ def evaluate_poses_stage(
         ))
         for name in ("pose_metrics.json", "tables.md", "error_curves.png", "overlays.png"):
             run.log_artifact(Path(out_dir) / name)
+
+
+def report_stage(ctx: StageContext, results_dir: Path, out_path: Path) -> None:
+    """The ``report`` rule: one self-contained HTML page of every stage's results."""
+    from shoepose.report import build_report
+
+    with stage_run("report", ctx.tracking, ctx.profile, {"results_dir": str(results_dir)}) as run:
+        run.log_metrics(build_report(Path(results_dir), Path(out_path)))
+        run.log_artifact(Path(out_path))

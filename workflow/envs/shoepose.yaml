@@ -23,3 +23,5 @@ dependencies:
       - matplotlib==3.11.2
       - pyyaml==6.0.4
       - tqdm==4.70.1
+      - jinja2==3.1.6
+      - markdown==3.11.3

@@ -3,7 +3,7 @@ rule train_descriptors:
         scenes=rules.render_single.output.scenes,
     output:
         model=str(P.descriptors_model),
-        curve=str(P.descriptors_loss_curve),
+        curve=report(str(P.descriptors_loss_curve), category="4 Descriptors"),
     params:
         descriptors=as_dict(CFG.descriptors),
         train_state=str(P.descriptors_train_state_dir),
@@ -26,8 +26,8 @@ rule eval_descriptors:
         scenes=rules.render_single.output.scenes,
     output:
         summary=str(P.descriptors_eval),
-        cdf=str(P.descriptors_dir / "eval_cdf.png"),
-        images=str(P.descriptors_dir / "descriptor_images.png"),
+        cdf=report(str(P.descriptors_dir / "eval_cdf.png"), category="4 Descriptors"),
+        images=report(str(P.descriptors_dir / "descriptor_images.png"), category="4 Descriptors"),
     params:
         descriptors=as_dict(CFG.descriptors),
         eval_descriptors=as_dict(CFG.eval_descriptors),

@@ -7,7 +7,7 @@ rule fuse_template:
         points=str(P.templates_dir / "template.ply"),
         descriptors=str(P.templates_dir / "descriptors.npy"),
         summary=str(P.templates_dir / "template.json"),
-        figure=str(P.templates_dir / "template.png"),
+        figure=report(str(P.templates_dir / "template.png"), category="5 Template"),
     params:
         fuse_template=as_dict(CFG.fuse_template),
         descriptors=as_dict(CFG.descriptors),

@@ -3,7 +3,7 @@ rule train_maskrcnn:
         coco=rules.composite_coco.output.coco,
     output:
         model=str(P.maskrcnn_model),
-        curve=str(P.maskrcnn_loss_curve),
+        curve=report(str(P.maskrcnn_loss_curve), category="2 Segmentation"),
     params:
         maskrcnn=as_dict(CFG.maskrcnn),
         train_state=str(P.maskrcnn_train_state_dir),
@@ -29,7 +29,7 @@ rule eval_maskrcnn:
         val=str(P.maskrcnn_eval("val")),
         clutter=str(P.maskrcnn_eval("clutter")),
         tables=str(P.maskrcnn_tables),
-        overlays=str(P.maskrcnn_overlays),
+        overlays=report(str(P.maskrcnn_overlays), category="2 Segmentation"),
     params:
         maskrcnn=as_dict(CFG.maskrcnn),
         eval_maskrcnn=as_dict(CFG.eval_maskrcnn),

@@ -2,7 +2,7 @@ rule objects:
     output:
         models=directory(str(P.models_dir)),
         info=str(P.models_info),
-        sheet=str(P.models_sheet),
+        sheet=report(str(P.models_sheet), category="1 Data"),
     params:
         objects=as_dict(CFG.objects),
     log:

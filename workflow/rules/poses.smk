@@ -37,8 +37,8 @@ rule evaluate_poses:
     output:
         metrics=str(P.pose_eval_dir / "pose_metrics.json"),
         tables=str(P.pose_eval_dir / "tables.md"),
-        curves=str(P.pose_eval_dir / "error_curves.png"),
-        overlays=str(P.pose_eval_dir / "overlays.png"),
+        curves=report(str(P.pose_eval_dir / "error_curves.png"), category="6 Poses"),
+        overlays=report(str(P.pose_eval_dir / "overlays.png"), category="6 Poses"),
     params:
         evaluate_poses=as_dict(CFG.evaluate_poses),
         estimate_poses=as_dict(CFG.estimate_poses),

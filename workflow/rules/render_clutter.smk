@@ -3,7 +3,7 @@ rule render_clutter:
         models=rules.objects.output.models,
     output:
         scenes=directory(str(P.clutter_scenes_dir)),
-        sheet=str(P.clutter_sheet),
+        sheet=report(str(P.clutter_sheet), category="1 Data"),
     params:
         render=as_dict(CFG.render),
         render_clutter=as_dict(CFG.render_clutter),

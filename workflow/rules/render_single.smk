@@ -3,7 +3,7 @@ rule render_single:
         models=rules.objects.output.models,
     output:
         scenes=directory(str(P.single_scenes_dir)),
-        sheet=str(P.single_sheet),
+        sheet=report(str(P.single_sheet), category="1 Data"),
     params:
         render=as_dict(CFG.render),
         render_single=as_dict(CFG.render_single),

@@ -23,8 +23,8 @@ rule optimize_slic:
         crops=rules.slic_crops.output.crops,
     output:
         search=str(P.slic_search),
-        curve=str(P.slic_dir / "loss_curve.png"),
-        examples=str(P.slic_dir / "examples.png"),
+        curve=report(str(P.slic_dir / "loss_curve.png"), category="3 SLIC"),
+        examples=report(str(P.slic_dir / "examples.png"), category="3 SLIC"),
     params:
         slic=as_dict(CFG.slic),
     log:
