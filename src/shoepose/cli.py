@@ -7,7 +7,8 @@ paths of :class:`shoepose.paths.ResultPaths` under ``results_dir``; the inputs a
 already be there (run the stages in DAG order, or let Snakemake do it).
 
 ``shoepose import-redwood RGBD_DIR INTRINSICS_JSON SCENE_DIR`` converts a Redwood/Open3D RGB-D
-capture with a trajectory log into a DON-layout scene.
+capture with a trajectory log into a DON-layout scene. ``shoepose predict RESULTS_DIR ...`` runs the
+trained pipeline on the user's own frames (:mod:`shoepose.predict`).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from shoepose.stages import (
     render_clutter_stage,
     optimize_slic_stage,
     render_single_stage,
+    report_stage,
     slic_crops_stage,
     train_descriptors_stage,
     train_maskrcnn_stage,
@@ -150,6 +152,11 @@ def _evaluate_poses(config: Config) -> None:
     )
 
 
+def _report(config: Config) -> None:
+    paths = ResultPaths(Path(config.results_dir))
+    report_stage(_context(config), paths.results_dir, paths.report_html)
+
+
 def _show_config(config: Config) -> None:
     from shoepose.config import to_yaml
 
@@ -170,6 +177,7 @@ STAGE_COMMANDS: dict[str, tuple[Callable[[Config], None], str]] = {
     "fuse-template": (_fuse_template, "TSDF template of one single-shoe scene, coloured by descriptor"),
     "estimate-poses": (_estimate_poses, "poses of every shoe of the clutter scenes, per mask x descriptor x method"),
     "evaluate-poses": (_evaluate_poses, "pose errors against ground truth, the ablation and Table III"),
+    "report": (_report, "one self-contained HTML page of every stage's results (results/<profile>/report.html)"),
     "show-config": (_show_config, "print the composed, validated, resolved config"),
 }
 
@@ -212,10 +220,46 @@ def _import_redwood(args: list[str]) -> int:
     return 0
 
 
+def _predict(args: list[str]) -> int:
+    from shoepose.predict import MASK_SOURCES, Predictor, predict_frame_files, predict_scene
+    from shoepose.pose.registration import METHODS
+
+    parser = argparse.ArgumentParser(
+        prog="shoepose predict",
+        description="poses of the shoes in one RGB-D frame (--rgb, --depth, --camera) or in every frame of a DON-layout scene (--scene)",
+    )
+    parser.add_argument("results_dir", type=Path, help="a results folder of the pipeline, e.g. results/demo")
+    parser.add_argument("--rgb", type=Path, help="RGB image (PNG or JPEG)")
+    parser.add_argument("--depth", type=Path, help="depth registered to the RGB image, uint16 millimetre PNG")
+    parser.add_argument("--camera", type=Path, help="intrinsics: DON camera_info.yaml or Open3D intrinsics JSON")
+    parser.add_argument("--scene", type=Path, help="a DON-layout scene folder instead of one frame")
+    parser.add_argument("--out", type=Path, required=True, help="folder to create for the JSON, BOP CSV and overlays")
+    parser.add_argument("--masks", choices=MASK_SOURCES, default="maskrcnn_slic", help="instance masks (default: maskrcnn_slic)")
+    parser.add_argument("--method", choices=METHODS, default="multilink", help="registration method (default: multilink)")
+    ns = parser.parse_args(args)
+    given = [a is not None for a in (ns.rgb, ns.depth, ns.camera)]
+    if (ns.scene is not None and any(given)) or (ns.scene is None and not all(given)):
+        parser.error("give either --scene, or all of --rgb, --depth and --camera")
+    try:
+        predictor = Predictor(ns.results_dir, mask_source=ns.masks, method=ns.method)
+        if ns.scene is not None:
+            predictions = predict_scene(predictor, ns.scene, ns.out)
+        else:
+            predictions = {0: predict_frame_files(predictor, ns.rgb, ns.depth, ns.camera, ns.out)}
+    except (ShoeposeError, FileExistsError) as error:
+        print(f"shoepose predict: error: {error}", file=sys.stderr)
+        return 2
+    poses = sum(len(p.poses) for p in predictions.values())
+    instances = sum(len(p.instances) for p in predictions.values())
+    print(f"{len(predictions)} frame(s): {instances} instance(s), {poses} pose(s); written to {ns.out}")
+    return 0
+
+
 def _usage() -> str:
     lines = ["usage: shoepose <command> [hydra overrides]", "", "commands:"]
     lines += [f"  {name:<16}{text}" for name, (_, text) in STAGE_COMMANDS.items()]
     lines.append(f"  {'import-redwood':<16}convert a Redwood/Open3D RGB-D capture to a DON-layout scene")
+    lines.append(f"  {'predict':<16}poses in your own RGB-D frames with a results folder's trained pipeline (--help)")
     lines += ["", "Hydra flags work after the command: --cfg job, --help, -m (multirun)."]
     return "\n".join(lines)
 
@@ -228,6 +272,8 @@ def main(argv: list[str] | None = None) -> int:
     command, rest = args[0], args[1:]
     if command == "import-redwood":
         return _import_redwood(rest)
+    if command == "predict":
+        return _predict(rest)
     if command not in STAGE_COMMANDS:
         print(f"shoepose: error: unknown command {command!r}\n\n{_usage()}", file=sys.stderr)
         return 2

@@ -1,0 +1,324 @@
+"""``shoepose predict``: the pose of every shoe in the user's own RGB-D frames, with the trained
+artifacts of a results folder (its Mask R-CNN, SLIC k*, Dense Object Net and class template).
+
+Conventions, stated once:
+
+- The OpenCV camera frame and metres; depth is z-depth, 0 or NaN where the sensor gave none; a pose
+  is ``T_camera_model`` of the class's object frame, as in ``estimate_poses``' CSVs.
+- Frames of another size than training: the networks (Mask R-CNN, SLIC, DON) see the RGB image
+  resized so that its width is the training width (``render.camera.width`` of the results' config),
+  aspect kept, because a CNN is not scale-invariant and the shoes then look as large as in training
+  when the field of view is similar. Masks come back to the frame's size by nearest neighbour, the
+  descriptor image by bilinear interpolation; depth and intrinsics are used at the frame's own size.
+- Mask sources (``MASK_SOURCES``): ``maskrcnn_slic`` (the default, the report's pipeline),
+  ``maskrcnn``, and ``none`` (the whole depth image as one observation). A caller with masks of its
+  own passes them to :meth:`Predictor.predict_frame` instead.
+- A frame without shoes is not an error: no detection gives an empty list of instances. An instance
+  whose registration fails (too few points with depth, no correspondences) is kept with its status
+  and a NaN pose; only instances with status ``"ok"`` are written to the BOP CSV.
+
+Outputs (:func:`predict_frame_files`, :func:`predict_scene`): per frame ``<name>.json`` (timings and
+every instance: status, detection score, fitness, box, mask as COCO RLE, ``T_camera_model``) and
+``<name>_overlay.png`` (masks tinted, the template drawn at each pose with its axes); per call
+``poses.csv`` in the BOP results format. Everything is written into ``<out>.partial`` and renamed to
+``<out>`` when complete; an existing ``<out>`` is never replaced.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from shoepose.config import Config, read_config
+from shoepose.descriptors.network import compute_descriptors, load_descriptor_net
+from shoepose.errors import DataFileError
+from shoepose.fusion.fuse_template import read_template
+from shoepose.geometry.camera import PinholeCamera, project
+from shoepose.geometry.transforms import invert_transform, transform_points
+from shoepose.io.bop_results import PoseEstimate, write_bop_results
+from shoepose.io.coco import mask_to_rle
+from shoepose.io.don import read_camera_info, read_don_scene
+from shoepose.io.images import PartialFolder, read_depth_m, read_rgb, write_json, write_rgb
+from shoepose.io.redwood import read_open3d_intrinsics
+from shoepose.paths import ResultPaths
+from shoepose.pose.observation import observe
+from shoepose.pose.pipeline import CLASS_OBJ_ID, registration_templates, slic_with_k_star, template_to_model
+from shoepose.pose.registration import METHODS, register
+from shoepose.segmentation.maskrcnn import load_maskrcnn, predict
+from shoepose.segmentation.slic import refine_detection
+
+MASK_SOURCES = ("maskrcnn_slic", "maskrcnn", "none")
+AXIS_LENGTH_M = 0.05  # the object-frame axes drawn in the overlay
+
+
+@dataclass(frozen=True)
+class InstancePose:
+    """One instance of one frame.
+
+    detection_score: Mask R-CNN's score in [0, 1] (1.0 for a given mask or the ``none`` source).
+    box_xyxy: (4,) float pixels of the frame. mask: (H, W) bool at the frame's size.
+    status: the registration's status ("ok", "too_few_points", "no_correspondences").
+    fitness: the registration fitness in [0, 1] (0 when not "ok").
+    T_camera_model: (4, 4) float64 pose of the object frame in the camera frame, metres; NaN when not "ok".
+    observed_points: points of the observation after down-sampling. seconds: observation + registration.
+    """
+
+    detection_score: float
+    box_xyxy: np.ndarray
+    mask: np.ndarray
+    status: str
+    fitness: float
+    T_camera_model: np.ndarray
+    observed_points: int
+    seconds: float
+
+
+@dataclass(frozen=True)
+class FramePrediction:
+    """Every instance of one frame (best fitness first) and the seconds each step took
+    (``masks``, ``descriptors``, ``registration``, ``total``)."""
+
+    instances: list[InstancePose]
+    seconds: dict[str, float]
+    network_size: tuple[int, int]
+
+    @property
+    def poses(self) -> list[InstancePose]:
+        """The instances whose registration succeeded."""
+        return [i for i in self.instances if i.status == "ok"]
+
+
+def read_camera(path: str | Path) -> PinholeCamera:
+    """Intrinsics from a DON ``camera_info.yaml`` (.yaml, .yml) or an Open3D intrinsics JSON (.json)."""
+    path = Path(path)
+    if path.suffix in (".yaml", ".yml"):
+        return read_camera_info(path)
+    if path.suffix == ".json":
+        return read_open3d_intrinsics(path)
+    raise DataFileError(path, "expected intrinsics as a DON camera_info.yaml (.yaml) or an Open3D JSON (.json)")
+
+
+def _box_of(mask: np.ndarray) -> np.ndarray:
+    rows, cols = np.nonzero(mask)
+    return np.array([cols.min(), rows.min(), cols.max() + 1, rows.max() + 1], dtype=np.float64)
+
+
+def _check_frame(rgb: np.ndarray, depth_m: np.ndarray, camera: PinholeCamera) -> None:
+    if not isinstance(rgb, np.ndarray) or rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+        got = f"{rgb.dtype} {rgb.shape}" if isinstance(rgb, np.ndarray) else type(rgb).__name__
+        raise ValueError(f"rgb: expected an (H, W, 3) uint8 image, got {got}")
+    if not isinstance(depth_m, np.ndarray) or depth_m.shape != rgb.shape[:2] or not np.issubdtype(depth_m.dtype, np.floating):
+        got = f"{depth_m.dtype} {depth_m.shape}" if isinstance(depth_m, np.ndarray) else type(depth_m).__name__
+        raise ValueError(f"depth_m: expected a float array of shape {rgb.shape[:2]} (the RGB image's), got {got}")
+    if (camera.width, camera.height) != (rgb.shape[1], rgb.shape[0]):
+        raise ValueError(f"camera: expected intrinsics for {rgb.shape[1]}x{rgb.shape[0]}, got {camera.width}x{camera.height}")
+
+
+class Predictor:
+    """The trained pipeline of one results folder, ready to run on frames.
+
+    ``results_dir`` needs ``config.yaml``, the Mask R-CNN (unless ``mask_source`` is ``none``), the
+    SLIC search (for ``maskrcnn_slic``), the descriptor model, the template and the template scene's
+    ``object.yaml``: what ``make demo`` leaves in ``results/<profile>/``.
+    """
+
+    def __init__(self, results_dir: str | Path, mask_source: str = "maskrcnn_slic", method: str = "multilink") -> None:
+        if mask_source not in MASK_SOURCES:
+            raise ValueError(f"mask_source: expected one of {', '.join(MASK_SOURCES)}, got {mask_source!r}")
+        if method not in METHODS:
+            raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+        paths = ResultPaths(Path(results_dir))
+        self.config: Config = read_config(paths.config_yaml)
+        self.mask_source, self.method = mask_source, method
+        cfg = self.config
+        self.maskrcnn = load_maskrcnn(paths.maskrcnn_model, expected_cfg=cfg.maskrcnn)[0] if mask_source != "none" else None
+        self.slic = slic_with_k_star(cfg.slic, paths.slic_search) if mask_source == "maskrcnn_slic" else cfg.slic
+        self.network = load_descriptor_net(paths.descriptors_model, expected_cfg=cfg.descriptors)
+        fused = read_template(paths.templates_dir)
+        self.T_template_model = template_to_model(fused, paths.single_scenes_dir)
+        self.templates = registration_templates(fused, self.T_template_model, cfg.registration)
+        self.template_points_m = fused.points_m
+
+    def network_size(self, width: int, height: int) -> tuple[int, int]:
+        """(width, height) the networks see a ``width`` x ``height`` frame at (the training width, aspect kept)."""
+        scale = self.config.render.camera.width / width
+        return self.config.render.camera.width, max(1, round(height * scale))
+
+    def predict_frame(
+        self,
+        rgb: np.ndarray,
+        depth_m: np.ndarray,
+        camera: PinholeCamera,
+        masks: list[np.ndarray] | None = None,
+        descriptor_image: np.ndarray | None = None,
+        descriptor_source: str = "don",
+        seed: int = 0,
+    ) -> FramePrediction:
+        """The instances of one frame: ``rgb`` (H, W, 3) uint8, ``depth_m`` (H, W) float metres, ``camera``
+        for H x W.
+
+        ``masks``: instance masks (H, W) bool of the caller's own, instead of ``mask_source``.
+        ``descriptor_image`` (H, W, D): descriptors of the caller's own instead of the network's, matched
+        against the template's ``descriptor_source`` descriptors (``"don"`` or ``"oracle"``, the object
+        coordinates that the synthetic scenes carry). ``seed`` draws the registration's hypotheses.
+        """
+        _check_frame(rgb, depth_m, camera)
+        start = time.perf_counter()
+        height, width = rgb.shape[:2]
+        net_size = self.network_size(width, height)
+        rgb_net = rgb if net_size == (width, height) else cv2.resize(rgb, net_size, interpolation=cv2.INTER_AREA)
+
+        if masks is not None:
+            for k, mask in enumerate(masks):
+                if np.shape(mask) != (height, width):
+                    raise ValueError(f"masks[{k}]: expected shape {(height, width)}, got {np.shape(mask)}")
+            detections = [(1.0, _box_of(m), np.asarray(m, bool)) for m in masks if np.any(m)]
+        else:
+            detections = self._detect(rgb_net, depth_m)
+        mask_seconds = time.perf_counter() - start
+
+        if descriptor_image is None:
+            descriptor_image = compute_descriptors(self.network, rgb_net)
+            if net_size != (width, height):
+                descriptor_image = cv2.resize(descriptor_image, (width, height), interpolation=cv2.INTER_LINEAR)
+                if descriptor_image.ndim == 2:  # cv2 drops a single channel
+                    descriptor_image = descriptor_image[..., None]
+        elif np.shape(descriptor_image)[:2] != (height, width):
+            raise ValueError(f"descriptor_image: expected shape ({height}, {width}, D), got {np.shape(descriptor_image)}")
+        descriptor_seconds = time.perf_counter() - start - mask_seconds
+
+        template = self.templates[descriptor_source]
+        rng = np.random.default_rng([self.config.registration.seed, seed])
+        instances = []
+        for score, box, mask in detections:
+            t0 = time.perf_counter()
+            observation = observe(camera, depth_m, mask, descriptor_image, self.config.registration)
+            result = register(self.method, template, observation, self.config.registration, rng=rng)
+            instances.append(InstancePose(
+                detection_score=score, box_xyxy=box, mask=mask, status=result.status, fitness=result.fitness,
+                T_camera_model=result.T_camera_template @ self.T_template_model, observed_points=len(observation.points_camera_m),
+                seconds=time.perf_counter() - t0,
+            ))
+        instances.sort(key=lambda i: -i.fitness)
+        total = time.perf_counter() - start
+        seconds = {"masks": mask_seconds, "descriptors": descriptor_seconds,
+                   "registration": total - mask_seconds - descriptor_seconds, "total": total}
+        return FramePrediction(instances, seconds, net_size)
+
+    def _detect(self, rgb_net: np.ndarray, depth_m: np.ndarray) -> list[tuple[float, np.ndarray, np.ndarray]]:
+        """(score, box at frame size, mask at frame size) of each detection, best first."""
+        height, width = depth_m.shape
+        if self.mask_source == "none":
+            valid = np.isfinite(depth_m) & (depth_m > 0)
+            return [(1.0, _box_of(valid), valid)] if valid.any() else []
+        cfg = self.config.maskrcnn
+        scale = width / rgb_net.shape[1]
+        out = []
+        for d in predict(self.maskrcnn, rgb_net, cfg.score_threshold, cfg.mask_threshold):
+            mask = d.mask if self.mask_source == "maskrcnn" else refine_detection(rgb_net, d.box_xyxy, d.mask, self.slic)
+            if mask.shape != (height, width):
+                mask = cv2.resize(mask.astype(np.uint8), (width, height), interpolation=cv2.INTER_NEAREST).astype(bool)
+            if mask.any():  # a sliver that vanishes at frame size is no detection
+                out.append((d.score, d.box_xyxy * scale, mask))
+        return out
+
+
+def prediction_record(prediction: FramePrediction, camera: PinholeCamera) -> dict:
+    """The JSON record of one frame's prediction (see the module docstring)."""
+    return {
+        "image_size": [camera.width, camera.height],
+        "network_size": list(prediction.network_size),
+        "seconds": prediction.seconds,
+        "instances": [
+            {
+                "status": i.status,
+                "detection_score": i.detection_score,
+                "fitness": i.fitness,
+                "box_xyxy": [float(v) for v in i.box_xyxy],
+                "mask_area_px": int(i.mask.sum()),
+                "mask_rle": mask_to_rle(i.mask),
+                "observed_points": i.observed_points,
+                "T_camera_model": i.T_camera_model.tolist() if i.status == "ok" else None,
+            }
+            for i in prediction.instances
+        ],
+    }
+
+
+def overlay_image(rgb: np.ndarray, camera: PinholeCamera, prediction: FramePrediction, predictor: Predictor) -> np.ndarray:
+    """(H, W, 3) uint8: each instance's mask tinted; for each pose the template's points and the object
+    frame's axes (x red, y green, z blue, 5 cm) projected, with the fitness written beside it."""
+    image = rgb.astype(np.float32)
+    palette = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75), (227, 119, 194)]
+    for k, instance in enumerate(prediction.instances):
+        colour = np.array(palette[k % len(palette)] if instance.status == "ok" else (128, 128, 128), np.float32)
+        image[instance.mask] = 0.6 * image[instance.mask] + 0.4 * colour
+    out = np.ascontiguousarray(image.round().clip(0, 255).astype(np.uint8))
+    T_model_template = invert_transform(predictor.T_template_model)
+    for k, instance in enumerate(prediction.poses):
+        colour = palette[prediction.instances.index(instance) % len(palette)]
+        uv, z = project(camera, transform_points(instance.T_camera_model @ T_model_template, predictor.template_points_m))
+        for u, v in uv[z > 0].round().astype(int):
+            if 0 <= u < camera.width and 0 <= v < camera.height:
+                cv2.circle(out, (int(u), int(v)), 1, colour, -1)
+        axes = transform_points(instance.T_camera_model, np.vstack([np.zeros(3), AXIS_LENGTH_M * np.eye(3)]))
+        uv_axes, z_axes = project(camera, axes)
+        if (z_axes > 0).all():
+            origin = tuple(int(c) for c in uv_axes[0].round())
+            for end, axis_colour in zip(uv_axes[1:], ((255, 0, 0), (0, 255, 0), (0, 0, 255))):
+                cv2.line(out, origin, tuple(int(c) for c in end.round()), axis_colour, 2)
+            cv2.putText(out, f"{instance.fitness:.2f}", origin, cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1)
+    return out
+
+
+def _write_frame(out_dir: Path, name: str, rgb: np.ndarray, camera: PinholeCamera, prediction: FramePrediction,
+                 predictor: Predictor, sources: dict[str, str]) -> None:
+    record = {"frame": name, **sources, "mask_source": predictor.mask_source, "method": predictor.method,
+              **prediction_record(prediction, camera)}
+    write_json(out_dir / f"{name}.json", record)
+    write_rgb(out_dir / f"{name}_overlay.png", overlay_image(rgb, camera, prediction, predictor))
+
+
+def _estimates(prediction: FramePrediction, im_id: int) -> list[PoseEstimate]:
+    return [PoseEstimate(0, im_id, CLASS_OBJ_ID, i.fitness, i.T_camera_model, prediction.seconds["total"]) for i in prediction.poses]
+
+
+def predict_frame_files(predictor: Predictor, rgb_path: Path, depth_path: Path, camera_path: Path, out_dir: Path) -> FramePrediction:
+    """Predict one frame from its files (RGB PNG/JPEG; depth a uint16 millimetre PNG registered to it;
+    intrinsics as :func:`read_camera`); writes ``out_dir/{frame.json, frame_overlay.png, poses.csv}``."""
+    rgb, depth_m, camera = read_rgb(rgb_path), read_depth_m(depth_path), read_camera(camera_path)
+    if depth_m.shape != rgb.shape[:2]:
+        raise DataFileError(depth_path, f"expected depth of the RGB image's size {rgb.shape[1]}x{rgb.shape[0]}, got {depth_m.shape[1]}x{depth_m.shape[0]}")
+    if (camera.width, camera.height) != (rgb.shape[1], rgb.shape[0]):
+        raise DataFileError(camera_path, f"intrinsics for {camera.width}x{camera.height}, but {rgb_path} is {rgb.shape[1]}x{rgb.shape[0]}")
+    prediction = predictor.predict_frame(rgb, depth_m, camera)
+    with PartialFolder(out_dir) as tmp:
+        _write_frame(tmp, "frame", rgb, camera, prediction, predictor, {"rgb": str(rgb_path), "depth": str(depth_path)})
+        write_bop_results(tmp / "poses.csv", _estimates(prediction, 0))
+    return prediction
+
+
+def predict_scene(predictor: Predictor, scene_dir: Path, out_dir: Path) -> dict[int, FramePrediction]:
+    """Predict every frame of a DON-layout scene (sensor depth, its ``camera_info.yaml``); writes
+    ``out_dir/{NNNNNN.json, NNNNNN_overlay.png}`` per frame and ``poses.csv`` (scene_id 0, im_id = the
+    frame index)."""
+    scene = read_don_scene(scene_dir)
+    predictions, estimates = {}, []
+    with PartialFolder(out_dir) as tmp:
+        for index in tqdm(scene.frames, desc="predict", unit="frame"):
+            frame = scene.frames[index]
+            rgb, depth_m = scene.rgb(index), scene.depth_m(index, prefer_rendered=False)
+            if depth_m.shape != rgb.shape[:2] or depth_m.shape != (scene.camera.height, scene.camera.width):
+                raise DataFileError(frame.depth_path, f"expected {scene.camera.width}x{scene.camera.height} (camera_info.yaml) like its RGB image, got {depth_m.shape[1]}x{depth_m.shape[0]}")
+            prediction = predictor.predict_frame(rgb, depth_m, scene.camera, seed=index)
+            _write_frame(tmp, f"{index:06d}", rgb, scene.camera, prediction, predictor,
+                         {"rgb": str(frame.rgb_path), "depth": str(frame.depth_path)})
+            predictions[index] = prediction
+            estimates += _estimates(prediction, index)
+        write_bop_results(tmp / "poses.csv", estimates)
+    return predictions

@@ -1,0 +1,165 @@
+"""``shoepose predict`` with the ci pipeline's trained artifacts: rendered frames, another frame size,
+a frame without shoes, the real PrimeSense frame, the DON scene folder, and bad input."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from ci_pipeline import REALDATA, shoepose
+
+from shoepose.errors import DataFileError
+from shoepose.evaluation.pose_errors import rotation_error_deg, translation_error_cm
+from shoepose.io.bop import read_bop_scene
+from shoepose.io.bop_results import read_bop_results
+from shoepose.io.images import read_rgb
+from shoepose.pose.pipeline import oracle_descriptors
+from shoepose.predict import Predictor, predict_frame_files, read_camera
+
+
+@pytest.fixture(scope="module")
+def results(pipeline):
+    return pipeline / "results" / "ci"
+
+
+@pytest.fixture(scope="module")
+def predictor(results):
+    return Predictor(results)
+
+
+def _single_images(results):
+    """The images folder of the first single-shoe DON scene."""
+    return sorted((results / "scenes" / "single").glob("scene_*"))[0] / "processed" / "images"
+
+
+def _scene(results):
+    return read_bop_scene(results / "scenes" / "clutter" / "000000")
+
+
+def _recovered(prediction, masks, truths) -> list[bool]:
+    """For each true instance: is the pose of the instance predicted from its mask within 10 deg, 2 cm?"""
+    by_mask = {i.mask.tobytes(): i for i in prediction.instances}
+    out = []
+    for mask, T_gt in zip(masks, truths):
+        instance = by_mask[mask.tobytes()]
+        ok = instance.status == "ok" and rotation_error_deg(instance.T_camera_model, T_gt) < 10
+        out.append(ok and translation_error_cm(instance.T_camera_model, T_gt) < 2)
+    return out
+
+
+def _well_visible(scene, im_id):
+    image = scene.images[im_id]
+    keep = [k for k, info in enumerate(image.gt_info) if info["visib_fract"] >= 0.5]
+    return [scene.mask_visib(im_id, k) for k in keep], [image.gts[k].T_camera_model for k in keep]
+
+
+def test_predict_recovers_the_poses_of_a_rendered_frame(results, predictor):
+    """With true masks and oracle descriptors (the upper bound of estimate_poses) every well-visible
+    shoe's pose comes back: the predictor's frames, template and output poses are right."""
+    scene = _scene(results)
+    hits = []
+    for im_id in scene.images:
+        masks, truths = _well_visible(scene, im_id)
+        prediction = predictor.predict_frame(scene.rgb(im_id), scene.depth_m(im_id), scene.images[im_id].camera, masks=masks,
+                                             descriptor_image=oracle_descriptors(scene, im_id), descriptor_source="oracle")
+        hits += _recovered(prediction, masks, truths)
+    assert len(hits) >= 2 and np.mean(hits) >= 0.75, hits
+
+
+def test_predict_at_twice_the_training_size(results, predictor):
+    """A frame larger than training: the networks see it at the training size, the masks and poses
+    are at the frame's; the poses still come back."""
+    scene = _scene(results)
+    im_id = next(iter(scene.images))
+    camera = scene.images[im_id].camera
+    big = camera.scaled(2.0)
+    size = (big.width, big.height)
+    rgb = cv2.resize(scene.rgb(im_id), size, interpolation=cv2.INTER_LINEAR)
+    depth_m = cv2.resize(scene.depth_m(im_id), size, interpolation=cv2.INTER_NEAREST)
+    oracle = cv2.resize(oracle_descriptors(scene, im_id), size, interpolation=cv2.INTER_NEAREST)
+    masks, truths = _well_visible(scene, im_id)
+    masks = [cv2.resize(m.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool) for m in masks]
+    prediction = predictor.predict_frame(rgb, depth_m, big, masks=masks, descriptor_image=oracle, descriptor_source="oracle")
+    assert prediction.network_size == (camera.width, camera.height)
+    assert np.mean(_recovered(prediction, masks, truths)) >= 0.75
+    own = predictor.predict_frame(rgb, depth_m, big)  # the trained networks at the other size
+    assert all(i.mask.shape == (big.height, big.width) for i in own.instances)
+
+
+def test_a_frame_without_shoes_gives_an_empty_result(results, tmp_path):
+    """No detection (every score under the threshold) gives no instance and an empty CSV; a frame
+    without any depth gives no pose (each detection is "too_few_points")."""
+    predictor = Predictor(results)
+    images = _single_images(results)
+    camera = predictor.config.render.camera
+    no_depth = predictor.predict_frame(read_rgb(images / "000000_rgb.png"),
+                                       np.full((camera.height, camera.width), np.nan, np.float32),
+                                       read_camera(images / "camera_info.yaml"))
+    assert no_depth.poses == [] and all(i.status == "too_few_points" for i in no_depth.instances)
+    predictor.config.maskrcnn.score_threshold = 1.0  # above every score the model gives
+    prediction = predict_frame_files(predictor, images / "000000_rgb.png", images / "000000_depth.png",
+                                     images / "camera_info.yaml", tmp_path / "empty")
+    assert prediction.instances == []
+    assert json.loads((tmp_path / "empty" / "frame.json").read_text())["instances"] == []
+    assert read_bop_results(tmp_path / "empty" / "poses.csv") == []
+    assert (tmp_path / "empty" / "frame_overlay.png").is_file()
+
+
+def test_predict_cli_on_a_frame_and_on_a_don_scene(results, tmp_path):
+    images = _single_images(results)
+    single = images.parents[1]
+    out = tmp_path / "frame"
+    result = shoepose("predict", str(results), "--rgb", str(images / "000000_rgb.png"), "--depth", str(images / "000000_depth.png"),
+                      "--camera", str(images / "camera_info.yaml"), "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    record = json.loads((out / "frame.json").read_text())
+    assert record["image_size"] == [160, 120] and record["mask_source"] == "maskrcnn_slic"
+    assert len(read_bop_results(out / "poses.csv")) == sum(i["status"] == "ok" for i in record["instances"])
+    assert cv2.imread(str(out / "frame_overlay.png")).shape == (120, 160, 3)
+    again = shoepose("predict", str(results), "--rgb", str(images / "000000_rgb.png"), "--depth", str(images / "000000_depth.png"),
+                     "--camera", str(images / "camera_info.yaml"), "--out", str(out))
+    assert again.returncode == 2 and "already exists" in again.stderr
+
+    result = shoepose("predict", str(results), "--scene", str(single), "--out", str(tmp_path / "scene"), "--masks", "maskrcnn",
+                      "--method", "feature_icp")
+    assert result.returncode == 0, result.stderr
+    frames = sorted((tmp_path / "scene").glob("[0-9]*.json"))
+    assert len(frames) == 4 and len(list((tmp_path / "scene").glob("*_overlay.png"))) == 4
+    assert {e.im_id for e in read_bop_results(tmp_path / "scene" / "poses.csv")} <= {int(f.stem) for f in frames}
+    assert not list(tmp_path.glob("*.partial"))
+
+
+def test_predict_rejects_bad_input(results, predictor, tmp_path):
+    scene = _scene(results)
+    im_id = next(iter(scene.images))
+    camera = scene.images[im_id].camera
+    rgb, depth_m = scene.rgb(im_id), scene.depth_m(im_id)
+    with pytest.raises(ValueError, match="rgb: expected an"):
+        predictor.predict_frame(rgb.astype(np.float32), depth_m, camera)
+    with pytest.raises(ValueError, match="depth_m: expected a float array"):
+        predictor.predict_frame(rgb, depth_m[:-1], camera)
+    with pytest.raises(ValueError, match="camera: expected intrinsics"):
+        predictor.predict_frame(rgb, depth_m, camera.scaled(0.5))
+    corrupt = tmp_path / "corrupt.png"
+    corrupt.write_bytes(b"not a png")
+    images = _single_images(results)
+    with pytest.raises(DataFileError, match="corrupt.png"):
+        predict_frame_files(predictor, corrupt, images / "000000_depth.png", images / "camera_info.yaml", tmp_path / "out")
+    with pytest.raises(DataFileError, match="config.yaml"):
+        Predictor(tmp_path)
+    result = shoepose("predict", str(results), "--rgb", str(images / "000000_rgb.png"), "--out", str(tmp_path / "x"))
+    assert result.returncode == 2 and "give either --scene" in result.stderr
+
+
+def test_predict_on_the_real_primesense_frame(results, predictor, tmp_path):
+    """A real 640x480 indoor frame without shoes: runs at the training size, returns without error."""
+    rgb_path, depth_path = REALDATA / "RGBD" / "color" / "00000.jpg", REALDATA / "RGBD" / "depth" / "00000.png"
+    if not rgb_path.is_file():
+        pytest.skip(f"real RGB-D test data not found: {rgb_path}")
+    prediction = predict_frame_files(predictor, rgb_path, depth_path, REALDATA / "camera_primesense.json", tmp_path / "real")
+    assert prediction.network_size == (160, 120)
+    record = json.loads((tmp_path / "real" / "frame.json").read_text())
+    assert record["image_size"] == [640, 480] and len(record["instances"]) == len(prediction.instances)
+    for instance in prediction.instances:
+        assert instance.mask.shape == (480, 640)
+        assert instance.status != "ok" or np.isfinite(instance.T_camera_model).all()
