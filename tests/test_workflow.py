@@ -1,40 +1,13 @@
 """The Snakemake DAG and the CLI on the ci profile, run for real into tmp_path."""
 
 import json
-import os
-import re
 import subprocess
-import sys
-from pathlib import Path
 
 import mlflow
 import numpy as np
 import open3d as o3d
 import pytest
-
-REPO = Path(__file__).resolve().parents[1]
-SNAKEMAKE = Path(sys.executable).with_name("snakemake")
-SHOEPOSE = Path(sys.executable).with_name("shoepose")
-RULES = {"objects", "render_single", "render_clutter", "composite_coco", "train_maskrcnn", "eval_maskrcnn",
-         "slic_crops", "optimize_slic", "train_descriptors", "eval_descriptors", "fuse_template",
-         "estimate_poses", "evaluate_poses"}
-
-
-def _env() -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if k not in ("MLFLOW_TRACKING_URI", "SHOEPOSE_PIPELINE_RUN_ID")}
-    env["PATH"] = f"{Path(sys.executable).parent}:{env.get('PATH', '')}"
-    return env
-
-
-def snakemake(workdir: Path, *args: str, overrides: str = "profile=ci") -> subprocess.CompletedProcess:
-    command = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(workdir), "--cores", "2",
-               "--config", f"overrides=[{overrides}]", *args]
-    return subprocess.run(command, capture_output=True, text=True, env=_env(), timeout=900)
-
-
-def planned_rules(result: subprocess.CompletedProcess) -> set[str]:
-    return set(re.findall(r"^(?:local)?rule (\w+):", result.stdout + result.stderr, flags=re.M)) - {"all"}
-
+from ci_pipeline import REALDATA, REPO, RULES, SHOEPOSE, SNAKEMAKE, clean_env, planned_rules, snakemake
 
 def test_dry_run_lists_every_rule(tmp_path):
     result = snakemake(tmp_path, "-n")
@@ -44,7 +17,7 @@ def test_dry_run_lists_every_rule(tmp_path):
 
 def test_lint_is_clean():
     result = subprocess.run([str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "--lint", "--config", "overrides=[profile=ci]"],
-                            capture_output=True, text=True, env=_env(), cwd=REPO, timeout=300)
+                            capture_output=True, text=True, env=clean_env(), cwd=REPO, timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
 
 
@@ -61,14 +34,6 @@ def test_bad_override_stops_before_any_rule(tmp_path):
     result = snakemake(tmp_path, "-n", overrides="profile=ci,render.camera.width=3")
     assert result.returncode != 0
     assert "render.camera.width = 3: expected a value >= 16" in result.stdout + result.stderr
-
-
-@pytest.fixture(scope="module")
-def pipeline(tmp_path_factory):
-    workdir = tmp_path_factory.mktemp("pipeline")
-    result = snakemake(workdir)
-    assert result.returncode == 0, result.stderr[-4000:]
-    return workdir
 
 
 def test_pipeline_writes_every_output(pipeline):
@@ -122,25 +87,42 @@ def test_pipeline_logs_one_mlflow_run_per_stage(pipeline):
     assert [a.path for a in client.list_artifacts(render.info.run_id)] == ["single_contact_sheet.png"]
 
 
+def test_parallel_jobs_lose_no_run_and_no_metric(pipeline):
+    """With --cores 2 stages log to the one SQLite store at the same time: every run is there (above)
+    and so is every step of every training curve."""
+    client = mlflow.tracking.MlflowClient(f"sqlite:///{pipeline}/results/mlflow.db")
+    runs = client.search_runs([client.get_experiment_by_name("shoepose").experiment_id])
+    spans = sorted((r.info.start_time, r.info.end_time) for r in runs)
+    assert any(start < previous_end for (_, previous_end), (start, _) in zip(spans, spans[1:])), "no two stages overlapped"
+    by_name = {r.info.run_name: r for r in runs}
+    for stage, key in (("train_descriptors", "loss"), ("train_maskrcnn", "loss")):
+        run = by_name[stage]
+        iterations = int(run.data.params[f"{stage.removeprefix('train_')}.iterations"])
+        steps = sorted(m.step for m in client.get_metric_history(run.info.run_id, key) if m.step > 0)  # 0: the summary
+        assert steps == list(range(1, iterations + 1)), (stage, steps)
+    for run in runs:
+        assert run.data.metrics, f"{run.info.run_name} logged no metric"
+
+
 def test_nothing_to_do_then_only_the_changed_stage(pipeline):
+    """A second run does nothing; a changed setting reruns its stage, those downstream and the report."""
     assert planned_rules(snakemake(pipeline, "-n")) == set()
-    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,render_clutter.num_scenes=3")) == {
-        "render_clutter", "eval_maskrcnn", "estimate_poses", "evaluate_poses"}
-    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,eval_maskrcnn.overlay_images=1")) == {
-        "eval_maskrcnn"}
-    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,slic.weight_missing=10")) == {
-        "optimize_slic", "estimate_poses", "evaluate_poses"}
-    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,fuse_template.num_points=200")) == {
-        "fuse_template", "estimate_poses", "evaluate_poses"}
-    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,descriptors.base_lr=0.001")) == {
-        "train_descriptors", "eval_descriptors", "fuse_template", "estimate_poses", "evaluate_poses"}
-    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,evaluate_poses.table3_views=5")) == {"evaluate_poses"}
-    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,render.rgb_noise_std=1.0")) == RULES - {"objects"}
-    assert planned_rules(snakemake(pipeline, "-n", overrides="profile=ci,objects.seed=5")) == RULES
+    changed = {
+        "render_clutter.num_scenes=3": {"render_clutter", "eval_maskrcnn", "estimate_poses", "evaluate_poses"},
+        "eval_maskrcnn.overlay_images=1": {"eval_maskrcnn"},
+        "slic.weight_missing=10": {"optimize_slic", "estimate_poses", "evaluate_poses"},
+        "fuse_template.num_points=200": {"fuse_template", "estimate_poses", "evaluate_poses"},
+        "descriptors.base_lr=0.001": {"train_descriptors", "eval_descriptors", "fuse_template", "estimate_poses", "evaluate_poses"},
+        "evaluate_poses.table3_views=5": {"evaluate_poses"},
+        "render.rgb_noise_std=1.0": RULES - {"objects"},
+        "objects.seed=5": RULES,
+    }
+    for override, rules in changed.items():
+        assert planned_rules(snakemake(pipeline, "-n", overrides=f"profile=ci,{override}")) == rules | {"report"}, override
 
 
 def test_cli_runs_a_stage_and_reports_bad_settings(tmp_path):
-    env = _env()
+    env = clean_env()
     env["MLFLOW_TRACKING_URI"] = f"sqlite:///{tmp_path}/mlflow.db"
     ok = subprocess.run([str(SHOEPOSE), "objects", "profile=ci", f"results_root={tmp_path}", "objects.num_objects=1"],
                         capture_output=True, text=True, env=env, timeout=300)
@@ -164,17 +146,17 @@ def test_conda_env_pins_match_pyproject():
 
 
 def test_cli_imports_the_real_redwood_capture(tmp_path):
-    realdata = REPO.parent / "shared" / "realdata"
+    realdata = REALDATA
     if not (realdata / "RGBD" / "trajectory.log").is_file():
         pytest.skip(f"real RGB-D test data not found: {realdata / 'RGBD'}")
     from shoepose.io.don import read_don_scene
 
     result = subprocess.run([str(SHOEPOSE), "import-redwood", str(realdata / "RGBD"), str(realdata / "camera_primesense.json"),
-                             str(tmp_path / "scene")], capture_output=True, text=True, env=_env(), timeout=300)
+                             str(tmp_path / "scene")], capture_output=True, text=True, env=clean_env(), timeout=300)
     assert result.returncode == 0, result.stderr
     scene = read_don_scene(tmp_path / "scene")
     assert len(scene.frames) == 5 and scene.camera.fx == 525.0
     missing = subprocess.run([str(SHOEPOSE), "import-redwood", str(tmp_path / "nowhere"), str(realdata / "camera_primesense.json"),
-                              str(tmp_path / "scene2")], capture_output=True, text=True, env=_env(), timeout=300)
+                              str(tmp_path / "scene2")], capture_output=True, text=True, env=clean_env(), timeout=300)
     assert missing.returncode == 2
     assert "nowhere" in missing.stderr

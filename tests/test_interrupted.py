@@ -1,0 +1,51 @@
+"""Robustness of the DAG: a training rule killed with SIGKILL mid-run resumes and completes."""
+
+import os
+import signal
+import subprocess
+import time
+
+import torch
+from ci_pipeline import REPO, SNAKEMAKE, clean_env, snakemake
+
+from shoepose.descriptors.network import load_descriptor_net
+
+OVERRIDES = "profile=ci,descriptors.iterations=60,descriptors.checkpoint_every=5"
+
+
+def _checkpoint_iteration(train_state):
+    for path in train_state.glob("*/checkpoint.pt"):
+        try:
+            return int(torch.load(path, map_location="cpu", weights_only=True)["iteration"])
+        except (RuntimeError, EOFError, KeyError, OSError):  # being replaced right now
+            return 0
+    return 0
+
+
+def test_killed_training_rule_resumes_and_completes(tmp_path):
+    results = tmp_path / "results" / "ci"
+    model = results / "descriptors" / "model.pt"
+    command = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(tmp_path), "--cores", "2",
+               "--config", f"overrides=[{OVERRIDES}]", str(model)]
+    with open(tmp_path / "first_run.log", "w") as log:
+        job = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=clean_env(), start_new_session=True)
+        deadline = time.monotonic() + 600
+        while _checkpoint_iteration(results / "descriptors" / "train_state") < 10:
+            assert job.poll() is None, (tmp_path / "first_run.log").read_text()[-3000:]
+            assert time.monotonic() < deadline, "no checkpoint within 10 minutes"
+            time.sleep(0.2)
+        os.killpg(job.pid, signal.SIGKILL)  # snakemake and the training job with it
+        job.wait()
+    killed_at = _checkpoint_iteration(results / "descriptors" / "train_state")
+    assert 10 <= killed_at < 60
+    assert not model.exists()  # written only when training completes
+
+    assert snakemake(tmp_path, "--unlock", overrides=OVERRIDES).returncode == 0  # the killed run's lock
+    plan = snakemake(tmp_path, "-n", str(model), overrides=OVERRIDES)
+    assert "train_descriptors" in plan.stdout  # the incomplete job is redone, never taken for finished
+    rerun = snakemake(tmp_path, str(model), overrides=OVERRIDES)
+    assert rerun.returncode == 0, rerun.stderr[-3000:]
+    assert "resuming at iteration" in (results / "logs" / "train_descriptors.log").read_text()
+    net = load_descriptor_net(model)
+    assert sum(p.numel() for p in net.parameters()) > 0
+    assert snakemake(tmp_path, "-n", str(model), overrides=OVERRIDES).stdout.count("rule train_descriptors") == 0
