@@ -1,0 +1,112 @@
+"""TSDF fusion: ours (``shoepose.fusion.tsdf.fuse_depth_frames``, Open3D's tensor ``VoxelBlockGrid``)
+against Open3D's own example pipeline (``examples/python/reconstruction_system/integrate_scene.py``:
+the legacy ``ScalableTSDFVolume``, and its ``UniformTSDFVolume`` sibling), on the same frames.
+
+Frames: the template scene of ``results/demo`` (``fuse_template.scene``, its ``fuse_template.frames``
+sensor depth images with poses), at the demo's voxel size and truncation; the legacy volumes get the
+same intrinsics (pixel centres moved by +0.5 as Open3D integrates, see ``shoepose.fusion.tsdf``) so
+the comparison is of the integrators alone. Time: integration and mesh extraction, the best of
+``REPEATS``. Quality: each mesh gets the same table and stray-component removal, then the Chamfer
+distance (mean, p95) to the true shoe mesh, both surfaces sampled at 4 points per mm^2; the true
+mesh includes its unseen underside, so the numbers compare methods and are larger than
+``fuse_template``'s (which keeps only the visible part).
+Needs ``results/demo/`` from ``make demo`` (it says so and writes nothing when absent).
+Run: ``.venv/bin/python benchmarks/bench_fusion.py`` (or ``make bench``).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+
+from common import write_result
+from shoepose.config import read_config
+from shoepose.fusion.fuse_template import evenly_spaced, select_scene
+from shoepose.fusion.template import chamfer_distance_m, largest_component, remove_table, sample_surface_m
+from shoepose.fusion.tsdf import fuse_depth_frames, open3d_intrinsic
+from shoepose.geometry.transforms import invert_transform, transform_points
+from shoepose.io.don import read_don_scene
+from shoepose.io.images import read_yaml
+from shoepose.io.models import read_model_ply
+from shoepose.synth.objects import model_path
+from shoepose.paths import ResultPaths
+
+RESULTS = ResultPaths(Path(__file__).resolve().parents[1] / "results" / "demo")
+REPEATS = 3
+POINTS_PER_M2 = 4.0e6
+
+
+def open3d_example(kind: str, camera, depths, rgbs, poses, voxel_m, trunc_m, max_depth_m) -> o3d.geometry.TriangleMesh:
+    """Open3D's legacy integration as its reconstruction-system example does it."""
+    K = open3d_intrinsic(camera).numpy()
+    intrinsic = o3d.camera.PinholeCameraIntrinsic(camera.width, camera.height, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
+    colour = o3d.pipelines.integration.TSDFVolumeColorType.RGB8
+    if kind == "ScalableTSDFVolume":
+        volume = o3d.pipelines.integration.ScalableTSDFVolume(voxel_length=voxel_m, sdf_trunc=trunc_m, color_type=colour)
+    else:
+        points = np.concatenate([transform_points(T, np.zeros((1, 3))) for T in poses])
+        length = 2 * (np.abs(points[:, :2]).max() + 0.2)  # a cube around the scene (the shoe is at the origin)
+        resolution = int(np.ceil(length / voxel_m))
+        volume = o3d.pipelines.integration.UniformTSDFVolume(length=resolution * voxel_m, resolution=resolution,
+                                                             sdf_trunc=trunc_m, color_type=colour,
+                                                             origin=np.array([-length / 2, -length / 2, -0.1]))
+    for depth, rgb, T_world_camera in zip(depths, rgbs, poses):
+        rgbd = o3d.geometry.RGBDImage.create_from_color_and_depth(
+            o3d.geometry.Image(np.ascontiguousarray(rgb)), o3d.geometry.Image(depth.astype(np.float32)),
+            depth_scale=1.0, depth_trunc=max_depth_m, convert_rgb_to_intensity=False)
+        volume.integrate(rgbd, intrinsic, invert_transform(T_world_camera))
+    return volume.extract_triangle_mesh()
+
+
+def best_seconds(fuse) -> tuple[float, o3d.geometry.TriangleMesh]:
+    times, mesh = [], None
+    for _ in range(REPEATS):
+        start = time.perf_counter()
+        mesh = fuse()
+        times.append(time.perf_counter() - start)
+    return min(times), mesh
+
+
+def main() -> None:
+    if not RESULTS.report_html.is_file():
+        print(f"bench_fusion: skipped: {RESULTS.results_dir} has no finished demo run (run `make demo` first)")
+        return
+    cfg = read_config(RESULTS.config_yaml).fuse_template
+    scene = read_don_scene(select_scene(RESULTS.single_scenes_dir, cfg.scene))
+    indices = evenly_spaced(list(scene.frames), cfg.frames)
+    depths = [scene.depth_m(i, prefer_rendered=False) for i in indices]
+    rgbs = [scene.rgb(i) for i in indices]
+    poses = [scene.frames[i].T_world_camera for i in indices]
+    truth = read_yaml(scene.scene_dir / "processed" / "ground_truth" / "object.yaml")
+    model = read_model_ply(model_path(RESULTS.models_dir, truth["obj_id"]))
+    true_mesh = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(transform_points(np.asarray(truth["T_world_object"]), model.vertices_m)),
+        o3d.utility.Vector3iVector(model.triangles))
+    true_points = sample_surface_m(true_mesh, POINTS_PER_M2, 0)
+
+    settings = (cfg.voxel_size_m, cfg.sdf_trunc_m, cfg.max_depth_m)
+    methods = {
+        "shoepose (VoxelBlockGrid)": lambda: fuse_depth_frames(scene.camera, depths, poses, *settings, colours=rgbs),
+        "Open3D example (ScalableTSDFVolume)": lambda: open3d_example("ScalableTSDFVolume", scene.camera, depths, rgbs, poses, *settings),
+        "Open3D UniformTSDFVolume": lambda: open3d_example("UniformTSDFVolume", scene.camera, depths, rgbs, poses, *settings),
+    }
+    rows = []
+    for name, fuse in methods.items():
+        seconds, mesh = best_seconds(fuse)
+        row = {"method": name, "seconds": round(seconds, 3), "triangles": len(mesh.triangles)}
+        if len(mesh.triangles):
+            shoe = largest_component(remove_table(mesh, cfg.table_distance_m))
+            chamfer = chamfer_distance_m(sample_surface_m(shoe, POINTS_PER_M2, 0), true_points)
+            row |= {"chamfer_mean_mm": round(1000 * chamfer["mean"], 2), "chamfer_p95_mm": round(1000 * chamfer["p95"], 2)}
+        rows.append(row)
+        print(row)
+    print(write_result("fusion", {"scene": scene.scene_dir.name, "frames": len(indices), "voxel_size_m": cfg.voxel_size_m,
+                                  "sdf_trunc_m": cfg.sdf_trunc_m, "rows": rows}))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

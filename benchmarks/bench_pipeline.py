@@ -1,0 +1,143 @@
+"""Per-stage throughput and the end-to-end latency of one frame, with the demo profile's trained artifacts.
+
+Needs ``results/demo/`` from ``make demo`` (it says so and writes nothing when absent). Measured:
+
+- composites per second (Algorithm 2: read the frames, paste, write PNG and annotations), on the
+  demo's single-shoe scenes;
+- Mask R-CNN training images per second (``TRAIN_ITERATIONS`` iterations of the demo settings on
+  the demo's composites) and inference ms per image (the demo model on val composites);
+- descriptor inference ms per image at the demo size (320x240) and at 640x480;
+- end to end, ``shoepose.predict.Predictor`` on ``FRAMES`` clutter frames at the demo size and
+  upscaled to 640x480 (the networks see the demo size either way, registration uses every depth
+  pixel): segmentation + SLIC, descriptors, observation + registration of every instance, per
+  frame, for each registration method; and the ms per registration.
+
+Each timed call runs after one warm-up call; medians over the frames.
+Run: ``.venv/bin/python benchmarks/bench_pipeline.py`` (or ``make bench``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from common import write_result
+from shoepose.config import read_config
+from shoepose.descriptors.network import compute_descriptors, load_descriptor_net
+from shoepose.io.bop import read_bop_scene
+from shoepose.io.coco import read_coco
+from shoepose.io.images import read_rgb
+from shoepose.paths import ResultPaths
+from shoepose.predict import Predictor
+from shoepose.segmentation.composites import composite_coco
+from shoepose.segmentation.maskrcnn import load_maskrcnn, predict, train_maskrcnn
+
+RESULTS = ResultPaths(Path(__file__).resolve().parents[1] / "results" / "demo")
+FRAMES = 10
+TRAIN_ITERATIONS = 8
+COMPOSITES = 40
+
+
+def _median_ms(seconds: list[float]) -> float:
+    return round(1000 * statistics.median(seconds), 1)
+
+
+def composites_per_second(cfg, tmp: Path) -> float:
+    settings = dataclasses.replace(cfg.composite_coco, num_train=COMPOSITES, num_val=10)
+    return round(composite_coco(RESULTS.single_scenes_dir, settings, tmp / "coco")["composites_per_second"], 2)
+
+
+def maskrcnn_numbers(cfg, tmp: Path) -> dict[str, float]:
+    settings = dataclasses.replace(cfg.maskrcnn, iterations=TRAIN_ITERATIONS, lr_steps=[], warmup_iterations=0,
+                                   checkpoint_every=TRAIN_ITERATIONS, weights=None)
+    trained = train_maskrcnn(settings, RESULTS.coco_dir, tmp / "maskrcnn")
+    model, _ = load_maskrcnn(RESULTS.maskrcnn_model, expected_cfg=cfg.maskrcnn)
+    val = read_coco(RESULTS.coco_dir / "val" / "annotations.json")
+    images = [read_rgb(RESULTS.coco_dir / "val" / "images" / entry["file_name"]) for entry in val["images"][: FRAMES + 1]]
+    seconds = []
+    for rgb in images:
+        start = time.perf_counter()
+        predict(model, rgb, cfg.maskrcnn.score_threshold, cfg.maskrcnn.mask_threshold)
+        seconds.append(time.perf_counter() - start)
+    return {"train_images_per_second": round(trained["images_per_second"], 2), "inference_ms_per_image": _median_ms(seconds[1:])}
+
+
+def descriptor_ms(cfg) -> dict[str, float]:
+    network = load_descriptor_net(RESULTS.descriptors_model, expected_cfg=cfg.descriptors)
+    rng = np.random.default_rng(0)
+    out = {}
+    for width, height in ((cfg.render.camera.width, cfg.render.camera.height), (640, 480)):
+        rgb = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+        seconds = []
+        for _ in range(FRAMES + 1):
+            start = time.perf_counter()
+            compute_descriptors(network, rgb)
+            seconds.append(time.perf_counter() - start)
+        out[f"{width}x{height}"] = _median_ms(seconds[1:])
+    return out
+
+
+def clutter_frames(scale: float) -> list[tuple]:
+    """(rgb, depth_m, camera) of the first FRAMES clutter images, resized by ``scale``."""
+    frames = []
+    for scene_dir in sorted(p for p in RESULTS.clutter_scenes_dir.iterdir() if p.is_dir()):
+        scene = read_bop_scene(scene_dir)
+        for im_id in scene.images:
+            camera = scene.images[im_id].camera.scaled(scale)
+            size = (camera.width, camera.height)
+            rgb, depth_m = scene.rgb(im_id), scene.depth_m(im_id)
+            if scale != 1:
+                rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_LINEAR)
+                depth_m = cv2.resize(depth_m, size, interpolation=cv2.INTER_NEAREST)
+            frames.append((rgb, depth_m, camera))
+            if len(frames) == FRAMES + 1:
+                return frames
+    return frames
+
+
+def end_to_end(method: str, frames: list[tuple]) -> dict[str, float]:
+    predictor = Predictor(RESULTS.results_dir, mask_source="maskrcnn_slic", method=method)
+    timings, registrations = [], []
+    for k, (rgb, depth_m, camera) in enumerate(frames):
+        prediction = predictor.predict_frame(rgb, depth_m, camera, seed=k)
+        if k:  # the first frame is the warm-up
+            timings.append(prediction.seconds)
+            registrations += [i.seconds for i in prediction.instances]
+    return {
+        "frames": len(timings),
+        "instances_per_frame": round(len(registrations) / len(timings), 1),
+        **{f"{step}_ms": _median_ms([t[step] for t in timings]) for step in ("masks", "descriptors", "registration", "total")},
+        "ms_per_instance": _median_ms(registrations) if registrations else None,
+    }
+
+
+def main() -> None:
+    if not RESULTS.report_html.is_file():
+        print(f"bench_pipeline: skipped: {RESULTS.results_dir} has no finished demo run (run `make demo` first)")
+        return
+    torch.manual_seed(0)
+    cfg = read_config(RESULTS.config_yaml)
+    with tempfile.TemporaryDirectory() as tmp:
+        result = {
+            "threads": torch.get_num_threads(),
+            "composites_per_second": composites_per_second(cfg, Path(tmp)),
+            "maskrcnn": maskrcnn_numbers(cfg, Path(tmp)),
+            "descriptor_inference_ms": descriptor_ms(cfg),
+        }
+    demo_size = f"{cfg.render.camera.width}x{cfg.render.camera.height}"
+    sizes = {demo_size: clutter_frames(1.0), "640x480": clutter_frames(640 / cfg.render.camera.width)}
+    result["end_to_end"] = [{"size": size, "method": method, **end_to_end(method, frames)}
+                            for size, frames in sizes.items() for method in ("multilink", "feature_icp")]
+    print(write_result("pipeline", result))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
