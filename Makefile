@@ -21,6 +21,8 @@ test-slow: $(STAMP)
 	$(VENV)/bin/python -m pytest -m slow
 
 bench: $(STAMP)
+	$(VENV)/bin/python -c 'import probreg' 2>/dev/null || $(VENV)/bin/python -m pip install --quiet -e '.[bench]' \
+		|| echo "bench: probreg did not build (it needs g++ and about 15 minutes); bench_registration leaves its row out"
 	$(VENV)/bin/python benchmarks/run_all.py
 
 lint: $(STAMP)

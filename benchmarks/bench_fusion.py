@@ -38,22 +38,22 @@ from shoepose.paths import ResultPaths
 RESULTS = ResultPaths(Path(__file__).resolve().parents[1] / "results" / "demo")
 REPEATS = 3
 POINTS_PER_M2 = 4.0e6
+UNIFORM_CUBE_M = 0.5  # the UniformTSDFVolume's edge: a shoe is at most 0.32 m long
 
 
-def open3d_example(kind: str, camera, depths, rgbs, poses, voxel_m, trunc_m, max_depth_m) -> o3d.geometry.TriangleMesh:
-    """Open3D's legacy integration as its reconstruction-system example does it."""
+def open3d_example(kind: str, camera, depths, rgbs, poses, centre_world_m, voxel_m, trunc_m, max_depth_m) -> o3d.geometry.TriangleMesh:
+    """Open3D's legacy integration as its reconstruction-system example does it (``centre_world_m``
+    places the uniform volume)."""
     K = open3d_intrinsic(camera).numpy()
     intrinsic = o3d.camera.PinholeCameraIntrinsic(camera.width, camera.height, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
     colour = o3d.pipelines.integration.TSDFVolumeColorType.RGB8
     if kind == "ScalableTSDFVolume":
         volume = o3d.pipelines.integration.ScalableTSDFVolume(voxel_length=voxel_m, sdf_trunc=trunc_m, color_type=colour)
-    else:
-        points = np.concatenate([transform_points(T, np.zeros((1, 3))) for T in poses])
-        length = 2 * (np.abs(points[:, :2]).max() + 0.2)  # a cube around the scene (the shoe is at the origin)
-        resolution = int(np.ceil(length / voxel_m))
+    else:  # a cube of UNIFORM_CUBE_M around the shoe, its floor just under the table
+        resolution = int(np.ceil(UNIFORM_CUBE_M / voxel_m))
+        origin = np.array([centre_world_m[0] - UNIFORM_CUBE_M / 2, centre_world_m[1] - UNIFORM_CUBE_M / 2, -0.05])
         volume = o3d.pipelines.integration.UniformTSDFVolume(length=resolution * voxel_m, resolution=resolution,
-                                                             sdf_trunc=trunc_m, color_type=colour,
-                                                             origin=np.array([-length / 2, -length / 2, -0.1]))
+                                                             sdf_trunc=trunc_m, color_type=colour, origin=origin)
     for depth, rgb, T_world_camera in zip(depths, rgbs, poses):
         rgbd = o3d.geometry.RGBDImage.create_from_color_and_depth(
             o3d.geometry.Image(np.ascontiguousarray(rgb)), o3d.geometry.Image(depth.astype(np.float32)),
@@ -87,12 +87,13 @@ def main() -> None:
         o3d.utility.Vector3dVector(transform_points(np.asarray(truth["T_world_object"]), model.vertices_m)),
         o3d.utility.Vector3iVector(model.triangles))
     true_points = sample_surface_m(true_mesh, POINTS_PER_M2, 0)
+    centre = np.asarray(truth["T_world_object"])[:3, 3]
 
     settings = (cfg.voxel_size_m, cfg.sdf_trunc_m, cfg.max_depth_m)
     methods = {
         "shoepose (VoxelBlockGrid)": lambda: fuse_depth_frames(scene.camera, depths, poses, *settings, colours=rgbs),
-        "Open3D example (ScalableTSDFVolume)": lambda: open3d_example("ScalableTSDFVolume", scene.camera, depths, rgbs, poses, *settings),
-        "Open3D UniformTSDFVolume": lambda: open3d_example("UniformTSDFVolume", scene.camera, depths, rgbs, poses, *settings),
+        "Open3D example (ScalableTSDFVolume)": lambda: open3d_example("ScalableTSDFVolume", scene.camera, depths, rgbs, poses, centre, *settings),
+        "Open3D UniformTSDFVolume": lambda: open3d_example("UniformTSDFVolume", scene.camera, depths, rgbs, poses, centre, *settings),
     }
     rows = []
     for name, fuse in methods.items():

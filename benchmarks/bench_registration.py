@@ -170,7 +170,7 @@ def methods(template: Template, cfg: RegistrationConfig) -> dict:
 
         table["probreg_filterreg"] = lambda observation: probreg_filterreg(template, observation, cfg)
     except ImportError:
-        pass
+        print("bench_registration: probreg is not installed (make bench installs it); its row is left out")
     return table
 
 

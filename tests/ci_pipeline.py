@@ -26,8 +26,8 @@ def clean_env() -> dict[str, str]:
 
 def snakemake(workdir: Path, *args: str, overrides: str = "profile=ci", timeout: int = 900) -> subprocess.CompletedProcess:
     """``snakemake --cores 2`` on the repository's Snakefile in ``workdir`` with Hydra ``overrides``."""
-    command = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(workdir), "--cores", "2",
-               "--config", f"overrides=[{overrides}]", *args]
+    command = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(workdir), "--cores", "2", *args,
+               "--config", f"overrides=[{overrides}]"]  # last: --config takes every word after it
     return subprocess.run(command, capture_output=True, text=True, env=clean_env(), timeout=timeout)
 
 

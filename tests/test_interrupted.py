@@ -25,8 +25,9 @@ def _checkpoint_iteration(train_state):
 def test_killed_training_rule_resumes_and_completes(tmp_path):
     results = tmp_path / "results" / "ci"
     model = results / "descriptors" / "model.pt"
-    command = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(tmp_path), "--cores", "2",
-               "--config", f"overrides=[{OVERRIDES}]", str(model)]
+    target = str(model.relative_to(tmp_path))  # Snakemake targets are relative to its working directory
+    command = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(tmp_path), "--cores", "2", target,
+               "--config", f"overrides=[{OVERRIDES}]"]
     with open(tmp_path / "first_run.log", "w") as log:
         job = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=clean_env(), start_new_session=True)
         deadline = time.monotonic() + 600
@@ -41,11 +42,11 @@ def test_killed_training_rule_resumes_and_completes(tmp_path):
     assert not model.exists()  # written only when training completes
 
     assert snakemake(tmp_path, "--unlock", overrides=OVERRIDES).returncode == 0  # the killed run's lock
-    plan = snakemake(tmp_path, "-n", str(model), overrides=OVERRIDES)
+    plan = snakemake(tmp_path, "-n", target, overrides=OVERRIDES)
     assert "train_descriptors" in plan.stdout  # the incomplete job is redone, never taken for finished
-    rerun = snakemake(tmp_path, str(model), overrides=OVERRIDES)
+    rerun = snakemake(tmp_path, target, overrides=OVERRIDES)
     assert rerun.returncode == 0, rerun.stderr[-3000:]
     assert "resuming at iteration" in (results / "logs" / "train_descriptors.log").read_text()
     net = load_descriptor_net(model)
     assert sum(p.numel() for p in net.parameters()) > 0
-    assert snakemake(tmp_path, "-n", str(model), overrides=OVERRIDES).stdout.count("rule train_descriptors") == 0
+    assert snakemake(tmp_path, "-n", target, overrides=OVERRIDES).stdout.count("rule train_descriptors") == 0

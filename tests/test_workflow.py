@@ -69,8 +69,10 @@ def test_pipeline_writes_every_output(pipeline):
                   "maskrcnn/overlays.png", "descriptors/descriptor_images.png", "templates/template.png",
                   "eval/overlays.png", "eval/error_curves.png"):
         assert (results / sheet).stat().st_size > 10_000
+    assert (results / "report.html").stat().st_size > 100_000
     for rule in RULES:
         assert (results / "logs" / f"{rule}.log").is_file()
+        assert (results / "benchmarks" / f"{rule}.tsv").read_text().startswith("s\th:m:s\tmax_rss")
     assert not list(results.rglob("*.partial"))
 
 
