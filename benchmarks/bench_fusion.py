@@ -16,7 +16,6 @@ Run: ``.venv/bin/python benchmarks/bench_fusion.py`` (or ``make bench``).
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
@@ -110,4 +109,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -12,7 +12,8 @@ Needs ``results/demo/`` from ``make demo`` (it says so and writes nothing when a
   pixel): segmentation + SLIC, descriptors, observation + registration of every instance, per
   frame, for each registration method; and the ms per registration.
 
-Each timed call runs after one warm-up call; medians over the frames.
+Each timed call runs after one warm-up call (and the end-to-end runs after a warm-up pass over every
+configuration); medians over the frames.
 Run: ``.venv/bin/python benchmarks/bench_pipeline.py`` (or ``make bench``).
 """
 
@@ -20,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -58,10 +58,10 @@ def composites_per_second(cfg, tmp: Path) -> float:
 def maskrcnn_numbers(cfg, tmp: Path) -> dict[str, float]:
     settings = dataclasses.replace(cfg.maskrcnn, iterations=TRAIN_ITERATIONS, lr_steps=[], warmup_iterations=0,
                                    checkpoint_every=TRAIN_ITERATIONS, weights=None)
-    trained = train_maskrcnn(settings, RESULTS.coco_dir, tmp / "maskrcnn")
+    trained = train_maskrcnn(settings, RESULTS.coco_dir / "train", tmp / "maskrcnn")
     model, _ = load_maskrcnn(RESULTS.maskrcnn_model, expected_cfg=cfg.maskrcnn)
     val = read_coco(RESULTS.coco_dir / "val" / "annotations.json")
-    images = [read_rgb(RESULTS.coco_dir / "val" / "images" / entry["file_name"]) for entry in val["images"][: FRAMES + 1]]
+    images = [read_rgb(RESULTS.coco_dir / "val" / entry["file_name"]) for entry in val["images"][: FRAMES + 1]]
     seconds = []
     for rgb in images:
         start = time.perf_counter()
@@ -134,10 +134,12 @@ def main() -> None:
         }
     demo_size = f"{cfg.render.camera.width}x{cfg.render.camera.height}"
     sizes = {demo_size: clutter_frames(1.0), "640x480": clutter_frames(640 / cfg.render.camera.width)}
-    result["end_to_end"] = [{"size": size, "method": method, **end_to_end(method, frames)}
-                            for size, frames in sizes.items() for method in ("multilink", "feature_icp")]
+    configurations = [(size, method) for size in sizes for method in ("multilink", "feature_icp")]
+    for size, method in configurations:  # a first pass warms every code path up; the second is timed
+        end_to_end(method, sizes[size][:2])
+    result["end_to_end"] = [{"size": size, "method": method, **end_to_end(method, sizes[size])} for size, method in configurations]
     print(write_result("pipeline", result))
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()
