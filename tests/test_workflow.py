@@ -1,6 +1,7 @@
 """The Snakemake DAG and the CLI on the ci profile, run for real into tmp_path."""
 
 import json
+import re
 import subprocess
 
 import mlflow
