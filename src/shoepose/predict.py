@@ -162,7 +162,8 @@ class Predictor:
         """The instances of one frame: ``rgb`` (H, W, 3) uint8, ``depth_m`` (H, W) float metres, ``camera``
         for H x W.
 
-        ``masks``: instance masks (H, W) bool of the caller's own, instead of ``mask_source``.
+        ``masks``: instance masks (H, W) bool of the caller's own, instead of ``mask_source``; an
+        empty mask gives no instance (as a detection that vanished would).
         ``descriptor_image`` (H, W, D): descriptors of the caller's own instead of the network's, matched
         against the template's ``descriptor_source`` descriptors (``"don"`` or ``"oracle"``, the object
         coordinates that the synthetic scenes carry). ``seed`` draws the registration's hypotheses.
