@@ -10,7 +10,7 @@ Needs ``results/demo/`` from ``make demo`` (it says so and writes nothing when a
 - end to end, ``shoepose.predict.Predictor`` on ``FRAMES`` clutter frames at the demo size and
   upscaled to 640x480 (the networks see the demo size either way, registration uses every depth
   pixel): segmentation + SLIC, descriptors, observation + registration of every instance, per
-  frame, for each registration method; and the ms per registration.
+  frame, for each registration method; and the ms per instance (its observation and registration).
 
 Each timed call runs after one warm-up call (and the end-to-end runs after a warm-up pass over every
 configuration); medians over the frames.

@@ -10,7 +10,8 @@ from ci_pipeline import REPO, SNAKEMAKE, clean_env, snakemake
 
 from shoepose.descriptors.network import load_descriptor_net
 
-OVERRIDES = "profile=ci,descriptors.iterations=60,descriptors.checkpoint_every=5"
+ITERATIONS = 100  # the kill comes at checkpoint 10, far from the end
+OVERRIDES = f"profile=ci,descriptors.iterations={ITERATIONS},descriptors.checkpoint_every=5"
 
 
 def _checkpoint_iteration(train_state):
@@ -30,15 +31,17 @@ def test_killed_training_rule_resumes_and_completes(tmp_path):
                "--config", f"overrides=[{OVERRIDES}]"]
     with open(tmp_path / "first_run.log", "w") as log:
         job = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=clean_env(), start_new_session=True)
-        deadline = time.monotonic() + 600
-        while _checkpoint_iteration(results / "descriptors" / "train_state") < 10:
-            assert job.poll() is None, (tmp_path / "first_run.log").read_text()[-3000:]
-            assert time.monotonic() < deadline, "no checkpoint within 10 minutes"
-            time.sleep(0.2)
-        os.killpg(job.pid, signal.SIGKILL)  # snakemake and the training job with it
-        job.wait()
+        try:
+            deadline = time.monotonic() + 600
+            while _checkpoint_iteration(results / "descriptors" / "train_state") < 10:
+                assert job.poll() is None, (tmp_path / "first_run.log").read_text()[-3000:]
+                assert time.monotonic() < deadline, "no checkpoint within 10 minutes"
+                time.sleep(0.2)
+        finally:
+            os.killpg(job.pid, signal.SIGKILL)  # snakemake and the training job with it, whatever happened
+            job.wait()
     killed_at = _checkpoint_iteration(results / "descriptors" / "train_state")
-    assert 10 <= killed_at < 60
+    assert 10 <= killed_at < ITERATIONS
     assert not model.exists()  # written only when training completes
 
     assert snakemake(tmp_path, "--unlock", overrides=OVERRIDES).returncode == 0  # the killed run's lock

@@ -83,7 +83,12 @@ def test_predict_at_twice_the_training_size(results, predictor):
     assert prediction.network_size == (camera.width, camera.height)
     assert np.mean(_recovered(prediction, masks, truths)) >= 0.75
     own = predictor.predict_frame(rgb, depth_m, big)  # the trained networks at the other size
-    assert all(i.mask.shape == (big.height, big.width) for i in own.instances)
+    for instance in own.instances:  # masks and boxes at the frame's size, each box around its mask
+        assert instance.mask.shape == (big.height, big.width)
+        rows, cols = np.nonzero(instance.mask)
+        x0, y0, x1, y1 = instance.box_xyxy
+        assert -1 <= x0 <= cols.min() + 2 and cols.max() - 2 <= x1 <= big.width + 1
+        assert -1 <= y0 <= rows.min() + 2 and rows.max() - 2 <= y1 <= big.height + 1
 
 
 def test_a_frame_without_shoes_gives_an_empty_result(results, tmp_path):
@@ -92,11 +97,12 @@ def test_a_frame_without_shoes_gives_an_empty_result(results, tmp_path):
     predictor = Predictor(results)
     images = _single_images(results)
     camera = predictor.config.render.camera
+    everywhere = [np.ones((camera.height, camera.width), bool)]
     no_depth = predictor.predict_frame(read_rgb(images / "000000_rgb.png"),
                                        np.full((camera.height, camera.width), np.nan, np.float32),
-                                       read_camera(images / "camera_info.yaml"))
-    assert no_depth.poses == [] and all(i.status == "too_few_points" for i in no_depth.instances)
-    predictor.config.maskrcnn.score_threshold = 1.0  # above every score the model gives
+                                       read_camera(images / "camera_info.yaml"), masks=everywhere)
+    assert [i.status for i in no_depth.instances] == ["too_few_points"] and no_depth.poses == []
+    predictor.config.maskrcnn.score_threshold = float("inf")  # above every score the model gives
     prediction = predict_frame_files(predictor, images / "000000_rgb.png", images / "000000_depth.png",
                                      images / "camera_info.yaml", tmp_path / "empty")
     assert prediction.instances == []

@@ -46,6 +46,27 @@ def test_report_names_a_missing_output(pipeline, tmp_path):
     assert not (tmp_path / "report2.html").exists()
 
 
+def test_report_of_a_slic_search_and_a_template_without_ground_truth(pipeline, tmp_path):
+    """The branches the ci outputs do not reach: a search that found k*, and a template fused from a
+    scene without ground truth (no Chamfer distance)."""
+    results = tmp_path / "ci"
+    shutil.copytree(pipeline / "results" / "ci", results, ignore=shutil.ignore_patterns("scenes", "coco", "*.pt", "train_state"))
+    shutil.copytree(pipeline / "results" / "ci" / "scenes", results / "scenes", ignore=shutil.ignore_patterns("[0-9]*", "scene_*"))
+    search = json.loads((results / "slic" / "search.json").read_text())
+    at = {"avg_loss": 1.5, "mean_iou": 0.6, "missing_fraction": 0.1, "extra_fraction": 0.2}
+    search |= {"k_star": 50, "n_crops": 12, "sample_size": 12, "at_k_star": {"refined": at, "unrefined": at | {"avg_loss": 4.0}},
+               "evaluations": [{"k": 0, "avg_loss": 4.0, "phase": "grid"}, {"k": 50, "avg_loss": 1.5, "phase": "grid"}]}
+    (results / "slic" / "search.json").write_text(json.dumps(search))
+    template = json.loads((results / "templates" / "template.json").read_text())
+    template["metrics"] = {k: v for k, v in template["metrics"].items() if "chamfer" not in k}
+    (results / "templates" / "template.json").write_text(json.dumps(template))
+    (results / "benchmarks" / "objects.tsv").write_text("s\th:m:s\tmax_rss\n0.4\t0:00:00\tNA\n")  # ended before a memory sample
+    build_report(results, tmp_path / "report.html")
+    page = (tmp_path / "report.html").read_text()
+    assert "k* = <b>50</b> (the report: 324), from 2 evaluations" in page and "<td>4.000</td>" in page
+    assert "No Chamfer distance" in page and "<tr><td>objects</td>" in page
+
+
 def test_snakemakes_own_report(pipeline, tmp_path):
     out = tmp_path / "snakemake_report.zip"
     result = snakemake(pipeline, "--report", str(out))

@@ -240,6 +240,9 @@ def _predict(args: list[str]) -> int:
     given = [a is not None for a in (ns.rgb, ns.depth, ns.camera)]
     if (ns.scene is not None and any(given)) or (ns.scene is None and not all(given)):
         parser.error("give either --scene, or all of --rgb, --depth and --camera")
+    if ns.out.exists():
+        print(f"shoepose predict: error: {ns.out}: already exists; remove it first, it is never replaced", file=sys.stderr)
+        return 2
     try:
         predictor = Predictor(ns.results_dir, mask_source=ns.masks, method=ns.method)
         if ns.scene is not None:

@@ -54,6 +54,7 @@ from shoepose.segmentation.slic import refine_detection
 
 MASK_SOURCES = ("maskrcnn_slic", "maskrcnn", "none")
 AXIS_LENGTH_M = 0.05  # the object-frame axes drawn in the overlay
+MIN_AXIS_DEPTH_M = 0.01  # axes with an end closer to the camera plane are not drawn (they project far off)
 
 
 @dataclass(frozen=True)
@@ -96,9 +97,9 @@ class FramePrediction:
 def read_camera(path: str | Path) -> PinholeCamera:
     """Intrinsics from a DON ``camera_info.yaml`` (.yaml, .yml) or an Open3D intrinsics JSON (.json)."""
     path = Path(path)
-    if path.suffix in (".yaml", ".yml"):
+    if path.suffix.lower() in (".yaml", ".yml"):
         return read_camera_info(path)
-    if path.suffix == ".json":
+    if path.suffix.lower() == ".json":
         return read_open3d_intrinsics(path)
     raise DataFileError(path, "expected intrinsics as a DON camera_info.yaml (.yaml) or an Open3D JSON (.json)")
 
@@ -169,10 +170,13 @@ class Predictor:
         coordinates that the synthetic scenes carry). ``seed`` draws the registration's hypotheses.
         """
         _check_frame(rgb, depth_m, camera)
+        if descriptor_source not in self.templates:
+            raise ValueError(f"descriptor_source: expected one of {', '.join(self.templates)}, got {descriptor_source!r}")
         start = time.perf_counter()
         height, width = rgb.shape[:2]
         net_size = self.network_size(width, height)
-        rgb_net = rgb if net_size == (width, height) else cv2.resize(rgb, net_size, interpolation=cv2.INTER_AREA)
+        shrink = net_size[0] < width
+        rgb_net = rgb if net_size == (width, height) else cv2.resize(rgb, net_size, interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
 
         if masks is not None:
             for k, mask in enumerate(masks):
@@ -218,14 +222,15 @@ class Predictor:
             valid = np.isfinite(depth_m) & (depth_m > 0)
             return [(1.0, _box_of(valid), valid)] if valid.any() else []
         cfg = self.config.maskrcnn
-        scale = width / rgb_net.shape[1]
+        sx, sy = width / rgb_net.shape[1], height / rgb_net.shape[0]
         out = []
         for d in predict(self.maskrcnn, rgb_net, cfg.score_threshold, cfg.mask_threshold):
             mask = d.mask if self.mask_source == "maskrcnn" else refine_detection(rgb_net, d.box_xyxy, d.mask, self.slic)
             if mask.shape != (height, width):
-                mask = cv2.resize(mask.astype(np.uint8), (width, height), interpolation=cv2.INTER_NEAREST).astype(bool)
+                # INTER_NEAREST_EXACT samples at pixel centres (INTER_NEAREST shifts by up to half a pixel)
+                mask = cv2.resize(mask.astype(np.uint8), (width, height), interpolation=cv2.INTER_NEAREST_EXACT).astype(bool)
             if mask.any():  # a sliver that vanishes at frame size is no detection
-                out.append((d.score, d.box_xyxy * scale, mask))
+                out.append((d.score, d.box_xyxy * np.array([sx, sy, sx, sy]), mask))  # box edges scale by the size ratio
         return out
 
 
@@ -261,15 +266,17 @@ def overlay_image(rgb: np.ndarray, camera: PinholeCamera, prediction: FramePredi
         image[instance.mask] = 0.6 * image[instance.mask] + 0.4 * colour
     out = np.ascontiguousarray(image.round().clip(0, 255).astype(np.uint8))
     T_model_template = invert_transform(predictor.T_template_model)
-    for k, instance in enumerate(prediction.poses):
-        colour = palette[prediction.instances.index(instance) % len(palette)]
+    for k, instance in enumerate(prediction.instances):
+        if instance.status != "ok":
+            continue
+        colour = palette[k % len(palette)]
         uv, z = project(camera, transform_points(instance.T_camera_model @ T_model_template, predictor.template_points_m))
         for u, v in uv[z > 0].round().astype(int):
             if 0 <= u < camera.width and 0 <= v < camera.height:
                 cv2.circle(out, (int(u), int(v)), 1, colour, -1)
         axes = transform_points(instance.T_camera_model, np.vstack([np.zeros(3), AXIS_LENGTH_M * np.eye(3)]))
         uv_axes, z_axes = project(camera, axes)
-        if (z_axes > 0).all():
+        if (z_axes > MIN_AXIS_DEPTH_M).all():
             origin = tuple(int(c) for c in uv_axes[0].round())
             for end, axis_colour in zip(uv_axes[1:], ((255, 0, 0), (0, 255, 0), (0, 0, 255))):
                 cv2.line(out, origin, tuple(int(c) for c in end.round()), axis_colour, 2)

@@ -38,7 +38,8 @@ TEMPLATE_CHAMFER_TARGET_MM = 3.0
 
 @dataclass(frozen=True)
 class StageTime:
-    """One stage's Snakemake benchmark record: wall seconds and peak resident memory (MiB); None when absent."""
+    """One stage's Snakemake benchmark record: wall seconds and peak resident memory (MiB); None when
+    absent (no record, or Snakemake's ``NA`` for a job that ended before its first memory sample)."""
 
     stage: str
     seconds: float | None
@@ -56,7 +57,8 @@ def read_stage_times(results_dir: Path) -> list[StageTime]:
             continue
         rows = list(csv.DictReader(path.read_text().splitlines(), delimiter="\t"))
         try:
-            times.append(StageTime(stage, float(rows[-1]["s"]), float(rows[-1]["max_rss"])))
+            rss = rows[-1]["max_rss"]
+            times.append(StageTime(stage, float(rows[-1]["s"]), None if rss == "NA" else float(rss)))
         except (IndexError, KeyError, ValueError):
             raise DataFileError(path, "expected Snakemake's benchmark TSV with columns s and max_rss and one row") from None
     return times
