@@ -77,7 +77,7 @@ def _markdown(path: Path) -> Markup:
         raise DataFileError(path, "table not found: expected the stage that writes it to have run")
     text = path.read_text()
     body = text.split("\n", 1)[1] if text.startswith("# ") else text  # the page has its own headings
-    return Markup(markdown.markdown(body, extensions=["tables", "toc"], extension_configs={"toc": {"baselevel": 3}}))
+    return Markup(markdown.markdown(body, extensions=["tables", "toc"], extension_configs={"toc": {"baselevel": 2}}))
 
 
 def _json(path: Path) -> dict:
