@@ -24,14 +24,11 @@ import open3d as o3d
 
 from common import write_result
 from shoepose.config import read_config
-from shoepose.fusion.fuse_template import evenly_spaced, select_scene
+from shoepose.fusion.fuse_template import evenly_spaced, select_scene, true_mesh_world
 from shoepose.fusion.template import chamfer_distance_m, largest_component, remove_table, sample_surface_m
 from shoepose.fusion.tsdf import fuse_depth_frames, open3d_intrinsic
-from shoepose.geometry.transforms import invert_transform, transform_points
+from shoepose.geometry.transforms import invert_transform
 from shoepose.io.don import read_don_scene
-from shoepose.io.images import read_yaml
-from shoepose.io.models import read_model_ply
-from shoepose.synth.objects import model_path
 from shoepose.paths import ResultPaths
 
 RESULTS = ResultPaths(Path(__file__).resolve().parents[1] / "results" / "demo")
@@ -80,13 +77,9 @@ def main() -> None:
     depths = [scene.depth_m(i, prefer_rendered=False) for i in indices]
     rgbs = [scene.rgb(i) for i in indices]
     poses = [scene.frames[i].T_world_camera for i in indices]
-    truth = read_yaml(scene.scene_dir / "processed" / "ground_truth" / "object.yaml")
-    model = read_model_ply(model_path(RESULTS.models_dir, truth["obj_id"]))
-    true_mesh = o3d.geometry.TriangleMesh(
-        o3d.utility.Vector3dVector(transform_points(np.asarray(truth["T_world_object"]), model.vertices_m)),
-        o3d.utility.Vector3iVector(model.triangles))
+    _, true_mesh = true_mesh_world(scene.scene_dir, RESULTS.models_dir)
     true_points = sample_surface_m(true_mesh, POINTS_PER_M2, 0)
-    centre = np.asarray(truth["T_world_object"])[:3, 3]
+    centre = true_mesh.get_axis_aligned_bounding_box().get_center()  # where the uniform volume goes
 
     settings = (cfg.voxel_size_m, cfg.sdf_trunc_m, cfg.max_depth_m)
     methods = {

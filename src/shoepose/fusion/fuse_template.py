@@ -137,7 +137,7 @@ def _depth_m(scene: DonScene, index: int, use_rendered_depth: bool) -> np.ndarra
 # --------------------------------------------------------------------------- ground truth
 
 
-def _true_mesh_world(scene_dir: Path, models_dir: Path) -> tuple[int, o3d.geometry.TriangleMesh] | None:
+def true_mesh_world(scene_dir: Path, models_dir: Path) -> tuple[int, o3d.geometry.TriangleMesh] | None:
     """(obj_id, the true shoe mesh in the world frame), or None when the scene has no ground truth."""
     truth_path = scene_dir / GROUND_TRUTH_DIR / "object.yaml"
     if not truth_path.is_file():
@@ -264,7 +264,7 @@ def build_template(
         "points": int(seen.sum()),
         "dropped_unseen": int((~seen).sum()),
     }
-    truth = _true_mesh_world(scene.scene_dir, Path(models_dir)) if models_dir is not None else None
+    truth = true_mesh_world(scene.scene_dir, Path(models_dir)) if models_dir is not None else None
     if truth is not None:
         metrics.update(_truth_metrics(truth[1], shoe, points_world[seen], scene, T_world_cameras, cfg))
     metadata = {
