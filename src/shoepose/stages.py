@@ -126,6 +126,18 @@ def composite_coco_stage(ctx: StageContext, cfg: CompositeCocoConfig, single_sce
         run.log_metrics(composite_coco(Path(single_scenes_dir), cfg, Path(coco_dir)))
 
 
+def _publish_training(run, metrics: dict[str, float], losses: list[str], curve_path: Path, trained: Path, model_path: Path) -> None:
+    """End of a training stage: the loss curves of this run (from MLflow, so a resumed run shows the
+    iterations after the resume) to ``curve_path``, the final metrics, and the finished model moved
+    from its training folder to ``model_path``."""
+    from shoepose.visualization import curves_figure
+
+    curves_figure({name: run.metric_history(name) for name in losses}, curve_path, "loss")
+    run.log_artifact(curve_path)
+    run.log_metrics(metrics)
+    trained.replace(model_path)
+
+
 def train_maskrcnn_stage(
     ctx: StageContext, cfg: MaskRCNNConfig, coco_dir: Path, train_state_dir: Path, model_path: Path, curve_path: Path
 ) -> None:
@@ -137,16 +149,12 @@ def train_maskrcnn_stage(
     MLflow, so a resumed run shows the iterations after the resume) to ``curve_path``.
     """
     from shoepose.segmentation.maskrcnn import MODEL_NAME, RESUME_FREE_KEYS, train_maskrcnn
-    from shoepose.visualization import curves_figure
 
     state_dir = Path(train_state_dir) / settings_hash(as_dict(cfg), RESUME_FREE_KEYS)
     with stage_run("train_maskrcnn", ctx.tracking, ctx.profile, {"maskrcnn": as_dict(cfg)}) as run:
         metrics = train_maskrcnn(cfg, Path(coco_dir) / "train", state_dir, run=run)
-        losses = [name for name in metrics if name.startswith("loss")]
-        curves_figure({name: run.metric_history(name) for name in losses}, Path(curve_path), "loss")
-        run.log_artifact(curve_path)
-        run.log_metrics(metrics)
-        (state_dir / MODEL_NAME).replace(model_path)
+        _publish_training(run, metrics, [name for name in metrics if name.startswith("loss")], Path(curve_path),
+                          state_dir / MODEL_NAME, Path(model_path))
 
 
 def eval_maskrcnn_stage(
@@ -212,16 +220,12 @@ def train_descriptors_stage(
     Resumable like :func:`train_maskrcnn_stage`: checkpoints in ``train_state_dir/<settings hash>/``.
     """
     from shoepose.descriptors.training import MODEL_NAME, RESUME_FREE_KEYS, train_descriptors
-    from shoepose.visualization import curves_figure
 
     state_dir = Path(train_state_dir) / settings_hash(as_dict(cfg), RESUME_FREE_KEYS)
     with stage_run("train_descriptors", ctx.tracking, ctx.profile, {"descriptors": as_dict(cfg)}) as run:
         metrics = train_descriptors(cfg, Path(single_scenes_dir), state_dir, run=run)
-        losses = [name for name in metrics if name.endswith("loss")]
-        curves_figure({name: run.metric_history(name) for name in losses}, Path(curve_path), "loss")
-        run.log_artifact(curve_path)
-        run.log_metrics(metrics)
-        (state_dir / MODEL_NAME).replace(model_path)
+        _publish_training(run, metrics, [name for name in metrics if name.endswith("loss")], Path(curve_path),
+                          state_dir / MODEL_NAME, Path(model_path))
 
 
 def eval_descriptors_stage(
