@@ -34,11 +34,16 @@ def test_report_has_every_section_with_the_stages_numbers(pipeline):
         assert f"<tr><td>{stage}</td>" in page
 
 
-def test_report_names_a_missing_output(pipeline, tmp_path):
+def _what_the_report_reads(pipeline, tmp_path):
+    """A copy of the ci results without the scenes, composites and models (the report reads none of them)."""
     results = tmp_path / "ci"
     shutil.copytree(pipeline / "results" / "ci", results, ignore=shutil.ignore_patterns("scenes", "coco", "*.pt", "train_state"))
-    shutil.copytree(pipeline / "results" / "ci" / "scenes", results / "scenes",
-                    ignore=shutil.ignore_patterns("[0-9]*", "scene_*"))
+    shutil.copytree(pipeline / "results" / "ci" / "scenes", results / "scenes", ignore=shutil.ignore_patterns("[0-9]*", "scene_*"))
+    return results
+
+
+def test_report_names_a_missing_output(pipeline, tmp_path):
+    results = _what_the_report_reads(pipeline, tmp_path)
     build_report(results, tmp_path / "report.html")  # what the page needs is all there
     (results / "slic" / "search.json").unlink()
     with pytest.raises(DataFileError, match="search.json"):
@@ -49,9 +54,7 @@ def test_report_names_a_missing_output(pipeline, tmp_path):
 def test_report_of_a_slic_search_and_a_template_without_ground_truth(pipeline, tmp_path):
     """The branches the ci outputs do not reach: a search that found k*, and a template fused from a
     scene without ground truth (no Chamfer distance)."""
-    results = tmp_path / "ci"
-    shutil.copytree(pipeline / "results" / "ci", results, ignore=shutil.ignore_patterns("scenes", "coco", "*.pt", "train_state"))
-    shutil.copytree(pipeline / "results" / "ci" / "scenes", results / "scenes", ignore=shutil.ignore_patterns("[0-9]*", "scene_*"))
+    results = _what_the_report_reads(pipeline, tmp_path)
     search = json.loads((results / "slic" / "search.json").read_text())
     at = {"avg_loss": 1.5, "mean_iou": 0.6, "missing_fraction": 0.1, "extra_fraction": 0.2}
     search |= {"k_star": 50, "n_crops": 12, "sample_size": 12, "at_k_star": {"refined": at, "unrefined": at | {"avg_loss": 4.0}},

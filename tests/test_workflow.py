@@ -8,7 +8,7 @@ import mlflow
 import numpy as np
 import open3d as o3d
 import pytest
-from ci_pipeline import REALDATA, REPO, RULES, SHOEPOSE, SNAKEMAKE, clean_env, planned_rules, snakemake
+from ci_pipeline import REALDATA, REPO, RULES, SNAKEMAKE, clean_env, planned_rules, shoepose, snakemake
 
 def test_dry_run_lists_every_rule(tmp_path):
     result = snakemake(tmp_path, "-n")
@@ -127,12 +127,10 @@ def test_nothing_to_do_then_only_the_changed_stage(pipeline):
 def test_cli_runs_a_stage_and_reports_bad_settings(tmp_path):
     env = clean_env()
     env["MLFLOW_TRACKING_URI"] = f"sqlite:///{tmp_path}/mlflow.db"
-    ok = subprocess.run([str(SHOEPOSE), "objects", "profile=ci", f"results_root={tmp_path}", "objects.num_objects=1"],
-                        capture_output=True, text=True, env=env, timeout=300)
+    ok = shoepose("objects", "profile=ci", f"results_root={tmp_path}", "objects.num_objects=1", env=env)
     assert ok.returncode == 0, ok.stderr
     assert (tmp_path / "ci" / "objects" / "models" / "obj_000001.ply").is_file()
-    bad = subprocess.run([str(SHOEPOSE), "objects", "profile=ci", "objects.num_objects=0"],
-                         capture_output=True, text=True, env=env, timeout=300)
+    bad = shoepose("objects", "profile=ci", "objects.num_objects=0", env=env)
     assert bad.returncode == 2
     assert "objects.num_objects = 0: expected a value >= 1" in bad.stderr
 
@@ -154,12 +152,11 @@ def test_cli_imports_the_real_redwood_capture(tmp_path):
         pytest.skip(f"real RGB-D test data not found: {realdata / 'RGBD'}")
     from shoepose.io.don import read_don_scene
 
-    result = subprocess.run([str(SHOEPOSE), "import-redwood", str(realdata / "RGBD"), str(realdata / "camera_primesense.json"),
-                             str(tmp_path / "scene")], capture_output=True, text=True, env=clean_env(), timeout=300)
+    result = shoepose("import-redwood", str(realdata / "RGBD"), str(realdata / "camera_primesense.json"), str(tmp_path / "scene"))
     assert result.returncode == 0, result.stderr
     scene = read_don_scene(tmp_path / "scene")
     assert len(scene.frames) == 5 and scene.camera.fx == 525.0
-    missing = subprocess.run([str(SHOEPOSE), "import-redwood", str(tmp_path / "nowhere"), str(realdata / "camera_primesense.json"),
-                              str(tmp_path / "scene2")], capture_output=True, text=True, env=clean_env(), timeout=300)
+    missing = shoepose("import-redwood", str(tmp_path / "nowhere"), str(realdata / "camera_primesense.json"),
+                       str(tmp_path / "scene2"))
     assert missing.returncode == 2
     assert "nowhere" in missing.stderr
