@@ -64,26 +64,27 @@ def read_stage_times(results_dir: Path) -> list[StageTime]:
     return times
 
 
+def _stage_output(path: Path, what: str) -> Path:
+    """``path``, or a DataFileError naming it when the stage that writes it has not run."""
+    if not path.is_file():
+        raise DataFileError(path, f"{what} not found: expected the stage that writes it to have run")
+    return path
+
+
 def _image(path: Path) -> str:
     """A PNG as a data URI."""
-    if not path.is_file():
-        raise DataFileError(path, "figure not found: expected the stage that writes it to have run")
-    return "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode("ascii")
+    return "data:image/png;base64," + base64.b64encode(_stage_output(path, "figure").read_bytes()).decode("ascii")
 
 
 def _markdown(path: Path) -> Markup:
     """A stage's markdown tables as HTML (trusted: our own stages wrote them)."""
-    if not path.is_file():
-        raise DataFileError(path, "table not found: expected the stage that writes it to have run")
-    text = path.read_text()
+    text = _stage_output(path, "table").read_text()
     body = text.split("\n", 1)[1] if text.startswith("# ") else text  # the page has its own headings
     return Markup(markdown.markdown(body, extensions=["tables", "toc"], extension_configs={"toc": {"baselevel": 2}}))
 
 
 def _json(path: Path) -> dict:
-    if not path.is_file():
-        raise DataFileError(path, "not found: expected the stage that writes it to have run")
-    return read_json(path)
+    return read_json(_stage_output(path, "file"))
 
 
 def _slic_rows(search: dict) -> list[dict]:
@@ -99,9 +100,9 @@ def build_report(results_dir: Path, out_path: Path) -> dict[str, float]:
     """Write the report of ``results_dir`` to ``out_path`` (atomically); a few headline numbers."""
     results_dir = Path(results_dir)
     p = ResultPaths(results_dir)
-    config_text = p.config_yaml.read_text() if p.config_yaml.is_file() else None
-    if config_text is None:
+    if not p.config_yaml.is_file():
         raise DataFileError(p.config_yaml, "not found: expected the resolved config the pipeline writes")
+    config_text = p.config_yaml.read_text()
     times = read_stage_times(results_dir)
     recorded = [t.seconds for t in times if t.seconds is not None]
     search = _json(p.slic_search)
