@@ -30,7 +30,7 @@ from shoepose.descriptors.correspondences import (
     sample_non_matches,
 )
 from shoepose.descriptors.loss import pixelwise_contrastive_loss
-from shoepose.descriptors.network import load_descriptor_net
+from shoepose.descriptors.network import build_descriptor_net, load_descriptor_net, save_descriptor_net
 from shoepose.descriptors.scenes import split_scenes
 from shoepose.descriptors.training import (
     PAIR_KINDS,
@@ -277,6 +277,28 @@ def test_loss_rejects_flat_descriptors_and_bad_indices():
         pixelwise_contrastive_loss(torch.zeros(20, 3), torch.zeros(3, 4, 5), (_index([0]), _index([0])), {}, 0.5)
     with pytest.raises(ValueError, match="outside the images"):
         pixelwise_contrastive_loss(torch.zeros(3, 4, 5), torch.zeros(3, 4, 5), (_index([0]), _index([20])), {}, 0.5)
+
+
+# --------------------------------------------------------------------------- the network
+
+
+@pytest.mark.parametrize("decoder", ["dilated", "fpn"])
+def test_network_gives_a_descriptor_per_pixel_and_takes_a_local_backbone(decoder, tmp_path):
+    resnet = torchvision.models.resnet18(weights=None)
+    torch.save(resnet.state_dict(), tmp_path / "resnet18.pt")
+    cfg = _descriptors(f"descriptors.decoder={decoder}", f"descriptors.weights={tmp_path / 'resnet18.pt'}")
+    model = build_descriptor_net(cfg).eval()
+    assert torch.equal(model.body[0].weight, resnet.conv1.weight)  # the local backbone, not a random one
+    with torch.no_grad():
+        descriptors = model(torch.rand(2, 3, 61, 83))  # not a multiple of any stride
+    assert descriptors.shape == (2, cfg.descriptor_dim, 61, 83) and torch.isfinite(descriptors).all()
+
+
+def test_a_model_of_the_other_decoder_is_refused(tmp_path):
+    dilated = _descriptors("descriptors.decoder=dilated")
+    save_descriptor_net(tmp_path / "model.pt", build_descriptor_net(dilated), dilated)
+    with pytest.raises(DataFileError, match=r"decoder \(file 'dilated', config 'fpn'\)"):
+        load_descriptor_net(tmp_path / "model.pt", expected_cfg=_descriptors("descriptors.decoder=fpn"))
 
 
 # --------------------------------------------------------------------------- training pairs

@@ -2,22 +2,28 @@
 # alone. DON: ResNet-34 at stride 8, D = 3, Adam lr 1e-4, weight decay 1e-4, lr x 0.9 every 250
 # steps, 3,500 iterations, margin 0.5, 150 non-matches per match, camera motion > 0.2 m; its shoe
 # runs mixed within-scene, different-object and synthetic multi-object pairs a third each.
-# The demo trains from random weights (DON started from ImageNet) for about 15 minutes on the 2-core
+# The demo trains from random weights (DON started from ImageNet) for about 10 minutes on the 2-core
 # CPU, within-scene pairs only: the class template needs descriptors that agree across shoes, which
-# different-object non-matches push apart. Measured on the 4 held-out scenes (eval_descriptors):
-#   lr 1e-4, 600 its, a third of each kind:  median pixel error 46, 3-D 14.5 cm, false positives 7.0 %
-#   lr 3e-4, 700 its, within-scene only:      median pixel error 30, 3-D 10.0 cm, false positives 2.9 %
-# (across shoes 52 -> 33 px). The paper profile sets DON's schedule and mix.
+# different-object non-matches push apart. Measured on the 4 held-out scenes (eval_descriptors,
+# median best-match pixel error within a scene / across two shoes, 3-D error within a scene):
+#   dilated, lr 1e-4, 600 its, a third of each kind:  46 / 52 px, 14.5 cm  (0.9 s per iteration)
+#   dilated, lr 3e-4, 700 its, within-scene only:      30-38 / 33-38 px, 10.0-12.1 cm
+#   fpn, lr 3e-4, 1,600 its:                           21 / 27 px, 6.6 cm  (0.3 s per iteration)
+#   fpn, lr 1e-3, 2,000 its:                           19 / 33 px, 6.0 cm
+# decoder: DON's dilated ResNet runs layers 3 and 4 at stride 8; the fpn decoder keeps their
+# strides and sums them top-down, 3x cheaper per iteration, so the same minutes train 3x the steps.
+# The paper profile sets DON's network, schedule and mix.
 backbone: resnet18
+decoder: fpn
 descriptor_dim: 3
 weights: null
 val_scenes: 4
-iterations: 700
+iterations: 2000
 batch_size: 1
 base_lr: 0.0003
 weight_decay: 0.0001
 lr_decay: 0.9
-lr_decay_every: 250
+lr_decay_every: 500
 min_camera_motion_m: 0.2
 matches_per_pair: 5000
 non_matches_per_match: 150

@@ -35,8 +35,9 @@ maskrcnn:
 eval_maskrcnn:
   max_val_images: 2000
 descriptors:
-  # DON's shoe runs: ResNet-34, D = 3, 3,500 iterations, Adam lr 1e-4 x 0.9 every 250 steps
+  # DON's shoe runs: dilated ResNet-34 at stride 8, D = 3, 3,500 iterations, Adam lr 1e-4 x 0.9 every 250 steps
   backbone: resnet34
+  decoder: dilated
   val_scenes: 10
   iterations: 3500
   base_lr: 0.0001

@@ -246,8 +246,10 @@ class PairMixConfig:
 class DescriptorsConfig:
     """Group ``descriptors``: the Dense Object Net and its training (train_descriptors).
 
-    The network: a ResNet (``backbone``) run fully convolutionally at output stride 8, a 1x1 head to
-    ``descriptor_dim`` channels, bilinearly upsampled to the input size. ``weights``: null trains
+    The network: a ResNet (``backbone``) run fully convolutionally to output stride 8, a 1x1 head to
+    ``descriptor_dim`` channels, bilinearly upsampled to the input size. ``decoder``: ``dilated``
+    (DON's: layers 3 and 4 dilated, stride 8 throughout) or ``fpn`` (layers at their own strides,
+    a top-down sum of strides 32, 16 and 8). ``weights``: null trains
     from scratch; a path to a local torchvision ImageNet ResNet state dict initialises the backbone.
     Training: Adam (``base_lr``, ``weight_decay``), lr x ``lr_decay`` every ``lr_decay_every``
     iterations, ``batch_size`` image pairs per iteration. The last ``val_scenes`` single-shoe scenes
@@ -262,6 +264,7 @@ class DescriptorsConfig:
     """
 
     backbone: str = _choice("resnet18", "resnet34", "resnet50")
+    decoder: str = _choice("dilated", "fpn")
     descriptor_dim: int = _bounded(ge=1, le=512)
     weights: Optional[str] = MISSING
     val_scenes: int = _bounded(ge=1)

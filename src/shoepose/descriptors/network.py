@@ -30,30 +30,61 @@ from shoepose.io.torch_files import load_torch_file, save_torch_file
 DON_IMAGE_MEAN = (0.5573105812072754, 0.37420374155044556, 0.37020164728164673)
 DON_IMAGE_STD = (0.24336038529872894, 0.2987397611141205, 0.31875079870224)
 OUTPUT_STRIDE = 8
+FPN_CHANNELS = 128
 # settings that change the network or what it computes: a model file must agree on all of them
-ARCHITECTURE_KEYS = ("backbone", "descriptor_dim")
+ARCHITECTURE_KEYS = ("backbone", "decoder", "descriptor_dim")
 
 
 class DenseDescriptorNet(nn.Module):
-    """ResNet at output stride 8 (layers 3 and 4 dilated), 1x1 head to D, bilinear upsampling.
+    """A ResNet to stride-8 features, a 1x1 head to D, bilinear upsampling to the input size.
+
+    ``decoder="dilated"`` (DON's): layers 3 and 4 dilated, so every layer after layer 2 runs at
+    stride 8. ``decoder="fpn"``: the layers keep their strides (8, 16, 32 for layers 2-4); 1x1
+    lateral convs to ``FPN_CHANNELS``, a top-down sum with bilinear upsampling, one 3x3 conv.
 
     ``forward`` takes (B, 3, H, W) float RGB in [0, 1] and returns (B, D, H, W) descriptors.
     """
 
-    def __init__(self, backbone: str, descriptor_dim: int) -> None:
+    def __init__(self, backbone: str, descriptor_dim: int, decoder: str = "dilated") -> None:
         super().__init__()
-        resnet = _dilated_resnet(backbone)
+        if decoder not in ("dilated", "fpn"):
+            raise ValueError(f"decoder: expected 'dilated' or 'fpn', got {decoder!r}")
+        resnet = _dilated_resnet(backbone) if decoder == "dilated" else getattr(torchvision.models, backbone)(weights=None)
+        self.decoder = decoder
         self.body = nn.Sequential(
             resnet.conv1, resnet.bn1, resnet.relu, resnet.maxpool, resnet.layer1, resnet.layer2, resnet.layer3, resnet.layer4
         )
-        self.head = nn.Conv2d(resnet.fc.in_features, descriptor_dim, kernel_size=1)
+        if decoder == "dilated":
+            self.head = nn.Conv2d(resnet.fc.in_features, descriptor_dim, kernel_size=1)
+        else:
+            widths = [planes * resnet.layer1[0].expansion for planes in (128, 256, 512)]  # layers 2-4
+            self.lateral = nn.ModuleList(nn.Conv2d(width, FPN_CHANNELS, kernel_size=1) for width in widths)
+            self.smooth = nn.Sequential(
+                nn.Conv2d(FPN_CHANNELS, FPN_CHANNELS, kernel_size=3, padding=1, bias=False),
+                nn.BatchNorm2d(FPN_CHANNELS),
+                nn.ReLU(inplace=True),
+            )
+            self.head = nn.Conv2d(FPN_CHANNELS, descriptor_dim, kernel_size=1)
         self.register_buffer("mean", torch.tensor(DON_IMAGE_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(DON_IMAGE_STD).view(1, 3, 1, 1), persistent=False)
 
     def forward(self, rgb: torch.Tensor) -> torch.Tensor:
         if rgb.ndim != 4 or rgb.shape[1] != 3:
             raise ValueError(f"expected a (B, 3, H, W) image batch, got shape {tuple(rgb.shape)}")
-        features = self.body((rgb - self.mean) / self.std)
+        x = (rgb - self.mean) / self.std
+        if self.decoder == "dilated":
+            features = self.body(x)
+        else:
+            stages = []
+            for i, module in enumerate(self.body):
+                x = module(x)
+                if i >= 5:  # layers 2, 3, 4
+                    stages.append(x)
+            features = self.lateral[-1](stages[-1])
+            for lateral, stage in zip(reversed(self.lateral[:-1]), reversed(stages[:-1])):
+                upsampled = F.interpolate(features, size=stage.shape[-2:], mode="bilinear", align_corners=False)
+                features = lateral(stage) + upsampled
+            features = self.smooth(features)
         return F.interpolate(self.head(features), size=rgb.shape[-2:], mode="bilinear", align_corners=False)
 
 
@@ -81,7 +112,7 @@ def _dilated_resnet(backbone: str) -> torchvision.models.ResNet:
 def build_descriptor_net(cfg: DescriptorsConfig) -> DenseDescriptorNet:
     """The network of ``cfg``; ``cfg.weights`` (a local torchvision ImageNet ResNet file) initialises
     the backbone when given. Nothing is ever downloaded."""
-    model = DenseDescriptorNet(cfg.backbone, cfg.descriptor_dim)
+    model = DenseDescriptorNet(cfg.backbone, cfg.descriptor_dim, cfg.decoder)
     if cfg.weights is not None:
         _load_backbone(model, Path(cfg.weights))
     return model
@@ -124,7 +155,7 @@ def load_descriptor_net(path: Path, expected_cfg: DescriptorsConfig | None = Non
         ]
         if differing:
             raise DataFileError(path, f"descriptor network was trained with another architecture: {', '.join(differing)}")
-    model = DenseDescriptorNet(config["backbone"], config["descriptor_dim"])
+    model = DenseDescriptorNet(config["backbone"], config["descriptor_dim"], config["decoder"])
     try:
         model.load_state_dict(state)
     except RuntimeError as error:
