@@ -20,7 +20,9 @@ feature_icp_iterations: 30
 multilink_iterations: 30
 # Descriptor units (of the [0, 1] coordinates above, noise 0.03). Measured (separate runs): 0.025
 # 30/30 at 7.6 ms, 0.69 deg; 0.05 30/30 at 10.4 ms, 0.81 deg; 0.1 30/30 at 14.2 ms, 0.96 deg; other
-# shoes of the class 25/30, 21/30, 21/30. Must follow the descriptors' scale and noise: re-tune for DON.
+# shoes of the class 25/30, 21/30, 21/30. Must follow the descriptors' scale and noise. With the demo's
+# DON (benchmarks/bench_don_registration.py, 30 clutter images, true masks, success at 10 deg / 2 cm):
+# 0.025 0.044, 0.1 0.088, 0.4 0.158, 0.4 with refine 0.211; kept at 0.025 for the oracle rows.
 sigma_descriptor: 0.025
 # The chosen hypothesis starts within a few degrees. Measured (sigma_descriptor 0.05): 6 mm median
 # 9 EM iterations, 1 cm 10, same errors.

@@ -45,7 +45,8 @@ MIN_VISIBLE = 0.3  # the issue's "visible fraction >= 0.3" column
 ADDS_POINTS = 1000  # model vertices used for ADD-S (every k-th)
 
 
-def _model_points(models_dir: Path, models_info_path: Path) -> tuple[dict[int, np.ndarray], dict[int, float]]:
+def model_points_and_diameters(models_dir: Path, models_info_path: Path) -> tuple[dict[int, np.ndarray], dict[int, float]]:
+    """Per obj_id, up to about ``ADDS_POINTS`` mesh vertices (N, 3) metres for ADD-S, and the diameter in metres."""
     meshes = load_objects(Path(models_dir))
     info = read_json(models_info_path)
     points = {obj_id: m.vertices_m[:: max(1, len(m.vertices_m) // ADDS_POINTS)] for obj_id, m in meshes.items()}
@@ -139,7 +140,7 @@ def evaluate_poses(
     out_dir: Path,
 ) -> dict[str, float]:
     """Score every results CSV of ``poses_dir``, run Table III, write the files; flat metrics."""
-    model_points, diameters = _model_points(models_dir, models_info_path)
+    model_points, diameters = model_points_and_diameters(models_dir, models_info_path)
     summary = read_json(Path(poses_dir) / "summary.json")["combinations"]
     rows, all_results = {}, {}
     for combo in combinations(estimate):

@@ -1,0 +1,80 @@
+"""Multi-link with the demo's DON descriptors: the descriptor kernel width and the local refinement.
+
+``registration.sigma_descriptor`` and ``registration.refine`` were tuned on descriptors with the
+oracle's scale and noise (``bench_registration``); DON's descriptors have another scale (its hinge
+margin is 0.5) and far more noise. This measures, with the demo's trained models from
+``results/demo/`` (it says so and writes nothing when absent), success at (10 deg, 2 cm) and
+(15 deg, 5 cm), ADD-S < 0.1 d and ms per registration for each setting of ``SETTINGS``, on the
+first ``IMAGES`` clutter images, with the true visible masks and with Mask R-CNN + SLIC masks.
+Every shoe in those images counts (a missed one is a failure).
+Run: ``.venv/bin/python benchmarks/bench_don_registration.py`` (or ``make bench``); a few minutes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import statistics
+from pathlib import Path
+
+from common import write_result
+from shoepose.evaluation.evaluate_poses import model_points_and_diameters
+from shoepose.evaluation.pose_evaluation import evaluate_estimates, success_rates
+from shoepose.io.bop import read_bop_scene
+from shoepose.io.bop_results import PoseEstimate
+from shoepose.paths import ResultPaths
+from shoepose.pose.pipeline import CLASS_OBJ_ID
+from shoepose.predict import Predictor
+
+RESULTS = ResultPaths(Path(__file__).resolve().parents[1] / "results" / "demo")
+IMAGES = 30
+SETTINGS = ({"sigma_descriptor": 0.025, "refine": False}, {"sigma_descriptor": 0.1, "refine": False},
+            {"sigma_descriptor": 0.4, "refine": False}, {"sigma_descriptor": 0.4, "refine": True})
+MASK_SOURCES = ("gt", "maskrcnn_slic")
+
+
+def clutter_images() -> list:
+    scenes = [read_bop_scene(d) for d in sorted(p for p in RESULTS.clutter_scenes_dir.iterdir() if p.is_dir())]
+    return [(scene, im_id) for scene in scenes for im_id in scene.images][:IMAGES]
+
+
+def run_setting(predictor: Predictor, images: list, mask_source: str, setting: dict) -> dict:
+    registration = dataclasses.replace(predictor.config.registration, **setting)
+    predictor.config = dataclasses.replace(predictor.config, registration=registration)
+    estimates, milliseconds = [], []
+    for scene, im_id in images:
+        masks = None
+        if mask_source == "gt":
+            masks = [scene.mask_visib(im_id, g) for g in range(len(scene.images[im_id].gts))]
+        prediction = predictor.predict_frame(scene.rgb(im_id), scene.depth_m(im_id), scene.images[im_id].camera, masks=masks)
+        milliseconds += [1000 * instance.seconds for instance in prediction.instances]
+        estimates += [
+            PoseEstimate(int(scene.scene_dir.name), im_id, CLASS_OBJ_ID, instance.fitness, instance.T_camera_model, 0.0)
+            for instance in prediction.poses
+        ]
+    points, diameters = model_points_and_diameters(RESULTS.models_dir, RESULTS.models_info)
+    seen = {(int(scene.scene_dir.name), im_id) for scene, im_id in images}
+    results = [r for r in evaluate_estimates(estimates, RESULTS.clutter_scenes_dir, points, diameters) if (r.scene_id, r.im_id) in seen]
+    rates = success_rates(results)
+    return {
+        "masks": mask_source, **setting, "instances": len(results),
+        **{name: round(rates[name], 3) for name in ("success_10deg_2cm", "success_15deg_5cm", "success_adds_0.1d")},
+        "ms_per_registration": round(statistics.median(milliseconds), 1) if milliseconds else None,
+    }
+
+
+def main() -> None:
+    if not RESULTS.report_html.is_file():
+        print(f"bench_don_registration: skipped: {RESULTS.results_dir} has no finished demo run (run `make demo` first)")
+        return
+    images = clutter_images()
+    rows = []
+    for mask_source in MASK_SOURCES:
+        predictor = Predictor(RESULTS.results_dir, mask_source="none" if mask_source == "gt" else mask_source)
+        rows += [run_setting(predictor, images, mask_source, setting) for setting in SETTINGS]
+        for row in rows[-len(SETTINGS):]:
+            print(row, flush=True)
+    print(write_result("don_registration", {"images": len(images), "method": "multilink", "rows": rows}))
+
+
+if __name__ == "__main__":
+    main()

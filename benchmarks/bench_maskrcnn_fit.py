@@ -1,0 +1,105 @@
+"""Why the demo Mask R-CNN falls short: does it fail to generalise, or fail to fit?
+
+Needs ``results/demo/`` from ``make demo`` (it says so and writes nothing when absent). Measured:
+
+- the demo model's COCO AP50 (bbox, segm) on the first ``SCORED`` training composites against the
+  first ``SCORED`` val composites (seen against unseen shoes);
+- a fit test: each backbone of ``FIT_BACKBONES`` trained from random weights with the demo
+  settings for ``FIT_ITERATIONS`` iterations on only the first ``FIT_IMAGES`` training composites
+  (``FIT_ITERATIONS * batch / FIT_IMAGES`` passes over each), then scored on those same images,
+  with its seconds per iteration and its final losses (means over the last 20 iterations).
+
+A network that cannot fit eight images in 75 passes is limited by how fast it learns from random
+weights, which more data or augmentation cannot fix.
+Run: ``.venv/bin/python benchmarks/bench_maskrcnn_fit.py`` (or ``make bench``); about 10 minutes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tempfile
+from pathlib import Path
+
+import torch
+
+from common import write_result
+from shoepose.config import read_config
+from shoepose.io.coco import read_coco
+from shoepose.io.images import read_rgb
+from shoepose.paths import ResultPaths
+from shoepose.segmentation.coco_eval import coco_evaluate, detection_results
+from shoepose.segmentation.maskrcnn import load_maskrcnn, predict, train_maskrcnn
+
+RESULTS = ResultPaths(Path(__file__).resolve().parents[1] / "results" / "demo")
+SCORED = 100
+FIT_IMAGES = 8
+FIT_ITERATIONS = 150
+FIT_BACKBONES = (("mobilenet_v3_fpn", "group_norm"), ("resnet18_fpn", "batch_norm"))
+SCORE_THRESHOLD = 0.05  # COCO AP ranks every detection; eval_maskrcnn's threshold
+
+
+def first_images(split_dir: Path, count: int) -> dict:
+    """The COCO dataset of ``split_dir`` cut to its first ``count`` images (by id)."""
+    dataset = read_coco(split_dir / "annotations.json")
+    images = sorted(dataset["images"], key=lambda image: image["id"])[:count]
+    ids = {image["id"] for image in images}
+    return {**dataset, "images": images, "annotations": [a for a in dataset["annotations"] if a["image_id"] in ids]}
+
+
+def ap50(model_path: Path, split_dir: Path, dataset: dict, mask_threshold: float) -> dict[str, float]:
+    model, _ = load_maskrcnn(model_path)
+    results = []
+    for image in dataset["images"]:
+        detections = predict(model, read_rgb(split_dir / image["file_name"]), SCORE_THRESHOLD, mask_threshold)
+        results += detection_results(image["id"], [d.score for d in detections], [d.mask for d in detections])
+    stats = coco_evaluate(dataset, results)
+    return {"bbox_AP50": round(stats["bbox"]["AP50"], 3), "segm_AP50": round(stats["segm"]["AP50"], 3)}
+
+
+def fit_test(cfg, backbone: str, norm: str, tmp: Path) -> dict:
+    """Train on the first FIT_IMAGES training composites only, score on them."""
+    split_dir = tmp / "fit"
+    (split_dir / "images").mkdir(parents=True, exist_ok=True)
+    dataset = first_images(RESULTS.coco_dir / "train", FIT_IMAGES)
+    for image in dataset["images"]:
+        target = split_dir / image["file_name"]
+        if not target.exists():
+            target.symlink_to(RESULTS.coco_dir / "train" / image["file_name"])
+    (split_dir / "annotations.json").write_text(json.dumps(dataset))
+    settings = dataclasses.replace(cfg.maskrcnn, backbone=backbone, norm=norm, iterations=FIT_ITERATIONS,
+                                   lr_steps=[FIT_ITERATIONS - 10], checkpoint_every=FIT_ITERATIONS, weights=None)
+    out_dir = tmp / f"{backbone}_{norm}"
+    metrics = train_maskrcnn(settings, split_dir, out_dir)
+    return {
+        "backbone": backbone,
+        "norm": norm,
+        "seconds_per_iteration": round(metrics["seconds"] / FIT_ITERATIONS, 2),
+        "final_losses": {name: round(metrics[name], 3) for name in ("loss_mask", "loss_box_reg", "loss_classifier")},
+        "fit_on_its_training_images": ap50(out_dir / "model.pt", split_dir, dataset, settings.mask_threshold),
+    }
+
+
+def main() -> None:
+    if not RESULTS.report_html.is_file():
+        print(f"bench_maskrcnn_fit: skipped: {RESULTS.results_dir} has no finished demo run (run `make demo` first)")
+        return
+    torch.manual_seed(0)
+    cfg = read_config(RESULTS.config_yaml)
+    demo_model = {
+        split: ap50(RESULTS.maskrcnn_model, RESULTS.coco_dir / split, first_images(RESULTS.coco_dir / split, SCORED),
+                    cfg.maskrcnn.mask_threshold)
+        for split in ("train", "val")
+    }
+    with tempfile.TemporaryDirectory() as tmp:
+        fits = [fit_test(cfg, backbone, norm, Path(tmp)) for backbone, norm in FIT_BACKBONES]
+    result = {
+        "threads": torch.get_num_threads(),
+        "demo_model_on_first_composites": {"images_per_split": SCORED, **demo_model},
+        "fit_test": {"images": FIT_IMAGES, "iterations": FIT_ITERATIONS, "runs": fits},
+    }
+    print(write_result("maskrcnn_fit", result))
+
+
+if __name__ == "__main__":
+    main()
