@@ -5,8 +5,10 @@ oracle's scale and noise (``bench_registration``); DON's descriptors have anothe
 margin is 0.5) and far more noise. This measures, with the demo's trained models from
 ``results/demo/`` (it says so and writes nothing when absent), success at (10 deg, 2 cm) and
 (15 deg, 5 cm), ADD-S < 0.1 d and ms per registration for each setting of ``SETTINGS``, on the
-first ``IMAGES`` clutter images, with the true visible masks and with Mask R-CNN + SLIC masks.
-Every shoe in those images counts (a missed one is a failure).
+first ``IMAGES`` clutter images, with the true visible masks and with Mask R-CNN + SLIC masks
+(every shoe in those images counts: a missed one is a failure), and the report's Table III
+(``evaluate_poses``' 30 heavily occluded views, background left in, no initial pose): successes
+and median ms of multi-link and feature ICP.
 Run: ``.venv/bin/python benchmarks/bench_don_registration.py`` (or ``make bench``); a few minutes.
 """
 
@@ -17,12 +19,16 @@ import statistics
 from pathlib import Path
 
 from common import write_result
+from shoepose.config import read_config
+from shoepose.descriptors.network import compute_descriptors, load_descriptor_net
 from shoepose.evaluation.evaluate_poses import model_points_and_diameters
 from shoepose.evaluation.pose_evaluation import evaluate_estimates, success_rates
+from shoepose.evaluation.table3 import run_table3, select_cases
+from shoepose.fusion.fuse_template import read_template
 from shoepose.io.bop import read_bop_scene
 from shoepose.io.bop_results import PoseEstimate
 from shoepose.paths import ResultPaths
-from shoepose.pose.pipeline import CLASS_OBJ_ID
+from shoepose.pose.pipeline import CLASS_OBJ_ID, registration_templates, template_to_model
 from shoepose.predict import Predictor
 
 RESULTS = ResultPaths(Path(__file__).resolve().parents[1] / "results" / "demo")
@@ -62,6 +68,29 @@ def run_setting(predictor: Predictor, images: list, mask_source: str, setting: d
     }
 
 
+def table3_rows() -> list[dict]:
+    cfg = read_config(RESULTS.config_yaml)
+    fused = read_template(RESULTS.templates_dir)
+    T_template_model = template_to_model(fused, RESULTS.single_scenes_dir)
+    network = load_descriptor_net(RESULTS.descriptors_model, expected_cfg=cfg.descriptors)
+    scenes: dict = {}
+
+    def descriptor_image_of(scene_dir: Path, im_id: int):
+        scene = scenes.setdefault(scene_dir, read_bop_scene(scene_dir))
+        return compute_descriptors(network, scene.rgb(im_id))
+
+    cases = select_cases(RESULTS.clutter_scenes_dir, cfg.evaluate_poses)
+    rows = []
+    for setting in SETTINGS:
+        registration = dataclasses.replace(cfg.registration, **setting)
+        template = registration_templates(fused, T_template_model, registration)["don"]
+        table = run_table3(cases, descriptor_image_of, template, T_template_model, registration)
+        rows.append({**setting, **{f"{method}_{key}": (round(row[key], 1) if key == "median_ms" else row[key])
+                                   for method, row in table.items() for key in ("successes", "cases", "median_ms")}})
+        print(rows[-1], flush=True)
+    return rows
+
+
 def main() -> None:
     if not RESULTS.report_html.is_file():
         print(f"bench_don_registration: skipped: {RESULTS.results_dir} has no finished demo run (run `make demo` first)")
@@ -73,7 +102,8 @@ def main() -> None:
         rows += [run_setting(predictor, images, mask_source, setting) for setting in SETTINGS]
         for row in rows[-len(SETTINGS):]:
             print(row, flush=True)
-    print(write_result("don_registration", {"images": len(images), "method": "multilink", "rows": rows}))
+    result = {"images": len(images), "method": "multilink", "rows": rows, "table3": table3_rows()}
+    print(write_result("don_registration", result))
 
 
 if __name__ == "__main__":
