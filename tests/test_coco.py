@@ -78,6 +78,15 @@ def test_read_coco_errors(tmp_path):
     (tmp_path / "no_bbox.json").write_text(json.dumps(dataset))
     with pytest.raises(DataFileError, match=r"no_bbox.json.*annotations\[0\].*'bbox'"):
         read_coco(tmp_path / "no_bbox.json")
+    # pycocotools would silently keep one of two annotations that share an id
+    dataset = read_coco(tmp_path / "ok.json")
+    dataset["annotations"].append(dict(dataset["annotations"][0]))
+    (tmp_path / "repeated.json").write_text(json.dumps(dataset))
+    with pytest.raises(DataFileError, match=r"repeated.json.*annotations: id 1 is used more than once"):
+        read_coco(tmp_path / "repeated.json")
+    with pytest.raises(ValueError, match=r"annotations: id 1 is used more than once"):
+        write_coco(tmp_path / "repeated_out.json", dataset["images"], dataset["annotations"])
+    assert not (tmp_path / "repeated_out.json").exists()
 
 
 def test_bop_scenes_to_coco_matches_mask_visib_and_skips_tiny(clutter_dir):

@@ -11,6 +11,7 @@ from shoepose.errors import DataFileError
 from shoepose.io.coco import read_coco, rle_to_mask
 from shoepose.io.don import MASKS_DIR, read_don_scene
 from shoepose.io.images import read_rgb, write_mask
+from shoepose.segmentation.coco_eval import coco_evaluate, detection_results
 from shoepose.segmentation.composites import composite_coco, paste_composite
 from shoepose.synth.objects import make_objects
 from shoepose.synth.scenes import render_single_scenes
@@ -133,6 +134,23 @@ def test_annotations_are_the_pasted_masks_of_the_sources(rendered):
             for got, expected in zip(masks_of[image["id"]], final):
                 np.testing.assert_array_equal(got, expected)
             assert (np.sum(masks_of[image["id"]], axis=0) <= 1).all()
+
+
+def test_annotation_ids_are_unique_and_ground_truth_scores_ap_one(rendered):
+    _, root, _ = rendered
+    for split, coco in _splits(root).items():
+        assert [a["id"] for a in coco["annotations"]] == list(range(1, len(coco["annotations"]) + 1))
+        results = detection_results_of_ground_truth(coco)
+        stats = coco_evaluate(coco, results)
+        assert stats["segm"]["AP"] == pytest.approx(1.0) and stats["bbox"]["AP50"] == pytest.approx(1.0), split
+
+
+def detection_results_of_ground_truth(coco):
+    """Every ground-truth mask as a detection of score 1."""
+    by_image = {}
+    for ann in coco["annotations"]:
+        by_image.setdefault(ann["image_id"], []).append(rle_to_mask(ann["segmentation"]))
+    return [r for image_id, masks in by_image.items() for r in detection_results(image_id, [1.0] * len(masks), masks)]
 
 
 def test_instance_counts_and_metrics(rendered):

@@ -64,8 +64,25 @@ def coco_dataset(images: list[dict[str, Any]], annotations: list[dict[str, Any]]
 
 
 def write_coco(path: str | Path, images: list[dict[str, Any]], annotations: list[dict[str, Any]]) -> None:
-    """Write a COCO file (see the module docstring) atomically."""
+    """Write a COCO file (see the module docstring) atomically; ValueError on a repeated image or
+    annotation id."""
+    for section, entries in (("images", images), ("annotations", annotations)):
+        repeated = _repeated_id(entries)
+        if repeated is not None:
+            raise ValueError(f"{path}: {section}: id {repeated} is used more than once")
     write_json(path, coco_dataset(images, annotations))
+
+
+def _repeated_id(entries: list[dict[str, Any]]) -> Any:
+    """The first id that occurs twice in ``entries``, or None. pycocotools indexes images and
+    annotations by id: a repeated one silently replaces the other (and COCOeval scores against the
+    survivor only)."""
+    seen = set()
+    for entry in entries:
+        if entry["id"] in seen:
+            return entry["id"]
+        seen.add(entry["id"])
+    return None
 
 
 def _check_entries(path: Path, dataset: dict[str, Any], section: str, keys: tuple[str, ...]) -> None:
@@ -87,6 +104,10 @@ def read_coco(path: str | Path) -> dict[str, Any]:
     _check_entries(path, dataset, "images", IMAGE_KEYS)
     _check_entries(path, dataset, "annotations", ANNOTATION_KEYS)
     _check_entries(path, dataset, "categories", ("id", "name"))
+    for section in ("images", "annotations"):
+        repeated = _repeated_id(dataset[section])
+        if repeated is not None:
+            raise DataFileError(path, f"{section}: id {repeated} is used more than once (ids must be unique)")
     return dataset
 
 

@@ -131,7 +131,8 @@ def _write_split(
             "height": rgb.shape[0],
             "sources": [{"scene": scene, "frame": index} for scene, index in chosen],
         })
-        annotations += [annotation(len(annotations) + 1, image_id, mask) for mask in masks]
+        for mask in masks:  # ids from 1, one per instance of the whole split
+            annotations.append(annotation(len(annotations) + 1, image_id, mask))
         dropped += n - len(kept)
     write_coco(split_dir / "annotations.json", images, annotations)
     return len(annotations), dropped
