@@ -11,6 +11,8 @@
 # used here; with them a step is 2-3x faster and 300 iterations (lr 0.02, x0.1 at 240) reach the
 # same val AP as 640 did with the big heads (bbox AP50 0.14, segm AP50 0.01 on 100 composites).
 # From scratch the mask branch still barely learns in this budget: see the README.
+# The AP values above were scored before annotation ids were made unique (COCOeval then saw one
+# instance per composite), so they are low and only their order means something.
 backbone: mobilenet_v3_fpn
 norm: group_norm
 weights: null
