@@ -20,10 +20,10 @@ from pathlib import Path
 
 from common import write_result
 from shoepose.config import read_config
-from shoepose.descriptors.network import compute_descriptors, load_descriptor_net
+from shoepose.descriptors.network import load_descriptor_net
 from shoepose.evaluation.evaluate_poses import model_points_and_diameters
 from shoepose.evaluation.pose_evaluation import evaluate_estimates, success_rates
-from shoepose.evaluation.table3 import run_table3, select_cases
+from shoepose.evaluation.table3 import network_descriptor_images, run_table3, select_cases
 from shoepose.fusion.fuse_template import read_template
 from shoepose.io.bop import read_bop_scene
 from shoepose.io.bop_results import PoseEstimate
@@ -43,7 +43,8 @@ def clutter_images() -> list:
     return [(scene, im_id) for scene in scenes for im_id in scene.images][:IMAGES]
 
 
-def run_setting(predictor: Predictor, images: list, mask_source: str, setting: dict) -> dict:
+def run_setting(predictor: Predictor, images: list, mask_source: str, setting: dict, model_points: tuple) -> dict:
+    """``model_points``: (points, diameters) of :func:`model_points_and_diameters`."""
     registration = dataclasses.replace(predictor.config.registration, **setting)
     predictor.config = dataclasses.replace(predictor.config, registration=registration)
     estimates, milliseconds = [], []
@@ -57,9 +58,8 @@ def run_setting(predictor: Predictor, images: list, mask_source: str, setting: d
             PoseEstimate(int(scene.scene_dir.name), im_id, CLASS_OBJ_ID, instance.fitness, instance.T_camera_model, 0.0)
             for instance in prediction.poses
         ]
-    points, diameters = model_points_and_diameters(RESULTS.models_dir, RESULTS.models_info)
     seen = {(int(scene.scene_dir.name), im_id) for scene, im_id in images}
-    results = [r for r in evaluate_estimates(estimates, RESULTS.clutter_scenes_dir, points, diameters) if (r.scene_id, r.im_id) in seen]
+    results = [r for r in evaluate_estimates(estimates, RESULTS.clutter_scenes_dir, *model_points) if (r.scene_id, r.im_id) in seen]
     rates = success_rates(results)
     return {
         "masks": mask_source, **setting, "instances": len(results),
@@ -73,12 +73,7 @@ def table3_rows() -> list[dict]:
     fused = read_template(RESULTS.templates_dir)
     T_template_model = template_to_model(fused, RESULTS.single_scenes_dir)
     network = load_descriptor_net(RESULTS.descriptors_model, expected_cfg=cfg.descriptors)
-    scenes: dict = {}
-
-    def descriptor_image_of(scene_dir: Path, im_id: int):
-        scene = scenes.setdefault(scene_dir, read_bop_scene(scene_dir))
-        return compute_descriptors(network, scene.rgb(im_id))
-
+    descriptor_image_of = network_descriptor_images(network)  # the same 30 views for every setting
     cases = select_cases(RESULTS.clutter_scenes_dir, cfg.evaluate_poses)
     rows = []
     for setting in SETTINGS:
@@ -96,10 +91,11 @@ def main() -> None:
         print(f"bench_don_registration: skipped: {RESULTS.results_dir} has no finished demo run (run `make demo` first)")
         return
     images = clutter_images()
+    model_points = model_points_and_diameters(RESULTS.models_dir, RESULTS.models_info)
     rows = []
     for mask_source in MASK_SOURCES:
         predictor = Predictor(RESULTS.results_dir, mask_source="none" if mask_source == "gt" else mask_source)
-        rows += [run_setting(predictor, images, mask_source, setting) for setting in SETTINGS]
+        rows += [run_setting(predictor, images, mask_source, setting, model_points) for setting in SETTINGS]
         for row in rows[-len(SETTINGS):]:
             print(row, flush=True)
     result = {"images": len(images), "method": "multilink", "rows": rows, "table3": table3_rows()}

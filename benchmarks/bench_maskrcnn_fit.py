@@ -26,42 +26,36 @@ import torch
 from common import write_result
 from shoepose.config import read_config
 from shoepose.io.coco import read_coco
-from shoepose.io.images import read_rgb
 from shoepose.paths import ResultPaths
-from shoepose.segmentation.coco_eval import coco_evaluate, detection_results
-from shoepose.segmentation.maskrcnn import load_maskrcnn, predict, train_maskrcnn
+from shoepose.segmentation.maskrcnn import load_maskrcnn, train_maskrcnn
+from shoepose.segmentation.maskrcnn_eval import evaluate_set, first_images
 
 RESULTS = ResultPaths(Path(__file__).resolve().parents[1] / "results" / "demo")
 SCORED = 100
 FIT_IMAGES = 8
 FIT_ITERATIONS = 150
 FIT_BACKBONES = (("mobilenet_v3_fpn", "group_norm"), ("resnet18_fpn", "batch_norm"))
-SCORE_THRESHOLD = 0.05  # COCO AP ranks every detection; eval_maskrcnn's threshold
 
 
-def first_images(split_dir: Path, count: int) -> dict:
-    """The COCO dataset of ``split_dir`` cut to its first ``count`` images (by id)."""
-    dataset = read_coco(split_dir / "annotations.json")
-    images = sorted(dataset["images"], key=lambda image: image["id"])[:count]
-    ids = {image["id"] for image in images}
-    return {**dataset, "images": images, "annotations": [a for a in dataset["annotations"] if a["image_id"] in ids]}
+def first_composites(split_dir: Path, count: int) -> dict:
+    """The COCO dataset of ``split_dir`` cut to its first ``count`` images."""
+    return first_images(read_coco(split_dir / "annotations.json"), count)
 
 
-def ap50(model_path: Path, split_dir: Path, dataset: dict, mask_threshold: float) -> dict[str, float]:
+def ap50(model_path: Path, split_dir: Path, dataset: dict, cfg) -> dict[str, float]:
+    """bbox and segm AP50 of the model file on ``dataset`` (images under ``split_dir``), scored as
+    ``eval_maskrcnn`` scores."""
     model, _ = load_maskrcnn(model_path)
-    results = []
-    for image in dataset["images"]:
-        detections = predict(model, read_rgb(split_dir / image["file_name"]), SCORE_THRESHOLD, mask_threshold)
-        results += detection_results(image["id"], [d.score for d in detections], [d.mask for d in detections])
-    stats = coco_evaluate(dataset, results)
-    return {"bbox_AP50": round(stats["bbox"]["AP50"], 3), "segm_AP50": round(stats["segm"]["AP50"], 3)}
+    paths = [split_dir / image["file_name"] for image in dataset["images"]]
+    summary, _ = evaluate_set(model, split_dir.name, dataset, paths, cfg.eval_maskrcnn.score_threshold, cfg.maskrcnn.mask_threshold)
+    return {"bbox_AP50": round(summary["bbox"]["AP50"], 3), "segm_AP50": round(summary["segm"]["AP50"], 3)}
 
 
 def fit_test(cfg, backbone: str, norm: str, tmp: Path) -> dict:
     """Train on the first FIT_IMAGES training composites only, score on them."""
     split_dir = tmp / "fit"
     (split_dir / "images").mkdir(parents=True, exist_ok=True)
-    dataset = first_images(RESULTS.coco_dir / "train", FIT_IMAGES)
+    dataset = first_composites(RESULTS.coco_dir / "train", FIT_IMAGES)
     for image in dataset["images"]:
         target = split_dir / image["file_name"]
         if not target.exists():
@@ -76,7 +70,7 @@ def fit_test(cfg, backbone: str, norm: str, tmp: Path) -> dict:
         "norm": norm,
         "seconds_per_iteration": round(metrics["seconds"] / FIT_ITERATIONS, 2),
         "final_losses": {name: round(metrics[name], 3) for name in ("loss_mask", "loss_box_reg", "loss_classifier")},
-        "fit_on_its_training_images": ap50(out_dir / "model.pt", split_dir, dataset, settings.mask_threshold),
+        "fit_on_its_training_images": ap50(out_dir / "model.pt", split_dir, dataset, cfg),
     }
 
 
@@ -87,8 +81,7 @@ def main() -> None:
     torch.manual_seed(0)
     cfg = read_config(RESULTS.config_yaml)
     demo_model = {
-        split: ap50(RESULTS.maskrcnn_model, RESULTS.coco_dir / split, first_images(RESULTS.coco_dir / split, SCORED),
-                    cfg.maskrcnn.mask_threshold)
+        split: ap50(RESULTS.maskrcnn_model, RESULTS.coco_dir / split, first_composites(RESULTS.coco_dir / split, SCORED), cfg)
         for split in ("train", "val")
     }
     with tempfile.TemporaryDirectory() as tmp:

@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from shoepose.config import DescriptorsConfig, EstimatePosesConfig, EvaluatePosesConfig, RegistrationConfig  # noqa: E402
-from shoepose.descriptors.network import compute_descriptors, load_descriptor_net  # noqa: E402
+from shoepose.descriptors.network import load_descriptor_net  # noqa: E402
 from shoepose.evaluation.pose_evaluation import (  # noqa: E402
     HEADLINE,
     THRESHOLDS,
@@ -29,7 +29,7 @@ from shoepose.evaluation.pose_evaluation import (  # noqa: E402
     results_as_records,
     success_rates,
 )
-from shoepose.evaluation.table3 import run_table3, select_cases, table3_markdown  # noqa: E402
+from shoepose.evaluation.table3 import network_descriptor_images, run_table3, select_cases, table3_markdown  # noqa: E402
 from shoepose.fusion.fuse_template import read_template  # noqa: E402
 from shoepose.geometry.camera import project  # noqa: E402
 from shoepose.geometry.transforms import invert_transform, transform_points  # noqa: E402
@@ -157,15 +157,8 @@ def evaluate_poses(
     fused = read_template(Path(template_dir))
     T_template_model = template_to_model(fused, Path(single_scenes_dir))
     network = load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors)
-    cache: dict[tuple[Path, int], np.ndarray] = {}
-
-    def descriptor_image_of(scene_dir: Path, im_id: int) -> np.ndarray:
-        if (scene_dir, im_id) not in cache:
-            cache[(scene_dir, im_id)] = compute_descriptors(network, read_bop_scene(scene_dir).rgb(im_id))
-        return cache[(scene_dir, im_id)]
-
     cases = select_cases(Path(clutter_dir), cfg)
-    table3 = run_table3(cases, descriptor_image_of, registration_templates(fused, T_template_model, registration)["don"],
+    table3 = run_table3(cases, network_descriptor_images(network), registration_templates(fused, T_template_model, registration)["don"],
                         T_template_model, registration)
 
     out_dir = Path(out_dir)

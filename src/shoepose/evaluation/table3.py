@@ -11,10 +11,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
 from shoepose.config import EvaluatePosesConfig, RegistrationConfig
+from shoepose.descriptors.network import DenseDescriptorNet, compute_descriptors
 from shoepose.evaluation.pose_errors import rotation_error_deg, translation_error_cm
 from shoepose.evaluation.pose_evaluation import HEADLINE
 from shoepose.io.bop import read_bop_scene
@@ -52,6 +54,19 @@ def select_cases(clutter_dir: Path, cfg: EvaluatePosesConfig) -> list[Table3Case
     rng = np.random.default_rng(cfg.seed)
     picks = rng.choice(len(candidates), size=min(cfg.table3_views, len(candidates)), replace=False) if candidates else []
     return [candidates[i] for i in sorted(picks)]
+
+
+def network_descriptor_images(network: DenseDescriptorNet) -> Callable[[Path, int], np.ndarray]:
+    """``descriptor_image_of(scene_dir, im_id) -> (H, W, D)`` for :func:`run_table3`: the network's
+    descriptors of that clutter image, each image computed once."""
+    cache: dict[tuple[Path, int], np.ndarray] = {}
+
+    def descriptor_image_of(scene_dir: Path, im_id: int) -> np.ndarray:
+        if (scene_dir, im_id) not in cache:
+            cache[(scene_dir, im_id)] = compute_descriptors(network, read_bop_scene(scene_dir).rgb(im_id))
+        return cache[(scene_dir, im_id)]
+
+    return descriptor_image_of
 
 
 def run_table3(

@@ -32,7 +32,17 @@ from shoepose.visualization import save_figure  # noqa: E402
 log = logging.getLogger(__name__)
 
 
-def _evaluate_set(model, name: str, ground_truth: dict, paths: list[Path], score_threshold: float, mask_threshold: float):
+def first_images(dataset: dict, count: int) -> dict:
+    """The COCO dataset dict cut to its first ``count`` images (file order) and their annotations."""
+    kept = dataset["images"][:count]
+    kept_ids = {image["id"] for image in kept}
+    return {**dataset, "images": kept, "annotations": [a for a in dataset["annotations"] if a["image_id"] in kept_ids]}
+
+
+def evaluate_set(model, name: str, ground_truth: dict, paths: list[Path], score_threshold: float, mask_threshold: float):
+    """COCOeval of ``model`` on the images at ``paths`` (one per ``ground_truth`` image, same order):
+    the summary (counts, inference ms per image, the twelve numbers for bbox and segm) and each
+    image's (rgb, detections)."""
     results, seconds, examples = [], [], []
     for image, path in tqdm(list(zip(ground_truth["images"], paths)), desc=f"eval_maskrcnn {name}", unit="image"):
         rgb = read_rgb(path)
@@ -72,16 +82,13 @@ def evaluate_maskrcnn(
 ) -> dict[str, float]:
     """Score the model on the composite val set and the clutter scenes; returns flat metrics."""
     model, _ = load_maskrcnn(model_path, expected_cfg=maskrcnn)
-    val = read_coco(Path(coco_val_dir) / "annotations.json")
-    kept = val["images"][: cfg.max_val_images]
-    kept_ids = {image["id"] for image in kept}
-    val = {**val, "images": kept, "annotations": [a for a in val["annotations"] if a["image_id"] in kept_ids]}
-    val_paths = [Path(coco_val_dir) / image["file_name"] for image in kept]
+    val = first_images(read_coco(Path(coco_val_dir) / "annotations.json"), cfg.max_val_images)
+    val_paths = [Path(coco_val_dir) / image["file_name"] for image in val["images"]]
     clutter, clutter_paths = bop_scenes_to_coco(Path(clutter_dir), cfg.min_visible_pixels)
 
     summaries, figure_rows = {}, []
     for name, ground_truth, paths in (("val", val, val_paths), ("clutter", clutter, clutter_paths)):
-        summary, examples = _evaluate_set(model, name, ground_truth, paths, cfg.score_threshold, maskrcnn.mask_threshold)
+        summary, examples = evaluate_set(model, name, ground_truth, paths, cfg.score_threshold, maskrcnn.mask_threshold)
         summaries[name] = summary
         write_json(Path(out_dir) / f"coco_eval_{name}.json", summary)
         figure_rows.append((name, examples[: cfg.overlay_images]))
