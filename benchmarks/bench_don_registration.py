@@ -16,9 +16,8 @@ from __future__ import annotations
 
 import dataclasses
 import statistics
-from pathlib import Path
 
-from common import write_result
+from common import DEMO_RESULTS, demo_run_missing, write_result
 from shoepose.config import read_config
 from shoepose.descriptors.network import load_descriptor_net
 from shoepose.evaluation.evaluate_poses import model_points_and_diameters
@@ -27,11 +26,9 @@ from shoepose.evaluation.table3 import network_descriptor_images, run_table3, se
 from shoepose.fusion.fuse_template import read_template
 from shoepose.io.bop import read_bop_scene
 from shoepose.io.bop_results import PoseEstimate
-from shoepose.paths import ResultPaths
 from shoepose.pose.pipeline import CLASS_OBJ_ID, registration_templates, template_to_model
 from shoepose.predict import Predictor
 
-RESULTS = ResultPaths(Path(__file__).resolve().parents[1] / "results" / "demo")
 IMAGES = 30
 SETTINGS = ({"sigma_descriptor": 0.025, "refine": False}, {"sigma_descriptor": 0.1, "refine": False},
             {"sigma_descriptor": 0.4, "refine": False}, {"sigma_descriptor": 0.4, "refine": True})
@@ -39,7 +36,7 @@ MASK_SOURCES = ("gt", "maskrcnn_slic")
 
 
 def clutter_images() -> list:
-    scenes = [read_bop_scene(d) for d in sorted(p for p in RESULTS.clutter_scenes_dir.iterdir() if p.is_dir())]
+    scenes = [read_bop_scene(d) for d in sorted(p for p in DEMO_RESULTS.clutter_scenes_dir.iterdir() if p.is_dir())]
     return [(scene, im_id) for scene in scenes for im_id in scene.images][:IMAGES]
 
 
@@ -59,7 +56,7 @@ def run_setting(predictor: Predictor, images: list, mask_source: str, setting: d
             for instance in prediction.poses
         ]
     seen = {(int(scene.scene_dir.name), im_id) for scene, im_id in images}
-    results = [r for r in evaluate_estimates(estimates, RESULTS.clutter_scenes_dir, *model_points) if (r.scene_id, r.im_id) in seen]
+    results = [r for r in evaluate_estimates(estimates, DEMO_RESULTS.clutter_scenes_dir, *model_points) if (r.scene_id, r.im_id) in seen]
     rates = success_rates(results)
     return {
         "masks": mask_source, **setting, "instances": len(results),
@@ -69,12 +66,12 @@ def run_setting(predictor: Predictor, images: list, mask_source: str, setting: d
 
 
 def table3_rows() -> list[dict]:
-    cfg = read_config(RESULTS.config_yaml)
-    fused = read_template(RESULTS.templates_dir)
-    T_template_model = template_to_model(fused, RESULTS.single_scenes_dir)
-    network = load_descriptor_net(RESULTS.descriptors_model, expected_cfg=cfg.descriptors)
+    cfg = read_config(DEMO_RESULTS.config_yaml)
+    fused = read_template(DEMO_RESULTS.templates_dir)
+    T_template_model = template_to_model(fused, DEMO_RESULTS.single_scenes_dir)
+    network = load_descriptor_net(DEMO_RESULTS.descriptors_model, expected_cfg=cfg.descriptors)
     descriptor_image_of = network_descriptor_images(network)  # the same 30 views for every setting
-    cases = select_cases(RESULTS.clutter_scenes_dir, cfg.evaluate_poses)
+    cases = select_cases(DEMO_RESULTS.clutter_scenes_dir, cfg.evaluate_poses)
     rows = []
     for setting in SETTINGS:
         registration = dataclasses.replace(cfg.registration, **setting)
@@ -87,14 +84,13 @@ def table3_rows() -> list[dict]:
 
 
 def main() -> None:
-    if not RESULTS.report_html.is_file():
-        print(f"bench_don_registration: skipped: {RESULTS.results_dir} has no finished demo run (run `make demo` first)")
+    if demo_run_missing("bench_don_registration"):
         return
     images = clutter_images()
-    model_points = model_points_and_diameters(RESULTS.models_dir, RESULTS.models_info)
+    model_points = model_points_and_diameters(DEMO_RESULTS.models_dir, DEMO_RESULTS.models_info)
     rows = []
     for mask_source in MASK_SOURCES:
-        predictor = Predictor(RESULTS.results_dir, mask_source="none" if mask_source == "gt" else mask_source)
+        predictor = Predictor(DEMO_RESULTS.results_dir, mask_source="none" if mask_source == "gt" else mask_source)
         rows += [run_setting(predictor, images, mask_source, setting, model_points) for setting in SETTINGS]
         for row in rows[-len(SETTINGS):]:
             print(row, flush=True)

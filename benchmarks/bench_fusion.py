@@ -17,21 +17,18 @@ Run: ``.venv/bin/python benchmarks/bench_fusion.py`` (or ``make bench``).
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 import open3d as o3d
 
-from common import write_result
+from common import DEMO_RESULTS, demo_run_missing, write_result
 from shoepose.config import read_config
 from shoepose.fusion.fuse_template import evenly_spaced, select_scene, true_mesh_world
 from shoepose.fusion.template import chamfer_distance_m, largest_component, remove_table, sample_surface_m
 from shoepose.fusion.tsdf import fuse_depth_frames, open3d_intrinsic
 from shoepose.geometry.transforms import invert_transform
 from shoepose.io.don import read_don_scene
-from shoepose.paths import ResultPaths
 
-RESULTS = ResultPaths(Path(__file__).resolve().parents[1] / "results" / "demo")
 REPEATS = 3
 POINTS_PER_M2 = 4.0e6
 UNIFORM_CUBE_M = 0.5  # the UniformTSDFVolume's edge: a shoe is at most 0.32 m long
@@ -68,16 +65,15 @@ def best_seconds(fuse) -> tuple[float, o3d.geometry.TriangleMesh]:
 
 
 def main() -> None:
-    if not RESULTS.report_html.is_file():
-        print(f"bench_fusion: skipped: {RESULTS.results_dir} has no finished demo run (run `make demo` first)")
+    if demo_run_missing("bench_fusion"):
         return
-    cfg = read_config(RESULTS.config_yaml).fuse_template
-    scene = read_don_scene(select_scene(RESULTS.single_scenes_dir, cfg.scene))
+    cfg = read_config(DEMO_RESULTS.config_yaml).fuse_template
+    scene = read_don_scene(select_scene(DEMO_RESULTS.single_scenes_dir, cfg.scene))
     indices = evenly_spaced(list(scene.frames), cfg.frames)
     depths = [scene.depth_m(i, prefer_rendered=False) for i in indices]
     rgbs = [scene.rgb(i) for i in indices]
     poses = [scene.frames[i].T_world_camera for i in indices]
-    _, true_mesh = true_mesh_world(scene.scene_dir, RESULTS.models_dir)
+    _, true_mesh = true_mesh_world(scene.scene_dir, DEMO_RESULTS.models_dir)
     true_points = sample_surface_m(true_mesh, POINTS_PER_M2, 0)
     centre = true_mesh.get_axis_aligned_bounding_box().get_center()  # where the uniform volume goes
 

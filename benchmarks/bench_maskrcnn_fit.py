@@ -23,14 +23,12 @@ from pathlib import Path
 
 import torch
 
-from common import write_result
+from common import DEMO_RESULTS, demo_run_missing, write_result
 from shoepose.config import read_config
 from shoepose.io.coco import read_coco
-from shoepose.paths import ResultPaths
 from shoepose.segmentation.maskrcnn import load_maskrcnn, train_maskrcnn
 from shoepose.segmentation.maskrcnn_eval import evaluate_set, first_images
 
-RESULTS = ResultPaths(Path(__file__).resolve().parents[1] / "results" / "demo")
 SCORED = 100
 FIT_IMAGES = 8
 FIT_ITERATIONS = 150
@@ -55,11 +53,11 @@ def fit_test(cfg, backbone: str, norm: str, tmp: Path) -> dict:
     """Train on the first FIT_IMAGES training composites only, score on them."""
     split_dir = tmp / "fit"
     (split_dir / "images").mkdir(parents=True, exist_ok=True)
-    dataset = first_composites(RESULTS.coco_dir / "train", FIT_IMAGES)
+    dataset = first_composites(DEMO_RESULTS.coco_dir / "train", FIT_IMAGES)
     for image in dataset["images"]:
         target = split_dir / image["file_name"]
         if not target.exists():
-            target.symlink_to(RESULTS.coco_dir / "train" / image["file_name"])
+            target.symlink_to(DEMO_RESULTS.coco_dir / "train" / image["file_name"])
     (split_dir / "annotations.json").write_text(json.dumps(dataset))
     settings = dataclasses.replace(cfg.maskrcnn, backbone=backbone, norm=norm, iterations=FIT_ITERATIONS,
                                    lr_steps=[FIT_ITERATIONS - 10], checkpoint_every=FIT_ITERATIONS, weights=None)
@@ -75,13 +73,12 @@ def fit_test(cfg, backbone: str, norm: str, tmp: Path) -> dict:
 
 
 def main() -> None:
-    if not RESULTS.report_html.is_file():
-        print(f"bench_maskrcnn_fit: skipped: {RESULTS.results_dir} has no finished demo run (run `make demo` first)")
+    if demo_run_missing("bench_maskrcnn_fit"):
         return
     torch.manual_seed(0)
-    cfg = read_config(RESULTS.config_yaml)
+    cfg = read_config(DEMO_RESULTS.config_yaml)
     demo_model = {
-        split: ap50(RESULTS.maskrcnn_model, RESULTS.coco_dir / split, first_composites(RESULTS.coco_dir / split, SCORED), cfg)
+        split: ap50(DEMO_RESULTS.maskrcnn_model, DEMO_RESULTS.coco_dir / split, first_composites(DEMO_RESULTS.coco_dir / split, SCORED), cfg)
         for split in ("train", "val")
     }
     with tempfile.TemporaryDirectory() as tmp:

@@ -29,18 +29,16 @@ import cv2
 import numpy as np
 import torch
 
-from common import write_result
+from common import DEMO_RESULTS, demo_run_missing, write_result
 from shoepose.config import read_config
 from shoepose.descriptors.network import compute_descriptors, load_descriptor_net
 from shoepose.io.bop import read_bop_scene
 from shoepose.io.coco import read_coco
 from shoepose.io.images import read_rgb
-from shoepose.paths import ResultPaths
 from shoepose.predict import Predictor
 from shoepose.segmentation.composites import composite_coco
 from shoepose.segmentation.maskrcnn import load_maskrcnn, predict, train_maskrcnn
 
-RESULTS = ResultPaths(Path(__file__).resolve().parents[1] / "results" / "demo")
 FRAMES = 10
 TRAIN_ITERATIONS = 8
 COMPOSITES = 40
@@ -52,16 +50,16 @@ def _median_ms(seconds: list[float]) -> float:
 
 def composites_per_second(cfg, tmp: Path) -> float:
     settings = dataclasses.replace(cfg.composite_coco, num_train=COMPOSITES, num_val=10)
-    return round(composite_coco(RESULTS.single_scenes_dir, settings, tmp / "coco")["composites_per_second"], 2)
+    return round(composite_coco(DEMO_RESULTS.single_scenes_dir, settings, tmp / "coco")["composites_per_second"], 2)
 
 
 def maskrcnn_numbers(cfg, tmp: Path) -> dict[str, float]:
     settings = dataclasses.replace(cfg.maskrcnn, iterations=TRAIN_ITERATIONS, lr_steps=[], warmup_iterations=0,
                                    checkpoint_every=TRAIN_ITERATIONS, weights=None)
-    trained = train_maskrcnn(settings, RESULTS.coco_dir / "train", tmp / "maskrcnn")
-    model, _ = load_maskrcnn(RESULTS.maskrcnn_model, expected_cfg=cfg.maskrcnn)
-    val = read_coco(RESULTS.coco_dir / "val" / "annotations.json")
-    images = [read_rgb(RESULTS.coco_dir / "val" / entry["file_name"]) for entry in val["images"][: FRAMES + 1]]
+    trained = train_maskrcnn(settings, DEMO_RESULTS.coco_dir / "train", tmp / "maskrcnn")
+    model, _ = load_maskrcnn(DEMO_RESULTS.maskrcnn_model, expected_cfg=cfg.maskrcnn)
+    val = read_coco(DEMO_RESULTS.coco_dir / "val" / "annotations.json")
+    images = [read_rgb(DEMO_RESULTS.coco_dir / "val" / entry["file_name"]) for entry in val["images"][: FRAMES + 1]]
     seconds = []
     for rgb in images:
         start = time.perf_counter()
@@ -71,7 +69,7 @@ def maskrcnn_numbers(cfg, tmp: Path) -> dict[str, float]:
 
 
 def descriptor_ms(cfg) -> dict[str, float]:
-    network = load_descriptor_net(RESULTS.descriptors_model, expected_cfg=cfg.descriptors)
+    network = load_descriptor_net(DEMO_RESULTS.descriptors_model, expected_cfg=cfg.descriptors)
     rng = np.random.default_rng(0)
     out = {}
     for width, height in ((cfg.render.camera.width, cfg.render.camera.height), (640, 480)):
@@ -88,7 +86,7 @@ def descriptor_ms(cfg) -> dict[str, float]:
 def clutter_frames(scale: float) -> list[tuple]:
     """(rgb, depth_m, camera) of the first FRAMES clutter images, resized by ``scale``."""
     frames = []
-    for scene_dir in sorted(p for p in RESULTS.clutter_scenes_dir.iterdir() if p.is_dir()):
+    for scene_dir in sorted(p for p in DEMO_RESULTS.clutter_scenes_dir.iterdir() if p.is_dir()):
         scene = read_bop_scene(scene_dir)
         for im_id in scene.images:
             camera = scene.images[im_id].camera.scaled(scale)
@@ -104,7 +102,7 @@ def clutter_frames(scale: float) -> list[tuple]:
 
 
 def end_to_end(method: str, frames: list[tuple]) -> dict[str, float]:
-    predictor = Predictor(RESULTS.results_dir, mask_source="maskrcnn_slic", method=method)
+    predictor = Predictor(DEMO_RESULTS.results_dir, mask_source="maskrcnn_slic", method=method)
     timings, registrations = [], []
     for k, (rgb, depth_m, camera) in enumerate(frames):
         prediction = predictor.predict_frame(rgb, depth_m, camera, seed=k)
@@ -120,11 +118,10 @@ def end_to_end(method: str, frames: list[tuple]) -> dict[str, float]:
 
 
 def main() -> None:
-    if not RESULTS.report_html.is_file():
-        print(f"bench_pipeline: skipped: {RESULTS.results_dir} has no finished demo run (run `make demo` first)")
+    if demo_run_missing("bench_pipeline"):
         return
     torch.manual_seed(0)
-    cfg = read_config(RESULTS.config_yaml)
+    cfg = read_config(DEMO_RESULTS.config_yaml)
     with tempfile.TemporaryDirectory() as tmp:
         result = {
             "threads": torch.get_num_threads(),

@@ -11,17 +11,16 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import time
-from pathlib import Path
 
 import numpy as np
 
-from common import write_result
+from common import DEMO_RESULTS, write_result
 from shoepose.config import compose
 from shoepose.segmentation.slic import refine_mask, slic_kwargs
 from shoepose.segmentation.slic_crops import native_crop, read_crops
 from shoepose.segmentation.slic_search import average_loss, sample_indices
 
-CROPS = Path(__file__).resolve().parents[1] / "results" / "demo" / "slic" / "crops.npz"
+CROPS = DEMO_RESULTS.slic_crops
 REPEATS = 40
 
 

@@ -7,7 +7,11 @@ import os
 import platform
 from pathlib import Path
 
+from shoepose.paths import ResultPaths
+
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
+# the trained artifacts of `make demo`, which the benchmarks of trained models read
+DEMO_RESULTS = ResultPaths(Path(__file__).resolve().parents[1] / "results" / "demo")
 
 
 def machine() -> dict[str, str | int]:
@@ -28,3 +32,11 @@ def write_result(name: str, result: dict) -> Path:
     path = RESULTS_DIR / f"{name}.json"
     path.write_text(json.dumps({"machine": machine(), **result}, indent=2) + "\n")
     return path
+
+
+def demo_run_missing(benchmark: str) -> bool:
+    """True (and says so) when ``make demo`` has not finished, so ``benchmark`` skips and writes nothing."""
+    if DEMO_RESULTS.report_html.is_file():
+        return False
+    print(f"{benchmark}: skipped: {DEMO_RESULTS.results_dir} has no finished demo run (run `make demo` first)")
+    return True
