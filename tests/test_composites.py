@@ -146,11 +146,16 @@ def test_annotation_ids_are_unique_and_ground_truth_scores_ap_one(rendered):
 
 
 def detection_results_of_ground_truth(coco):
-    """Every ground-truth mask as a detection of score 1."""
+    """Every ground-truth instance (its box and mask) as a detection of score 1."""
     by_image = {}
     for ann in coco["annotations"]:
-        by_image.setdefault(ann["image_id"], []).append(rle_to_mask(ann["segmentation"]))
-    return [r for image_id, masks in by_image.items() for r in detection_results(image_id, [1.0] * len(masks), masks)]
+        x, y, w, h = ann["bbox"]
+        by_image.setdefault(ann["image_id"], []).append((np.array([x, y, x + w, y + h]), rle_to_mask(ann["segmentation"])))
+    results = []
+    for image_id, pairs in by_image.items():
+        boxes, masks = zip(*pairs)
+        results += detection_results(image_id, [1.0] * len(pairs), list(boxes), list(masks))
+    return results
 
 
 def test_instance_counts_and_metrics(rendered):

@@ -42,19 +42,23 @@ REPORT_TABLES = {
 }
 
 
-def detection_results(image_id: int, scores: list[float], masks: list[np.ndarray]) -> list[dict]:
-    """COCO result entries (category 1) of one image's detections: score and (H, W) bool mask each.
+def detection_results(
+    image_id: int, scores: list[float], boxes_xyxy: list[np.ndarray], masks: list[np.ndarray]
+) -> list[dict]:
+    """COCO result entries (category 1) of one image's detections: a score, a (4,) box ``x0, y0, x1, y1``
+    in pixels and an (H, W) bool mask each.
 
-    The box of each result is the tight box of its mask, so bbox and segm are scored on the same
-    instances.
+    bbox is scored on the boxes and segm on the masks, as Detectron (and the report's Table I) score
+    Mask R-CNN: the box head's boxes, not the boxes of the thresholded masks.
     """
-    from pycocotools import mask as mask_utils
-
+    if not len(scores) == len(boxes_xyxy) == len(masks):
+        counts = f"{len(scores)}, {len(boxes_xyxy)}, {len(masks)}"
+        raise ValueError(f"scores, boxes_xyxy, masks: expected one of each per detection, got {counts}")
     results = []
-    for score, mask in zip(scores, masks):
-        rle = mask_to_rle(mask)
-        bbox = [float(v) for v in mask_utils.toBbox(rle)]
-        results.append({"image_id": int(image_id), "category_id": 1, "score": float(score), "segmentation": rle, "bbox": bbox})
+    for score, box, mask in zip(scores, boxes_xyxy, masks):
+        x0, y0, x1, y1 = (float(v) for v in box)
+        results.append({"image_id": int(image_id), "category_id": 1, "score": float(score),
+                        "segmentation": mask_to_rle(mask), "bbox": [x0, y0, x1 - x0, y1 - y0]})
     return results
 
 

@@ -49,7 +49,9 @@ def evaluate_set(model, name: str, ground_truth: dict, paths: list[Path], score_
         start = time.perf_counter()
         detections = predict(model, rgb, score_threshold, mask_threshold)
         seconds.append(time.perf_counter() - start)
-        results += detection_results(image["id"], [d.score for d in detections], [d.mask for d in detections])
+        results += detection_results(
+            image["id"], [d.score for d in detections], [d.box_xyxy for d in detections], [d.mask for d in detections]
+        )
         examples.append((rgb, detections))
     stats = coco_evaluate(ground_truth, results)
     summary = {
