@@ -13,6 +13,13 @@
 # From scratch the mask branch still barely learns in this budget: see the README.
 # The AP values above were scored before annotation ids were made unique (COCOeval then saw one
 # instance per composite), so they are low and only their order means something.
+# Runs on the mask branch, scored correctly (300 iterations, lr x0.1 at 225 and 275, 100 val
+# composites, segm AP50 at mask threshold 0.5 / 0.3, and the mask loss at the end):
+#   these settings:                 0.012 / 0.064, 0.524
+#   mask loss weighted x4:          0.015 / 0.096, 0.528
+#   AdamW, lr 1e-3:                 0.024 / 0.096, 0.516
+# No change lowers the mask loss: none was adopted (one seed each; the gaps are within what a
+# second seed might move).
 backbone: mobilenet_v3_fpn
 norm: group_norm
 weights: null
@@ -42,4 +49,9 @@ num_workers: 0
 device: auto
 seed: 0
 score_threshold: 0.5
-mask_threshold: 0.5
+# The mask probability at which a pixel is the shoe's. Measured on the first 100 training composites
+# with the demo model (segm AP50; never tuned on val): 0.6 0.026, 0.5 0.054, 0.4 0.075, 0.3 0.124,
+# 0.25 0.125, 0.2 0.112. A from-scratch mask head's probabilities are soft (median 0.39 over the
+# pixels it scores above 0.01), so 0.5 cuts most shoes in pieces. The paper profile keeps
+# Detectron's 0.5.
+mask_threshold: 0.3
