@@ -7,8 +7,8 @@ margin is 0.5) and far more noise. This measures, with the demo's trained models
 (15 deg, 5 cm), ADD-S < 0.1 d and ms per registration for each setting of ``SETTINGS``, on the
 first ``IMAGES`` clutter images, with the true visible masks and with Mask R-CNN + SLIC masks
 (every shoe in those images counts: a missed one is a failure), and the report's Table III
-(``evaluate_poses``' 30 heavily occluded views, background left in, no initial pose): successes
-and median ms of multi-link and feature ICP.
+(``evaluate_poses``' 30 heavily occluded views, background left in, other shoes taken out, no
+initial pose): successes and median ms of multi-link and feature ICP.
 Run: ``.venv/bin/python benchmarks/bench_don_registration.py`` (or ``make bench``); a few minutes.
 """
 

@@ -1,5 +1,6 @@
 """The rendered scenes, checked from the files on disk alone (ci profile, sensor noise off)."""
 
+import dataclasses
 import itertools
 
 import numpy as np
@@ -7,6 +8,7 @@ import open3d as o3d
 import pytest
 
 from shoepose.config import compose
+from shoepose.evaluation.table3 import observed_region, select_cases
 from shoepose.geometry.reprojection import reprojection_depth_error
 from shoepose.geometry.transforms import invert_transform, transform_points
 from shoepose.io.bop import read_bop_scene
@@ -116,3 +118,23 @@ def test_clutter_shoes_rest_without_sinking(rendered):
             on_table = vertices[:, 2].min() < TABLE_TOLERANCE_M
             on_shoe = any(min(gaps[i, j], gaps[j, i]) < PENETRATION_TOLERANCE_M for j in range(len(placed)) if j != i)
             assert on_table or on_shoe
+
+
+def test_table3_views_keep_their_shoe_and_the_background_but_no_other_shoe(rendered):
+    cfg, root, _, _ = rendered
+    evaluate = dataclasses.replace(cfg.evaluate_poses, table3_visib_fract_range=[0.0, 1.0])
+    cases = select_cases(root / "clutter", evaluate)
+    assert cases
+    for case in cases:
+        scene = read_bop_scene(case.scene_dir)
+        region = observed_region(scene, case)
+        x0, y0, x1, y1 = case.box_xyxy
+        assert not region[:y0].any() and not region[y1:].any() and not region[:, :x0].any() and not region[:, x1:].any()
+        shoes = [scene.mask_visib(case.im_id, g) for g in range(len(scene.images[case.im_id].gts))]
+        target = shoes[case.gt_index]
+        assert region[target].all()
+        for g, mask in enumerate(shoes):
+            if g != case.gt_index:
+                assert not (region & mask).any()
+        background = ~np.any(shoes, axis=0)
+        assert (region & background).sum() == background[y0:y1, x0:x1].sum()

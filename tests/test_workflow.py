@@ -64,7 +64,8 @@ def test_pipeline_writes_every_output(pipeline):
     assert len(poses) == 16 and all((results / "poses" / f"{name}.csv").is_file() for name in poses)
     assert poses["multilink-gt-oracle"]["registrations"] > 0
     metrics = json.loads((results / "eval" / "pose_metrics.json").read_text())
-    assert set(metrics["ablation"]) == set(poses) and set(metrics["table3"]) == {"feature_icp", "multilink"}
+    assert set(metrics["ablation"]) == set(poses) and set(metrics["table3"]) == {"don", "oracle"}
+    assert all(set(table) == {"feature_icp", "multilink"} for table in metrics["table3"].values())
     assert "Table III" in (results / "eval" / "tables.md").read_text()
     for sheet in ("objects/models_sheet.png", "scenes/single_contact_sheet.png", "scenes/clutter_contact_sheet.png",
                   "maskrcnn/overlays.png", "descriptors/descriptor_images.png", "templates/template.png",

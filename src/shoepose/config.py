@@ -384,9 +384,10 @@ class EvaluatePosesConfig:
 
     The benchmark (the report's Table III): ``table3_views`` instances of the clutter scenes with a
     visible fraction within ``table3_visib_fract_range`` (heavy occlusion), each observed as every
-    depth point inside its visible box grown by ``table3_context_px`` on each side (the background
-    and the neighbours left in as outliers), with DON descriptors and no initial pose; drawn with
-    ``seed``. ``overlay_images`` images in the figures.
+    depth point inside its visible box grown by ``table3_context_px`` on each side, less the other
+    shoes' pixels (the background left in as outliers), with each of ``estimate_poses``'
+    descriptor sources and no initial pose; drawn with ``seed``. ``overlay_images`` images in the
+    figures.
     """
 
     table3_views: int = _bounded(ge=1)

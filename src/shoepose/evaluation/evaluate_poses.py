@@ -2,10 +2,10 @@
 
 Writes into ``out_dir``: ``pose_metrics.json`` (per combination: success rates overall, for
 instances at least 30 % visible and by visible fraction, median errors, time; per instance
-records; Table III), ``tables.md`` (the ablation and Table III as tables), ``error_curves.png``
-(cumulative rotation and translation error, one line per combination) and ``overlays.png`` (the
-template at its estimated poses projected onto a few images, the truth beside it: the report's
-Figures 11 and 12).
+records; Table III per descriptor source), ``tables.md`` (the ablation and Table III as tables),
+``error_curves.png`` (cumulative rotation and translation error, one line per combination) and
+``overlays.png`` (the template at its estimated poses projected onto a few images, the truth beside
+it: the report's Figures 11 and 12).
 """
 
 from __future__ import annotations
@@ -29,7 +29,13 @@ from shoepose.evaluation.pose_evaluation import (  # noqa: E402
     results_as_records,
     success_rates,
 )
-from shoepose.evaluation.table3 import network_descriptor_images, run_table3, select_cases, table3_markdown  # noqa: E402
+from shoepose.evaluation.table3 import (  # noqa: E402
+    network_descriptor_images,
+    oracle_descriptor_images,
+    run_table3,
+    select_cases,
+    table3_markdown,
+)
 from shoepose.fusion.fuse_template import read_template  # noqa: E402
 from shoepose.geometry.camera import project  # noqa: E402
 from shoepose.geometry.transforms import invert_transform, transform_points  # noqa: E402
@@ -156,10 +162,16 @@ def evaluate_poses(
 
     fused = read_template(Path(template_dir))
     T_template_model = template_to_model(fused, Path(single_scenes_dir))
-    network = load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors)
     cases = select_cases(Path(clutter_dir), cfg)
-    table3 = run_table3(cases, network_descriptor_images(network), registration_templates(fused, T_template_model, registration)["don"],
-                        T_template_model, registration)
+    templates = registration_templates(fused, T_template_model, registration)
+    descriptor_images = {
+        "don": lambda: network_descriptor_images(load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors)),
+        "oracle": oracle_descriptor_images,
+    }
+    table3 = {
+        source: run_table3(cases, descriptor_images[source](), templates[source], T_template_model, registration)
+        for source in estimate.descriptor_sources
+    }
 
     out_dir = Path(out_dir)
     write_json(out_dir / "pose_metrics.json", {
@@ -177,7 +189,8 @@ def evaluate_poses(
     for name, row in rows.items():
         metrics[f"{name}.success_{HEADLINE.name}"] = row["all"][f"success_{HEADLINE.name}"]
         metrics[f"{name}.success_{HEADLINE.name}_visible_{MIN_VISIBLE:g}"] = row[f"visible_{MIN_VISIBLE:g}"][f"success_{HEADLINE.name}"]
-    for method, row in table3.items():
-        metrics[f"table3.{method}.success_rate"] = row["success_rate"]
-        metrics[f"table3.{method}.median_ms"] = row["median_ms"]
+    for source, table in table3.items():
+        for method, row in table.items():
+            metrics[f"table3.{source}.{method}.success_rate"] = row["success_rate"]
+            metrics[f"table3.{source}.{method}.median_ms"] = row["median_ms"]
     return metrics
