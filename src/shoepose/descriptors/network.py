@@ -29,7 +29,6 @@ from shoepose.io.torch_files import load_torch_file, save_torch_file
 # the mean and standard deviation of RGB in [0, 1] over DON's training images (its constants.py)
 DON_IMAGE_MEAN = (0.5573105812072754, 0.37420374155044556, 0.37020164728164673)
 DON_IMAGE_STD = (0.24336038529872894, 0.2987397611141205, 0.31875079870224)
-OUTPUT_STRIDE = 8
 FPN_CHANNELS = 128
 # settings that change the network or what it computes: a model file must agree on all of them
 ARCHITECTURE_KEYS = ("backbone", "decoder", "descriptor_dim")
