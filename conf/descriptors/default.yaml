@@ -10,6 +10,7 @@
 #   dilated, lr 3e-4, 700 its, within-scene only:      30-38 / 33-38 px, 10.0-12.1 cm
 #   fpn, lr 3e-4, 1,600 its:                           21 / 27 px, 6.6 cm  (0.3 s per iteration)
 #   fpn, lr 1e-3, 2,000 its:                           19 / 33 px, 6.0 cm
+#   fpn, lr 3e-4, 4,000 its (x0.9 every 1,000):       20 / 27 px, 6.3 cm  (twice the steps, no better)
 # decoder: DON's dilated ResNet runs layers 3 and 4 at stride 8; the fpn decoder keeps their
 # strides and sums them top-down, 3x cheaper per iteration, so the same minutes train 3x the steps.
 # The paper profile sets DON's network, schedule and mix.
