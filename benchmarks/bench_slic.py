@@ -2,7 +2,8 @@
 
 Instances: the crops of ``results/demo/slic/crops.npz`` when ``make demo`` has made them, else
 synthetic blobs on a textured background at 60x90 and 200x300 pixels. With the demo crops it also
-measures avgLoss for SLIC's compactness and sigma (the choice of the defaults in conf/slic/).
+measures avgLoss for SLIC's compactness and sigma (the choice of the defaults in conf/slic/) at the
+demo's k* (from its ``search.json``) and at the report's k* = 324.
 Run: ``.venv/bin/python benchmarks/bench_slic.py`` (or ``make bench``).
 """
 
@@ -16,11 +17,13 @@ import numpy as np
 
 from common import DEMO_RESULTS, write_result
 from shoepose.config import compose
+from shoepose.io.images import read_json
 from shoepose.segmentation.slic import refine_mask, slic_kwargs
 from shoepose.segmentation.slic_crops import native_crop, read_crops
 from shoepose.segmentation.slic_search import average_loss, sample_indices
 
 CROPS = DEMO_RESULTS.slic_crops
+REPORT_K_STAR = 324
 REPEATS = 40
 
 
@@ -60,7 +63,9 @@ def main() -> None:
     settings = []
     if CROPS.is_file() and len(read_crops(CROPS)["rgb"]):
         indices = sample_indices(len(crops["rgb"]), slic.sample_size, slic.seed)
-        for k, compactness, sigma in itertools.product((34, 324), (5.0, 10.0, 20.0), (0.0, 1.0)):
+        k_star = read_json(DEMO_RESULTS.slic_search).get("k_star") if DEMO_RESULTS.slic_search.is_file() else None
+        ks = sorted({k for k in (k_star, REPORT_K_STAR) if k})
+        for k, compactness, sigma in itertools.product(ks, (5.0, 10.0, 20.0), (0.0, 1.0)):
             loss = average_loss(crops, k, dataclasses.replace(slic, compactness=compactness, sigma=sigma), indices)
             settings.append({"k": k, "compactness": compactness, "sigma": sigma, "avg_loss": round(loss, 4)})
             print(f"k = {k}, compactness {compactness}, sigma {sigma}: avgLoss {loss:.3f}")
