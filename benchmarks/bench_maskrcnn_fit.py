@@ -45,7 +45,7 @@ def ap50(model_path: Path, split_dir: Path, dataset: dict, cfg) -> dict[str, flo
     ``eval_maskrcnn`` scores."""
     model, _ = load_maskrcnn(model_path)
     paths = [split_dir / image["file_name"] for image in dataset["images"]]
-    summary, _ = evaluate_set(model, split_dir.name, dataset, paths, cfg.eval_maskrcnn.score_threshold, cfg.maskrcnn.mask_threshold)
+    summary, _ = evaluate_set(model, split_dir.name, dataset, paths, cfg.eval_maskrcnn.score_threshold, cfg.detection.mask_threshold)
     return {"bbox_AP50": round(summary["bbox"]["AP50"], 3), "segm_AP50": round(summary["segm"]["AP50"], 3)}
 
 

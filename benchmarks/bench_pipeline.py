@@ -63,7 +63,7 @@ def maskrcnn_numbers(cfg, tmp: Path) -> dict[str, float]:
     seconds = []
     for rgb in images:
         start = time.perf_counter()
-        predict(model, rgb, cfg.maskrcnn.score_threshold, cfg.maskrcnn.mask_threshold)
+        predict(model, rgb, cfg.detection.score_threshold, cfg.detection.mask_threshold)
         seconds.append(time.perf_counter() - start)
     return {"train_images_per_second": round(trained["images_per_second"], 2), "inference_ms_per_image": _median_ms(seconds[1:])}
 

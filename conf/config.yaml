@@ -9,6 +9,7 @@ defaults:
   - render_clutter: default
   - composite_coco: default
   - maskrcnn: default
+  - detection: default
   - eval_maskrcnn: default
   - slic: default
   - descriptors: default

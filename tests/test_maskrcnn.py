@@ -132,7 +132,7 @@ def test_predict_finds_nothing_on_an_empty_table(ci_cfg):
     torch.manual_seed(0)
     untrained = build_maskrcnn(ci_cfg)  # its class scores stay near 0.5
     empty = _texture(np.random.default_rng(7))
-    assert predict(untrained, empty, score_threshold=0.9, mask_threshold=ci_cfg.mask_threshold) == []
+    assert predict(untrained, empty, score_threshold=0.9, mask_threshold=0.5) == []
 
 
 def test_predict_gives_full_resolution_detections_best_first(trained, coco_dir):

@@ -102,7 +102,7 @@ def test_a_frame_without_shoes_gives_an_empty_result(results, tmp_path):
                                        np.full((camera.height, camera.width), np.nan, np.float32),
                                        read_camera(images / "camera_info.yaml"), masks=everywhere)
     assert [i.status for i in no_depth.instances] == ["too_few_points"] and no_depth.poses == []
-    predictor.config.maskrcnn.score_threshold = float("inf")  # above every score the model gives
+    predictor.config.detection.score_threshold = float("inf")  # above every score the model gives
     prediction = predict_frame_files(predictor, images / "000000_rgb.png", images / "000000_depth.png",
                                      images / "camera_info.yaml", tmp_path / "empty")
     assert prediction.instances == []

@@ -114,6 +114,7 @@ def test_nothing_to_do_then_only_the_changed_stage(pipeline):
     changed = {
         "render_clutter.num_scenes=3": {"render_clutter", "eval_maskrcnn", "estimate_poses", "evaluate_poses"},
         "eval_maskrcnn.overlay_images=1": {"eval_maskrcnn"},
+        "detection.mask_threshold=0.4": {"eval_maskrcnn", "slic_crops", "optimize_slic", "estimate_poses", "evaluate_poses"},
         "slic.weight_missing=10": {"optimize_slic", "estimate_poses", "evaluate_poses"},
         "fuse_template.num_points=200": {"fuse_template", "estimate_poses", "evaluate_poses"},
         "descriptors.base_lr=0.001": {"train_descriptors", "eval_descriptors", "fuse_template", "estimate_poses", "evaluate_poses"},

@@ -48,10 +48,3 @@ log_every: 10
 num_workers: 0
 device: auto
 seed: 0
-score_threshold: 0.5
-# The mask probability at which a pixel is the shoe's. Measured on the first 100 training composites
-# with the demo model (segm AP50; never tuned on val): 0.6 0.026, 0.5 0.054, 0.4 0.075, 0.3 0.124,
-# 0.25 0.125, 0.2 0.112. A from-scratch mask head's probabilities are soft (median 0.39 over the
-# pixels it scores above 0.01), so 0.5 cuts most shoes in pieces. The paper profile keeps
-# Detectron's 0.5.
-mask_threshold: 0.3

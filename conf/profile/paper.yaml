@@ -32,7 +32,8 @@ maskrcnn:
   max_size: 640
   checkpoint_every: 2000
   log_every: 20
-  mask_threshold: 0.5  # Detectron's; the demo's from-scratch model uses 0.3 (conf/maskrcnn/default.yaml)
+detection:
+  mask_threshold: 0.5  # Detectron's; the demo's from-scratch model uses 0.3 (conf/detection/default.yaml)
 eval_maskrcnn:
   max_val_images: 2000
 descriptors:

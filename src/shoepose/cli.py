@@ -79,7 +79,7 @@ def _train_maskrcnn(config: Config) -> None:
 def _eval_maskrcnn(config: Config) -> None:
     paths = ResultPaths(Path(config.results_dir))
     eval_maskrcnn_stage(
-        _context(config), config.maskrcnn, config.eval_maskrcnn, paths.maskrcnn_model, paths.coco_dir,
+        _context(config), config.maskrcnn, config.detection, config.eval_maskrcnn, paths.maskrcnn_model, paths.coco_dir,
         paths.clutter_scenes_dir, paths.maskrcnn_dir,
     )
 
@@ -87,8 +87,8 @@ def _eval_maskrcnn(config: Config) -> None:
 def _slic_crops(config: Config) -> None:
     paths = ResultPaths(Path(config.results_dir))
     slic_crops_stage(
-        _context(config), config.maskrcnn, config.slic.crop_size, config.slic.max_crop_images, paths.maskrcnn_model,
-        paths.coco_dir, paths.slic_crops,
+        _context(config), config.maskrcnn, config.detection, config.slic.crop_size, config.slic.max_crop_images,
+        paths.maskrcnn_model, paths.coco_dir, paths.slic_crops,
     )
 
 
@@ -139,8 +139,8 @@ def _pose_inputs(paths: ResultPaths) -> dict[str, Path]:
 def _estimate_poses(config: Config) -> None:
     paths = ResultPaths(Path(config.results_dir))
     estimate_poses_stage(
-        _context(config), config.estimate_poses, config.registration, config.maskrcnn, config.slic, config.descriptors,
-        _pose_inputs(paths), paths.poses_dir,
+        _context(config), config.estimate_poses, config.registration, config.maskrcnn, config.detection, config.slic,
+        config.descriptors, _pose_inputs(paths), paths.poses_dir,
     )
 
 

@@ -180,7 +180,8 @@ class CompositeCocoConfig:
 
 @dataclass
 class MaskRCNNConfig:
-    """Group ``maskrcnn``: torchvision Mask R-CNN for one class, its training schedule and prediction.
+    """Group ``maskrcnn``: torchvision Mask R-CNN for one class and its training schedule (the
+    operating point at which later stages use it is group ``detection``).
 
     The learning rate warms up linearly from ``warmup_factor * base_lr`` over ``warmup_iterations``,
     then drops by ``gamma`` at each of ``lr_steps``. ``weights``: null trains from scratch; a path to
@@ -215,6 +216,15 @@ class MaskRCNNConfig:
     num_workers: int = _bounded(ge=0, le=64)
     device: str = _choice("auto", "cpu", "cuda")
     seed: int = MISSING
+
+
+@dataclass
+class DetectionConfig:
+    """Group ``detection``: how later stages use the trained Mask R-CNN. A detection is kept when
+    its score is at least ``score_threshold``; its mask is the pixels whose mask probability is at
+    least ``mask_threshold``. Kept apart from ``maskrcnn`` so that changing them never retrains.
+    """
+
     score_threshold: float = _bounded(ge=0, le=1)
     mask_threshold: float = _bounded(gt=0, le=1)
 
@@ -224,7 +234,7 @@ class EvalMaskRCNNConfig:
     """Group ``eval_maskrcnn``: COCO evaluation on the composite val set and the clutter scenes.
 
     Detections down to ``score_threshold`` are scored (AP integrates over the score, so this is
-    lower than ``maskrcnn.score_threshold``, the operating point of later stages).
+    lower than ``detection.score_threshold``, the operating point of later stages).
     """
 
     score_threshold: float = _bounded(ge=0, le=1)
@@ -526,6 +536,7 @@ class Config:
     render_clutter: RenderClutterConfig = field(default_factory=RenderClutterConfig)
     composite_coco: CompositeCocoConfig = field(default_factory=CompositeCocoConfig)
     maskrcnn: MaskRCNNConfig = field(default_factory=MaskRCNNConfig)
+    detection: DetectionConfig = field(default_factory=DetectionConfig)
     eval_maskrcnn: EvalMaskRCNNConfig = field(default_factory=EvalMaskRCNNConfig)
     slic: SlicConfig = field(default_factory=SlicConfig)
     descriptors: DescriptorsConfig = field(default_factory=DescriptorsConfig)

@@ -221,7 +221,7 @@ class Predictor:
         if self.mask_source == "none":
             valid = np.isfinite(depth_m) & (depth_m > 0)
             return [(1.0, _box_of(valid), valid)] if valid.any() else []
-        cfg = self.config.maskrcnn
+        cfg = self.config.detection
         sx, sy = width / rgb_net.shape[1], height / rgb_net.shape[0]
         out = []
         for d in predict(self.maskrcnn, rgb_net, cfg.score_threshold, cfg.mask_threshold):

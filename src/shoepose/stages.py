@@ -18,6 +18,7 @@ import numpy as np
 from shoepose.config import (
     CompositeCocoConfig,
     DescriptorsConfig,
+    DetectionConfig,
     EvalDescriptorsConfig,
     EstimatePosesConfig,
     EvalMaskRCNNConfig,
@@ -160,6 +161,7 @@ def train_maskrcnn_stage(
 def eval_maskrcnn_stage(
     ctx: StageContext,
     maskrcnn: MaskRCNNConfig,
+    detection: DetectionConfig,
     cfg: EvalMaskRCNNConfig,
     model_path: Path,
     coco_dir: Path,
@@ -169,9 +171,11 @@ def eval_maskrcnn_stage(
     """The ``eval_maskrcnn`` rule: COCO tables on the composite val set and the clutter scenes."""
     from shoepose.segmentation.maskrcnn_eval import evaluate_maskrcnn
 
-    params = {"maskrcnn": as_dict(maskrcnn), "eval_maskrcnn": as_dict(cfg)}
+    params = {"maskrcnn": as_dict(maskrcnn), "detection": as_dict(detection), "eval_maskrcnn": as_dict(cfg)}
     with stage_run("eval_maskrcnn", ctx.tracking, ctx.profile, params) as run:
-        metrics = evaluate_maskrcnn(Path(model_path), maskrcnn, cfg, Path(coco_dir) / "val", Path(clutter_dir), Path(out_dir))
+        metrics = evaluate_maskrcnn(
+            Path(model_path), maskrcnn, detection, cfg, Path(coco_dir) / "val", Path(clutter_dir), Path(out_dir)
+        )
         run.log_metrics(metrics)
         for name in ("coco_eval_val.json", "coco_eval_clutter.json", "tables.md", "overlays.png"):
             run.log_artifact(Path(out_dir) / name)
@@ -180,6 +184,7 @@ def eval_maskrcnn_stage(
 def slic_crops_stage(
     ctx: StageContext,
     maskrcnn: MaskRCNNConfig,
+    detection: DetectionConfig,
     crop_size: int,
     max_images: int,
     model_path: Path,
@@ -192,10 +197,11 @@ def slic_crops_stage(
     from shoepose.segmentation.maskrcnn import load_maskrcnn
     from shoepose.segmentation.slic_crops import build_crops, write_crops
 
-    params = {"maskrcnn": as_dict(maskrcnn), "slic": {"crop_size": crop_size, "max_crop_images": max_images}}
+    params = {"maskrcnn": as_dict(maskrcnn), "detection": as_dict(detection),
+              "slic": {"crop_size": crop_size, "max_crop_images": max_images}}
     with stage_run("slic_crops", ctx.tracking, ctx.profile, params) as run:
         model, _ = load_maskrcnn(Path(model_path), expected_cfg=maskrcnn)
-        crops = build_crops(model, Path(coco_dir) / "val", maskrcnn.score_threshold, maskrcnn.mask_threshold, crop_size, max_images)
+        crops = build_crops(model, Path(coco_dir) / "val", detection.score_threshold, detection.mask_threshold, crop_size, max_images)
         write_crops(Path(crops_path), crops)
         mean_iou = float(np.mean(crops["iou"])) if len(crops["iou"]) else 0.0
         run.log_metrics({"crops": len(crops["rgb"]), "mean_match_iou": mean_iou})
@@ -261,6 +267,7 @@ def estimate_poses_stage(
     cfg: EstimatePosesConfig,
     registration: RegistrationConfig,
     maskrcnn: MaskRCNNConfig,
+    detection: DetectionConfig,
     slic: SlicConfig,
     descriptors: DescriptorsConfig,
     inputs: dict[str, Path],
@@ -273,10 +280,10 @@ def estimate_poses_stage(
     from shoepose.pose.pipeline import estimate_poses
 
     params = {"estimate_poses": as_dict(cfg), "registration": as_dict(registration), "maskrcnn": as_dict(maskrcnn),
-              "slic": as_dict(slic), "descriptors": as_dict(descriptors)}
+              "detection": as_dict(detection), "slic": as_dict(slic), "descriptors": as_dict(descriptors)}
     with stage_run("estimate_poses", ctx.tracking, ctx.profile, params) as run:
         run.log_metrics(estimate_poses(
-            cfg, registration, maskrcnn, slic, descriptors, Path(inputs["clutter"]), Path(inputs["single"]),
+            cfg, registration, maskrcnn, detection, slic, descriptors, Path(inputs["clutter"]), Path(inputs["single"]),
             Path(inputs["maskrcnn_model"]), Path(inputs["slic_search"]), Path(inputs["descriptor_model"]),
             Path(inputs["template"]), Path(out_dir),
         ))

@@ -32,6 +32,7 @@ rule eval_maskrcnn:
         overlays=report(str(P.maskrcnn_overlays), category="2 Segmentation"),
     params:
         maskrcnn=as_dict(CFG.maskrcnn),
+        detection=as_dict(CFG.detection),
         eval_maskrcnn=as_dict(CFG.eval_maskrcnn),
     log:
         str(P.logs_dir / "eval_maskrcnn.log"),

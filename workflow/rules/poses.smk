@@ -13,6 +13,7 @@ rule estimate_poses:
         estimate_poses=as_dict(CFG.estimate_poses),
         registration=as_dict(CFG.registration),
         maskrcnn=as_dict(CFG.maskrcnn),
+        detection=as_dict(CFG.detection),
         slic=as_dict(CFG.slic),
         descriptors=as_dict(CFG.descriptors),
     log:

@@ -6,6 +6,7 @@ rule slic_crops:
         crops=str(P.slic_crops),
     params:
         maskrcnn=as_dict(CFG.maskrcnn),
+        detection=as_dict(CFG.detection),
         crop_size=CFG.slic.crop_size,
         max_images=CFG.slic.max_crop_images,
     log:

@@ -2,7 +2,15 @@
 
 from pathlib import Path
 
-from shoepose.config import DescriptorsConfig, EstimatePosesConfig, MaskRCNNConfig, RegistrationConfig, SlicConfig, section
+from shoepose.config import (
+    DescriptorsConfig,
+    DetectionConfig,
+    EstimatePosesConfig,
+    MaskRCNNConfig,
+    RegistrationConfig,
+    SlicConfig,
+    section,
+)
 from shoepose.stages import estimate_poses_stage
 from shoepose.workflow import snakemake_stage
 
@@ -15,6 +23,7 @@ with snakemake_stage(smk) as ctx:
         section(EstimatePosesConfig, smk.params.estimate_poses, "estimate_poses"),
         section(RegistrationConfig, smk.params.registration, "registration"),
         section(MaskRCNNConfig, smk.params.maskrcnn, "maskrcnn"),
+        section(DetectionConfig, smk.params.detection, "detection"),
         section(SlicConfig, smk.params.slic, "slic"),
         section(DescriptorsConfig, smk.params.descriptors, "descriptors"),
         inputs,

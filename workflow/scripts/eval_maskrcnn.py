@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from shoepose.config import EvalMaskRCNNConfig, MaskRCNNConfig, section
+from shoepose.config import DetectionConfig, EvalMaskRCNNConfig, MaskRCNNConfig, section
 from shoepose.stages import eval_maskrcnn_stage
 from shoepose.workflow import snakemake_stage
 
@@ -11,6 +11,7 @@ with snakemake_stage(smk) as ctx:
     eval_maskrcnn_stage(
         ctx,
         section(MaskRCNNConfig, smk.params.maskrcnn, "maskrcnn"),
+        section(DetectionConfig, smk.params.detection, "detection"),
         section(EvalMaskRCNNConfig, smk.params.eval_maskrcnn, "eval_maskrcnn"),
         Path(smk.input.model),
         Path(smk.input.coco),

@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from shoepose.config import MaskRCNNConfig, section
+from shoepose.config import DetectionConfig, MaskRCNNConfig, section
 from shoepose.stages import slic_crops_stage
 from shoepose.workflow import snakemake_stage
 
@@ -11,6 +11,7 @@ with snakemake_stage(smk) as ctx:
     slic_crops_stage(
         ctx,
         section(MaskRCNNConfig, smk.params.maskrcnn, "maskrcnn"),
+        section(DetectionConfig, smk.params.detection, "detection"),
         int(smk.params.crop_size),
         int(smk.params.max_images),
         Path(smk.input.model),

@@ -8,7 +8,7 @@ Conventions, stated once:
   template's shoe's object frame in the template frame; it is read once from the template scene's
   ground truth (for a user's own template this is the one-off choice of the class frame).
 - Mask sources: ``none`` (every pixel with depth, one observation per image: the report's failing
-  case), ``maskrcnn`` (detections at ``maskrcnn.score_threshold``), ``maskrcnn_slic`` (each
+  case), ``maskrcnn`` (detections at ``detection.score_threshold``), ``maskrcnn_slic`` (each
   detection refined by Algorithm 1 with k* of ``optimize_slic``), ``gt`` (the true visible masks).
 - Descriptor sources: ``don`` (the trained network) and ``oracle`` (the renderer's object-frame
   coordinates in units of ``ORACLE_UNIT_M``, an upper bound on what descriptors can give; the
@@ -30,7 +30,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from shoepose.config import DescriptorsConfig, EstimatePosesConfig, MaskRCNNConfig, RegistrationConfig, SlicConfig
+from shoepose.config import (
+    DescriptorsConfig,
+    DetectionConfig,
+    EstimatePosesConfig,
+    MaskRCNNConfig,
+    RegistrationConfig,
+    SlicConfig,
+)
 from shoepose.descriptors.network import compute_descriptors, load_descriptor_net
 from shoepose.errors import DataFileError
 from shoepose.fusion.fuse_template import FusedTemplate, read_template
@@ -85,9 +92,11 @@ def oracle_descriptors(scene: BopScene, im_id: int) -> np.ndarray:
 class _Segmenter:
     """Masks of one image from each source, with the seconds each took."""
 
-    def __init__(self, maskrcnn_model_path: Path | None, maskrcnn: MaskRCNNConfig, slic: SlicConfig) -> None:
+    def __init__(
+        self, maskrcnn_model_path: Path | None, maskrcnn: MaskRCNNConfig, detection: DetectionConfig, slic: SlicConfig
+    ) -> None:
         self.model = load_maskrcnn(maskrcnn_model_path, expected_cfg=maskrcnn)[0] if maskrcnn_model_path else None
-        self.maskrcnn, self.slic = maskrcnn, slic
+        self.detection, self.slic = detection, slic
 
     def masks(self, sources: list[str], scene: BopScene, im_id: int, rgb: np.ndarray, depth_m: np.ndarray):
         out: dict[str, tuple[list[np.ndarray], float]] = {}
@@ -98,7 +107,7 @@ class _Segmenter:
             out["gt"] = ([m for m in masks if m.any()], 0.0)
         if "maskrcnn" in sources or "maskrcnn_slic" in sources:
             start = time.perf_counter()
-            detections = predict(self.model, rgb, self.maskrcnn.score_threshold, self.maskrcnn.mask_threshold)
+            detections = predict(self.model, rgb, self.detection.score_threshold, self.detection.mask_threshold)
             detections = [d for d in detections if d.mask.any()]
             seconds = time.perf_counter() - start
             out["maskrcnn"] = ([d.mask for d in detections], seconds)
@@ -113,6 +122,7 @@ def estimate_poses(
     cfg: EstimatePosesConfig,
     registration: RegistrationConfig,
     maskrcnn: MaskRCNNConfig,
+    detection: DetectionConfig,
     slic: SlicConfig,
     descriptors: DescriptorsConfig,
     clutter_dir: Path,
@@ -130,7 +140,7 @@ def estimate_poses(
     sources = sorted({c.masks for c in combos})
     slic = slic_with_k_star(slic, Path(slic_search_path)) if "maskrcnn_slic" in sources else slic
     uses_maskrcnn = bool({"maskrcnn", "maskrcnn_slic"} & set(sources))
-    segmenter = _Segmenter(Path(maskrcnn_model_path) if uses_maskrcnn else None, maskrcnn, slic)
+    segmenter = _Segmenter(Path(maskrcnn_model_path) if uses_maskrcnn else None, maskrcnn, detection, slic)
     network = load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors)
     fused = read_template(Path(template_dir))
     T_template_model = template_to_model(fused, Path(single_scenes_dir))

@@ -22,7 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from shoepose.config import EvalMaskRCNNConfig, MaskRCNNConfig  # noqa: E402
+from shoepose.config import DetectionConfig, EvalMaskRCNNConfig, MaskRCNNConfig  # noqa: E402
 from shoepose.io.coco import bop_scenes_to_coco, read_coco  # noqa: E402
 from shoepose.io.images import atomic_write_text, read_rgb, write_json  # noqa: E402
 from shoepose.segmentation.coco_eval import REPORT_TABLES, coco_evaluate, detection_results, format_table  # noqa: E402
@@ -77,6 +77,7 @@ def overlay(rgb: np.ndarray, detections: list[Detection], threshold: float) -> n
 def evaluate_maskrcnn(
     model_path: Path,
     maskrcnn: MaskRCNNConfig,
+    detection: DetectionConfig,
     cfg: EvalMaskRCNNConfig,
     coco_val_dir: Path,
     clutter_dir: Path,
@@ -90,7 +91,7 @@ def evaluate_maskrcnn(
 
     summaries, figure_rows = {}, []
     for name, ground_truth, paths in (("val", val, val_paths), ("clutter", clutter, clutter_paths)):
-        summary, examples = evaluate_set(model, name, ground_truth, paths, cfg.score_threshold, maskrcnn.mask_threshold)
+        summary, examples = evaluate_set(model, name, ground_truth, paths, cfg.score_threshold, detection.mask_threshold)
         summaries[name] = summary
         write_json(Path(out_dir) / f"coco_eval_{name}.json", summary)
         figure_rows.append((name, examples[: cfg.overlay_images]))
@@ -108,9 +109,9 @@ def evaluate_maskrcnn(
         for ax in ax_row:
             ax.axis("off")
         for ax, (rgb, detections) in zip(ax_row, examples):
-            ax.imshow(overlay(rgb, detections, maskrcnn.score_threshold))
-            shown = sum(d.score >= maskrcnn.score_threshold for d in detections)
-            ax.set_title(f"{name}: {shown} shoes at score >= {maskrcnn.score_threshold}", fontsize=8)
+            ax.imshow(overlay(rgb, detections, detection.score_threshold))
+            shown = sum(d.score >= detection.score_threshold for d in detections)
+            ax.set_title(f"{name}: {shown} shoes at score >= {detection.score_threshold}", fontsize=8)
     save_figure(fig, Path(out_dir) / "overlays.png")
 
     metrics = {}
