@@ -31,7 +31,6 @@ from shoepose.evaluation.pose_evaluation import (  # noqa: E402
 )
 from shoepose.evaluation.table3 import (  # noqa: E402
     network_descriptor_images,
-    oracle_descriptor_images,
     run_table3,
     select_cases,
     table3_markdown,
@@ -43,7 +42,7 @@ from shoepose.io.bop import read_bop_scene  # noqa: E402
 from shoepose.io.bop_results import read_bop_results  # noqa: E402
 from shoepose.io.images import atomic_write_text, read_json, write_json  # noqa: E402
 from shoepose.pose.combinations import combinations  # noqa: E402
-from shoepose.pose.pipeline import registration_templates, template_to_model  # noqa: E402
+from shoepose.pose.pipeline import oracle_descriptors, registration_templates, template_to_model  # noqa: E402
 from shoepose.synth.objects import load_objects  # noqa: E402
 from shoepose.visualization import save_figure  # noqa: E402
 
@@ -164,14 +163,13 @@ def evaluate_poses(
     T_template_model = template_to_model(fused, Path(single_scenes_dir))
     cases = select_cases(Path(clutter_dir), cfg)
     templates = registration_templates(fused, T_template_model, registration)
-    descriptor_images = {
-        "don": lambda: network_descriptor_images(load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors)),
-        "oracle": oracle_descriptor_images,
-    }
-    table3 = {
-        source: run_table3(cases, descriptor_images[source](), templates[source], T_template_model, registration)
-        for source in estimate.descriptor_sources
-    }
+    table3 = {}
+    for source in estimate.descriptor_sources:
+        if source == "oracle":
+            descriptor_image_of = oracle_descriptors
+        else:
+            descriptor_image_of = network_descriptor_images(load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors))
+        table3[source] = run_table3(cases, descriptor_image_of, templates[source], T_template_model, registration)
 
     out_dir = Path(out_dir)
     write_json(out_dir / "pose_metrics.json", {

@@ -9,8 +9,8 @@ that lands on a neighbour has found a shoe, and this benchmark asks whether the 
 found despite occlusion and outliers, not which instance a box meant (with them left in, the
 oracle's multi-link success fell from 29/30 to 14/30, nearly every failure a neighbour's pose).
 No initial pose is given. Descriptors come from each source (:func:`network_descriptor_images`,
-:func:`oracle_descriptor_images`). A registration succeeds at the headline threshold
-(10 deg, 2 cm) of the object frame.
+:func:`shoepose.pose.pipeline.oracle_descriptors`). A registration succeeds at the headline
+threshold (10 deg, 2 cm) of the object frame.
 """
 
 from __future__ import annotations
@@ -27,7 +27,6 @@ from shoepose.evaluation.pose_errors import rotation_error_deg, translation_erro
 from shoepose.evaluation.pose_evaluation import HEADLINE
 from shoepose.io.bop import BopScene, read_bop_scene
 from shoepose.pose.observation import observe
-from shoepose.pose.pipeline import oracle_descriptors
 from shoepose.pose.registration import METHODS, Template, register
 
 # the report's Table III: successes of 30 and milliseconds per registration
@@ -63,31 +62,26 @@ def select_cases(clutter_dir: Path, cfg: EvaluatePosesConfig) -> list[Table3Case
     return [candidates[i] for i in sorted(picks)]
 
 
-def network_descriptor_images(network: DenseDescriptorNet) -> Callable[[Path, int], np.ndarray]:
-    """``descriptor_image_of(scene_dir, im_id) -> (H, W, D)`` for :func:`run_table3`: the network's
+def network_descriptor_images(network: DenseDescriptorNet) -> Callable[[BopScene, int], np.ndarray]:
+    """``descriptor_image_of(scene, im_id) -> (H, W, D)`` for :func:`run_table3`: the network's
     descriptors of that clutter image, each image computed once."""
     cache: dict[tuple[Path, int], np.ndarray] = {}
 
-    def descriptor_image_of(scene_dir: Path, im_id: int) -> np.ndarray:
-        if (scene_dir, im_id) not in cache:
-            cache[(scene_dir, im_id)] = compute_descriptors(network, read_bop_scene(scene_dir).rgb(im_id))
-        return cache[(scene_dir, im_id)]
+    def descriptor_image_of(scene: BopScene, im_id: int) -> np.ndarray:
+        if (scene.scene_dir, im_id) not in cache:
+            cache[(scene.scene_dir, im_id)] = compute_descriptors(network, scene.rgb(im_id))
+        return cache[(scene.scene_dir, im_id)]
 
     return descriptor_image_of
 
 
-def oracle_descriptor_images() -> Callable[[Path, int], np.ndarray]:
-    """``descriptor_image_of(scene_dir, im_id) -> (H, W, 3)`` for :func:`run_table3`: the oracle's
-    (object coordinates, :func:`shoepose.pose.pipeline.oracle_descriptors`)."""
-    return lambda scene_dir, im_id: oracle_descriptors(read_bop_scene(scene_dir), im_id)
-
-
 def observed_region(scene: BopScene, case: Table3Case) -> np.ndarray:
     """(H, W) bool: the case's box less the visible pixels of the image's other shoes."""
+    image = scene.images[case.im_id]
     x0, y0, x1, y1 = case.box_xyxy
-    region = np.zeros((scene.images[case.im_id].camera.height, scene.images[case.im_id].camera.width), bool)
+    region = np.zeros((image.camera.height, image.camera.width), bool)
     region[y0:y1, x0:x1] = True
-    for g in range(len(scene.images[case.im_id].gts)):
+    for g in range(len(image.gts)):
         if g != case.gt_index:
             region &= ~scene.mask_visib(case.im_id, g)
     return region
@@ -102,7 +96,7 @@ def run_table3(
 ) -> dict[str, dict]:
     """Register every case with every method (and refinement as ``registration.refine`` says).
 
-    ``descriptor_image_of(scene_dir, im_id) -> (H, W, D)`` gives the descriptors that ``template``'s
+    ``descriptor_image_of(scene, im_id) -> (H, W, D)`` gives the descriptors that ``template``'s
     are matched against. Returns, per method: successes, cases, success rate, median and mean ms per
     registration, and the per-case rotation/translation errors.
     """
@@ -112,7 +106,7 @@ def run_table3(
         scene = scenes[case.scene_dir]
         image = scene.images[case.im_id]
         observation = observe(image.camera, scene.depth_m(case.im_id), observed_region(scene, case),
-                              descriptor_image_of(case.scene_dir, case.im_id), registration)
+                              descriptor_image_of(scene, case.im_id), registration)
         T_gt = image.gts[case.gt_index].T_camera_model
         for method in METHODS:
             rng = np.random.default_rng([registration.seed, case.im_id, case.gt_index])
