@@ -2,7 +2,8 @@
 
 ``registration.sigma_descriptor`` and ``registration.refine`` were tuned on descriptors with the
 oracle's scale and noise (``bench_registration``); DON's descriptors have another scale (its hinge
-margin is 0.5) and far more noise. This measures, with the demo's trained models from
+margin is 0.5) and far more noise, so they get their own kernel width, ``sigma_descriptor_don``.
+This measures, with the demo's trained models from
 ``results/demo/`` (it says so and writes nothing when absent), success at (10 deg, 2 cm) and
 (15 deg, 5 cm), ADD-S < 0.1 d and ms per registration for each setting of ``SETTINGS``, on the
 first ``IMAGES`` clutter images, with the true visible masks and with Mask R-CNN + SLIC masks
@@ -26,12 +27,13 @@ from shoepose.evaluation.table3 import network_descriptor_images, run_table3, se
 from shoepose.fusion.fuse_template import read_template
 from shoepose.io.bop import read_bop_scene
 from shoepose.io.bop_results import PoseEstimate
-from shoepose.pose.pipeline import CLASS_OBJ_ID, registration_templates, template_to_model
+from shoepose.pose.pipeline import CLASS_OBJ_ID, registration_for_source, registration_templates, template_to_model
 from shoepose.predict import Predictor
 
 IMAGES = 30
-SETTINGS = ({"sigma_descriptor": 0.025, "refine": False}, {"sigma_descriptor": 0.1, "refine": False},
-            {"sigma_descriptor": 0.4, "refine": False}, {"sigma_descriptor": 0.4, "refine": True})
+SETTINGS = tuple({"sigma_descriptor_don": sigma, "refine": False} for sigma in (0.05, 0.1, 0.2, 0.4, 0.8)) + (
+    {"sigma_descriptor_don": 0.4, "refine": True},
+)
 MASK_SOURCES = ("gt", "maskrcnn_slic")
 
 
@@ -76,7 +78,7 @@ def table3_rows() -> list[dict]:
     for setting in SETTINGS:
         registration = dataclasses.replace(cfg.registration, **setting)
         template = registration_templates(fused, T_template_model, registration)["don"]
-        table = run_table3(cases, descriptor_image_of, template, T_template_model, registration)
+        table = run_table3(cases, descriptor_image_of, template, T_template_model, registration_for_source(registration, "don"))
         rows.append({**setting, **{f"{method}_{key}": (round(row[key], 1) if key == "median_ms" else row[key])
                                    for method, row in table.items() for key in ("successes", "cases", "median_ms")}})
         print(rows[-1], flush=True)

@@ -305,8 +305,9 @@ def test_a_model_of_the_other_decoder_is_refused(tmp_path):
 
 
 def test_pairs_of_every_kind_index_their_images(ci_scenes):
-    cfg = _descriptors("descriptors.background_replace_prob=0", "descriptors.rotate_180_prob=0")
-    rotated_cfg = _descriptors("descriptors.background_replace_prob=0", "descriptors.rotate_180_prob=1")
+    whole = ("descriptors.crop_size=0", "descriptors.colour_jitter_prob=0", "descriptors.background_replace_prob=0")
+    cfg = _descriptors(*whole, "descriptors.rotate_180_prob=0")
+    rotated_cfg = _descriptors(*whole, "descriptors.rotate_180_prob=1")
     scenes = TrainingScenes(split_scenes(ci_scenes, cfg.val_scenes)[0])
     pixels = scenes.width * scenes.height
     seen = set()
@@ -365,7 +366,8 @@ def test_training_lowers_the_loss_and_logs_every_step(small_scenes, tmp_path):
     cfg = _descriptors(
         "descriptors.val_scenes=2", "descriptors.iterations=12", "descriptors.base_lr=1e-5",
         "descriptors.pair_mix.different_object=0", "descriptors.pair_mix.synthetic_multi_object=0",
-        "descriptors.background_replace_prob=0", "descriptors.rotate_180_prob=0",
+        "descriptors.background_replace_prob=0", "descriptors.rotate_180_prob=0", "descriptors.colour_jitter_prob=0",
+        "descriptors.crop_size=0",  # whole images: a jittered crop would differ at every step
     )
     # the DON layout alone trains: the renderer's ground truth is left behind
     don_scenes = tmp_path / "don_scenes"

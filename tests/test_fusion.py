@@ -290,7 +290,13 @@ def test_descriptors_to_colour():
         # the 1st-99th percentile range spans [0, 1]: about 1 % of the points clip at each end
         assert 0.005 < np.mean(rgb[:, 0] == 0.0) < 0.02
     assert descriptors_to_colour(rng.normal(size=(4, 6, 3))).shape == (4, 6, 3)
-    with pytest.raises(ValueError, match=r"finite \(\.\.\., D\)"):
+    # NaN descriptors (outside a crop network's box) are white; the others keep their scale
+    partly = rng.normal(size=(500, 3))
+    partly[:100] = np.nan
+    rgb = descriptors_to_colour(partly)
+    assert np.all(rgb[:100] == 1.0)
+    np.testing.assert_allclose(rgb[100:], descriptors_to_colour(partly[100:]))
+    with pytest.raises(ValueError, match="some finite"):
         descriptors_to_colour(np.full((3, 3), np.nan))
 
 

@@ -31,6 +31,7 @@ from shoepose.pose.multilink import (
     weighted_kabsch,
 )
 from shoepose.pose.observation import build_observation, facing_camera, observation_from_points, voxel_average
+from shoepose.pose.pipeline import registration_for_source
 from shoepose.pose.registration import Template, register, subsample_template
 from shoepose.synth.shoes import generate_shoe
 
@@ -348,3 +349,9 @@ def test_local_registration_on_a_real_scan(cfg):
         result = register(method, template, observation, settings, T_init=np.eye(4))
         degrees, metres = pose_errors(result.T_camera_template, T_true)
         assert result.status == "ok" and degrees < 1.5 and metres < 0.03, (method, with_refine, degrees, metres)
+
+
+def test_each_descriptor_source_registers_with_its_own_kernel_width(cfg):
+    cfg = dataclasses.replace(cfg, sigma_descriptor=0.025, sigma_descriptor_don=0.4)
+    assert registration_for_source(cfg, "don").sigma_descriptor == 0.4
+    assert registration_for_source(cfg, "oracle") == cfg

@@ -11,12 +11,21 @@
 #   fpn, lr 3e-4, 1,600 its:                           21 / 27 px, 6.6 cm  (0.3 s per iteration)
 #   fpn, lr 1e-3, 2,000 its:                           19 / 33 px, 6.0 cm
 #   fpn, lr 3e-4, 4,000 its (x0.9 every 1,000):       20 / 27 px, 6.3 cm  (twice the steps, no better)
+# Object crops and colour jitter (session 6; 600-iteration runs, scored on the box of the true mask):
+#   whole images:                                     25 / 32 px, 7.8 cm, across shoes 8.6 cm
+#   crop_size 160:                                    19 / 26 px, 5.9 cm, across shoes 8.2 cm
+#   crop_size 160, colour_jitter_prob 0.8:            17 / 21 px, 5.4 cm, across shoes 6.6 cm
+# crop_size: the demo's shoes are 44-124 px long (10th-90th percentile) in 320x240 images; a crop
+# of 160 px shows each at about 120 px, and a crop step is 3x cheaper than a whole image.
+# colour_jitter_prob: our shoes differ mostly in their colours; turning the hue of each image on
+# its own makes the net match by shape and pattern, which is what carries over to other shoes.
 # decoder: DON's dilated ResNet runs layers 3 and 4 at stride 8; the fpn decoder keeps their
 # strides and sums them top-down, 3x cheaper per iteration, so the same minutes train 3x the steps.
 # The paper profile sets DON's network, schedule and mix.
 backbone: resnet18
 decoder: fpn
 descriptor_dim: 3
+crop_size: 160
 weights: null
 val_scenes: 4
 iterations: 2000
@@ -36,6 +45,7 @@ pair_mix:
   different_object: 0.0
   synthetic_multi_object: 0.0
 background_replace_prob: 0.5
+colour_jitter_prob: 0.8
 rotate_180_prob: 0.5
 checkpoint_every: 100
 log_every: 10

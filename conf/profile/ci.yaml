@@ -39,6 +39,7 @@ descriptors:
   val_scenes: 1
   pair_mix: {within_scene: 1.0, different_object: 1.0, synthetic_multi_object: 1.0}  # every kind runs in the tests
   iterations: 4
+  crop_size: 64
   matches_per_pair: 300
   non_matches_per_match: 10
   checkpoint_every: 2

@@ -40,6 +40,8 @@ descriptors:
   # DON's shoe runs: dilated ResNet-34 at stride 8, D = 3, 3,500 iterations, Adam lr 1e-4 x 0.9 every 250 steps
   backbone: resnet34
   decoder: dilated
+  crop_size: 0  # DON's: whole images, no colour augmentation
+  colour_jitter_prob: 0.0
   val_scenes: 10
   iterations: 3500
   base_lr: 0.0001

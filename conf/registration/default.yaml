@@ -24,6 +24,9 @@ multilink_iterations: 30
 # DON (benchmarks/bench_don_registration.py, 30 clutter images, true masks, success at 10 deg / 2 cm):
 # 0.025 0.044, 0.1 0.088, 0.4 0.158, 0.4 with refine 0.211; kept at 0.025 for the oracle rows.
 sigma_descriptor: 0.025
+# The same kernel for the network's descriptors (DON units: its hinge margin, 0.5, sets their scale).
+# Measured with benchmarks/bench_don_registration.py (see the README).
+sigma_descriptor_don: 0.4
 # The chosen hypothesis starts within a few degrees. Measured (sigma_descriptor 0.05): 6 mm median
 # 9 EM iterations, 1 cm 10, same errors.
 sigma_init_m: 0.006

@@ -257,7 +257,10 @@ class DescriptorsConfig:
     """Group ``descriptors``: the Dense Object Net and its training (train_descriptors).
 
     The network: a ResNet (``backbone``) run fully convolutionally to output stride 8, a 1x1 head to
-    ``descriptor_dim`` channels, bilinearly upsampled to the input size. ``decoder``: ``dilated``
+    ``descriptor_dim`` channels, bilinearly upsampled to the input size. ``crop_size`` > 0: the
+    network sees each object as the square crop of its mask's box resampled to ``crop_size`` pixels
+    (:mod:`shoepose.descriptors.crops`), in training and at inference; 0: whole images (DON's).
+    ``decoder``: ``dilated``
     (DON's: layers 3 and 4 dilated, stride 8 throughout) or ``fpn`` (layers at their own strides,
     a top-down sum of strides 32, 16 and 8). ``weights``: null trains
     from scratch; a path to a local torchvision ImageNet ResNet state dict initialises the backbone.
@@ -270,12 +273,15 @@ class DescriptorsConfig:
     ``background_non_match_fraction`` of them on the background. Loss: DON's pixelwise
     contrastive loss with hinge ``non_match_margin``, scaled by the number of hard negatives.
     Augmentation: background replaced by a random other image with ``background_replace_prob``,
-    each image rotated by 180 degrees with ``rotate_180_prob``.
+    the hue of each image turned at random (and its saturation and brightness scaled) with
+    ``colour_jitter_prob``, each image rotated by 180 degrees with ``rotate_180_prob``; with
+    ``crop_size`` > 0 the crop box is jittered in size and position.
     """
 
     backbone: str = _choice("resnet18", "resnet34", "resnet50")
     decoder: str = _choice("dilated", "fpn")
     descriptor_dim: int = _bounded(ge=1, le=512)
+    crop_size: int = _bounded(ge=0, le=4096)
     weights: Optional[str] = MISSING
     val_scenes: int = _bounded(ge=1)
     iterations: int = _bounded(ge=1, le=10_000_000)
@@ -292,6 +298,7 @@ class DescriptorsConfig:
     non_match_margin: float = _bounded(gt=0)
     pair_mix: PairMixConfig = field(default_factory=PairMixConfig)
     background_replace_prob: float = _bounded(ge=0, le=1)
+    colour_jitter_prob: float = _bounded(ge=0, le=1)
     rotate_180_prob: float = _bounded(ge=0, le=1)
     checkpoint_every: int = _bounded(ge=1)
     log_every: int = _bounded(ge=1)
@@ -474,7 +481,9 @@ class RegistrationConfig:
     ``normal_neighbours`` nearest; fewer than ``min_points`` points left: status too_few_points.
     Template: farthest-point subsampled to ``template_points`` vertices. Feature ICP: at most
     ``feature_icp_iterations`` Gauss-Newton iterations. Multi-link: descriptor kernel
-    ``sigma_descriptor`` (descriptor units); spatial sigma from ``sigma_init_m``, updated in closed
+    ``sigma_descriptor`` (descriptor units: the oracle's object coordinates and the synthetic
+    benchmarks' descriptors) or ``sigma_descriptor_don`` (the network's descriptors, whose hinge
+    margin sets their scale; :func:`shoepose.pose.pipeline.registration_for_source`); spatial sigma from ``sigma_init_m``, updated in closed
     form, never below ``sigma_min_m``; ``outlier_weight``, CPD's mixture weight w < 1 of uniform
     clutter; the kernel truncated at ``kernel_truncation_std`` standard deviations; a
     point-to-plane M-step with ``point_to_point_weight`` times the point-to-point cost added when
@@ -499,6 +508,7 @@ class RegistrationConfig:
     feature_icp_iterations: int = _bounded(ge=1, le=10_000)
     multilink_iterations: int = _bounded(ge=1, le=10_000)
     sigma_descriptor: float = _bounded(gt=0)
+    sigma_descriptor_don: float = _bounded(gt=0)
     sigma_init_m: float = _bounded(gt=0, le=1)
     sigma_min_m: float = _bounded(gt=0, le=1)
     outlier_weight: float = _bounded(gt=0, le=0.99)

@@ -47,7 +47,13 @@ from shoepose.io.images import PartialFolder, read_depth_m, read_rgb, write_json
 from shoepose.io.redwood import read_open3d_intrinsics
 from shoepose.paths import ResultPaths
 from shoepose.pose.observation import observe
-from shoepose.pose.pipeline import CLASS_OBJ_ID, registration_templates, slic_with_k_star, template_to_model
+from shoepose.pose.pipeline import (
+    CLASS_OBJ_ID,
+    registration_for_source,
+    registration_templates,
+    slic_with_k_star,
+    template_to_model,
+)
 from shoepose.pose.registration import METHODS, register
 from shoepose.segmentation.maskrcnn import load_maskrcnn, predict
 from shoepose.segmentation.slic import refine_detection
@@ -66,7 +72,8 @@ class InstancePose:
     status: the registration's status ("ok", "too_few_points", "no_correspondences").
     fitness: the registration fitness in [0, 1] (0 when not "ok").
     T_camera_model: (4, 4) float64 pose of the object frame in the camera frame, metres; NaN when not "ok".
-    observed_points: points of the observation after down-sampling. seconds: observation + registration.
+    observed_points: points of the observation after down-sampling. seconds: observation + registration
+    (+ the instance's descriptors, for a crop network).
     """
 
     detection_score: float
@@ -82,7 +89,8 @@ class InstancePose:
 @dataclass(frozen=True)
 class FramePrediction:
     """Every instance of one frame (best fitness first) and the seconds each step took
-    (``masks``, ``descriptors``, ``registration``, ``total``)."""
+    (``masks``, ``descriptors``, ``registration``, ``total``; a crop network's descriptors are made
+    per instance and counted in ``registration``)."""
 
     instances: list[InstancePose]
     seconds: dict[str, float]
@@ -187,23 +195,25 @@ class Predictor:
             detections = self._detect(rgb_net, depth_m)
         mask_seconds = time.perf_counter() - start
 
-        if descriptor_image is None:
+        if descriptor_image is None and not self.network.crop_size:  # a crop network describes each detection below
             descriptor_image = compute_descriptors(self.network, rgb_net)
             if net_size != (width, height):
                 descriptor_image = cv2.resize(descriptor_image, (width, height), interpolation=cv2.INTER_LINEAR)
                 if descriptor_image.ndim == 2:  # cv2 drops a single channel
                     descriptor_image = descriptor_image[..., None]
-        elif np.shape(descriptor_image)[:2] != (height, width):
+        elif descriptor_image is not None and np.shape(descriptor_image)[:2] != (height, width):
             raise ValueError(f"descriptor_image: expected shape ({height}, {width}, D), got {np.shape(descriptor_image)}")
         descriptor_seconds = time.perf_counter() - start - mask_seconds
 
         template = self.templates[descriptor_source]
+        registration = registration_for_source(self.config.registration, descriptor_source)
         rng = np.random.default_rng([self.config.registration.seed, seed])
         instances = []
         for score, box, mask in detections:
             t0 = time.perf_counter()
-            observation = observe(camera, depth_m, mask, descriptor_image, self.config.registration)
-            result = register(self.method, template, observation, self.config.registration, rng=rng)
+            instance_descriptors = compute_descriptors(self.network, rgb, mask) if descriptor_image is None else descriptor_image
+            observation = observe(camera, depth_m, mask, instance_descriptors, self.config.registration)
+            result = register(self.method, template, observation, registration, rng=rng)
             instances.append(InstancePose(
                 detection_score=score, box_xyxy=box, mask=mask, status=result.status, fitness=result.fitness,
                 T_camera_model=result.T_camera_template @ self.T_template_model, observed_points=len(observation.points_camera_m),

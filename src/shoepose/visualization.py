@@ -153,17 +153,20 @@ def descriptors_to_colour(descriptors: np.ndarray) -> np.ndarray:
 
     D = 3: each channel min-max normalised over the array (over its 1st to 99th percentile, so a
     few outliers do not wash the rest out); D > 3: the first three principal components, normalised
-    the same way; D < 3: the missing channels are 0.
+    the same way; D < 3: the missing channels are 0. Pixels with a NaN descriptor (outside a crop
+    network's box) are white.
     """
     values = np.asarray(descriptors, dtype=np.float64)
-    if values.ndim < 2 or values.size == 0 or not np.isfinite(values).all():
-        raise ValueError(f"descriptors: expected a non-empty finite (..., D) array, got shape {values.shape}")
-    flat = values.reshape(-1, values.shape[-1])
+    flat = values.reshape(-1, values.shape[-1]) if values.ndim >= 2 else values
+    described = np.isfinite(flat).all(axis=1) if values.ndim >= 2 else np.zeros(0, bool)
+    if values.ndim < 2 or not described.any() or np.isinf(values).any():
+        raise ValueError(f"descriptors: expected a (..., D) array with finite or NaN values, some finite, got shape {values.shape}")
+    flat = flat[described]
     if flat.shape[1] > 3:
         centred = flat - flat.mean(axis=0)
         _, _, basis = np.linalg.svd(centred[:: max(1, len(centred) // 20000)], full_matrices=False)
         flat = centred @ basis[:3].T
     low, high = np.percentile(flat, [1, 99], axis=0)
-    colour = np.clip((flat - low) / np.where(high > low, high - low, 1.0), 0, 1)
-    colour = np.pad(colour, ((0, 0), (0, 3 - colour.shape[1])))
+    colour = np.ones((len(described), 3))
+    colour[described] = np.pad(np.clip((flat - low) / np.where(high > low, high - low, 1.0), 0, 1), ((0, 0), (0, 3 - flat.shape[1])))
     return colour.reshape(values.shape[:-1] + (3,))

@@ -79,7 +79,9 @@ class _Views:
     def descriptors(self, scene_dir: Path, index: int) -> np.ndarray:
         key = (scene_dir, index)
         if key not in self._descriptors:
-            self._descriptors[key] = compute_descriptors(self.model, self.scene(scene_dir).rgb(index))
+            self._descriptors[key] = compute_descriptors(
+                self.model, self.scene(scene_dir).rgb(index), self.exact_mask(scene_dir, index)
+            )
         return self._descriptors[key]
 
     def exact_mask(self, scene_dir: Path, index: int) -> np.ndarray:
@@ -105,11 +107,12 @@ def best_match_errors(
         )
     flat_b = torch.from_numpy(descriptors_b.reshape(-1, dim))
     queries = torch.from_numpy(np.ascontiguousarray(descriptors_a[uv_a[:, 1], uv_a[:, 0]]))
-    distances = torch.cdist(queries, flat_b)  # (M, H * W)
+    distances = torch.cdist(queries, flat_b).nan_to_num_(nan=torch.inf)  # (M, H * W); B's undescribed pixels never match
     best = distances.argmin(dim=1).numpy()
     best_uv = np.stack([best % width, best // width], axis=1)
     true_distance = distances[torch.arange(len(uv_b)), torch.from_numpy(uv_b[:, 1] * width + uv_b[:, 0])]
-    fraction_closer = (distances < true_distance[:, None]).float().mean(dim=1).numpy()
+    described = torch.isfinite(flat_b).all(dim=1)
+    fraction_closer = (distances[:, described] < true_distance[:, None]).float().mean(dim=1).numpy()
 
     depth_best = depth_b_m[best_uv[:, 1], best_uv[:, 0]].astype(np.float64)
     depth_true = depth_b_m[uv_b[:, 1], uv_b[:, 0]].astype(np.float64)

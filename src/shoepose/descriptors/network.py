@@ -3,7 +3,8 @@
 Conventions, stated once:
 
 - Images in code are (H, W, 3) uint8 RGB; descriptor images are (H, W, D) float32, one D-vector
-  per pixel, at the input's resolution. Batched tensors are (B, 3, H, W) in, (B, D, H, W) out.
+  per pixel, at the input's resolution. A network trained on object crops (``crop_size`` > 0)
+  describes the pixels of one object's crop box and is NaN elsewhere (:func:`compute_descriptors`). Batched tensors are (B, 3, H, W) in, (B, D, H, W) out.
 - The network normalises its input itself, with DON's image statistics (``DON_IMAGE_MEAN``,
   ``DON_IMAGE_STD``, per channel, of RGB in [0, 1]), so callers pass raw [0, 1] RGB.
 - Files: ``model.pt`` is ``{"config": dict, "state_dict": ...}``, loadable with
@@ -23,6 +24,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from shoepose.config import DescriptorsConfig
+from shoepose.descriptors.crops import crop_image, crop_to_image, mask_box
 from shoepose.errors import DataFileError
 from shoepose.io.torch_files import load_torch_file, save_torch_file
 
@@ -31,7 +33,7 @@ DON_IMAGE_MEAN = (0.5573105812072754, 0.37420374155044556, 0.37020164728164673)
 DON_IMAGE_STD = (0.24336038529872894, 0.2987397611141205, 0.31875079870224)
 FPN_CHANNELS = 128
 # settings that change the network or what it computes: a model file must agree on all of them
-ARCHITECTURE_KEYS = ("backbone", "decoder", "descriptor_dim")
+ARCHITECTURE_KEYS = ("backbone", "decoder", "descriptor_dim", "crop_size")
 
 
 class DenseDescriptorNet(nn.Module):
@@ -44,8 +46,9 @@ class DenseDescriptorNet(nn.Module):
     ``forward`` takes (B, 3, H, W) float RGB in [0, 1] and returns (B, D, H, W) descriptors.
     """
 
-    def __init__(self, backbone: str, descriptor_dim: int, decoder: str = "dilated") -> None:
+    def __init__(self, backbone: str, descriptor_dim: int, decoder: str = "dilated", crop_size: int = 0) -> None:
         super().__init__()
+        self.crop_size = crop_size
         if decoder not in ("dilated", "fpn"):
             raise ValueError(f"decoder: expected 'dilated' or 'fpn', got {decoder!r}")
         resnet = _dilated_resnet(backbone) if decoder == "dilated" else getattr(torchvision.models, backbone)(weights=None)
@@ -111,7 +114,7 @@ def _dilated_resnet(backbone: str) -> torchvision.models.ResNet:
 def build_descriptor_net(cfg: DescriptorsConfig) -> DenseDescriptorNet:
     """The network of ``cfg``; ``cfg.weights`` (a local torchvision ImageNet ResNet file) initialises
     the backbone when given. Nothing is ever downloaded."""
-    model = DenseDescriptorNet(cfg.backbone, cfg.descriptor_dim, cfg.decoder)
+    model = DenseDescriptorNet(cfg.backbone, cfg.descriptor_dim, cfg.decoder, cfg.crop_size)
     if cfg.weights is not None:
         _load_backbone(model, Path(cfg.weights))
     return model
@@ -154,7 +157,7 @@ def load_descriptor_net(path: Path, expected_cfg: DescriptorsConfig | None = Non
         ]
         if differing:
             raise DataFileError(path, f"descriptor network was trained with another architecture: {', '.join(differing)}")
-    model = DenseDescriptorNet(config["backbone"], config["descriptor_dim"], config["decoder"])
+    model = DenseDescriptorNet(config["backbone"], config["descriptor_dim"], config["decoder"], config["crop_size"])
     try:
         model.load_state_dict(state)
     except RuntimeError as error:
@@ -174,10 +177,30 @@ def rgb_to_tensor(rgb: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float().div_(255)
 
 
-def compute_descriptors(model: DenseDescriptorNet, rgb: np.ndarray) -> np.ndarray:
-    """(H, W, D) float32 descriptor image of one (H, W, 3) uint8 RGB image (any size)."""
+def compute_descriptors(model: DenseDescriptorNet, rgb: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """(H, W, D) float32 descriptor image of one (H, W, 3) uint8 RGB image (any size).
+
+    A network with ``crop_size`` > 0 needs the (H, W) bool ``mask`` of the object to describe: it
+    runs on the crop of the mask's box and returns its descriptors at the image pixels of that box,
+    NaN elsewhere (:mod:`shoepose.descriptors.crops`); all NaN for an empty mask. A whole-image
+    network ignores ``mask``.
+    """
     device = next(model.parameters()).device
     model.eval()
+    box = None
+    if model.crop_size:
+        if mask is None:
+            raise ValueError(f"mask: a network trained on {model.crop_size}-pixel object crops needs the object's mask")
+        if mask.shape != rgb.shape[:2] or mask.dtype != bool:
+            raise ValueError(f"mask: expected a {rgb.shape[:2]} bool array (the image's size), got {mask.shape} {mask.dtype}")
+        if not mask.any():
+            return np.full(mask.shape + (model.head.out_channels,), np.nan, dtype=np.float32)
+        box = mask_box(mask)
+        _check_rgb(rgb, "rgb")
+        network_input = crop_image(rgb, box, model.crop_size)
+    else:
+        network_input = rgb
     with torch.inference_mode():
-        out = model(rgb_to_tensor(rgb).unsqueeze(0).to(device))[0]
-    return out.permute(1, 2, 0).cpu().numpy().astype(np.float32)
+        out = model(rgb_to_tensor(network_input).unsqueeze(0).to(device))[0]
+    descriptors = out.permute(1, 2, 0).cpu().numpy().astype(np.float32)
+    return descriptors if box is None else crop_to_image(descriptors, box, rgb.shape[:2])

@@ -60,6 +60,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
 import torch.distributed as dist
@@ -76,6 +77,7 @@ from shoepose.descriptors.correspondences import (
     sample_cross_object_pairs,
     sample_non_matches,
 )
+from shoepose.descriptors.crops import crop_image, image_to_crop, jittered_box, mask_box
 from shoepose.descriptors.loss import LOSS_NAMES, pixelwise_contrastive_loss
 from shoepose.descriptors.network import build_descriptor_net, save_descriptor_net
 from shoepose.descriptors.scenes import object_id_of, split_scenes
@@ -92,6 +94,11 @@ PAIR_KINDS = ("within_scene", "different_object", "synthetic_multi_object")
 MAX_VIEW_DRAWS = 10
 CROSS_OBJECT_SAMPLES_PER_MATCH = 2
 BACKGROUND_NOISE = 50
+# the training crop's box: side x U(0.8, 1.2), centre moved by up to 0.1 of the side
+CROP_SCALE_JITTER = 0.2
+CROP_SHIFT_JITTER = 0.1
+SATURATION_JITTER = 0.5
+VALUE_JITTER = 0.3
 RECENT_ITERATIONS = 20  # returned losses are means over this many last iterations
 LOGGED = LOSS_NAMES + ("hard_negative_fraction",)
 
@@ -187,6 +194,16 @@ def replace_background(rgb: np.ndarray, mask: np.ndarray, rng: np.random.Generat
     return out
 
 
+def jitter_colours(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """``rgb`` (H, W, 3) uint8 with its hue turned by a uniform random angle, its saturation scaled
+    by U(1 - SATURATION_JITTER, 1 + SATURATION_JITTER) and its brightness by U(1 - VALUE_JITTER, 1 + VALUE_JITTER)."""
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV_FULL).astype(np.float64)  # every channel in [0, 255]
+    hsv[..., 0] = (hsv[..., 0] + rng.uniform(0, 256)) % 256
+    hsv[..., 1] *= rng.uniform(1 - SATURATION_JITTER, 1 + SATURATION_JITTER)
+    hsv[..., 2] *= rng.uniform(1 - VALUE_JITTER, 1 + VALUE_JITTER)
+    return cv2.cvtColor(np.clip(hsv, 0, 255).astype(np.uint8), cv2.COLOR_HSV2RGB_FULL)
+
+
 def random_offset(mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """(2,) int64 shift (du, dv), uniform over the shifts that keep the non-empty (H, W) ``mask`` in the image."""
     v, u = np.nonzero(mask)
@@ -253,23 +270,49 @@ def _non_matches(
 def _augmented(
     pair: TrainingPair, mask_a: np.ndarray, mask_b: np.ndarray, cfg: DescriptorsConfig, rng: np.random.Generator
 ) -> TrainingPair:
-    """Background replacement and 180-degree rotation of each image, the pixel indices following."""
-    rgbs, rotated = [pair.rgb_a, pair.rgb_b], [False, False]
+    """Background replacement, the object crop and 180-degree rotation of each image, the pixel indices following.
+
+    With ``cfg.crop_size`` > 0 each image becomes the crop of its mask's box
+    (:func:`~shoepose.descriptors.crops.mask_box`), jittered by ``CROP_SCALE_JITTER`` and
+    ``CROP_SHIFT_JITTER``; a match or non-match with a pixel outside either crop is dropped.
+    """
+    rgbs, rotated, boxes = [pair.rgb_a, pair.rgb_b], [False, False], [None, None]
     for side, mask in enumerate((mask_a, mask_b)):
         replace, rotated[side] = rng.random() < cfg.background_replace_prob, rng.random() < cfg.rotate_180_prob
         if replace:
             rgbs[side] = replace_background(rgbs[side], mask, rng)
+        if rng.random() < cfg.colour_jitter_prob:
+            rgbs[side] = jitter_colours(rgbs[side], rng)
+        if cfg.crop_size:
+            boxes[side] = jittered_box(mask_box(mask), CROP_SCALE_JITTER, CROP_SHIFT_JITTER, rng)
+            rgbs[side] = crop_image(rgbs[side], boxes[side], cfg.crop_size)
         if rotated[side]:
             rgbs[side] = np.ascontiguousarray(rgbs[side][::-1, ::-1])
 
     def moved(index_a: np.ndarray, index_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return (
-            mask_a.size - 1 - index_a if rotated[0] else index_a,
-            mask_b.size - 1 - index_b if rotated[1] else index_b,
-        )
+        indices, keep = [index_a, index_b], np.ones(len(index_a), dtype=bool)
+        for side, mask in enumerate((mask_a, mask_b)):
+            if boxes[side] is not None:
+                indices[side], inside = _index_in_crop(indices[side], mask.shape[1], boxes[side], cfg.crop_size)
+                keep &= inside
+        moved_indices = []
+        for side, (index, mask) in enumerate(zip(indices, (mask_a, mask_b))):
+            pixels = cfg.crop_size**2 if boxes[side] is not None else mask.size
+            moved_indices.append(pixels - 1 - index[keep] if rotated[side] else index[keep])
+        return moved_indices[0], moved_indices[1]
 
     non_matches = {kind: moved(*indices) for kind, indices in pair.non_matches.items()}
     return TrainingPair(pair.kind, rgbs[0], rgbs[1], moved(*pair.matches), non_matches)
+
+
+def _index_in_crop(
+    index: np.ndarray, width: int, box: tuple[float, float, float], size: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(flat indices in the crop, (N,) bool inside it) of the (N,) flat image pixel indices ``index``."""
+    uv = np.stack([index % width, index // width], axis=1)
+    crop_uv = np.rint(image_to_crop(uv, box, size)).astype(np.int64)
+    inside = ((crop_uv >= 0) & (crop_uv < size)).all(axis=1)
+    return np.where(inside, crop_uv[:, 1] * size + crop_uv[:, 0], 0), inside
 
 
 def _no_pixels() -> tuple[np.ndarray, np.ndarray]:

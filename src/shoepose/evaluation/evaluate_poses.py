@@ -42,7 +42,12 @@ from shoepose.io.bop import read_bop_scene  # noqa: E402
 from shoepose.io.bop_results import read_bop_results  # noqa: E402
 from shoepose.io.images import atomic_write_text, read_json, write_json  # noqa: E402
 from shoepose.pose.combinations import combinations  # noqa: E402
-from shoepose.pose.pipeline import oracle_descriptors, registration_templates, template_to_model  # noqa: E402
+from shoepose.pose.pipeline import (  # noqa: E402
+    oracle_descriptors,
+    registration_for_source,
+    registration_templates,
+    template_to_model,
+)
 from shoepose.synth.objects import load_objects  # noqa: E402
 from shoepose.visualization import save_figure  # noqa: E402
 
@@ -166,10 +171,13 @@ def evaluate_poses(
     table3 = {}
     for source in estimate.descriptor_sources:
         if source == "oracle":
-            descriptor_image_of = oracle_descriptors
+            def descriptor_image_of(scene, im_id, region):  # the object coordinates of the whole image
+                return oracle_descriptors(scene, im_id)
         else:
             descriptor_image_of = network_descriptor_images(load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors))
-        table3[source] = run_table3(cases, descriptor_image_of, templates[source], T_template_model, registration)
+        table3[source] = run_table3(
+            cases, descriptor_image_of, templates[source], T_template_model, registration_for_source(registration, source)
+        )
 
     out_dir = Path(out_dir)
     write_json(out_dir / "pose_metrics.json", {

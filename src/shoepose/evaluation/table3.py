@@ -62,12 +62,15 @@ def select_cases(clutter_dir: Path, cfg: EvaluatePosesConfig) -> list[Table3Case
     return [candidates[i] for i in sorted(picks)]
 
 
-def network_descriptor_images(network: DenseDescriptorNet) -> Callable[[BopScene, int], np.ndarray]:
-    """``descriptor_image_of(scene, im_id) -> (H, W, D)`` for :func:`run_table3`: the network's
-    descriptors of that clutter image, each image computed once."""
+def network_descriptor_images(network: DenseDescriptorNet) -> Callable[[BopScene, int, np.ndarray], np.ndarray]:
+    """``descriptor_image_of(scene, im_id, region) -> (H, W, D)`` for :func:`run_table3`: the
+    network's descriptors of that clutter image, each image computed once; a crop network's
+    (``crop_size`` > 0) of the crop around ``region`` (H, W) bool, each time."""
     cache: dict[tuple[Path, int], np.ndarray] = {}
 
-    def descriptor_image_of(scene: BopScene, im_id: int) -> np.ndarray:
+    def descriptor_image_of(scene: BopScene, im_id: int, region: np.ndarray) -> np.ndarray:
+        if network.crop_size:
+            return compute_descriptors(network, scene.rgb(im_id), region)
         if (scene.scene_dir, im_id) not in cache:
             cache[(scene.scene_dir, im_id)] = compute_descriptors(network, scene.rgb(im_id))
         return cache[(scene.scene_dir, im_id)]
@@ -96,8 +99,8 @@ def run_table3(
 ) -> dict[str, dict]:
     """Register every case with every method (and refinement as ``registration.refine`` says).
 
-    ``descriptor_image_of(scene, im_id) -> (H, W, D)`` gives the descriptors that ``template``'s
-    are matched against. Returns, per method: successes, cases, success rate, median and mean ms per
+    ``descriptor_image_of(scene, im_id, region) -> (H, W, D)`` gives the descriptors that
+    ``template``'s are matched against, at least over ``region`` (:func:`observed_region`). Returns, per method: successes, cases, success rate, median and mean ms per
     registration, and the per-case rotation/translation errors.
     """
     rows: dict[str, list[tuple[float, float, float]]] = {method: [] for method in METHODS}  # (deg, cm, seconds)
@@ -105,8 +108,9 @@ def run_table3(
     for case in cases:
         scene = scenes[case.scene_dir]
         image = scene.images[case.im_id]
-        observation = observe(image.camera, scene.depth_m(case.im_id), observed_region(scene, case),
-                              descriptor_image_of(scene, case.im_id), registration)
+        region = observed_region(scene, case)
+        observation = observe(image.camera, scene.depth_m(case.im_id), region,
+                              descriptor_image_of(scene, case.im_id, region), registration)
         T_gt = image.gts[case.gt_index].T_camera_model
         for method in METHODS:
             rng = np.random.default_rng([registration.seed, case.im_id, case.gt_index])

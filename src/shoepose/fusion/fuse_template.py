@@ -245,7 +245,10 @@ def build_template(
 
     model = load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors_cfg)
     model.to(torch_device(descriptors_cfg.device, "descriptors.device"))
-    descriptor_images = [compute_descriptors(model, rgb) for rgb in rgbs]
+    # a crop network describes the shoe in its mask's box (DON's mask: what stands on the table)
+    descriptor_images = [
+        compute_descriptors(model, rgb, scene.mask(i) if model.crop_size else None) for i, rgb in zip(indices, rgbs)
+    ]
     descriptors, views_seen = colour_vertices(
         points_world, scene.camera, depths, T_world_cameras, descriptor_images, cfg.visibility_margin_m
     )

@@ -82,6 +82,12 @@ def registration_templates(template: FusedTemplate, T_template_model: np.ndarray
     return {name: subsample_template(t, cfg.template_points) for name, t in full.items()}
 
 
+def registration_for_source(cfg: RegistrationConfig, descriptor_source: str) -> RegistrationConfig:
+    """``cfg`` with the descriptor kernel width of ``descriptor_source``: ``sigma_descriptor_don`` for
+    the network's descriptors (``"don"``), ``sigma_descriptor`` for the oracle's."""
+    return replace(cfg, sigma_descriptor=cfg.sigma_descriptor_don) if descriptor_source == "don" else cfg
+
+
 def oracle_descriptors(scene: BopScene, im_id: int) -> np.ndarray:
     """(H, W, 3) oracle descriptor image: object coordinates / ORACLE_UNIT_M, background ORACLE_BACKGROUND."""
     coords = read_object_coords(scene.scene_dir / OBJECT_COORDS_DIR / f"{im_id:06d}.png") / ORACLE_UNIT_M
@@ -157,8 +163,9 @@ def estimate_poses(
         camera = scene.images[im_id].camera
         rgb, depth_m = scene.rgb(im_id), scene.depth_m(im_id)
         masks = segmenter.masks(sources, scene, im_id, rgb, depth_m)
-        descriptor_images, descriptor_seconds = {}, {"oracle": 0.0}
-        if "don" in cfg.descriptor_sources:
+        # one descriptor image per image and source; a crop network's (None here) is made per mask
+        descriptor_images, descriptor_seconds = {"don": None}, {"oracle": 0.0, "don": 0.0}
+        if "don" in cfg.descriptor_sources and not network.crop_size:
             start = time.perf_counter()
             descriptor_images["don"] = compute_descriptors(network, rgb)
             descriptor_seconds["don"] = time.perf_counter() - start
@@ -169,13 +176,17 @@ def estimate_poses(
             observations = []
             for mask in mask_list:
                 start = time.perf_counter()
-                observation = observe(camera, depth_m, mask, descriptor_images[descriptor_source], registration)
+                descriptor_image = descriptor_images[descriptor_source]
+                if descriptor_image is None:
+                    descriptor_image = compute_descriptors(network, rgb, mask)
+                observation = observe(camera, depth_m, mask, descriptor_image, registration)
                 observations.append((observation, time.perf_counter() - start))
+            source_registration = registration_for_source(registration, descriptor_source)
             for combo in group:
                 image_estimates, seconds = [], mask_seconds + descriptor_seconds[descriptor_source]
                 rng = np.random.default_rng([registration.seed, int(scene_dir.name), im_id])
                 for observation, observation_seconds in observations:
-                    result = register(combo.method, templates[descriptor_source], observation, registration, rng=rng)
+                    result = register(combo.method, templates[descriptor_source], observation, source_registration, rng=rng)
                     seconds += observation_seconds + result.seconds
                     stats[combo.name]["registrations"] += 1
                     stats[combo.name]["registration_seconds"] += result.seconds
