@@ -6,7 +6,8 @@ Needs ``results/demo/`` from ``make demo`` (it says so and writes nothing when a
   demo's single-shoe scenes;
 - Mask R-CNN training images per second (``TRAIN_ITERATIONS`` iterations of the demo settings on
   the demo's composites) and inference ms per image (the demo model on val composites);
-- descriptor inference ms per image at the demo size (320x240) and at 640x480;
+- descriptor inference ms per image at the demo size (320x240) and at 640x480 (a crop network's:
+  per object, one shoe-sized box at the image centre, its crop and the way back to the image);
 - end to end, ``shoepose.predict.Predictor`` on ``FRAMES`` clutter frames at the demo size and
   upscaled to 640x480 (the networks see the demo size either way, registration uses every depth
   pixel): segmentation + SLIC, descriptors, observation + registration of every instance, per
@@ -74,10 +75,14 @@ def descriptor_ms(cfg) -> dict[str, float]:
     out = {}
     for width, height in ((cfg.render.camera.width, cfg.render.camera.height), (640, 480)):
         rgb = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+        mask = None
+        if network.crop_size:  # one object: a shoe-sized box (a quarter of the width) at the centre
+            mask = np.zeros((height, width), bool)
+            mask[3 * height // 8: 5 * height // 8, 3 * width // 8: 5 * width // 8] = True
         seconds = []
         for _ in range(FRAMES + 1):
             start = time.perf_counter()
-            compute_descriptors(network, rgb)
+            compute_descriptors(network, rgb, mask)
             seconds.append(time.perf_counter() - start)
         out[f"{width}x{height}"] = _median_ms(seconds[1:])
     return out

@@ -272,6 +272,11 @@ def test_colouring_samples_the_nearest_pixel_centre():
     mean, seen = colour_vertices(points, camera, [depth], [np.eye(4)], [descriptors], 0.001)
     np.testing.assert_array_equal(seen, [1, 1, 1, 0, 1, 0])
     np.testing.assert_allclose(mean[seen == 1], [[10, 21], [11, 3], [0, 0], [39, 29]])
+    undescribed = descriptors.copy()
+    undescribed[21, 10] = np.nan  # the first point's pixel, outside a crop network's box
+    mean, seen = colour_vertices(points, camera, [depth], [np.eye(4)], [undescribed], 0.001)
+    np.testing.assert_array_equal(seen, [0, 1, 1, 0, 1, 0])
+    assert np.isnan(mean[0]).all() and np.isfinite(mean[1]).all()
     with pytest.raises(ValueError, match=r"descriptor_images\[0\]: expected shape \(30, 40, D\).*got \(30, 40\)"):
         colour_vertices(points, camera, [depth], [np.eye(4)], [depth], 0.001)
     with pytest.raises(ValueError, match=r"T_world_cameras: expected 1 entries"):

@@ -15,6 +15,9 @@
 #   whole images:                                     25 / 32 px, 7.8 cm, across shoes 8.6 cm
 #   crop_size 160:                                    19 / 26 px, 5.9 cm, across shoes 8.2 cm
 #   crop_size 160, colour_jitter_prob 0.8:            17 / 21 px, 5.4 cm, across shoes 6.6 cm
+#   the same with descriptor_dim 8:                   17 / 23 px, 5.5 cm, across shoes 7.0 cm (D = 3 kept)
+#   the same, 2,000 iterations (the demo):            14 / 20 px, 4.6 cm, across shoes 7.2 cm
+# (runs outside the DAG: /tmp script calling train_descriptors + evaluate_descriptors on results/demo)
 # crop_size: the demo's shoes are 44-124 px long (10th-90th percentile) in 320x240 images; a crop
 # of 160 px shows each at about 120 px, and a crop step is 3x cheaper than a whole image.
 # colour_jitter_prob: our shoes differ mostly in their colours; turning the hue of each image on

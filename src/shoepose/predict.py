@@ -5,11 +5,13 @@ Conventions, stated once:
 
 - The OpenCV camera frame and metres; depth is z-depth, 0 or NaN where the sensor gave none; a pose
   is ``T_camera_model`` of the class's object frame, as in ``estimate_poses``' CSVs.
-- Frames of another size than training: the networks (Mask R-CNN, SLIC, DON) see the RGB image
-  resized so that its width is the training width (``render.camera.width`` of the results' config),
-  aspect kept, because a CNN is not scale-invariant and the shoes then look as large as in training
-  when the field of view is similar. Masks come back to the frame's size by nearest neighbour, the
-  descriptor image by bilinear interpolation; depth and intrinsics are used at the frame's own size.
+- Frames of another size than training: Mask R-CNN and SLIC (and a whole-image DON) see the RGB
+  image resized so that its width is the training width (``render.camera.width`` of the results'
+  config), aspect kept, because a CNN is not scale-invariant and the shoes then look as large as in
+  training when the field of view is similar. Masks come back to the frame's size by nearest
+  neighbour, the descriptor image by bilinear interpolation; depth and intrinsics are used at the
+  frame's own size. A crop DON (``descriptors.crop_size`` > 0) describes each instance from its
+  mask's crop of the full-size frame, which shows the shoe at the crop's size whatever the frame's.
 - Mask sources (``MASK_SOURCES``): ``maskrcnn_slic`` (the default, the report's pipeline),
   ``maskrcnn``, and ``none`` (the whole depth image as one observation). A caller with masks of its
   own passes them to :meth:`Predictor.predict_frame` instead.

@@ -10,7 +10,9 @@ Conventions, stated once:
   renderer; all shoes share the object frame) is nearest to that of ``uv_a``, kept when nearer than
   ``max_cross_instance_distance_m``. DON could only hand-label these.
 - The best match of ``uv_a`` is the pixel of B, over the whole image, whose descriptor is nearest
-  (L2) to A's descriptor at ``uv_a``. Per match we report, as DON does:
+  (L2) to A's descriptor at ``uv_a``. A crop network (``crop_size`` > 0) describes each view in
+  the crop box of its exact mask, so there the search, and the false-positive fraction, cover
+  B's box, the region estimate_poses matches in. Per match we report, as DON does:
   pixel error ``|best - uv_b|`` (pixels); 3-D error, the distance between the camera-frame points of
   ``best`` and ``uv_b`` back-projected with B's rendered depth (cm; undefined and excluded where
   B has no depth at ``best``); and the fraction of B's pixels whose descriptor is closer to A's
@@ -248,7 +250,8 @@ def cdf_figure(errors: dict[str, MatchErrors], path: Path) -> None:
 
 
 def descriptor_images_figure(views: _Views, val: list[Path], count: int, path: Path) -> None:
-    """RGB above descriptor image for ``count`` views of the held-out scenes (one shared colour scale)."""
+    """RGB above descriptor image for ``count`` views of the held-out scenes (one shared colour scale),
+    each shown over the pixels its descriptors cover (a crop network's box, else the whole image)."""
     picks = []
     for k in range(count):
         scene_dir = val[k % len(val)]
@@ -257,8 +260,12 @@ def descriptor_images_figure(views: _Views, val: list[Path], count: int, path: P
     descriptor_images = [views.descriptors(s, i) for s, i in picks]
     colours = descriptors_to_colour(np.stack(descriptor_images))
     fig, axes = plt.subplots(2, count, figsize=(3.2 * count, 5.2), squeeze=False)
-    for column, ((scene_dir, index), colour) in enumerate(zip(picks, colours)):
-        axes[0, column].imshow(views.scene(scene_dir).rgb(index))
+    for column, ((scene_dir, index), colour, descriptors) in enumerate(zip(picks, colours, descriptor_images)):
+        rgb = views.scene(scene_dir).rgb(index)
+        rows, cols = np.nonzero(np.isfinite(descriptors).all(axis=2))  # a crop network's box; else the image
+        window = np.s_[rows.min():rows.max() + 1, cols.min():cols.max() + 1]
+        rgb, colour = rgb[window], colour[window]
+        axes[0, column].imshow(rgb)
         axes[0, column].set_title(f"{scene_dir.name} #{index}", fontsize=7)
         axes[1, column].imshow(colour)
         for row in (0, 1):

@@ -4,7 +4,8 @@ Conventions, stated once:
 
 - Images in code are (H, W, 3) uint8 RGB; descriptor images are (H, W, D) float32, one D-vector
   per pixel, at the input's resolution. A network trained on object crops (``crop_size`` > 0)
-  describes the pixels of one object's crop box and is NaN elsewhere (:func:`compute_descriptors`). Batched tensors are (B, 3, H, W) in, (B, D, H, W) out.
+  describes the pixels of one object's crop box and is NaN elsewhere (:func:`compute_descriptors`).
+  Batched tensors are (B, 3, H, W) in, (B, D, H, W) out.
 - The network normalises its input itself, with DON's image statistics (``DON_IMAGE_MEAN``,
   ``DON_IMAGE_STD``, per channel, of RGB in [0, 1]), so callers pass raw [0, 1] RGB.
 - Files: ``model.pt`` is ``{"config": dict, "state_dict": ...}``, loadable with

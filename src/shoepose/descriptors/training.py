@@ -35,8 +35,15 @@ Conventions, stated once:
   becomes a random solid colour or two-colour gradient, half the time with uniform noise of
   +-``BACKGROUND_NOISE`` levels (DON's code, ``domain_randomize_background``). Another training
   frame would put our table and other shoes in the background, where they would count as
-  background non-matches of every shoe pixel. With ``rotate_180_prob`` the image is rotated by 180
-  degrees (DON's only geometric augmentation); flat index i becomes H*W - 1 - i.
+  background non-matches of every shoe pixel. With ``colour_jitter_prob`` its hue is turned by a
+  random angle and its saturation and brightness scaled (:func:`jitter_colours`; our shoes differ
+  mostly in colour, and a network that matches by colour does not carry over to another shoe).
+  With ``crop_size`` > 0 it becomes the crop of its mask's box (:mod:`shoepose.descriptors.crops`),
+  the box's side scaled by up to ``CROP_SCALE_JITTER`` and its centre moved by up to
+  ``CROP_SHIFT_JITTER`` of the side; matches and non-matches follow their pixels into the crops,
+  and one with a pixel outside either crop is dropped (so background non-matches lie near the
+  shoe). With ``rotate_180_prob`` the image is rotated by 180 degrees (DON's only geometric
+  augmentation); flat index i becomes N - 1 - i for an image of N pixels.
 - Iteration ``it`` trains on ``batch_size`` pairs (summed over ranks); pair ``j`` is a pure
   function of ``(seed, it, j)`` (:func:`sample_pair`). Nothing else is random during training
   (no dropout), so with the model, optimizer and scheduler states of a checkpoint a resumed run
@@ -97,6 +104,7 @@ BACKGROUND_NOISE = 50
 # the training crop's box: side x U(0.8, 1.2), centre moved by up to 0.1 of the side
 CROP_SCALE_JITTER = 0.2
 CROP_SHIFT_JITTER = 0.1
+# colour jitter: saturation x U(0.5, 1.5), brightness x U(0.7, 1.3) (the hue turns uniformly)
 SATURATION_JITTER = 0.5
 VALUE_JITTER = 0.3
 RECENT_ITERATIONS = 20  # returned losses are means over this many last iterations
@@ -270,12 +278,8 @@ def _non_matches(
 def _augmented(
     pair: TrainingPair, mask_a: np.ndarray, mask_b: np.ndarray, cfg: DescriptorsConfig, rng: np.random.Generator
 ) -> TrainingPair:
-    """Background replacement, the object crop and 180-degree rotation of each image, the pixel indices following.
-
-    With ``cfg.crop_size`` > 0 each image becomes the crop of its mask's box
-    (:func:`~shoepose.descriptors.crops.mask_box`), jittered by ``CROP_SCALE_JITTER`` and
-    ``CROP_SHIFT_JITTER``; a match or non-match with a pixel outside either crop is dropped.
-    """
+    """Background replacement, colour jitter, the object crop and 180-degree rotation of each image
+    (module docstring), the pixel indices following."""
     rgbs, rotated, boxes = [pair.rgb_a, pair.rgb_b], [False, False], [None, None]
     for side, mask in enumerate((mask_a, mask_b)):
         replace, rotated[side] = rng.random() < cfg.background_replace_prob, rng.random() < cfg.rotate_180_prob

@@ -68,7 +68,8 @@ def colour_vertices(
     (4, 4) and (H, W, D) entry per view. visibility_margin_m: metres, > 0.
 
     Returns ``descriptors`` (N, D) float32 (NaN rows for points no view sees) and ``views_seen``
-    (N,) int64, the number of views each point is visible in.
+    (N,) int64, the number of views each point is visible in. A view whose descriptor image is NaN
+    at a point's pixel (outside a crop network's box) does not see it.
     """
     points = np.asarray(points_world_m, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3:
@@ -86,9 +87,11 @@ def colour_vertices(
         index = np.flatnonzero(inside)
         u, v = pixel[index, 0].astype(np.int64), pixel[index, 1].astype(np.int64)
         measured = np.asarray(depth, dtype=np.float64)[v, u]
-        visible = (measured > 0) & (np.abs(measured - z[index]) <= visibility_margin_m)
-        index, u, v = index[visible], u[visible], v[visible]
-        total[index] += np.asarray(descriptors, dtype=np.float64)[v, u]
+        sampled = np.asarray(descriptors, dtype=np.float64)[v, u]
+        described = np.isfinite(sampled).all(axis=1)  # NaN: outside a crop network's box
+        visible = (measured > 0) & (np.abs(measured - z[index]) <= visibility_margin_m) & described
+        index = index[visible]
+        total[index] += sampled[visible]
         views_seen[index] += 1
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = total / views_seen[:, None]
