@@ -18,6 +18,10 @@
 #   the same with descriptor_dim 8:                   17 / 23 px, 5.5 cm, across shoes 7.0 cm (D = 3 kept)
 #   the same, 2,000 iterations (the demo):            14 / 20 px, 4.6 cm, across shoes 7.2 cm
 # (runs outside the DAG: /tmp script calling train_descriptors + evaluate_descriptors on results/demo)
+# Not adopted, an occlusion augmentation (another training shoe's crop, at 0.5-0.9 of the crop's
+# size, pasted over half the input crops, matches and non-matches under it dropped), scored at 600
+# iterations with its own template (true masks, multi-link, 10 deg / 2 cm): shoes 30-80 % visible
+# 0.086 -> 0.034, over 80 % visible 0.237 -> 0.163, Table III 1/30 -> 2/30.
 # crop_size: the demo's shoes are 44-124 px long (10th-90th percentile) in 320x240 images; a crop
 # of 160 px shows each at about 120 px, and a crop step is 3x cheaper than a whole image.
 # colour_jitter_prob: our shoes differ mostly in their colours; turning the hue of each image on
