@@ -157,10 +157,13 @@ def descriptors_to_colour(descriptors: np.ndarray) -> np.ndarray:
     network's box) are white.
     """
     values = np.asarray(descriptors, dtype=np.float64)
-    flat = values.reshape(-1, values.shape[-1]) if values.ndim >= 2 else values
-    described = np.isfinite(flat).all(axis=1) if values.ndim >= 2 else np.zeros(0, bool)
-    if values.ndim < 2 or not described.any() or np.isinf(values).any():
-        raise ValueError(f"descriptors: expected a (..., D) array with finite or NaN values, some finite, got shape {values.shape}")
+    message = f"descriptors: expected a (..., D) array with finite or NaN values, some finite, got shape {values.shape}"
+    if values.ndim < 2:
+        raise ValueError(message)
+    flat = values.reshape(-1, values.shape[-1])
+    described = np.isfinite(flat).all(axis=1)
+    if not described.any() or np.isinf(values).any():
+        raise ValueError(message)
     flat = flat[described]
     if flat.shape[1] > 3:
         centred = flat - flat.mean(axis=0)

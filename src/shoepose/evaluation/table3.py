@@ -64,16 +64,15 @@ def select_cases(clutter_dir: Path, cfg: EvaluatePosesConfig) -> list[Table3Case
 
 def network_descriptor_images(network: DenseDescriptorNet) -> Callable[[BopScene, int, np.ndarray], np.ndarray]:
     """``descriptor_image_of(scene, im_id, region) -> (H, W, D)`` for :func:`run_table3`: the
-    network's descriptors of that clutter image, each image computed once; a crop network's
-    (``crop_size`` > 0) of the crop around ``region`` (H, W) bool, each time."""
-    cache: dict[tuple[Path, int], np.ndarray] = {}
+    network's descriptors of that clutter image (a crop network's, ``crop_size`` > 0, of the crop
+    around ``region`` (H, W) bool), each computed once, so runs over the same cases share them."""
+    cache: dict[tuple[Path, int, bytes], np.ndarray] = {}
 
     def descriptor_image_of(scene: BopScene, im_id: int, region: np.ndarray) -> np.ndarray:
-        if network.crop_size:
-            return compute_descriptors(network, scene.rgb(im_id), region)
-        if (scene.scene_dir, im_id) not in cache:
-            cache[(scene.scene_dir, im_id)] = compute_descriptors(network, scene.rgb(im_id))
-        return cache[(scene.scene_dir, im_id)]
+        key = (scene.scene_dir, im_id, region.tobytes() if network.crop_size else b"")
+        if key not in cache:
+            cache[key] = compute_descriptors(network, scene.rgb(im_id), region)
+        return cache[key]
 
     return descriptor_image_of
 
