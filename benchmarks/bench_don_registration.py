@@ -1,16 +1,16 @@
-"""Multi-link with the demo's DON descriptors: the descriptor kernel width and the local refinement.
+"""Multi-link with the demo's DON descriptors: the settings of ``registration.don`` and the local refinement.
 
-``registration.sigma_descriptor`` and ``registration.refine`` were tuned on descriptors with the
-oracle's scale and noise (``bench_registration``); DON's descriptors have another scale (its hinge
-margin is 0.5) and far more noise, so they get their own kernel width, ``sigma_descriptor_don``.
+``registration`` was tuned on descriptors with the oracle's scale and noise (``bench_registration``);
+DON's descriptors have another scale (its hinge margin is 0.5), far more noise, and confuse a shoe's
+heel with its toe, so ``registration.don`` gives them their own kernel width and hypothesis search.
 This measures, with the demo's trained models from
 ``results/demo/`` (it says so and writes nothing when absent), success at (10 deg, 2 cm) and
-(15 deg, 5 cm), ADD-S < 0.1 d and ms per registration for each setting of ``SETTINGS``, on the
-first ``IMAGES`` clutter images, with the true visible masks and with Mask R-CNN + SLIC masks
-(every shoe in those images counts: a missed one is a failure), and the report's Table III
-(``evaluate_poses``' 30 heavily occluded views, background left in, other shoes taken out, no
-initial pose): successes and median ms of multi-link and feature ICP.
-Run: ``.venv/bin/python benchmarks/bench_don_registration.py`` (or ``make bench``); a few minutes.
+(15 deg, 5 cm), ADD-S < 0.1 d and ms per registration for each setting of ``SETTINGS`` (keys of
+``registration.don``, plus ``refine``), on the first ``IMAGES`` clutter images, with the true
+visible masks and with Mask R-CNN + SLIC masks (every shoe in those images counts: a missed one is a
+failure), and the report's Table III (``evaluate_poses``' 30 heavily occluded views, background left
+in, other shoes taken out, no initial pose): successes and median ms of multi-link and feature ICP.
+Run: ``.venv/bin/python benchmarks/bench_don_registration.py`` (or ``make bench``); a quarter of an hour.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import dataclasses
 import statistics
 
 from common import DEMO_RESULTS, demo_run_missing, write_result
-from shoepose.config import read_config
+from shoepose.config import RegistrationConfig, read_config
 from shoepose.descriptors.network import load_descriptor_net
 from shoepose.evaluation.evaluate_poses import model_points_and_diameters
 from shoepose.evaluation.pose_evaluation import evaluate_estimates, success_rates
@@ -31,8 +31,21 @@ from shoepose.pose.pipeline import CLASS_OBJ_ID, registration_for_source, regist
 from shoepose.predict import Predictor
 
 IMAGES = 30
-SETTINGS = tuple({"sigma_descriptor_don": sigma, "refine": False} for sigma in (0.05, 0.1, 0.2, 0.4, 0.8)) + (
-    {"sigma_descriptor_don": 0.4, "refine": True},
+# The fifth session's search (hypotheses as drawn, ranked by descriptor), then the chosen one
+# (conf/registration/default.yaml, registration.don) and each of its choices undone in turn.
+_AS_DRAWN = {"sigma_descriptor": 0.1, "sigma_init_m": 0.006, "flip_hypotheses": False, "hypothesis_iterations": 0,
+             "hypothesis_score": "descriptor", "refine": False}
+_CHOSEN = {"sigma_descriptor": 0.1, "sigma_init_m": 0.1, "flip_hypotheses": True, "hypothesis_iterations": 30,
+           "hypothesis_score": "fitness", "refine": False}
+SETTINGS = (
+    _AS_DRAWN,
+    _CHOSEN,
+    {**_CHOSEN, "flip_hypotheses": False},
+    {**_CHOSEN, "hypothesis_score": "descriptor"},
+    {**_CHOSEN, "sigma_init_m": 0.006},
+    {**_CHOSEN, "sigma_descriptor": 0.4},
+    {**_CHOSEN, "sigma_descriptor": 0.8},
+    {**_CHOSEN, "refine": True},
 )
 MASK_SOURCES = ("gt", "maskrcnn_slic")
 
@@ -42,10 +55,15 @@ def clutter_images() -> list:
     return [(scene, im_id) for scene in scenes for im_id in scene.images][:IMAGES]
 
 
+def with_setting(registration: RegistrationConfig, setting: dict) -> RegistrationConfig:
+    """``registration`` with ``setting``: ``refine`` at the top, the other keys in ``registration.don``."""
+    don = {key: value for key, value in setting.items() if key != "refine"}
+    return dataclasses.replace(registration, refine=setting["refine"], don=dataclasses.replace(registration.don, **don))
+
+
 def run_setting(predictor: Predictor, images: list, mask_source: str, setting: dict, model_points: tuple) -> dict:
     """``model_points``: (points, diameters) of :func:`model_points_and_diameters`."""
-    registration = dataclasses.replace(predictor.config.registration, **setting)
-    predictor.config = dataclasses.replace(predictor.config, registration=registration)
+    predictor.config = dataclasses.replace(predictor.config, registration=with_setting(predictor.config.registration, setting))
     estimates, milliseconds = [], []
     for scene, im_id in images:
         masks = None
@@ -76,7 +94,7 @@ def table3_rows() -> list[dict]:
     cases = select_cases(DEMO_RESULTS.clutter_scenes_dir, cfg.evaluate_poses)
     rows = []
     for setting in SETTINGS:
-        registration = dataclasses.replace(cfg.registration, **setting)
+        registration = with_setting(cfg.registration, setting)
         template = registration_templates(fused, T_template_model, registration)["don"]
         table = run_table3(cases, descriptor_image_of, template, T_template_model, registration_for_source(registration, "don"))
         rows.append({**setting, **{f"{method}_{key}": (round(row[key], 1) if key == "median_ms" else row[key])

@@ -28,6 +28,7 @@ from shoepose.pose.multilink import (
     kernel_sums_brute_force,
     kernel_sums_truncated,
     point_to_plane_step,
+    principal_flips,
     weighted_kabsch,
 )
 from shoepose.pose.observation import build_observation, facing_camera, observation_from_points, voxel_average
@@ -283,6 +284,10 @@ def test_config_cross_checks():
         compose(["profile=ci", "registration.sigma_min_m=0.1"])
     with pytest.raises(ConfigError, match=r"registration\.outlier_weight = 1\.0: expected a value > 0 and <= 0\.99"):
         compose(["profile=ci", "registration.outlier_weight=1.0"])
+    with pytest.raises(ConfigError, match=r"registration\.multilink_iterations = 20: expected at least don\.hypothesis"):
+        compose(["profile=ci", "registration.multilink_iterations=20"])
+    with pytest.raises(ConfigError, match=r"registration\.don\.hypothesis_score = 'best': expected one of descriptor, fitness"):
+        compose(["profile=ci", "registration.don.hypothesis_score=best"])
 
 
 # --------------------------------------------------------------------------- recovering known poses
@@ -314,6 +319,46 @@ def test_feature_icp_recovers_a_pose_without_clutter(shoe, template, cfg, with_r
         result = register("feature_icp", template, observation, settings)
         degrees, metres = pose_errors(result.T_camera_template, T_true)
         assert result.status == "ok" and degrees < 5.0 and metres < 0.01, (degrees, metres)
+
+
+def test_principal_flips_are_half_turns_about_the_template_axes(template):
+    centre = template.points_m.mean(axis=0)
+    _, _, axes = np.linalg.svd(template.points_m - centre)
+    for F, axis in zip(principal_flips(template.points_m), axes, strict=True):
+        R = F[:3, :3]
+        np.testing.assert_allclose(F @ F, np.eye(4), atol=1e-12)
+        assert np.isclose(np.linalg.det(R), 1.0) and np.isclose(rotation_angle_deg(R, np.eye(3)), 180.0)
+        np.testing.assert_allclose(R @ axis, axis, atol=1e-12)  # the axis stays, the others reverse
+        np.testing.assert_allclose(transform_points(F, centre[None])[0], centre, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [1, 12])
+def test_flipped_hypotheses_ranked_by_fitness_turn_a_shoe_back_round(shoe, cfg, seed):
+    """Descriptors that cannot tell heel from toe (the [0, 1] position folded about the shoe's middle in
+    x and y, so a half-turn about the vertical axis keeps them): global registration from hypotheses as
+    drawn, ranked by descriptor, lands turned round on these two views (of 20 drawn, 5 did and 15 did
+    not); with ``registration.don``'s search (each hypothesis also turned about the template's axes,
+    run to convergence, ranked by fitness) it finds the pose. That search chose a turned pose on 4 of
+    the 20 too, where this procedural shoe's fitness at the half-turn ties with the true one's: the
+    benchmarks measure what it gains on the demo (bench_don_registration)."""
+
+    def fold(descriptors):
+        folded = descriptors.copy()
+        folded[:, :2] = np.abs(2.0 * folded[:, :2] - 1.0)
+        return folded
+
+    points, normals, descriptors = shoe_samples(shoe, 2000, 0)
+    template = subsample_template(Template(points, normals, fold(descriptors)), cfg.template_points)
+    rng = np.random.default_rng(seed)
+    T_true = known_pose(rng)
+    points_camera, descriptors_camera = instance(shoe, T_true, rng, True, crop_fraction=0.2, outlier_fraction=0.2)
+    observation = observe(points_camera, fold(descriptors_camera), cfg)
+    as_drawn = dataclasses.replace(cfg, sigma_descriptor=0.05)
+    searched = dataclasses.replace(registration_for_source(cfg, "don"), sigma_descriptor=0.05)
+    assert not as_drawn.flip_hypotheses and searched.flip_hypotheses and searched.hypothesis_score == "fitness"
+    assert pose_errors(register("multilink", template, observation, as_drawn).T_camera_template, T_true)[0] > 150
+    degrees, metres = pose_errors(register("multilink", template, observation, searched).T_camera_template, T_true)
+    assert degrees < 5.0 and metres < 0.01, (degrees, metres)
 
 
 def test_facing_camera_culls_the_far_side(template):
@@ -351,7 +396,10 @@ def test_local_registration_on_a_real_scan(cfg):
         assert result.status == "ok" and degrees < 1.5 and metres < 0.03, (method, with_refine, degrees, metres)
 
 
-def test_each_descriptor_source_registers_with_its_own_kernel_width(cfg):
-    cfg = dataclasses.replace(cfg, sigma_descriptor=0.025, sigma_descriptor_don=0.4)
-    assert registration_for_source(cfg, "don").sigma_descriptor == 0.4
+def test_each_descriptor_source_registers_with_its_own_settings(cfg):
+    don = dataclasses.replace(cfg.don, sigma_descriptor=0.4, sigma_init_m=0.1, hypothesis_score="fitness")
+    cfg = dataclasses.replace(cfg, sigma_descriptor=0.025, sigma_init_m=0.006, hypothesis_score="descriptor", don=don)
+    for_don = registration_for_source(cfg, "don")
+    assert (for_don.sigma_descriptor, for_don.sigma_init_m, for_don.hypothesis_score) == (0.4, 0.1, "fitness")
+    assert for_don.multilink_iterations == cfg.multilink_iterations  # the rest is shared
     assert registration_for_source(cfg, "oracle") == cfg

@@ -472,6 +472,23 @@ class TrackingConfig:
 
 
 @dataclass
+class DonRegistrationConfig:
+    """Group ``registration.don``: the multi-link settings that replace their namesakes of
+    ``registration`` for the network's descriptors (:func:`shoepose.pose.pipeline.registration_for_source`).
+
+    The network's descriptors have another scale than the oracle's (its hinge margin sets it) and are
+    far less sure of which end of a shoe is which, so they get their own kernel widths and their own
+    search over hypotheses (the fields of :class:`RegistrationConfig` of the same names).
+    """
+
+    sigma_descriptor: float = _bounded(gt=0)
+    sigma_init_m: float = _bounded(gt=0, le=1)
+    flip_hypotheses: bool = MISSING
+    hypothesis_iterations: int = _bounded(ge=0, le=10_000)
+    hypothesis_score: str = _choice("descriptor", "fitness")
+
+
+@dataclass
 class RegistrationConfig:
     """Group ``registration``: the template registered to each instance (:mod:`shoepose.pose`).
 
@@ -482,19 +499,20 @@ class RegistrationConfig:
     Template: farthest-point subsampled to ``template_points`` vertices. Feature ICP: at most
     ``feature_icp_iterations`` Gauss-Newton iterations. Multi-link: descriptor kernel
     ``sigma_descriptor`` (descriptor units: the oracle's object coordinates and the synthetic
-    benchmarks' descriptors) or ``sigma_descriptor_don`` (the network's descriptors, whose hinge
-    margin sets their scale; :func:`shoepose.pose.pipeline.registration_for_source`); spatial sigma from ``sigma_init_m``, updated in closed
-    form, never below ``sigma_min_m``; ``outlier_weight``, CPD's mixture weight w < 1 of uniform
-    clutter; the kernel truncated at ``kernel_truncation_std`` standard deviations; a
-    point-to-plane M-step with ``point_to_point_weight`` times the point-to-point cost added when
-    ``point_to_plane`` (else weighted Kabsch); ``cull_back_faces``: only template vertices facing the
-    camera take part (here and in refinement); without an initial pose, ``hypotheses`` minimal-set
-    poses besides the descriptor-only one, each run for ``hypothesis_iterations`` (0: scored as
-    drawn); at most ``multilink_iterations`` EM iterations. Both stop when the pose update's twist
-    norm falls below ``tolerance``. ``refine``: point-to-plane ICP after either method, links up to
-    ``refine_max_distance_m``, at most ``refine_iterations``. Fitness (every method, the BOP score):
-    the fraction of template vertices within ``inlier_distance_m`` of an observation point.
-    ``seed``: the hypotheses' draws.
+    benchmarks' descriptors); spatial sigma from ``sigma_init_m``, updated in closed form, never
+    below ``sigma_min_m``; ``outlier_weight``, CPD's mixture weight w < 1 of uniform clutter; the
+    kernel truncated at ``kernel_truncation_std`` standard deviations; a point-to-plane M-step with
+    ``point_to_point_weight`` times the point-to-point cost added when ``point_to_plane`` (else
+    weighted Kabsch); ``cull_back_faces``: only template vertices facing the camera take part (here
+    and in refinement); without an initial pose, ``hypotheses`` minimal-set poses besides the
+    descriptor-only one, each also turned about the template's three principal axes when
+    ``flip_hypotheses``, each run for ``hypothesis_iterations`` (0: scored as drawn) and ranked by
+    ``hypothesis_score`` (``descriptor`` or ``fitness``); at most ``multilink_iterations`` EM
+    iterations. Both stop when the pose update's twist norm falls below ``tolerance``. ``don``: the
+    settings that differ for the network's descriptors (:class:`DonRegistrationConfig`). ``refine``:
+    point-to-plane ICP after either method, links up to ``refine_max_distance_m``, at most
+    ``refine_iterations``. Fitness (every method, the BOP score): the fraction of template vertices
+    within ``inlier_distance_m`` of an observation point. ``seed``: the hypotheses' draws.
     """
 
     voxel_size_m: float = _bounded(ge=0, le=0.1)
@@ -508,7 +526,6 @@ class RegistrationConfig:
     feature_icp_iterations: int = _bounded(ge=1, le=10_000)
     multilink_iterations: int = _bounded(ge=1, le=10_000)
     sigma_descriptor: float = _bounded(gt=0)
-    sigma_descriptor_don: float = _bounded(gt=0)
     sigma_init_m: float = _bounded(gt=0, le=1)
     sigma_min_m: float = _bounded(gt=0, le=1)
     outlier_weight: float = _bounded(gt=0, le=0.99)
@@ -517,7 +534,10 @@ class RegistrationConfig:
     point_to_point_weight: float = _bounded(ge=0)
     cull_back_faces: bool = MISSING
     hypotheses: int = _bounded(ge=0, le=10_000)
+    flip_hypotheses: bool = MISSING
     hypothesis_iterations: int = _bounded(ge=0, le=10_000)
+    hypothesis_score: str = _choice("descriptor", "fitness")
+    don: DonRegistrationConfig = field(default_factory=DonRegistrationConfig)
     refine: bool = MISSING
     refine_max_distance_m: float = _bounded(gt=0, le=1)
     refine_iterations: int = _bounded(ge=1, le=10_000)
@@ -526,10 +546,13 @@ class RegistrationConfig:
     def cross_checks(self) -> list[tuple[str, str]]:
         """(field, expectation) for each setting that does not fit the others."""
         problems = []
-        if self.sigma_min_m > self.sigma_init_m:
-            problems.append(("sigma_min_m", f"at most sigma_init_m = {self.sigma_init_m}"))
+        if self.sigma_min_m > min(self.sigma_init_m, self.don.sigma_init_m):
+            starts = f"sigma_init_m = {self.sigma_init_m} and don.sigma_init_m = {self.don.sigma_init_m}"
+            problems.append(("sigma_min_m", f"at most {starts}"))
         if self.hypothesis_iterations > self.multilink_iterations:
             problems.append(("hypothesis_iterations", f"at most multilink_iterations = {self.multilink_iterations}"))
+        if self.don.hypothesis_iterations > self.multilink_iterations:
+            problems.append(("multilink_iterations", f"at least don.hypothesis_iterations = {self.don.hypothesis_iterations}"))
         return problems
 
 

@@ -47,10 +47,15 @@ Global registration (no initial pose): the descriptor-only E-step's soft links g
 pose by weighted Kabsch. ``hypotheses`` more come from minimal sets of three of the best descriptor
 nearest-neighbour matches (the quarter of template vertices with the nearest matches), each kept
 only when its three template edges, at least a fifth of the template's extent, agree with the
-observation's within 10 %. Each candidate runs ``hypothesis_iterations`` EM iterations from
-``sigma_init_m`` (0: none); the one with the best descriptor fitness (over template vertices within
-``inlier_distance_m`` of their nearest observation point, the sum of those pairs' descriptor
-kernels) goes on to convergence.
+observation's within 10 %. With ``flip_hypotheses`` each of those poses is also tried turned 180 deg
+about each of the template's principal axes through its centroid (:func:`principal_flips`): a
+descriptor that does not tell a shoe's heel from its toe, or its top from its sole, gives a pose
+turned round about one of them. Each candidate runs ``hypothesis_iterations`` EM iterations from
+``sigma_init_m`` (0: none); the one with the best ``hypothesis_score`` goes on to convergence:
+``"descriptor"``, over template vertices within ``inlier_distance_m`` of their nearest observation
+point, the sum of those pairs' descriptor kernels; ``"fitness"``, the fraction of template
+vertices within ``inlier_distance_m`` (:mod:`shoepose.pose.fitness`, geometry alone, for
+descriptors too ambiguous to rank poses by).
 """
 
 from __future__ import annotations
@@ -64,6 +69,7 @@ from shoepose.config import RegistrationConfig
 from shoepose.geometry.transforms import invert_transform, make_transform, rotate_vectors, transform_points
 from shoepose.geometry.twist import transform_to_twist, twist_to_transform
 from shoepose.pose.feature_icp import point_to_point_normal_equations
+from shoepose.pose.fitness import fitness
 from shoepose.pose.observation import facing_camera
 
 _MATCH_FRACTION = 0.25  # minimal sets are drawn from this best fraction of descriptor matches
@@ -318,6 +324,25 @@ def _descriptor_fitness(problem: _Problem, poses: list[np.ndarray], cfg: Registr
     return kernel.reshape(len(poses), -1).sum(axis=1)
 
 
+def _hypothesis_scores(problem: _Problem, poses: list[np.ndarray], cfg: RegistrationConfig) -> np.ndarray:
+    """The scores (P,) of poses (P of (4, 4)) by ``cfg.hypothesis_score`` (module docstring)."""
+    if cfg.hypothesis_score == "descriptor":
+        return _descriptor_fitness(problem, poses, cfg)
+    return np.array([fitness(problem.points_template_m, T, problem.index.tree_points, cfg.inlier_distance_m) for T in poses])
+
+
+def principal_flips(points_template_m: np.ndarray) -> list[np.ndarray]:
+    """The three rigid transforms (4, 4) of the template frame that turn the template vertices (M, 3)
+    metres by 180 deg about each of their principal axes (largest spread first), through their centroid."""
+    centre = points_template_m.mean(axis=0)
+    _, _, axes = np.linalg.svd(points_template_m - centre, full_matrices=False)
+    flips = []
+    for axis in axes:
+        R = 2.0 * np.outer(axis, axis) - np.eye(3)  # the half-turn about a unit axis
+        flips.append(make_transform(R, centre - R @ centre))
+    return flips
+
+
 def _minimal_set_poses(problem: _Problem, count: int, rng: np.random.Generator) -> list[np.ndarray]:
     """Up to ``count`` poses ``T_camera_template`` solved from three descriptor matches each (module docstring)."""
     v, u = problem.points_template_m, problem.index.points_camera_m
@@ -365,6 +390,9 @@ def multilink(
     targets, weights = _targets_and_weights(*_e_step(problem, None, np.inf, cfg))
     candidates = [weighted_kabsch(points_template_m, targets, weights)]
     candidates += _minimal_set_poses(problem, cfg.hypotheses, rng) if cfg.hypotheses > 0 else []
+    if cfg.flip_hypotheses:
+        turns = [np.eye(4), *principal_flips(points_template_m)]
+        candidates = [T @ turn for T in candidates for turn in turns]
     short = min(cfg.hypothesis_iterations, cfg.multilink_iterations)
     runs = []
     for T in candidates:
@@ -374,7 +402,7 @@ def multilink(
             continue
     if not runs:
         raise NoCorrespondences(f"none of the {len(candidates)} initial poses has a template vertex with links")
-    T, sigma_m, done = runs[int(np.argmax(_descriptor_fitness(problem, [run[0] for run in runs], cfg)))]
+    T, sigma_m, done = runs[int(np.argmax(_hypothesis_scores(problem, [run[0] for run in runs], cfg)))]
     if 0 < done < short:  # converged already
         return T, done
     T, _, more = _em(problem, T, sigma_m, cfg.multilink_iterations - done, cfg)

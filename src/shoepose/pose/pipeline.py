@@ -24,7 +24,7 @@ from __future__ import annotations
 import itertools
 import logging
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -83,9 +83,9 @@ def registration_templates(template: FusedTemplate, T_template_model: np.ndarray
 
 
 def registration_for_source(cfg: RegistrationConfig, descriptor_source: str) -> RegistrationConfig:
-    """``cfg`` with the descriptor kernel width of ``descriptor_source``: ``sigma_descriptor_don`` for
-    the network's descriptors (``"don"``), ``sigma_descriptor`` for the oracle's."""
-    return replace(cfg, sigma_descriptor=cfg.sigma_descriptor_don) if descriptor_source == "don" else cfg
+    """``cfg`` for ``descriptor_source``: with the settings of ``cfg.don`` in place of their namesakes
+    for the network's descriptors (``"don"``), as it is for the oracle's."""
+    return replace(cfg, **asdict(cfg.don)) if descriptor_source == "don" else cfg
 
 
 def oracle_descriptors(scene: BopScene, im_id: int) -> np.ndarray:

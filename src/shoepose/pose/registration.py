@@ -8,10 +8,9 @@ Methods (``METHODS``): ``"feature_icp"`` (:mod:`shoepose.pose.feature_icp`, the 
 and ``"multilink"`` (:mod:`shoepose.pose.multilink`), each followed by point-to-plane ICP
 (:mod:`shoepose.pose.refine`) when ``cfg.refine``.
 
-Fitness, the same for every method and usable as the BOP score: the fraction of the (subsampled)
-template's vertices whose nearest observation point, at the returned pose, lies within
-``cfg.inlier_distance_m``. A single view sees at most about half of a closed template, so a
-correct pose scores well below 1.
+Fitness, the same for every method and usable as the BOP score (:mod:`shoepose.pose.fitness`): the
+fraction of the (subsampled) template's vertices within ``cfg.inlier_distance_m`` of an observation
+point at the returned pose.
 
 Statuses (``STATUSES``): ``"ok"``; ``"too_few_points"`` (the observation's own status, or fewer
 than 3 points); ``"no_correspondences"`` (multi-link found no template vertex linked to the
@@ -28,8 +27,8 @@ import open3d as o3d
 from scipy.spatial import cKDTree
 
 from shoepose.config import RegistrationConfig
-from shoepose.geometry.transforms import transform_points
 from shoepose.pose.feature_icp import feature_icp
+from shoepose.pose.fitness import fitness
 from shoepose.pose.multilink import NoCorrespondences, multilink
 from shoepose.pose.observation import Observation
 from shoepose.pose.refine import refine
@@ -90,16 +89,6 @@ def subsample_template(template: Template, num_points: int) -> Template:
     kept = cloud.farthest_point_down_sample(num_points)
     index = cKDTree(template.points_m).query(np.asarray(kept.points))[1]
     return Template(template.points_m[index], template.normals[index], template.descriptors[index])
-
-
-def fitness(
-    points_template_m: np.ndarray, T_camera_template: np.ndarray, tree_camera: cKDTree, inlier_distance_m: float
-) -> float:
-    """The fraction of template vertices (M, 3) within ``inlier_distance_m`` of an observation point at
-    pose ``T_camera_template`` (4, 4); ``tree_camera`` holds the observation's points (metres)."""
-    points_camera_m = transform_points(T_camera_template, points_template_m)
-    distances, _ = tree_camera.query(points_camera_m, distance_upper_bound=inlier_distance_m)
-    return float(np.mean(np.isfinite(distances)))
 
 
 def _failed(status: str, start: float) -> RegistrationResult:
