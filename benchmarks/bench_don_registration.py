@@ -10,7 +10,7 @@ This measures, with the demo's trained models from
 visible masks and with Mask R-CNN + SLIC masks (every shoe in those images counts: a missed one is a
 failure), and the report's Table III (``evaluate_poses``' 30 heavily occluded views, background left
 in, other shoes taken out, no initial pose): successes and median ms of multi-link and feature ICP.
-Run: ``.venv/bin/python benchmarks/bench_don_registration.py`` (or ``make bench``); a quarter of an hour.
+Run: ``.venv/bin/python benchmarks/bench_don_registration.py`` (or ``make bench``); about 20 minutes.
 """
 
 from __future__ import annotations
@@ -63,7 +63,8 @@ def with_setting(registration: RegistrationConfig, setting: dict) -> Registratio
 
 def run_setting(predictor: Predictor, images: list, mask_source: str, setting: dict, model_points: tuple) -> dict:
     """``model_points``: (points, diameters) of :func:`model_points_and_diameters`."""
-    predictor.config = dataclasses.replace(predictor.config, registration=with_setting(predictor.config.registration, setting))
+    registration = with_setting(predictor.config.registration, setting)
+    predictor.config = dataclasses.replace(predictor.config, registration=registration)
     estimates, milliseconds = [], []
     for scene, im_id in images:
         masks = None

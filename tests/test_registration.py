@@ -284,9 +284,11 @@ def test_config_cross_checks():
         compose(["profile=ci", "registration.sigma_min_m=0.1"])
     with pytest.raises(ConfigError, match=r"registration\.outlier_weight = 1\.0: expected a value > 0 and <= 0\.99"):
         compose(["profile=ci", "registration.outlier_weight=1.0"])
-    with pytest.raises(ConfigError, match=r"registration\.multilink_iterations = 20: expected at least don\.hypothesis"):
+    expected = r"registration\.multilink_iterations = 20: expected at least don\.hypothesis_iterations = 30"
+    with pytest.raises(ConfigError, match=expected):
         compose(["profile=ci", "registration.multilink_iterations=20"])
-    with pytest.raises(ConfigError, match=r"registration\.don\.hypothesis_score = 'best': expected one of descriptor, fitness"):
+    expected = r"registration\.don\.hypothesis_score = 'best': expected one of descriptor, fitness"
+    with pytest.raises(ConfigError, match=expected):
         compose(["profile=ci", "registration.don.hypothesis_score=best"])
 
 

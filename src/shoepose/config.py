@@ -552,7 +552,8 @@ class RegistrationConfig:
         if self.hypothesis_iterations > self.multilink_iterations:
             problems.append(("hypothesis_iterations", f"at most multilink_iterations = {self.multilink_iterations}"))
         if self.don.hypothesis_iterations > self.multilink_iterations:
-            problems.append(("multilink_iterations", f"at least don.hypothesis_iterations = {self.don.hypothesis_iterations}"))
+            expected = f"at least don.hypothesis_iterations = {self.don.hypothesis_iterations}"
+            problems.append(("multilink_iterations", expected))
         return problems
 
 

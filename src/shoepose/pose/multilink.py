@@ -328,7 +328,8 @@ def _hypothesis_scores(problem: _Problem, poses: list[np.ndarray], cfg: Registra
     """The scores (P,) of poses (P of (4, 4)) by ``cfg.hypothesis_score`` (module docstring)."""
     if cfg.hypothesis_score == "descriptor":
         return _descriptor_fitness(problem, poses, cfg)
-    return np.array([fitness(problem.points_template_m, T, problem.index.tree_points, cfg.inlier_distance_m) for T in poses])
+    tree = problem.index.tree_points
+    return np.array([fitness(problem.points_template_m, T, tree, cfg.inlier_distance_m) for T in poses])
 
 
 def principal_flips(points_template_m: np.ndarray) -> list[np.ndarray]:
