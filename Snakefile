@@ -22,6 +22,7 @@ if not P.config_yaml.exists() or P.config_yaml.read_text() != to_yaml(CFG):
 include: "workflow/rules/objects.smk"
 include: "workflow/rules/render_single.smk"
 include: "workflow/rules/render_clutter.smk"
+include: "workflow/rules/render_clutter_train.smk"
 include: "workflow/rules/composite_coco.smk"
 include: "workflow/rules/maskrcnn.smk"
 include: "workflow/rules/slic.smk"

@@ -51,7 +51,7 @@ def _median_ms(seconds: list[float]) -> float:
 
 def composites_per_second(cfg, tmp: Path) -> float:
     settings = dataclasses.replace(cfg.composite_coco, num_train=COMPOSITES, num_val=10)
-    return round(composite_coco(DEMO_RESULTS.single_scenes_dir, settings, tmp / "coco")["composites_per_second"], 2)
+    return round(composite_coco(DEMO_RESULTS.single_scenes_dir, settings, tmp / "coco")["images_per_second"], 2)
 
 
 def maskrcnn_numbers(cfg, tmp: Path) -> dict[str, float]:

@@ -7,6 +7,7 @@ defaults:
   - render: default
   - render_single: default
   - render_clutter: default
+  - render_clutter_train: default
   - composite_coco: default
   - maskrcnn: default
   - detection: default

@@ -12,8 +12,8 @@ REPO = Path(__file__).resolve().parents[1]
 REALDATA = REPO.parent / "shared" / "realdata"
 SNAKEMAKE = Path(sys.executable).with_name("snakemake")
 SHOEPOSE = Path(sys.executable).with_name("shoepose")
-RULES = {"objects", "render_single", "render_clutter", "composite_coco", "train_maskrcnn", "eval_maskrcnn",
-         "slic_crops", "optimize_slic", "train_descriptors", "eval_descriptors", "fuse_template",
+RULES = {"objects", "render_single", "render_clutter", "render_clutter_train", "composite_coco", "train_maskrcnn",
+         "eval_maskrcnn", "slic_crops", "optimize_slic", "train_descriptors", "eval_descriptors", "fuse_template",
          "estimate_poses", "evaluate_poses", "report"}
 
 

@@ -8,13 +8,14 @@ import pytest
 
 from shoepose.config import compose
 from shoepose.errors import DataFileError
+from shoepose.io.bop import read_bop_scene
 from shoepose.io.coco import read_coco, rle_to_mask
 from shoepose.io.don import MASKS_DIR, read_don_scene
 from shoepose.io.images import read_rgb, write_mask
 from shoepose.segmentation.coco_eval import coco_evaluate, detection_results
-from shoepose.segmentation.composites import composite_coco, paste_composite
+from shoepose.segmentation.composites import composite_coco, paste_composite, train_object_ids
 from shoepose.synth.objects import make_objects
-from shoepose.synth.scenes import render_single_scenes
+from shoepose.synth.scenes import render_clutter_scenes, render_single_scenes
 
 H, W = 24, 32
 
@@ -171,7 +172,7 @@ def test_instance_counts_and_metrics(rendered):
     num_images = metrics["train_images"] + metrics["val_images"]
     assert metrics["instances_per_image"] == pytest.approx(num_annotations / num_images)
     assert metrics["train_scenes"] == 2 and metrics["val_scenes"] == 1 and metrics["empty_mask_frames"] == 0
-    assert metrics["composites_per_second"] > 0
+    assert metrics["images_per_second"] > 0
 
 
 def test_train_and_val_use_disjoint_scenes(rendered):
@@ -216,3 +217,53 @@ def test_errors_for_too_few_scenes_and_an_existing_output(rendered, tmp_path):
     assert not (tmp_path / "coco").exists() and not (tmp_path / "coco.partial").exists()
     with pytest.raises(FileExistsError):
         composite_coco(root / "single", cfg, root / "coco")
+
+
+# --- rendered clutter scenes in the train split -----------------------------------------------
+
+
+def test_train_object_ids_are_the_train_scenes_shoes(rendered):
+    cfg, root, _ = rendered
+    # ci: 3 shoes, one per scene; the last scene (shoe 3) is the val split
+    assert train_object_ids(root / "single", cfg.val_scene_fraction) == [1, 2]
+
+
+def test_rendered_clutter_images_follow_the_composites_in_train(rendered, tmp_path):
+    cfg, root, metrics = rendered
+    full = compose(["profile=ci", "render.camera.width=320", "render.camera.height=240", "render.camera.fx=262.5",
+                    "render.camera.fy=262.5", "render.camera.cx=159.5", "render.camera.cy=119.5",
+                    "render_clutter_train.num_scenes=2", "render_clutter_train.objects_range=[3,5]"])
+    obj_ids = train_object_ids(root / "single", cfg.val_scene_fraction)
+    render_clutter_scenes(full.render, full.render_clutter_train, root / "models", tmp_path / "clutter", obj_ids)
+    mixed = composite_coco(root / "single", cfg, tmp_path / "coco", tmp_path / "clutter")
+    train = read_coco(tmp_path / "coco" / "train" / "annotations.json")
+    scenes = {d.name: read_bop_scene(d) for d in sorted((tmp_path / "clutter").iterdir())}
+    rendered_images = [(name, im_id) for name, scene in scenes.items() for im_id in scene.images]
+    assert mixed["train_clutter_images"] == len(rendered_images) > 0
+    assert mixed["train_images"] == cfg.num_train + len(rendered_images)
+    assert (tmp_path / "coco" / "val" / "annotations.json").read_bytes() == (
+        root / "coco" / "val" / "annotations.json").read_bytes()
+    masks_of = {}
+    for ann in train["annotations"]:
+        masks_of.setdefault(ann["image_id"], []).append(rle_to_mask(ann["segmentation"]))
+    kept = dropped = 0
+    for image, (name, im_id) in zip(train["images"][cfg.num_train:], rendered_images):
+        assert image["sources"] == [{"bop_scene": name, "im_id": im_id}]
+        scene = scenes[name]
+        assert {gt.obj_id for gt in scene.images[im_id].gts} <= set(obj_ids)
+        assert np.array_equal(read_rgb(tmp_path / "coco" / "train" / image["file_name"]), scene.rgb(im_id))
+        expected = [scene.mask_visib(im_id, k) for k, info in enumerate(scene.images[im_id].gt_info)
+                    if info["visib_fract"] >= cfg.min_visible_fraction and scene.mask_visib(im_id, k).any()]
+        got = masks_of.get(image["id"], [])
+        assert len(got) == len(expected) and all(np.array_equal(a, b) for a, b in zip(got, expected))
+        kept += len(expected)
+        dropped += len(scene.images[im_id].gts) - len(expected)
+    assert kept > 0
+    assert mixed["dropped_instances"] == metrics["dropped_instances"] + dropped
+
+
+def test_a_missing_clutter_folder_is_named(rendered, tmp_path):
+    cfg, root, _ = rendered
+    with pytest.raises(DataFileError, match="nowhere.*render_clutter_train"):
+        composite_coco(root / "single", cfg, tmp_path / "coco", tmp_path / "nowhere")
+    assert not (tmp_path / "coco").exists() and not (tmp_path / "coco.partial").exists()

@@ -8,6 +8,7 @@ import open3d as o3d
 import pytest
 
 from shoepose.config import compose
+from shoepose.errors import DataFileError
 from shoepose.evaluation.table3 import observed_region, select_cases
 from shoepose.geometry.reprojection import reprojection_depth_error
 from shoepose.geometry.transforms import invert_transform, transform_points
@@ -92,6 +93,13 @@ def test_clutter_visible_fractions_match_masks(rendered):
                 assert not (union & visib).any(), "visible masks overlap"
                 union |= visib
             np.testing.assert_array_equal(~np.isnan(coords[..., 0]), union)
+
+
+def test_clutter_of_unknown_shoes_is_refused(rendered, tmp_path):
+    cfg, root, _, _ = rendered
+    with pytest.raises(DataFileError, match=r"models.*shoes \[1, 99\].*\[99\]"):
+        render_clutter_scenes(cfg.render, cfg.render_clutter, root / "models", tmp_path / "clutter", obj_ids=[99, 1])
+    assert not (tmp_path / "clutter").exists()
 
 
 def test_clutter_shoes_rest_without_sinking(rendered):

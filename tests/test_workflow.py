@@ -46,7 +46,10 @@ def test_pipeline_writes_every_output(pipeline):
     assert len(single) == 3 and all((p / "processed" / "images" / "pose_data.yaml").is_file() for p in single)
     clutter = sorted(p for p in (results / "scenes" / "clutter").iterdir() if p.is_dir())
     assert len(clutter) == 2 and all((p / "scene_gt.json").is_file() for p in clutter)
-    assert len(list((results / "coco" / "train" / "images").glob("*.png"))) == 8
+    clutter_train = sorted(p for p in (results / "scenes" / "clutter_train").iterdir() if p.is_dir())
+    assert len(clutter_train) == 2
+    rendered_train_images = sum(len(list((p / "rgb").glob("*.png"))) for p in clutter_train)
+    assert len(list((results / "coco" / "train" / "images").glob("*.png"))) == 8 + rendered_train_images
     assert (results / "maskrcnn" / "model.pt").is_file()
     for split in ("val", "clutter"):
         evaluation = json.loads((results / "maskrcnn" / f"coco_eval_{split}.json").read_text())
@@ -113,6 +116,8 @@ def test_nothing_to_do_then_only_the_changed_stage(pipeline):
     assert planned_rules(snakemake(pipeline, "-n")) == set()
     changed = {
         "render_clutter.num_scenes=3": {"render_clutter", "eval_maskrcnn", "estimate_poses", "evaluate_poses"},
+        "render_clutter_train.num_scenes=3": {"render_clutter_train", "composite_coco", "train_maskrcnn", "eval_maskrcnn",
+                                              "slic_crops", "optimize_slic", "estimate_poses", "evaluate_poses"},
         "eval_maskrcnn.overlay_images=1": {"eval_maskrcnn"},
         "detection.mask_threshold=0.4": {"eval_maskrcnn", "slic_crops", "optimize_slic", "estimate_poses", "evaluate_poses"},
         "slic.weight_missing=10": {"optimize_slic", "estimate_poses", "evaluate_poses"},

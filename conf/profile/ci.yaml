@@ -14,6 +14,8 @@ render_clutter:
   num_scenes: 2
   objects_range: [2, 4]
   views_range: [1, 2]
+render_clutter_train:
+  num_scenes: 2
 composite_coco:
   num_train: 8
   num_val: 4

@@ -10,6 +10,8 @@ render_single:
   views_per_scene: 60
 render_clutter:
   num_scenes: 30
+render_clutter_train:
+  num_scenes: 0  # the report trained Mask R-CNN on Algorithm 2 composites alone
 composite_coco:
   num_train: 10000
   num_val: 2000

@@ -31,6 +31,7 @@ from shoepose.stages import (
     fuse_template_stage,
     objects_stage,
     render_clutter_stage,
+    render_clutter_train_stage,
     optimize_slic_stage,
     render_single_stage,
     report_stage,
@@ -63,9 +64,19 @@ def _render_clutter(config: Config) -> None:
     )
 
 
+def _render_clutter_train(config: Config) -> None:
+    paths = ResultPaths(Path(config.results_dir))
+    render_clutter_train_stage(
+        _context(config), config.render, config.render_clutter_train, config.composite_coco.val_scene_fraction,
+        paths.models_dir, paths.single_scenes_dir, paths.clutter_train_scenes_dir,
+    )
+
+
 def _composite_coco(config: Config) -> None:
     paths = ResultPaths(Path(config.results_dir))
-    composite_coco_stage(_context(config), config.composite_coco, paths.single_scenes_dir, paths.coco_dir)
+    composite_coco_stage(
+        _context(config), config.composite_coco, paths.single_scenes_dir, paths.clutter_train_scenes_dir, paths.coco_dir
+    )
 
 
 def _train_maskrcnn(config: Config) -> None:
@@ -167,8 +178,9 @@ STAGE_COMMANDS: dict[str, tuple[Callable[[Config], None], str]] = {
     "objects": (_objects, "generate the object class (or load mesh_dir) as BOP models"),
     "render-single": (_render_single, "render single-shoe scenes in the DON layout"),
     "render-clutter": (_render_clutter, "render cluttered test scenes in the BOP layout"),
-    "composite-coco": (_composite_coco, "Algorithm 2 composites of single-shoe images as COCO train/val"),
-    "train-maskrcnn": (_train_maskrcnn, "train Mask R-CNN on the composites (resumes from a checkpoint)"),
+    "render-clutter-train": (_render_clutter_train, "render clutter scenes of the train shoes for Mask R-CNN training"),
+    "composite-coco": (_composite_coco, "Algorithm 2 composites (and the rendered training clutter) as COCO train/val"),
+    "train-maskrcnn": (_train_maskrcnn, "train Mask R-CNN on composites and rendered clutter (resumes from a checkpoint)"),
     "eval-maskrcnn": (_eval_maskrcnn, "COCO tables on the composite val set and the clutter scenes"),
     "slic-crops": (_slic_crops, "Mask R-CNN detections on the val composites as 100x100 crops"),
     "optimize-slic": (_optimize_slic, "the report's search for SLIC's k (sweep with -m slic.weight_missing=5,25,100)"),

@@ -149,9 +149,13 @@ class RenderSingleConfig:
 
 @dataclass
 class RenderClutterConfig:
-    """Group ``render_clutter``: test scenes of several shoes, touching and stacked (BOP layout)."""
+    """Groups ``render_clutter`` and ``render_clutter_train``: scenes of several shoes, touching and
+    stacked (BOP layout). ``render_clutter`` makes the test scenes; ``render_clutter_train`` makes
+    Mask R-CNN training scenes of the same kind (its placement keys follow ``render_clutter``'s
+    unless overridden), from other random draws and of the composite train split's shoes only.
+    """
 
-    num_scenes: int = _bounded(ge=1, le=100000)
+    num_scenes: int = _bounded(ge=0, le=100000)
     objects_range: list[int] = _range(ge=1, le=50)
     views_range: list[int] = _range(ge=1, le=100)
     seed: int = MISSING
@@ -568,6 +572,7 @@ class Config:
     render: RenderConfig = field(default_factory=RenderConfig)
     render_single: RenderSingleConfig = field(default_factory=RenderSingleConfig)
     render_clutter: RenderClutterConfig = field(default_factory=RenderClutterConfig)
+    render_clutter_train: RenderClutterConfig = field(default_factory=RenderClutterConfig)
     composite_coco: CompositeCocoConfig = field(default_factory=CompositeCocoConfig)
     maskrcnn: MaskRCNNConfig = field(default_factory=MaskRCNNConfig)
     detection: DetectionConfig = field(default_factory=DetectionConfig)

@@ -53,6 +53,10 @@ class ResultPaths:
         return self.results_dir / "scenes" / "clutter"
 
     @property
+    def clutter_train_scenes_dir(self) -> Path:
+        return self.results_dir / "scenes" / "clutter_train"
+
+    @property
     def single_sheet(self) -> Path:
         return self.results_dir / "scenes" / "single_contact_sheet.png"
 

@@ -29,8 +29,8 @@ from shoepose.errors import DataFileError
 from shoepose.io.images import atomic_write_text, read_json
 from shoepose.paths import ResultPaths
 
-STAGES = ("objects", "render_single", "render_clutter", "composite_coco", "train_maskrcnn", "eval_maskrcnn",
-          "slic_crops", "optimize_slic", "train_descriptors", "eval_descriptors", "fuse_template",
+STAGES = ("objects", "render_single", "render_clutter", "render_clutter_train", "composite_coco", "train_maskrcnn",
+          "eval_maskrcnn", "slic_crops", "optimize_slic", "train_descriptors", "eval_descriptors", "fuse_template",
           "estimate_poses", "evaluate_poses")
 REPORT_K_STAR = 324  # the report's optimal SLIC resolution
 TEMPLATE_CHAMFER_TARGET_MM = 3.0

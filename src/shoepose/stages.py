@@ -119,12 +119,34 @@ def render_clutter_stage(
         run.log_artifact(sheet_path)
 
 
-def composite_coco_stage(ctx: StageContext, cfg: CompositeCocoConfig, single_scenes_dir: Path, coco_dir: Path) -> None:
-    """The ``composite_coco`` rule: Algorithm 2 composites of single-shoe images, COCO train/val."""
+def render_clutter_train_stage(
+    ctx: StageContext,
+    render: RenderConfig,
+    cfg: RenderClutterConfig,
+    val_scene_fraction: float,
+    models_dir: Path,
+    single_scenes_dir: Path,
+    out_dir: Path,
+) -> None:
+    """The ``render_clutter_train`` rule: clutter scenes of the composite train split's shoes, for Mask R-CNN."""
+    from shoepose.segmentation.composites import train_object_ids
+    from shoepose.synth.scenes import render_clutter_scenes
+
+    obj_ids = train_object_ids(Path(single_scenes_dir), val_scene_fraction)
+    params = {"render": as_dict(render), "render_clutter_train": as_dict(cfg), "obj_ids": obj_ids}
+    with stage_run("render_clutter_train", ctx.tracking, ctx.profile, params) as run:
+        run.log_metrics(render_clutter_scenes(render, cfg, Path(models_dir), Path(out_dir), obj_ids))
+
+
+def composite_coco_stage(
+    ctx: StageContext, cfg: CompositeCocoConfig, single_scenes_dir: Path, clutter_train_dir: Path, coco_dir: Path
+) -> None:
+    """The ``composite_coco`` rule: Algorithm 2 composites of single-shoe images and the rendered
+    training clutter, COCO train/val."""
     from shoepose.segmentation.composites import composite_coco
 
     with stage_run("composite_coco", ctx.tracking, ctx.profile, {"composite_coco": as_dict(cfg)}) as run:
-        run.log_metrics(composite_coco(Path(single_scenes_dir), cfg, Path(coco_dir)))
+        run.log_metrics(composite_coco(Path(single_scenes_dir), cfg, Path(coco_dir), Path(clutter_train_dir)))
 
 
 def _publish_training(run, metrics: dict[str, float], losses: list[str], curve_path: Path, trained: Path, model_path: Path) -> None:
@@ -142,7 +164,7 @@ def _publish_training(run, metrics: dict[str, float], losses: list[str], curve_p
 def train_maskrcnn_stage(
     ctx: StageContext, cfg: MaskRCNNConfig, coco_dir: Path, train_state_dir: Path, model_path: Path, curve_path: Path
 ) -> None:
-    """The ``train_maskrcnn`` rule: Mask R-CNN on the composite train set.
+    """The ``train_maskrcnn`` rule: Mask R-CNN on the train split (composites and rendered clutter).
 
     Checkpoints go to ``train_state_dir/<hash of the settings>/``: a run killed part-way resumes
     from its last checkpoint when started again with the same settings, and different settings

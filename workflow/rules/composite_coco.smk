@@ -1,6 +1,7 @@
 rule composite_coco:
     input:
         scenes=rules.render_single.output.scenes,
+        clutter_train=rules.render_clutter_train.output.scenes,
     output:
         coco=directory(str(P.coco_dir)),
     params:

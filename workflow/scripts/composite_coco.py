@@ -12,5 +12,6 @@ with snakemake_stage(smk) as ctx:
         ctx,
         section(CompositeCocoConfig, smk.params.composite_coco, "composite_coco"),
         Path(smk.input.scenes),
+        Path(smk.input.clutter_train),
         Path(smk.output.coco),
     )

@@ -10,18 +10,25 @@ composite has at least one annotation.
 Scenes are the sub-directories of the single-scene folder in name order (files beside them, such as
 Snakemake's ``.snakemake_timestamp``, are ignored). The last ``max(1, round(val_scene_fraction * S))``
 of the S scenes (at most S - 1) make the val split and the others the train split, so val shows
-held-out shoes. Frames with an empty DON mask are not used. Output::
+held-out shoes. Frames with an empty DON mask are not used.
 
-    out_dir/{train,val}/images/NNNNNN.png      composite RGB, NNNNNN = COCO image id (from 1)
+The train split may also take rendered clutter scenes (BOP layout, ``render_clutter_train``): each
+of their images follows the composites, with one annotation per instance whose visible fraction
+(``visib_fract``) is at least ``min_visible_fraction`` and whose visible mask is not empty.
+:func:`train_object_ids` names the shoes those scenes may show (the train split's). Output::
+
+    out_dir/{train,val}/images/NNNNNN.png      RGB, NNNNNN = COCO image id (from 1)
     out_dir/{train,val}/annotations.json       COCO (shoepose.io.coco); file_name relative to the
-                                               split folder (images/NNNNNN.png); each image has
+                                               split folder (images/NNNNNN.png); each composite has
                                                "sources": [{"scene": name, "frame": index}, ...] in
-                                               paste order, the background first
+                                               paste order, the background first; each rendered
+                                               clutter image [{"bop_scene": name, "im_id": id}]
 """
 
 from __future__ import annotations
 
 import functools
+import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -32,9 +39,10 @@ from tqdm import tqdm
 
 from shoepose.config import CompositeCocoConfig
 from shoepose.errors import DataFileError
+from shoepose.io.bop import read_bop_scene
 from shoepose.io.coco import annotation, write_coco
-from shoepose.io.don import DonScene, read_don_scene
-from shoepose.io.images import PartialFolder, write_rgb
+from shoepose.io.don import GROUND_TRUTH_DIR, DonScene, read_don_scene
+from shoepose.io.images import PartialFolder, read_yaml, write_rgb
 
 CACHE_FRAMES = 64  # frames (RGB and mask) kept in memory, about 1.2 MB each at 640x480
 
@@ -96,6 +104,19 @@ def _split_scenes(single_scenes_dir: Path, val_scene_fraction: float) -> tuple[l
     return scenes[:-num_val], scenes[-num_val:]
 
 
+def train_object_ids(single_scenes_dir: Path, val_scene_fraction: float) -> list[int]:
+    """The obj_ids of the train split's single-shoe scenes (from each one's ground-truth object.yaml)."""
+    train_scenes, _ = _split_scenes(Path(single_scenes_dir), val_scene_fraction)
+    obj_ids = set()
+    for scene in train_scenes:
+        path = scene.scene_dir / GROUND_TRUTH_DIR / "object.yaml"
+        truth = read_yaml(path) if path.is_file() else None
+        if not isinstance(truth, dict) or not isinstance(truth.get("obj_id"), int):
+            raise DataFileError(path, f"expected a rendered scene's ground truth {{obj_id: int, ...}}, got {truth!r}")
+        obj_ids.add(truth["obj_id"])
+    return sorted(obj_ids)
+
+
 def _usable_frames(scenes: list[DonScene]) -> tuple[list[FrameKey], int]:
     """The frames of ``scenes`` with a non-empty DON mask, and the number with an empty one."""
     usable = []
@@ -111,8 +132,9 @@ def _write_split(
     cfg: CompositeCocoConfig,
     rng: np.random.Generator,
     load: Callable[[FrameKey], tuple[np.ndarray, np.ndarray]],
-) -> tuple[int, int]:
-    """Write ``count`` composites and their annotations.json; returns (annotations, dropped instances)."""
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]], int]:
+    """Write ``count`` composites (image ids from 1); returns their COCO images, annotations and the
+    number of dropped instances."""
     lo, hi = cfg.instances_range[0], min(cfg.instances_range[1], len(frames))
     images: list[dict[str, Any]] = []
     annotations: list[dict[str, Any]] = []
@@ -134,19 +156,53 @@ def _write_split(
         for mask in masks:  # ids from 1, one per instance of the whole split
             annotations.append(annotation(len(annotations) + 1, image_id, mask))
         dropped += n - len(kept)
-    write_coco(split_dir / "annotations.json", images, annotations)
-    return len(annotations), dropped
+    return images, annotations, dropped
 
 
-def composite_coco(single_scenes_dir: Path, cfg: CompositeCocoConfig, out_dir: Path) -> dict[str, float]:
-    """Write ``cfg.num_train`` train and ``cfg.num_val`` val composites into ``out_dir`` (module docstring).
+def _add_clutter_images(
+    split_dir: Path, clutter_dir: Path, min_visible_fraction: float, images: list[dict], annotations: list[dict]
+) -> int:
+    """Copy every image of the BOP scenes under ``clutter_dir`` into ``split_dir/images/`` after
+    ``images``, appending its COCO entries to ``images`` and ``annotations``; returns the number of
+    instances left out for their visible fraction."""
+    if not clutter_dir.is_dir():
+        raise DataFileError(clutter_dir, "expected the folder of rendered BOP scenes (render_clutter_train); not found")
+    scene_dirs = sorted(p for p in clutter_dir.iterdir() if p.is_dir())
+    dropped = 0
+    for scene_dir in tqdm(scene_dirs, desc=f"composite_coco {split_dir.name} (rendered clutter)", unit="scene"):
+        scene = read_bop_scene(scene_dir)
+        for im_id, bop_image in scene.images.items():
+            image_id = len(images) + 1
+            file_name = f"images/{image_id:06d}.png"
+            shutil.copyfile(bop_image.rgb_path, split_dir / file_name)
+            images.append({
+                "id": image_id,
+                "file_name": file_name,
+                "width": bop_image.camera.width,
+                "height": bop_image.camera.height,
+                "sources": [{"bop_scene": scene_dir.name, "im_id": im_id}],
+            })
+            for gt_index, info in enumerate(bop_image.gt_info):
+                mask = scene.mask_visib(im_id, gt_index)
+                if info["visib_fract"] >= min_visible_fraction and mask.any():
+                    annotations.append(annotation(len(annotations) + 1, image_id, mask))
+                else:
+                    dropped += 1
+    return dropped
+
+
+def composite_coco(
+    single_scenes_dir: Path, cfg: CompositeCocoConfig, out_dir: Path, clutter_train_dir: Path | None = None
+) -> dict[str, float]:
+    """Write ``cfg.num_train`` train and ``cfg.num_val`` val composites into ``out_dir`` (module docstring),
+    and the images of the rendered clutter scenes under ``clutter_train_dir`` (when given) into train.
 
     Each composite pastes n frames, n uniform in ``cfg.instances_range`` (inclusive, and at most the
     split's usable frames), drawn uniformly without repetition from its split's usable frames.
     Deterministic for ``cfg.seed``. ``out_dir`` must not exist; it appears only when complete.
-    Returns metrics: images and scenes per split, frames skipped for an empty mask, instances
-    (annotations) per image, dropped instances, and composites per second (reading the frames,
-    pasting, and writing the PNG and annotations).
+    Returns metrics: images and scenes per split, the rendered clutter images in train, frames
+    skipped for an empty mask, instances (annotations) per image, dropped instances, and images per
+    second (reading the frames, pasting, and writing the PNG and annotations).
     """
     single_scenes_dir = Path(single_scenes_dir)
     train_scenes, val_scenes = _split_scenes(single_scenes_dir, cfg.val_scene_fraction)
@@ -171,17 +227,26 @@ def composite_coco(single_scenes_dir: Path, cfg: CompositeCocoConfig, out_dir: P
     train_rng, val_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(cfg.seed).spawn(2))
     with PartialFolder(out_dir) as partial_dir:
         start = time.perf_counter()
-        train_annotations, train_dropped = _write_split(partial_dir / "train", train_frames, cfg.num_train, cfg, train_rng, load)
-        val_annotations, val_dropped = _write_split(partial_dir / "val", val_frames, cfg.num_val, cfg, val_rng, load)
+        train_images, train_annotations, train_dropped = _write_split(
+            partial_dir / "train", train_frames, cfg.num_train, cfg, train_rng, load
+        )
+        if clutter_train_dir is not None:
+            train_dropped += _add_clutter_images(
+                partial_dir / "train", Path(clutter_train_dir), cfg.min_visible_fraction, train_images, train_annotations
+            )
+        val_images, val_annotations, val_dropped = _write_split(partial_dir / "val", val_frames, cfg.num_val, cfg, val_rng, load)
+        for split, images, annotations in (("train", train_images, train_annotations), ("val", val_images, val_annotations)):
+            write_coco(partial_dir / split / "annotations.json", images, annotations)
         seconds = time.perf_counter() - start
-    num_images = cfg.num_train + cfg.num_val
+    num_images = len(train_images) + len(val_images)
     return {
-        "train_images": cfg.num_train,
-        "val_images": cfg.num_val,
+        "train_images": len(train_images),
+        "val_images": len(val_images),
+        "train_clutter_images": len(train_images) - cfg.num_train,
         "train_scenes": len(train_scenes),
         "val_scenes": len(val_scenes),
         "empty_mask_frames": train_empty + val_empty,
-        "instances_per_image": (train_annotations + val_annotations) / num_images,
+        "instances_per_image": (len(train_annotations) + len(val_annotations)) / num_images,
         "dropped_instances": train_dropped + val_dropped,
-        "composites_per_second": num_images / seconds if seconds > 0 else 0.0,
+        "images_per_second": num_images / seconds if seconds > 0 else 0.0,
     }

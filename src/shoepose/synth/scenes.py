@@ -32,6 +32,7 @@ import open3d as o3d
 from tqdm import tqdm
 
 from shoepose.config import OrbitConfig, RenderClutterConfig, RenderConfig, RenderSingleConfig
+from shoepose.errors import DataFileError
 from shoepose.geometry.camera import PinholeCamera, depth_to_points
 from shoepose.geometry.mesh import ObjectMesh
 from shoepose.geometry.transforms import axis_angle_to_matrix, invert_transform, look_at, make_transform, transform_points
@@ -260,11 +261,16 @@ def place_clutter(
 
 
 def _render_clutter_scene(
-    scene_dir: Path, meshes: dict[int, ObjectMesh], render: RenderConfig, cfg: RenderClutterConfig, rng: np.random.Generator, counts: _Counts
+    scene_dir: Path,
+    meshes: dict[int, ObjectMesh],
+    ids: list[int],
+    render: RenderConfig,
+    cfg: RenderClutterConfig,
+    rng: np.random.Generator,
+    counts: _Counts,
 ) -> list[float]:
     camera = camera_of(render)
     n = int(rng.integers(cfg.objects_range[0], cfg.objects_range[1] + 1))
-    ids = sorted(meshes)
     obj_ids = [int(i) for i in rng.choice(ids, size=n, replace=n > len(ids))]
     placed = place_clutter(meshes, obj_ids, rng, cfg)
     centre = np.mean([p.T_world_object[:3, 3] for p in placed], axis=0)
@@ -299,20 +305,27 @@ def _render_clutter_scene(
     return visible_fractions
 
 
-def render_clutter_scenes(render: RenderConfig, cfg: RenderClutterConfig, models_dir: Path, out_dir: Path) -> dict[str, float]:
+def render_clutter_scenes(
+    render: RenderConfig, cfg: RenderClutterConfig, models_dir: Path, out_dir: Path, obj_ids: list[int] | None = None
+) -> dict[str, float]:
     """Render ``cfg.num_scenes`` cluttered scenes into ``out_dir/NNNNNN/`` (BOP layout).
 
+    Each scene's shoes are drawn from ``obj_ids`` (default: every model in ``models_dir``).
     Returns the metrics of :func:`render_single_scenes` plus the mean visible fraction of the
-    instances and the mean number of instances per scene.
+    instances and the mean number of instances per view.
     """
     meshes = load_objects(models_dir)
+    ids = sorted(meshes) if obj_ids is None else sorted(obj_ids)
+    unknown = sorted(set(ids) - set(meshes))
+    if not ids or unknown:
+        raise DataFileError(models_dir, f"expected models for the shoes {ids}, found none for {unknown or ids}")
     seeds = np.random.SeedSequence(cfg.seed).spawn(cfg.num_scenes)
     counts = _Counts()
     visible_fractions: list[float] = []
     with PartialFolder(out_dir) as partial_dir:
-        for s in tqdm(range(cfg.num_scenes), desc="render_clutter", unit="scene"):
+        for s in tqdm(range(cfg.num_scenes), desc=f"render {Path(out_dir).name}", unit="scene"):
             visible_fractions += _render_clutter_scene(
-                partial_dir / f"{s:06d}", meshes, render, cfg, np.random.default_rng(seeds[s]), counts
+                partial_dir / f"{s:06d}", meshes, ids, render, cfg, np.random.default_rng(seeds[s]), counts
             )
     metrics = _metrics(counts)
     metrics["mean_visible_fraction"] = float(np.mean(visible_fractions)) if visible_fractions else 0.0
