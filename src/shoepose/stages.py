@@ -46,6 +46,18 @@ def settings_hash(settings: dict, free_keys: tuple[str, ...] = ()) -> str:
     return hashlib.sha1(json.dumps(kept, sort_keys=True).encode()).hexdigest()[:12]
 
 
+def folder_fingerprint(folder: Path) -> str:
+    """A short hash of every file under ``folder`` (relative path and bytes): names a training
+    run's resumable state together with its settings, so new training data never resumes an old run."""
+    digest = hashlib.sha1()
+    for path in sorted(p for p in Path(folder).rglob("*") if p.is_file()):
+        digest.update(str(path.relative_to(folder)).encode() + b"\0")
+        with path.open("rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                digest.update(chunk)
+    return digest.hexdigest()[:12]
+
+
 @dataclass(frozen=True)
 class StageContext:
     """What every stage needs besides its own settings: the profile and the MLflow store."""
@@ -166,16 +178,18 @@ def train_maskrcnn_stage(
 ) -> None:
     """The ``train_maskrcnn`` rule: Mask R-CNN on the train split (composites and rendered clutter).
 
-    Checkpoints go to ``train_state_dir/<hash of the settings>/``: a run killed part-way resumes
-    from its last checkpoint when started again with the same settings, and different settings
-    start afresh. The finished model is moved to ``model_path``; the loss curves of this run (from
+    Checkpoints go to ``train_state_dir/<hash of the settings and the training data>/``: a run
+    killed part-way resumes from its last checkpoint when started again with the same settings and
+    data (:func:`folder_fingerprint` of the train split), and different settings or data start afresh. The finished model is moved to ``model_path``; the loss curves of this run (from
     MLflow, so a resumed run shows the iterations after the resume) to ``curve_path``.
     """
     from shoepose.segmentation.maskrcnn import MODEL_NAME, RESUME_FREE_KEYS, train_maskrcnn
 
-    state_dir = Path(train_state_dir) / settings_hash(as_dict(cfg), RESUME_FREE_KEYS)
+    train_dir = Path(coco_dir) / "train"
+    data = folder_fingerprint(train_dir)
+    state_dir = Path(train_state_dir) / settings_hash(as_dict(cfg) | {"data": data}, RESUME_FREE_KEYS)
     with stage_run("train_maskrcnn", ctx.tracking, ctx.profile, {"maskrcnn": as_dict(cfg)}) as run:
-        metrics = train_maskrcnn(cfg, Path(coco_dir) / "train", state_dir, run=run)
+        metrics = train_maskrcnn(cfg, train_dir, state_dir, run=run)
         _publish_training(run, metrics, [name for name in metrics if name.startswith("loss")], Path(curve_path),
                           state_dir / MODEL_NAME, Path(model_path))
 
@@ -245,11 +259,13 @@ def train_descriptors_stage(
 ) -> None:
     """The ``train_descriptors`` rule: the Dense Object Net on the single-shoe scenes.
 
-    Resumable like :func:`train_maskrcnn_stage`: checkpoints in ``train_state_dir/<settings hash>/``.
+    Resumable like :func:`train_maskrcnn_stage`: checkpoints in
+    ``train_state_dir/<hash of the settings and the single-shoe scenes>/``.
     """
     from shoepose.descriptors.training import MODEL_NAME, RESUME_FREE_KEYS, train_descriptors
 
-    state_dir = Path(train_state_dir) / settings_hash(as_dict(cfg), RESUME_FREE_KEYS)
+    data = folder_fingerprint(Path(single_scenes_dir))
+    state_dir = Path(train_state_dir) / settings_hash(as_dict(cfg) | {"data": data}, RESUME_FREE_KEYS)
     with stage_run("train_descriptors", ctx.tracking, ctx.profile, {"descriptors": as_dict(cfg)}) as run:
         metrics = train_descriptors(cfg, Path(single_scenes_dir), state_dir, run=run)
         _publish_training(run, metrics, [name for name in metrics if name.endswith("loss")], Path(curve_path),
