@@ -17,7 +17,14 @@ from pycocotools import mask as mask_utils
 
 from shoepose.config import compose
 from shoepose.errors import DataFileError
-from shoepose.segmentation.maskrcnn import Detection, build_maskrcnn, load_maskrcnn, predict, train_maskrcnn
+from shoepose.segmentation.maskrcnn import (
+    Detection,
+    build_maskrcnn,
+    drop_duplicates,
+    load_maskrcnn,
+    predict,
+    train_maskrcnn,
+)
 from recording_run import RecordingRun
 
 WIDTH, HEIGHT = 128, 96
@@ -144,6 +151,26 @@ def test_predict_gives_full_resolution_detections_best_first(trained, coco_dir):
     assert all(isinstance(d, Detection) for d in detections)
     assert [d.score for d in detections] == sorted((d.score for d in detections), reverse=True)
     assert all(d.mask.shape == (HEIGHT, WIDTH) and d.mask.dtype == bool and d.box_xyxy.shape == (4,) for d in detections)
+
+
+def _box_detection(score, top, left, height, width):
+    mask = np.zeros((10, 10), dtype=bool)
+    mask[top:top + height, left:left + width] = True
+    return Detection(score, np.array([left, top, left + width, top + height], float), mask)
+
+
+def test_drop_duplicates_keeps_the_best_of_overlapping_masks():
+    best = _box_detection(0.9, 0, 0, 4, 4)        # 16 pixels
+    duplicate = _box_detection(0.8, 0, 1, 4, 4)   # IoU 12 / 20 = 0.6 with best
+    neighbour = _box_detection(0.7, 0, 3, 4, 4)   # IoU 4 / 28 with best, 8 / 24 = 0.33 with duplicate
+    apart = _box_detection(0.6, 6, 6, 3, 3)
+    detections = [best, duplicate, neighbour, apart]
+    assert drop_duplicates(detections, 0.5) == [best, neighbour, apart]
+    assert drop_duplicates(detections, 0.1) == [best, apart]  # neighbour overlaps best by 0.14
+    assert drop_duplicates(detections, 1.0) == detections
+    assert drop_duplicates([], 0.4) == []
+    with pytest.raises(ValueError, match="max_mask_iou.*got 0"):
+        drop_duplicates(detections, 0)
 
 
 @pytest.mark.parametrize(

@@ -36,6 +36,7 @@ maskrcnn:
   log_every: 20
 detection:
   mask_threshold: 0.5  # Detectron's; the demo's from-scratch model uses 0.3 (conf/detection/default.yaml)
+  duplicate_mask_iou: 1.0  # Detectron's box NMS alone; the demo's is 0.4
 eval_maskrcnn:
   max_val_images: 2000
 descriptors:

@@ -226,11 +226,15 @@ class MaskRCNNConfig:
 class DetectionConfig:
     """Group ``detection``: how later stages use the trained Mask R-CNN. A detection is kept when
     its score is at least ``score_threshold``; its mask is the pixels whose mask probability is at
-    least ``mask_threshold``. Kept apart from ``maskrcnn`` so that changing them never retrains.
+    least ``mask_threshold``. The pose stages (``estimate_poses``, ``shoepose predict``) then drop
+    each detection whose mask has an IoU above ``duplicate_mask_iou`` with a better-scoring kept one
+    (1 keeps them all); the COCO tables and the SLIC crops score the model's own detections. Kept
+    apart from ``maskrcnn`` so that changing them never retrains.
     """
 
     score_threshold: float = _bounded(ge=0, le=1)
     mask_threshold: float = _bounded(gt=0, le=1)
+    duplicate_mask_iou: float = _bounded(gt=0, le=1)
 
 
 @dataclass

@@ -57,7 +57,7 @@ from shoepose.pose.pipeline import (
     template_to_model,
 )
 from shoepose.pose.registration import METHODS, register
-from shoepose.segmentation.maskrcnn import load_maskrcnn, predict
+from shoepose.segmentation.maskrcnn import drop_duplicates, load_maskrcnn, predict
 from shoepose.segmentation.slic import refine_detection
 
 MASK_SOURCES = ("maskrcnn_slic", "maskrcnn", "none")
@@ -236,7 +236,8 @@ class Predictor:
         cfg = self.config.detection
         sx, sy = width / rgb_net.shape[1], height / rgb_net.shape[0]
         out = []
-        for d in predict(self.maskrcnn, rgb_net, cfg.score_threshold, cfg.mask_threshold):
+        detections = predict(self.maskrcnn, rgb_net, cfg.score_threshold, cfg.mask_threshold)
+        for d in drop_duplicates(detections, cfg.duplicate_mask_iou):
             mask = d.mask if self.mask_source == "maskrcnn" else refine_detection(rgb_net, d.box_xyxy, d.mask, self.slic)
             if mask.shape != (height, width):
                 # INTER_NEAREST_EXACT samples at pixel centres (INTER_NEAREST shifts by up to half a pixel)

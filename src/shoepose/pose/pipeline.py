@@ -49,7 +49,7 @@ from shoepose.io.images import read_json, read_object_coords, read_yaml, write_j
 from shoepose.pose.combinations import combinations
 from shoepose.pose.observation import observe
 from shoepose.pose.registration import Template, register, subsample_template
-from shoepose.segmentation.maskrcnn import load_maskrcnn, predict
+from shoepose.segmentation.maskrcnn import drop_duplicates, load_maskrcnn, predict
 from shoepose.segmentation.slic import refine_detection
 from shoepose.synth.scenes import OBJECT_COORDS_DIR
 
@@ -114,7 +114,7 @@ class _Segmenter:
         if "maskrcnn" in sources or "maskrcnn_slic" in sources:
             start = time.perf_counter()
             detections = predict(self.model, rgb, self.detection.score_threshold, self.detection.mask_threshold)
-            detections = [d for d in detections if d.mask.any()]
+            detections = drop_duplicates([d for d in detections if d.mask.any()], self.detection.duplicate_mask_iou)
             seconds = time.perf_counter() - start
             out["maskrcnn"] = ([d.mask for d in detections], seconds)
             if "maskrcnn_slic" in sources:

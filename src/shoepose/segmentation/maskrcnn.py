@@ -439,6 +439,23 @@ def predict_batch(
     return results
 
 
+def drop_duplicates(detections: Sequence[Detection], max_mask_iou: float) -> list[Detection]:
+    """``detections`` (best first) less each one whose mask has an IoU above ``max_mask_iou`` with
+    that of a better-scoring detection kept before it (mask non-maximum suppression); all when 1."""
+    if not 0 < max_mask_iou <= 1:
+        raise ValueError(f"max_mask_iou: expected a value in (0, 1], got {max_mask_iou}")
+    kept: list[Detection] = []
+    for detection in detections:
+        if all(_mask_iou(detection.mask, k.mask) <= max_mask_iou for k in kept):
+            kept.append(detection)
+    return kept
+
+
+def _mask_iou(a: np.ndarray, b: np.ndarray) -> float:
+    union = np.count_nonzero(a | b)
+    return np.count_nonzero(a & b) / union if union else 0.0
+
+
 def predict(model: MaskRCNN, rgb: np.ndarray, score_threshold: float, mask_threshold: float) -> list[Detection]:
     """The shoes in one (H, W, 3) uint8 RGB image scoring at least ``score_threshold``, best first.
 
