@@ -10,6 +10,7 @@ def test_folder_fingerprint_follows_content_and_names(tmp_path):
     (tmp_path / "a" / "annotations.json").write_text('{"images": []}')
     (tmp_path / "a" / "images" / "000001.png").write_bytes(b"\x89PNG one")
     shutil.copytree(tmp_path / "a", tmp_path / "copy")
+    (tmp_path / "copy" / ".snakemake_timestamp").write_text("")  # hidden files are not data
     assert folder_fingerprint(tmp_path / "copy") == folder_fingerprint(tmp_path / "a")
     (tmp_path / "copy" / "images" / "000001.png").write_bytes(b"\x89PNG two")
     assert folder_fingerprint(tmp_path / "copy") != folder_fingerprint(tmp_path / "a")

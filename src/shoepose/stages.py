@@ -47,10 +47,16 @@ def settings_hash(settings: dict, free_keys: tuple[str, ...] = ()) -> str:
 
 
 def folder_fingerprint(folder: Path) -> str:
-    """A short hash of every file under ``folder`` (relative path and bytes): names a training
-    run's resumable state together with its settings, so new training data never resumes an old run."""
+    """A short hash of every file under ``folder`` (relative path and bytes) but hidden ones (such
+    as Snakemake's ``.snakemake_timestamp``): names a training run's resumable state together with
+    its settings, so new training data never resumes an old run."""
+    folder = Path(folder)
+
+    def visible(path: Path) -> bool:
+        return not any(part.startswith(".") for part in path.relative_to(folder).parts)
+
     digest = hashlib.sha1()
-    for path in sorted(p for p in Path(folder).rglob("*") if p.is_file()):
+    for path in sorted(p for p in folder.rglob("*") if p.is_file() and visible(p)):
         digest.update(str(path.relative_to(folder)).encode() + b"\0")
         with path.open("rb") as f:
             for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -180,7 +186,8 @@ def train_maskrcnn_stage(
 
     Checkpoints go to ``train_state_dir/<hash of the settings and the training data>/``: a run
     killed part-way resumes from its last checkpoint when started again with the same settings and
-    data (:func:`folder_fingerprint` of the train split), and different settings or data start afresh. The finished model is moved to ``model_path``; the loss curves of this run (from
+    data (:func:`folder_fingerprint` of the train split), and different settings or data start
+    afresh. The finished model is moved to ``model_path``; the loss curves of this run (from
     MLflow, so a resumed run shows the iterations after the resume) to ``curve_path``.
     """
     from shoepose.segmentation.maskrcnn import MODEL_NAME, RESUME_FREE_KEYS, train_maskrcnn
