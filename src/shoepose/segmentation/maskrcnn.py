@@ -439,21 +439,29 @@ def predict_batch(
     return results
 
 
+def mask_iou_matrix(masks_a: Sequence[np.ndarray], masks_b: Sequence[np.ndarray]) -> np.ndarray:
+    """The IoU (A, B) float64 of every pair of ``masks_a`` (A of (H, W) bool) and ``masks_b`` (B of
+    (H, W) bool); 0 where both masks are empty."""
+    if not len(masks_a) or not len(masks_b):
+        return np.zeros((len(masks_a), len(masks_b)))
+    a = np.stack([m.reshape(-1) for m in masks_a]).astype(np.float64)
+    b = np.stack([m.reshape(-1) for m in masks_b]).astype(np.float64)
+    intersection = a @ b.T
+    union = a.sum(1)[:, None] + b.sum(1)[None, :] - intersection
+    return np.divide(intersection, union, out=np.zeros_like(union), where=union > 0)
+
+
 def drop_duplicates(detections: Sequence[Detection], max_mask_iou: float) -> list[Detection]:
     """``detections`` (best first) less each one whose mask has an IoU above ``max_mask_iou`` with
     that of a better-scoring detection kept before it (mask non-maximum suppression); all when 1."""
     if not 0 < max_mask_iou <= 1:
         raise ValueError(f"max_mask_iou: expected a value in (0, 1], got {max_mask_iou}")
-    kept: list[Detection] = []
-    for detection in detections:
-        if all(_mask_iou(detection.mask, k.mask) <= max_mask_iou for k in kept):
-            kept.append(detection)
-    return kept
-
-
-def _mask_iou(a: np.ndarray, b: np.ndarray) -> float:
-    union = np.count_nonzero(a | b)
-    return np.count_nonzero(a & b) / union if union else 0.0
+    iou = mask_iou_matrix([d.mask for d in detections], [d.mask for d in detections])
+    kept: list[int] = []
+    for i in range(len(detections)):
+        if all(iou[i, k] <= max_mask_iou for k in kept):
+            kept.append(i)
+    return [detections[i] for i in kept]
 
 
 def predict(model: MaskRCNN, rgb: np.ndarray, score_threshold: float, mask_threshold: float) -> list[Detection]:

@@ -44,7 +44,7 @@ import numpy as np
 from shoepose.errors import DataFileError
 from shoepose.io.coco import read_coco, rle_to_mask
 from shoepose.io.images import atomic_write_bytes, read_rgb
-from shoepose.segmentation.maskrcnn import Detection, predict
+from shoepose.segmentation.maskrcnn import Detection, mask_iou_matrix, predict
 
 log = logging.getLogger(__name__)
 
@@ -107,11 +107,7 @@ def match_detections(
     a detection takes the unused ground truth of highest IoU if that IoU is at least ``min_iou``."""
     if not detections or not gt_masks:
         return []
-    predicted = np.stack([d.mask.reshape(-1) for d in detections]).astype(np.float32)
-    truth = np.stack([m.reshape(-1) for m in gt_masks]).astype(np.float32)
-    intersection = predicted @ truth.T
-    union = predicted.sum(1)[:, None] + truth.sum(1)[None, :] - intersection
-    iou = np.divide(intersection, union, out=np.zeros_like(union), where=union > 0)
+    iou = mask_iou_matrix([d.mask for d in detections], gt_masks)
     used = np.zeros(len(gt_masks), dtype=bool)
     matches = []
     for d in np.argsort([-det.score for det in detections], kind="stable"):
