@@ -1,22 +1,27 @@
-"""Multi-link with the demo's DON descriptors: the settings of ``registration.don`` and the local refinement.
+"""Multi-link with the demo's DON descriptors: the search and refinement of ``registration.don``, on validation scenes.
 
 ``registration`` was tuned on descriptors with the oracle's scale and noise (``bench_registration``);
 DON's descriptors have another scale (its hinge margin is 0.5), far more noise, and confuse a shoe's
-heel with its toe, so ``registration.don`` gives them their own kernel width and hypothesis search.
-This measures, with the demo's trained models from
+heel with its toe and its top with its side, so ``registration.don`` gives them their own kernel
+width, hypothesis search and refinement. This measures, with the demo's trained models from
 ``results/demo/`` (it says so and writes nothing when absent), success at (10 deg, 2 cm) and
 (15 deg, 5 cm), ADD-S < 0.1 d and ms per registration for each setting of ``SETTINGS`` (keys of
-``registration.don``, plus ``refine``), on the first ``IMAGES`` clutter images, with the true
-visible masks and with Mask R-CNN + SLIC masks (every shoe in those images counts: a missed one is a
-failure), and the report's Table III (``evaluate_poses``' 30 heavily occluded views, background left
-in, other shoes taken out, no initial pose): successes and median ms of multi-link and feature ICP.
-Run: ``.venv/bin/python benchmarks/bench_don_registration.py`` (or ``make bench``); about 20 minutes.
+``registration.don``), on the first ``IMAGES`` images of ``VALIDATION_SCENES`` clutter scenes
+rendered here with ``render_clutter``'s settings and seed ``VALIDATION_SEED`` (into a temporary
+folder: neither the test scenes that ``estimate_poses`` scores nor Mask R-CNN's training scenes), with
+the true visible masks and with Mask R-CNN + SLIC masks (every shoe in those images counts: a
+missed one is a failure), and the report's Table III on those scenes (``evaluate_poses``' selection:
+heavily occluded views, background left in, other shoes taken out, no initial pose): successes and
+median ms of multi-link and feature ICP.
+Run: ``.venv/bin/python benchmarks/bench_don_registration.py`` (or ``make bench``); about 35 minutes.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import statistics
+import tempfile
+from pathlib import Path
 
 from common import DEMO_RESULTS, demo_run_missing, write_result
 from shoepose.config import RegistrationConfig, read_config
@@ -29,39 +34,48 @@ from shoepose.io.bop import read_bop_scene
 from shoepose.io.bop_results import PoseEstimate
 from shoepose.pose.pipeline import CLASS_OBJ_ID, registration_for_source, registration_templates, template_to_model
 from shoepose.predict import Predictor
+from shoepose.synth.scenes import render_clutter_scenes
 
 IMAGES = 30
-# The fifth session's search (hypotheses as drawn, ranked by descriptor), then the chosen one
-# (conf/registration/default.yaml, registration.don) and each of its choices undone in turn.
-_AS_DRAWN = {"sigma_descriptor": 0.1, "sigma_init_m": 0.006, "flip_hypotheses": False, "hypothesis_iterations": 0,
-             "hypothesis_score": "descriptor", "refine": False}
-_CHOSEN = {"sigma_descriptor": 0.1, "sigma_init_m": 0.1, "flip_hypotheses": True, "hypothesis_iterations": 30,
-           "hypothesis_score": "fitness", "refine": False}
+VALIDATION_SCENES = 30
+VALIDATION_SEED = 5  # render_clutter's own seed is 2 (the test scenes), render_clutter_train's 4
+# The seventh session's search, the chosen one (conf/registration/default.yaml, registration.don),
+# and some of its choices undone in turn.
+_SEVENTH = {"hypotheses": 8, "hypothesis_turns": "half_turns", "hypothesis_iterations": 30, "hypotheses_kept": 1,
+            "refine": False}
+_CHOSEN = {"hypotheses": 0, "hypothesis_turns": "rotation_group", "hypothesis_iterations": 10, "hypotheses_kept": 3,
+           "refine": True, "refine_method": "filterreg"}
 SETTINGS = (
-    _AS_DRAWN,
+    _SEVENTH,
     _CHOSEN,
-    {**_CHOSEN, "flip_hypotheses": False},
-    {**_CHOSEN, "hypothesis_score": "descriptor"},
-    {**_CHOSEN, "sigma_init_m": 0.006},
-    {**_CHOSEN, "sigma_descriptor": 0.4},
-    {**_CHOSEN, "sigma_descriptor": 0.8},
-    {**_CHOSEN, "refine": True},
+    {**_CHOSEN, "hypothesis_turns": "half_turns"},
+    {**_CHOSEN, "refine": False},
+    {**_CHOSEN, "refine_method": "icp"},
 )
 MASK_SOURCES = ("gt", "maskrcnn_slic")
 
 
-def clutter_images() -> list:
-    scenes = [read_bop_scene(d) for d in sorted(p for p in DEMO_RESULTS.clutter_scenes_dir.iterdir() if p.is_dir())]
+def render_validation_scenes(out_dir: Path) -> Path:
+    """``VALIDATION_SCENES`` clutter scenes like the demo's test scenes, with another seed, in ``out_dir``."""
+    cfg = read_config(DEMO_RESULTS.config_yaml)
+    settings = dataclasses.replace(cfg.render_clutter, num_scenes=VALIDATION_SCENES, seed=VALIDATION_SEED)
+    render_clutter_scenes(cfg.render, settings, DEMO_RESULTS.models_dir, out_dir)
+    return out_dir
+
+
+def clutter_images(scenes_dir: Path) -> list:
+    scenes = [read_bop_scene(d) for d in sorted(p for p in scenes_dir.iterdir() if p.is_dir())]
     return [(scene, im_id) for scene in scenes for im_id in scene.images][:IMAGES]
 
 
 def with_setting(registration: RegistrationConfig, setting: dict) -> RegistrationConfig:
-    """``registration`` with ``setting``: ``refine`` at the top, the other keys in ``registration.don``."""
-    don = {key: value for key, value in setting.items() if key != "refine"}
-    return dataclasses.replace(registration, refine=setting["refine"], don=dataclasses.replace(registration.don, **don))
+    """``registration`` with ``setting`` in ``registration.don``."""
+    return dataclasses.replace(registration, don=dataclasses.replace(registration.don, **setting))
 
 
-def run_setting(predictor: Predictor, images: list, mask_source: str, setting: dict, model_points: tuple) -> dict:
+def run_setting(
+    predictor: Predictor, scenes_dir: Path, images: list, mask_source: str, setting: dict, model_points: tuple
+) -> dict:
     """``model_points``: (points, diameters) of :func:`model_points_and_diameters`."""
     registration = with_setting(predictor.config.registration, setting)
     predictor.config = dataclasses.replace(predictor.config, registration=registration)
@@ -77,7 +91,7 @@ def run_setting(predictor: Predictor, images: list, mask_source: str, setting: d
             for instance in prediction.poses
         ]
     seen = {(int(scene.scene_dir.name), im_id) for scene, im_id in images}
-    results = [r for r in evaluate_estimates(estimates, DEMO_RESULTS.clutter_scenes_dir, *model_points) if (r.scene_id, r.im_id) in seen]
+    results = [r for r in evaluate_estimates(estimates, scenes_dir, *model_points) if (r.scene_id, r.im_id) in seen]
     rates = success_rates(results)
     return {
         "masks": mask_source, **setting, "instances": len(results),
@@ -86,13 +100,13 @@ def run_setting(predictor: Predictor, images: list, mask_source: str, setting: d
     }
 
 
-def table3_rows() -> list[dict]:
+def table3_rows(scenes_dir: Path) -> list[dict]:
     cfg = read_config(DEMO_RESULTS.config_yaml)
     fused = read_template(DEMO_RESULTS.templates_dir)
     T_template_model = template_to_model(fused, DEMO_RESULTS.single_scenes_dir)
     network = load_descriptor_net(DEMO_RESULTS.descriptors_model, expected_cfg=cfg.descriptors)
     descriptor_image_of = network_descriptor_images(network)  # the same 30 views for every setting
-    cases = select_cases(DEMO_RESULTS.clutter_scenes_dir, cfg.evaluate_poses)
+    cases = select_cases(scenes_dir, cfg.evaluate_poses)
     rows = []
     for setting in SETTINGS:
         registration = with_setting(cfg.registration, setting)
@@ -107,15 +121,19 @@ def table3_rows() -> list[dict]:
 def main() -> None:
     if demo_run_missing("bench_don_registration"):
         return
-    images = clutter_images()
     model_points = model_points_and_diameters(DEMO_RESULTS.models_dir, DEMO_RESULTS.models_info)
-    rows = []
-    for mask_source in MASK_SOURCES:
-        predictor = Predictor(DEMO_RESULTS.results_dir, mask_source="none" if mask_source == "gt" else mask_source)
-        rows += [run_setting(predictor, images, mask_source, setting, model_points) for setting in SETTINGS]
-        for row in rows[-len(SETTINGS):]:
-            print(row, flush=True)
-    result = {"images": len(images), "method": "multilink", "rows": rows, "table3": table3_rows()}
+    with tempfile.TemporaryDirectory() as tmp:
+        scenes_dir = render_validation_scenes(Path(tmp) / "validation")
+        images = clutter_images(scenes_dir)
+        rows = []
+        for mask_source in MASK_SOURCES:
+            predictor = Predictor(DEMO_RESULTS.results_dir, mask_source="none" if mask_source == "gt" else mask_source)
+            for setting in SETTINGS:
+                rows.append(run_setting(predictor, scenes_dir, images, mask_source, setting, model_points))
+                print(rows[-1], flush=True)
+        table3 = table3_rows(scenes_dir)
+    result = {"validation_scenes": {"count": VALIDATION_SCENES, "seed": VALIDATION_SEED}, "images": len(images),
+              "method": "multilink", "rows": rows, "table3": table3}
     print(write_result("don_registration", result))
 
 

@@ -40,7 +40,7 @@ from common import write_result
 from shoepose.config import RegistrationConfig, compose
 from shoepose.geometry.transforms import make_transform, quaternion_to_matrix, rotation_angle_deg, transform_points
 from shoepose.pose.observation import Observation, observation_from_points
-from shoepose.pose.refine import refine
+from shoepose.pose.refine import point_to_plane_icp
 from shoepose.pose.registration import Template, register, subsample_template
 from shoepose.synth.shoes import generate_shoe
 
@@ -113,7 +113,7 @@ def errors(T_estimate: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
 
 def ransac_then_refine(template: Template, observation: Observation, cfg: RegistrationConfig) -> np.ndarray:
     """Open3D RANSAC on mutual-free descriptor correspondences (edge-length and distance checks),
-    then :func:`refine`: ``T_camera_template`` (4, 4)."""
+    then :func:`point_to_plane_icp` (the ``icp`` refinement): ``T_camera_template`` (4, 4)."""
     registration = o3d.pipelines.registration
     source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(template.points_m))
     target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(observation.points_camera_m))
@@ -129,7 +129,7 @@ def ransac_then_refine(template: Template, observation: Observation, cfg: Regist
          registration.CorrespondenceCheckerBasedOnDistance(cfg.inlier_distance_m)],
         registration.RANSACConvergenceCriteria(RANSAC_ITERATIONS, RANSAC_CONFIDENCE),
     )  # fmt: skip
-    return refine(
+    return point_to_plane_icp(
         template.points_m, template.normals, observation.points_camera_m, observation.normals_camera,
         result.transformation, cfg.refine_max_distance_m, cfg.refine_iterations, cfg.cull_back_faces,
     )  # fmt: skip

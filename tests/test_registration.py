@@ -16,6 +16,7 @@ import numpy as np
 import open3d as o3d
 import pytest
 from scipy.linalg import expm
+from scipy.spatial import cKDTree
 
 from shoepose.config import compose
 from shoepose.errors import ConfigError
@@ -23,16 +24,19 @@ from shoepose.geometry.camera import PinholeCamera
 from shoepose.geometry.transforms import axis_angle_to_matrix, make_transform, rotation_angle_deg, transform_points
 from shoepose.geometry.twist import hat, transform_to_twist, twist_to_transform
 from shoepose.pose.feature_icp import feature_icp, point_to_point_cost, point_to_point_step
+from shoepose.pose.fitness import fitness
 from shoepose.pose.multilink import (
     index_observation,
     kernel_sums_brute_force,
     kernel_sums_truncated,
+    multilink,
     point_to_plane_step,
-    principal_flips,
+    principal_turns,
     weighted_kabsch,
 )
 from shoepose.pose.observation import build_observation, facing_camera, observation_from_points, voxel_average
 from shoepose.pose.pipeline import registration_for_source
+from shoepose.pose.refine import geometric_filterreg, refine
 from shoepose.pose.registration import Template, register, subsample_template
 from shoepose.synth.shoes import generate_shoe
 
@@ -284,9 +288,15 @@ def test_config_cross_checks():
         compose(["profile=ci", "registration.sigma_min_m=0.1"])
     with pytest.raises(ConfigError, match=r"registration\.outlier_weight = 1\.0: expected a value > 0 and <= 0\.99"):
         compose(["profile=ci", "registration.outlier_weight=1.0"])
-    expected = r"registration\.multilink_iterations = 20: expected at least don\.hypothesis_iterations = 30"
+    expected = r"registration\.multilink_iterations = 5: expected at least don\.hypothesis_iterations = 10"
     with pytest.raises(ConfigError, match=expected):
-        compose(["profile=ci", "registration.multilink_iterations=20"])
+        compose(["profile=ci", "registration.multilink_iterations=5"])
+    expected = r"registration\.refine_sigma_init_m = 0\.002: expected at least sigma_min_m = 0\.004"
+    with pytest.raises(ConfigError, match=expected):
+        compose(["profile=ci", "registration.refine_sigma_init_m=0.002"])
+    expected = r"registration\.don\.refine_method = 'gicp': expected one of icp, filterreg"
+    with pytest.raises(ConfigError, match=expected):
+        compose(["profile=ci", "registration.don.refine_method=gicp"])
     expected = r"registration\.don\.hypothesis_score = 'best': expected one of descriptor, fitness"
     with pytest.raises(ConfigError, match=expected):
         compose(["profile=ci", "registration.don.hypothesis_score=best"])
@@ -323,15 +333,39 @@ def test_feature_icp_recovers_a_pose_without_clutter(shoe, template, cfg, with_r
         assert result.status == "ok" and degrees < 5.0 and metres < 0.01, (degrees, metres)
 
 
-def test_principal_flips_are_half_turns_about_the_template_axes(template):
+def test_half_turns_are_the_identity_and_half_turns_about_the_template_axes(template):
     centre = template.points_m.mean(axis=0)
     _, _, axes = np.linalg.svd(template.points_m - centre)
-    for F, axis in zip(principal_flips(template.points_m), axes, strict=True):
+    identity, *flips = principal_turns(template.points_m, "half_turns")
+    np.testing.assert_allclose(identity, np.eye(4), atol=1e-12)
+    for F, axis in zip(flips, axes, strict=True):
         R = F[:3, :3]
         np.testing.assert_allclose(F @ F, np.eye(4), atol=1e-12)
         assert np.isclose(np.linalg.det(R), 1.0) and np.isclose(rotation_angle_deg(R, np.eye(3)), 180.0)
         np.testing.assert_allclose(R @ axis, axis, atol=1e-12)  # the axis stays, the others reverse
         np.testing.assert_allclose(transform_points(F, centre[None])[0], centre, atol=1e-12)
+    np.testing.assert_allclose(principal_turns(template.points_m, "none"), [np.eye(4)], atol=1e-12)
+
+
+def test_rotation_group_lays_the_template_axes_along_one_another(template):
+    """24 distinct rotations about the centroid, the identity first, each mapping every principal
+    axis onto a principal axis or its opposite; the half-turns are among them."""
+    centre = template.points_m.mean(axis=0)
+    _, _, axes = np.linalg.svd(template.points_m - centre)
+    turns = principal_turns(template.points_m, "rotation_group")
+    assert len(turns) == 24
+    np.testing.assert_allclose(turns[0], np.eye(4), atol=1e-12)
+    for T in turns:
+        R = T[:3, :3]
+        assert np.isclose(np.linalg.det(R), 1.0)
+        np.testing.assert_allclose(np.abs(axes @ R @ axes.T).max(axis=1), 1.0, atol=1e-9)  # a signed permutation
+        np.testing.assert_allclose(transform_points(T, centre[None])[0], centre, atol=1e-12)
+    angles = [[rotation_angle_deg(A[:3, :3], B[:3, :3]) for B in turns] for A in turns]
+    assert (np.array(angles) + 100 * np.eye(24) > 1.0).all()  # pairwise distinct
+    for F in principal_turns(template.points_m, "half_turns")[1:]:
+        assert min(rotation_angle_deg(F[:3, :3], T[:3, :3]) for T in turns) < 1e-6
+    with pytest.raises(ValueError, match=r"turns: expected one of none, half_turns, rotation_group, got 'all'"):
+        principal_turns(template.points_m, "all")
 
 
 @pytest.mark.parametrize("seed", [1, 12])
@@ -357,9 +391,47 @@ def test_flipped_hypotheses_ranked_by_fitness_turn_a_shoe_back_round(shoe, cfg, 
     observation = observe(points_camera, fold(descriptors_camera), cfg)
     as_drawn = dataclasses.replace(cfg, sigma_descriptor=0.05)
     searched = dataclasses.replace(registration_for_source(cfg, "don"), sigma_descriptor=0.05)
-    assert not as_drawn.flip_hypotheses and searched.flip_hypotheses and searched.hypothesis_score == "fitness"
+    assert as_drawn.hypothesis_turns == "none" and searched.hypothesis_turns != "none" and searched.hypothesis_score == "fitness"
     assert pose_errors(register("multilink", template, observation, as_drawn).T_camera_template, T_true)[0] > 150
     degrees, metres = pose_errors(register("multilink", template, observation, searched).T_camera_template, T_true)
+    assert degrees < 5.0 and metres < 0.01, (degrees, metres)
+
+
+def test_geometric_filterreg_recovers_a_local_offset(shoe, template, cfg):
+    """Geometry alone from 8 deg and 2 cm off, on a single view with 20 % cut away and 20 % clutter."""
+    rng = np.random.default_rng(7)
+    T_true = known_pose(rng)
+    points_camera, _ = instance(shoe, T_true, rng, True, crop_fraction=0.2, outlier_fraction=0.2)
+    observation = observe(points_camera, np.zeros((len(points_camera), 3)), cfg)
+    offset = make_transform(axis_angle_to_matrix(rng.normal(size=3), np.radians(8.0)), [0.02, 0.0, 0.0])
+    T_start = T_true @ offset  # about the template origin
+    T = geometric_filterreg(template.points_m, template.normals, observation.points_camera_m, T_start, 0.01, 30, cfg)
+    degrees, metres = pose_errors(T, T_true)
+    assert degrees < 2.0 and metres < 0.005, (degrees, metres)
+    with pytest.raises(ValueError, match=r"expected sigma_init_m >= sigma_min_m = 0\.004 and iterations >= 1, got 0\.001 and 30"):
+        geometric_filterreg(template.points_m, template.normals, observation.points_camera_m, T_start, 0.001, 30, cfg)
+
+
+def test_register_returns_the_kept_hypothesis_of_best_fitness(shoe, template, cfg):
+    """With several kept hypotheses, each is refined and the one of best fitness is the result."""
+    rng = np.random.default_rng(8)
+    T_true = known_pose(rng)
+    observation = observe(*instance(shoe, T_true, rng, True, crop_fraction=0.3, outlier_fraction=0.3), cfg)
+    settings = dataclasses.replace(registration_for_source(cfg, "don"), sigma_descriptor=0.05)
+    assert settings.hypotheses_kept > 1 and settings.refine
+    kept = multilink(
+        template.points_m, template.normals, template.descriptors, observation.points_camera_m, observation.descriptors,
+        None, settings, np.random.default_rng(settings.seed),
+    )  # fmt: skip
+    assert len(kept) == settings.hypotheses_kept
+    tree = cKDTree(observation.points_camera_m)
+    refined = [refine(template.points_m, template.normals, observation.points_camera_m, observation.normals_camera, T, settings)
+               for T, _ in kept]  # fmt: skip
+    scores = [fitness(template.points_m, T, tree, settings.inlier_distance_m) for T in refined]
+    result = register("multilink", template, observation, settings)
+    assert result.fitness == max(scores)
+    np.testing.assert_allclose(result.T_camera_template, refined[int(np.argmax(scores))], atol=1e-12)
+    degrees, metres = pose_errors(result.T_camera_template, T_true)
     assert degrees < 5.0 and metres < 0.01, (degrees, metres)
 
 

@@ -46,13 +46,17 @@ cull_back_faces: true
 # (30/30 at 11.3 ms with sigma_init_m 0.02); on the benchmark's own draw 29/30 with or without.
 # 2 EM iterations per hypothesis: 30/30 at 28 ms.
 hypotheses: 8
-# Each hypothesis also turned 180 deg about each principal axis of the template (for descriptors that
-# confuse heel and toe, or top and sole; the oracle's do not: see don below).
-flip_hypotheses: false
+# Each hypothesis also tried turned about the template's principal axes: none; half_turns (180 deg
+# about each, for descriptors that confuse heel and toe, or top and sole); rotation_group (the 24
+# rotations that lay the axes along one another's lines). The oracle's descriptors need none: see don.
+hypothesis_turns: none
 hypothesis_iterations: 0
 # How the hypotheses are ranked: descriptor (the descriptor kernels of the pairs within
 # inlier_distance_m) or fitness (the fraction of vertices within it, geometry alone).
 hypothesis_score: descriptor
+# How many of the best-ranked hypotheses go on to convergence (and refinement); the one of best
+# fitness is returned.
+hypotheses_kept: 1
 # The settings above that differ for the network's descriptors (DON units: its hinge margin, 0.5,
 # sets their scale). Measured with the demo's crop DON (benchmarks/bench_don_registration.py: the
 # first 30 clutter images, 114 shoes, success at 10 deg / 2 cm, true masks / Mask R-CNN + SLIC).
@@ -71,13 +75,19 @@ don:
   # on Mask R-CNN + SLIC (0.4 is higher with true masks, 0.667, but 0/30 on Table III).
   sigma_descriptor: 0.1
   sigma_init_m: 0.1
-  flip_hypotheses: true
-  hypothesis_iterations: 30
+  hypotheses: 0
+  hypothesis_turns: rotation_group
+  hypothesis_iterations: 10
   hypothesis_score: fitness
+  hypotheses_kept: 3
+  refine: true
+  refine_method: filterreg
 # The report's final local refinement, off: it uses geometry alone and the clutter pulls it.
 # Measured with / without: 30/30 both, 1.77 / 0.69 deg median error; harder 27/30 / 29/30; other
 # shoes of the class 17/30 / 23/30; feature ICP 3/30 / 0/30. Re-measure with DON descriptors.
 refine: false
+refine_method: icp
 refine_max_distance_m: 0.005
+refine_sigma_init_m: 0.01
 refine_iterations: 30
 seed: 0

@@ -374,6 +374,9 @@ class FuseTemplateConfig:
 MASK_SOURCES = ("none", "maskrcnn", "maskrcnn_slic", "gt")
 DESCRIPTOR_SOURCES = ("don", "oracle")
 METHODS = ("feature_icp", "multilink")
+# multi-link's turned copies of each hypothesis (shoepose.pose.multilink.principal_turns) and the local refinements
+HYPOTHESIS_TURNS = ("none", "half_turns", "rotation_group")
+REFINE_METHODS = ("icp", "filterreg")
 
 
 @dataclass
@@ -491,9 +494,13 @@ class DonRegistrationConfig:
 
     sigma_descriptor: float = _bounded(gt=0)
     sigma_init_m: float = _bounded(gt=0, le=1)
-    flip_hypotheses: bool = MISSING
+    hypotheses: int = _bounded(ge=0, le=10_000)
+    hypothesis_turns: str = _choice(*HYPOTHESIS_TURNS)
     hypothesis_iterations: int = _bounded(ge=0, le=10_000)
     hypothesis_score: str = _choice("descriptor", "fitness")
+    hypotheses_kept: int = _bounded(ge=1, le=10_000)
+    refine: bool = MISSING
+    refine_method: str = _choice(*REFINE_METHODS)
 
 
 @dataclass
@@ -513,14 +520,18 @@ class RegistrationConfig:
     ``point_to_point_weight`` times the point-to-point cost added when ``point_to_plane`` (else
     weighted Kabsch); ``cull_back_faces``: only template vertices facing the camera take part (here
     and in refinement); without an initial pose, ``hypotheses`` minimal-set poses besides the
-    descriptor-only one, each also turned about the template's three principal axes when
-    ``flip_hypotheses``, each run for ``hypothesis_iterations`` (0: scored as drawn) and ranked by
-    ``hypothesis_score`` (``descriptor`` or ``fitness``); at most ``multilink_iterations`` EM
-    iterations. Both stop when the pose update's twist norm falls below ``tolerance``. ``don``: the
-    settings that differ for the network's descriptors (:class:`DonRegistrationConfig`). ``refine``:
-    point-to-plane ICP after either method, links up to ``refine_max_distance_m``, at most
-    ``refine_iterations``. Fitness (every method, the BOP score): the fraction of template vertices
-    within ``inlier_distance_m`` of an observation point. ``seed``: the hypotheses' draws.
+    descriptor-only one, each also tried turned about the template's principal axes by
+    ``hypothesis_turns`` (``none``, ``half_turns`` or ``rotation_group``), each run for
+    ``hypothesis_iterations`` (0: scored as drawn) and ranked by ``hypothesis_score``
+    (``descriptor`` or ``fitness``), the ``hypotheses_kept`` best going on; at most
+    ``multilink_iterations`` EM iterations. Both stop when the pose update's twist norm falls below
+    ``tolerance``. ``don``: the settings that differ for the network's descriptors
+    (:class:`DonRegistrationConfig`). ``refine``: a local geometric refinement of each kept pose
+    after either method, by ``refine_method``: ``icp`` (point-to-plane ICP, links up to
+    ``refine_max_distance_m``) or ``filterreg`` (multi-link EM on geometry alone from
+    ``refine_sigma_init_m``), at most ``refine_iterations``; the kept pose of best fitness is
+    returned. Fitness (every method, the BOP score): the fraction of template vertices within
+    ``inlier_distance_m`` of an observation point. ``seed``: the hypotheses' draws.
     """
 
     voxel_size_m: float = _bounded(ge=0, le=0.1)
@@ -542,12 +553,15 @@ class RegistrationConfig:
     point_to_point_weight: float = _bounded(ge=0)
     cull_back_faces: bool = MISSING
     hypotheses: int = _bounded(ge=0, le=10_000)
-    flip_hypotheses: bool = MISSING
+    hypothesis_turns: str = _choice(*HYPOTHESIS_TURNS)
     hypothesis_iterations: int = _bounded(ge=0, le=10_000)
     hypothesis_score: str = _choice("descriptor", "fitness")
+    hypotheses_kept: int = _bounded(ge=1, le=10_000)
     don: DonRegistrationConfig = field(default_factory=DonRegistrationConfig)
     refine: bool = MISSING
+    refine_method: str = _choice(*REFINE_METHODS)
     refine_max_distance_m: float = _bounded(gt=0, le=1)
+    refine_sigma_init_m: float = _bounded(gt=0, le=1)
     refine_iterations: int = _bounded(ge=1, le=10_000)
     seed: int = MISSING
 
@@ -557,6 +571,8 @@ class RegistrationConfig:
         if self.sigma_min_m > min(self.sigma_init_m, self.don.sigma_init_m):
             starts = f"sigma_init_m = {self.sigma_init_m} and don.sigma_init_m = {self.don.sigma_init_m}"
             problems.append(("sigma_min_m", f"at most {starts}"))
+        if self.refine_sigma_init_m < self.sigma_min_m:
+            problems.append(("refine_sigma_init_m", f"at least sigma_min_m = {self.sigma_min_m}"))
         if self.hypothesis_iterations > self.multilink_iterations:
             problems.append(("hypothesis_iterations", f"at most multilink_iterations = {self.multilink_iterations}"))
         if self.don.hypothesis_iterations > self.multilink_iterations:

@@ -47,15 +47,21 @@ Global registration (no initial pose): the descriptor-only E-step's soft links g
 pose by weighted Kabsch. ``hypotheses`` more come from minimal sets of three of the best descriptor
 nearest-neighbour matches (the quarter of template vertices with the nearest matches), each kept
 only when its three template edges, at least a fifth of the template's extent, agree with the
-observation's within 10 %. With ``flip_hypotheses`` each of those poses is also tried turned 180 deg
-about each of the template's principal axes through its centroid (:func:`principal_flips`): a
-descriptor that does not tell a shoe's heel from its toe, or its top from its sole, gives a pose
-turned round about one of them. Each candidate runs ``hypothesis_iterations`` EM iterations from
-``sigma_init_m`` (0: none); the one with the best ``hypothesis_score`` goes on to convergence:
+observation's within 10 %. Each of those poses is also tried turned about the template's principal
+axes through its centroid, by ``hypothesis_turns`` (:func:`principal_turns`): ``half_turns``, 180 deg
+about each axis, for a descriptor that does not tell a shoe's heel from its toe, or its top from its
+sole; ``rotation_group``, the 24 rotations that lay the axes along one another's lines, for one that
+does not tell its top from its side either. Each candidate runs ``hypothesis_iterations`` EM
+iterations from ``sigma_init_m`` (0: none) and is ranked by ``hypothesis_score``:
 ``"descriptor"``, over template vertices within ``inlier_distance_m`` of their nearest observation
 point, the sum of those pairs' descriptor kernels; ``"fitness"``, the fraction of template
 vertices within ``inlier_distance_m`` (:mod:`shoepose.pose.fitness`, geometry alone, for
-descriptors too ambiguous to rank poses by).
+descriptors too ambiguous to rank poses by). The ``hypotheses_kept`` best go on to convergence;
+:func:`shoepose.pose.registration.register` refines each and keeps the one of best fitness.
+
+Geometry alone. With ``sigma_descriptor = inf`` the descriptor factor leaves the kernel and the
+outlier constant (``kappa / V`` is then the spatial part alone): FilterReg's point-set registration,
+which :mod:`shoepose.pose.refine` runs as a local refinement.
 """
 
 from __future__ import annotations
@@ -64,8 +70,9 @@ from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
-from shoepose.config import RegistrationConfig
+from shoepose.config import HYPOTHESIS_TURNS, RegistrationConfig
 from shoepose.geometry.transforms import invert_transform, make_transform, rotate_vectors, transform_points
 from shoepose.geometry.twist import transform_to_twist, twist_to_transform
 from shoepose.pose.feature_icp import point_to_point_normal_equations
@@ -228,7 +235,9 @@ class _Problem(NamedTuple):
 def _outlier_constant(problem: _Problem, sigma_m: float, cfg: RegistrationConfig) -> float:
     """CPD's uniform component in kernel-mass units, ``c = w / (1 - w) N kappa / V`` (module docstring)."""
     D = problem.descriptors_template.shape[1]
-    ratio = (2.0 * np.pi) ** (D / 2) * cfg.sigma_descriptor**D / problem.volume_descriptor
+    ratio = 1.0  # geometry alone (sigma_descriptor = inf): no descriptor factor in the kernel or in c
+    if not np.isinf(cfg.sigma_descriptor):
+        ratio = (2.0 * np.pi) ** (D / 2) * cfg.sigma_descriptor**D / problem.volume_descriptor
     if not np.isinf(sigma_m):
         ratio *= (2.0 * np.pi) ** 1.5 * sigma_m**3 / problem.volume_m3
     w = cfg.outlier_weight
@@ -332,16 +341,36 @@ def _hypothesis_scores(problem: _Problem, poses: list[np.ndarray], cfg: Registra
     return np.array([fitness(problem.points_template_m, T, tree, cfg.inlier_distance_m) for T in poses])
 
 
-def principal_flips(points_template_m: np.ndarray) -> list[np.ndarray]:
-    """The three rigid transforms (4, 4) of the template frame that turn the template vertices (M, 3)
-    metres by 180 deg about each of their principal axes (largest spread first), through their centroid."""
+def _principal_frame(points_template_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The centroid (3,) of template vertices (M, 3) metres and their principal axes (3, 3) as rows,
+    largest spread first, made right-handed."""
     centre = points_template_m.mean(axis=0)
     _, _, axes = np.linalg.svd(points_template_m - centre, full_matrices=False)
-    flips = []
-    for axis in axes:
-        R = 2.0 * np.outer(axis, axis) - np.eye(3)  # the half-turn about a unit axis
-        flips.append(make_transform(R, centre - R @ centre))
-    return flips
+    axes[2] *= np.sign(np.linalg.det(axes))
+    return centre, axes
+
+
+def principal_turns(points_template_m: np.ndarray, turns: str) -> list[np.ndarray]:
+    """The rigid transforms (4, 4) of the template frame that turn the template vertices (M, 3) metres
+    about their centroid by the rotations of ``turns``, the identity first.
+
+    ``"none"``: the identity alone. ``"half_turns"``: also 180 deg about each principal axis (largest
+    spread first). ``"rotation_group"``: the 24 rotations that map the principal axes onto
+    themselves or their opposites (the rotation group of a cube aligned with them): every way of
+    laying a shoe's length, width and height along one another's lines.
+    """
+    if turns not in HYPOTHESIS_TURNS:
+        raise ValueError(f"turns: expected one of {', '.join(HYPOTHESIS_TURNS)}, got {turns!r}")
+    centre, axes = _principal_frame(points_template_m)
+    if turns == "none":
+        rotations_principal = np.eye(3)[None]
+    elif turns == "half_turns":
+        rotations_principal = np.stack([np.eye(3), *(2.0 * np.outer(e, e) - np.eye(3) for e in np.eye(3))])
+    else:
+        group = Rotation.create_group("O").as_matrix()
+        rotations_principal = group[np.argsort([np.linalg.norm(R - np.eye(3)) for R in group], kind="stable")]
+    rotations = axes.T @ rotations_principal @ axes  # each (3, 3): from the principal frame to the template's
+    return [make_transform(R, centre - R @ centre) for R in rotations]
 
 
 def _minimal_set_poses(problem: _Problem, count: int, rng: np.random.Generator) -> list[np.ndarray]:
@@ -370,13 +399,16 @@ def multilink(
     T_init: np.ndarray | None,
     cfg: RegistrationConfig,
     rng: np.random.Generator,
-) -> tuple[np.ndarray, int]:
-    """``T_camera_template`` (4, 4) by multi-link EM, and the EM iterations on the returned pose's path.
+) -> list[tuple[np.ndarray, int]]:
+    """Poses ``T_camera_template`` (4, 4) by multi-link EM, each with the EM iterations on its path.
 
     Template vertices (M, 3) metres, outward unit normals (M, 3), descriptors (M, D); observation
-    points (N, 3) metres, descriptors (N, D). With ``T_init`` (4, 4): local EM from it. Without:
-    global registration from descriptor-only links and ``cfg.hypotheses`` minimal-set hypotheses
-    (module docstring), drawn with ``rng``. Raises :class:`NoCorrespondences` when no vertex has a link.
+    points (N, 3) metres, descriptors (N, D). With ``T_init`` (4, 4): local EM from it, one pose.
+    Without: global registration from descriptor-only links and ``cfg.hypotheses`` minimal-set
+    hypotheses (module docstring), drawn with ``rng``; the ``cfg.hypotheses_kept`` best-ranked
+    hypotheses, each run to convergence, best first. ``cfg.sigma_descriptor = inf``: geometry alone
+    (the descriptors are ignored; local only). Raises :class:`NoCorrespondences` when no vertex has
+    a link.
     """
     problem = _Problem(
         points_template_m, normals_template, descriptors_template,
@@ -387,13 +419,14 @@ def multilink(
     if T_init is not None:
         T_start = np.asarray(T_init, dtype=np.float64)
         T, _, iterations = _em(problem, T_start, cfg.sigma_init_m, cfg.multilink_iterations, cfg)
-        return T, iterations
+        return [(T, iterations)]
+    if np.isinf(cfg.sigma_descriptor):
+        raise ValueError("sigma_descriptor: global registration needs a finite descriptor kernel, got inf")
     targets, weights = _targets_and_weights(*_e_step(problem, None, np.inf, cfg))
     candidates = [weighted_kabsch(points_template_m, targets, weights)]
     candidates += _minimal_set_poses(problem, cfg.hypotheses, rng) if cfg.hypotheses > 0 else []
-    if cfg.flip_hypotheses:
-        turns = [np.eye(4), *principal_flips(points_template_m)]
-        candidates = [T @ turn for T in candidates for turn in turns]
+    turns = principal_turns(points_template_m, cfg.hypothesis_turns)
+    candidates = [T @ turn for T in candidates for turn in turns]
     short = min(cfg.hypothesis_iterations, cfg.multilink_iterations)
     runs = []
     for T in candidates:
@@ -403,8 +436,11 @@ def multilink(
             continue
     if not runs:
         raise NoCorrespondences(f"none of the {len(candidates)} initial poses has a template vertex with links")
-    T, sigma_m, done = runs[int(np.argmax(_hypothesis_scores(problem, [run[0] for run in runs], cfg)))]
-    if 0 < done < short:  # converged already
-        return T, done
-    T, _, more = _em(problem, T, sigma_m, cfg.multilink_iterations - done, cfg)
-    return T, done + more
+    ranked = np.argsort(-_hypothesis_scores(problem, [run[0] for run in runs], cfg), kind="stable")
+    kept = []
+    for T, sigma_m, done in (runs[k] for k in ranked[: cfg.hypotheses_kept]):
+        if not 0 < done < short:  # not converged already
+            T, _, more = _em(problem, T, sigma_m, cfg.multilink_iterations - done, cfg)
+            done += more
+        kept.append((T, done))
+    return kept

@@ -1,27 +1,41 @@
-"""The final alignment: local point-to-plane ICP from a registration's pose (Open3D).
+"""The final alignment: a local geometric refinement from a registration's pose.
 
-Conventions: template vertices (M, 3) in the template frame, observation points (N, 3) and their
-unit normals (N, 3) in the camera frame, metres; poses ``T_camera_template`` (4, 4). With
-``cull_back_faces`` only the template vertices facing the camera at the initial pose take part (the
-others cannot be in a single view, but would link to clutter or to the near side). Each ICP
-iteration links every template vertex to its nearest observation point when that is within
-``max_distance_m`` and minimises the sum of squared distances to the observation points' tangent
-planes; it stops when fitness and inlier RMSE change by less than ``_RELATIVE_CHANGE`` (Open3D's
-default) or after ``iterations`` iterations.
+Conventions: template vertices (M, 3) in the template frame with outward unit normals (M, 3),
+observation points (N, 3) and their unit normals (N, 3) in the camera frame, metres; poses
+``T_camera_template`` (4, 4). With ``cull_back_faces`` only the template vertices facing the camera
+take part (the others cannot be in a single view, but would link to clutter or to the near side).
+
+Methods (``REFINE_METHODS``, :func:`refine` picks by ``cfg.refine_method``):
+
+- ``"icp"`` (:func:`point_to_plane_icp`, Open3D): each iteration links every template vertex facing
+  the camera at the initial pose to its nearest observation point when that is within
+  ``max_distance_m`` and minimises the sum of squared distances to the observation points' tangent
+  planes; it stops when fitness and inlier RMSE change by less than ``_RELATIVE_CHANGE`` (Open3D's
+  default) or after ``iterations`` iterations.
+- ``"filterreg"`` (:func:`geometric_filterreg`): multi-link EM (:mod:`shoepose.pose.multilink`) on
+  geometry alone, FilterReg's point-set registration: every observation point within the spatial
+  kernel (from ``sigma_init_m``, updated in closed form) pulls a vertex, whatever its descriptor,
+  with the outlier term and the M-step of ``cfg``; the vertices facing the camera are re-chosen at
+  every pose. A soft, shrinking kernel rather than ICP's hard nearest neighbour: it slides less
+  on a template whose shape is not quite the instance's.
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import open3d as o3d
 
+from shoepose.config import REFINE_METHODS, RegistrationConfig
+from shoepose.pose.multilink import multilink
 from shoepose.pose.observation import facing_camera
 
 _RELATIVE_CHANGE = 1e-6
 _POINT_TO_PLANE = o3d.pipelines.registration.TransformationEstimationPointToPlane()
 
 
-def refine(
+def point_to_plane_icp(
     points_template_m: np.ndarray,
     normals_template: np.ndarray,
     points_camera_m: np.ndarray,
@@ -47,3 +61,50 @@ def refine(
         source, target, max_distance_m, T_init, _POINT_TO_PLANE, criteria
     )
     return np.array(result.transformation)
+
+
+def geometric_filterreg(
+    points_template_m: np.ndarray,
+    normals_template: np.ndarray,
+    points_camera_m: np.ndarray,
+    T_init: np.ndarray,
+    sigma_init_m: float,
+    iterations: int,
+    cfg: RegistrationConfig,
+) -> np.ndarray:
+    """``T_camera_template`` (4, 4) refined from ``T_init`` (4, 4) by at most ``iterations`` EM
+    iterations of multi-link on geometry alone from ``sigma_init_m`` metres (module docstring); the
+    other multi-link settings are ``cfg``'s. Raises :class:`shoepose.pose.multilink.NoCorrespondences`
+    when no vertex has an observation point within the kernel."""
+    if sigma_init_m < cfg.sigma_min_m or iterations < 1:
+        expected = f"sigma_init_m >= sigma_min_m = {cfg.sigma_min_m} and iterations >= 1"
+        raise ValueError(f"expected {expected}, got {sigma_init_m} and {iterations}")
+    geometric = dataclasses.replace(cfg, sigma_descriptor=np.inf, sigma_init_m=sigma_init_m, multilink_iterations=iterations)
+    no_descriptors_template, no_descriptors_camera = np.zeros((len(points_template_m), 1)), np.zeros((len(points_camera_m), 1))
+    [(T, _)] = multilink(
+        points_template_m, normals_template, no_descriptors_template, points_camera_m, no_descriptors_camera,
+        T_init, geometric, np.random.default_rng(0),
+    )  # fmt: skip
+    return T
+
+
+def refine(
+    points_template_m: np.ndarray,
+    normals_template: np.ndarray,
+    points_camera_m: np.ndarray,
+    normals_camera: np.ndarray,
+    T_init: np.ndarray,
+    cfg: RegistrationConfig,
+) -> np.ndarray:
+    """``T_init`` (4, 4) refined by ``cfg.refine_method`` (one of ``REFINE_METHODS``) with its settings
+    of ``cfg`` (``refine_max_distance_m`` or ``refine_sigma_init_m``, ``refine_iterations``)."""
+    if cfg.refine_method not in REFINE_METHODS:
+        raise ValueError(f"refine_method: expected one of {', '.join(REFINE_METHODS)}, got {cfg.refine_method!r}")
+    if cfg.refine_method == "icp":
+        return point_to_plane_icp(
+            points_template_m, normals_template, points_camera_m, normals_camera, T_init,
+            cfg.refine_max_distance_m, cfg.refine_iterations, cfg.cull_back_faces,
+        )  # fmt: skip
+    return geometric_filterreg(
+        points_template_m, normals_template, points_camera_m, T_init, cfg.refine_sigma_init_m, cfg.refine_iterations, cfg
+    )

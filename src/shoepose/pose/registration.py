@@ -5,8 +5,10 @@ Conventions: the template lives in the template frame (the class template of
 ``T_camera_template`` (4, 4), mapping template points into the camera frame.
 
 Methods (``METHODS``): ``"feature_icp"`` (:mod:`shoepose.pose.feature_icp`, the report's baseline)
-and ``"multilink"`` (:mod:`shoepose.pose.multilink`), each followed by point-to-plane ICP
-(:mod:`shoepose.pose.refine`) when ``cfg.refine``.
+and ``"multilink"`` (:mod:`shoepose.pose.multilink`), each followed by a local geometric refinement
+(:mod:`shoepose.pose.refine`: point-to-plane ICP or geometric FilterReg) when ``cfg.refine``.
+Multi-link may keep several hypotheses (``cfg.hypotheses_kept``): each is refined, and the one of
+best fitness is returned.
 
 Fitness, the same for every method and usable as the BOP score (:mod:`shoepose.pose.fitness`): the
 fraction of the (subsampled) template's vertices within ``cfg.inlier_distance_m`` of an observation
@@ -104,7 +106,7 @@ def register(
     rng: np.random.Generator | None = None,
 ) -> RegistrationResult:
     """Register ``template`` to ``observation`` with ``method`` (one of ``METHODS``), then refine when
-    ``cfg.refine``.
+    ``cfg.refine``; of several kept poses, the one of best fitness.
 
     ``T_init`` (4, 4) ``T_camera_template``: start there (local registration); None: global
     registration from the descriptors alone. ``rng`` draws multi-link's hypotheses (default:
@@ -127,22 +129,28 @@ def register(
     template = subsample_template(template, cfg.template_points)
     points_camera_m = observation.points_camera_m
     if method == "feature_icp":
-        T, iterations = feature_icp(
+        poses = [feature_icp(
             template.points_m, template.descriptors, points_camera_m, observation.descriptors,
             T_init, cfg.feature_icp_iterations, cfg.tolerance,
-        )  # fmt: skip
+        )]  # fmt: skip
     else:
         try:
-            T, iterations = multilink(
+            poses = multilink(
                 template.points_m, template.normals, template.descriptors, points_camera_m, observation.descriptors,
                 T_init, cfg, np.random.default_rng(cfg.seed) if rng is None else rng,
             )  # fmt: skip
         except NoCorrespondences:
             return _failed("no_correspondences", start)
     if cfg.refine:
-        T = refine(
-            template.points_m, template.normals, points_camera_m, observation.normals_camera, T,
-            cfg.refine_max_distance_m, cfg.refine_iterations, cfg.cull_back_faces,
-        )  # fmt: skip
-    score = fitness(template.points_m, T, cKDTree(points_camera_m), cfg.inlier_distance_m)
-    return RegistrationResult(T, score, iterations, time.perf_counter() - start, "ok")
+        try:
+            poses = [
+                (refine(template.points_m, template.normals, points_camera_m, observation.normals_camera, T, cfg), iterations)
+                for T, iterations in poses
+            ]
+        except NoCorrespondences:  # FilterReg's kernel finds no point near a pose that ICP would have kept
+            return _failed("no_correspondences", start)
+    tree = cKDTree(points_camera_m)
+    scores = [fitness(template.points_m, T, tree, cfg.inlier_distance_m) for T, _ in poses]
+    best = int(np.argmax(scores))
+    T, iterations = poses[best]
+    return RegistrationResult(T, scores[best], iterations, time.perf_counter() - start, "ok")
