@@ -58,10 +58,10 @@ hypothesis_score: descriptor
 # fitness is returned.
 hypotheses_kept: 1
 # The settings above that differ for the network's descriptors (DON units: its hinge margin, 0.5,
-# sets their scale). Measured with the demo's crop DON (benchmarks/bench_don_registration.py: the
-# first 30 clutter images, 114 shoes, success at 10 deg / 2 cm, true masks / Mask R-CNN + SLIC).
-# Those 30 images are among the 62 that estimate_poses scores: there is no separate validation set
-# of clutter scenes.
+# sets their scale). Measured with the demo's crop DON, success at 10 deg / 2 cm, true masks /
+# Mask R-CNN + SLIC. The sixth and seventh sessions' numbers are on the first 30 clutter test
+# images (114 shoes), among the 62 that estimate_poses scores; the ninth session's on validation
+# scenes rendered for it (benchmarks/bench_don_registration.py renders them too).
 don:
   # Measured, hypotheses as drawn and ranked by descriptor (the sixth session's search): sigma_descriptor
   # 0.05 0.298 / 0.105, 0.1 0.333 / 0.140, 0.2 0.272 / 0.105, 0.4 0.219 / 0.079, 0.8 0.184 / 0.061;
@@ -73,6 +73,20 @@ don:
   # registration. Each choice undone in turn (benchmarks/results/don_registration.json): without
   # the turns, from sigma_init_m 0.006, ranked by descriptor, sigma_descriptor 0.4 or 0.8: all lower
   # on Mask R-CNN + SLIC (0.4 is higher with true masks, 0.667, but 0/30 on Table III).
+  # The search below (ninth session), chosen on 30 validation clutter scenes (render_clutter with
+  # seed 5: neither the test scenes nor training scenes), success at 10 deg / 2 cm of all 226 shoes
+  # with true masks / Mask R-CNN + SLIC: the seventh session's search 0.491 / 0.358, this 0.633 /
+  # 0.447. Why: a /tmp diagnosis of the seventh session's search, true masks, found EM at this
+  # kernel ending within 10 deg / 2 cm of the truth for only 67 % of the shoes when started *at*
+  # the true pose (the descriptors' bias pulls it off), and among the failures many shoes rolled
+  # 60-90 deg about their long axis, which no half-turn reaches. So: the descriptor-only pose (the
+  # minimal sets added nothing once it is turned), tried at each of the 24 rotations that lay the
+  # template's axes along one another's lines, 10 EM iterations each, ranked by fitness; the 3 best
+  # run to convergence, each refined by geometric FilterReg from 1 cm (from the true pose it keeps
+  # 98.5 % within 10 deg / 2 cm, point-to-plane ICP at 5 mm 88 %), and the best fitness returned.
+  # Also measured (true masks): 6 kept 0.637; hypotheses from sigma_init_m 5 cm 0.615, 3 cm 0.597.
+  # About 1.4 s per registration with true masks, 1.8 s with Mask R-CNN + SLIC (0.23 / 0.75 s
+  # before). benchmarks/bench_don_registration.py undoes the choices one at a time.
   sigma_descriptor: 0.1
   sigma_init_m: 0.1
   hypotheses: 0
@@ -82,9 +96,11 @@ don:
   hypotheses_kept: 3
   refine: true
   refine_method: filterreg
-# The report's final local refinement, off: it uses geometry alone and the clutter pulls it.
-# Measured with / without: 30/30 both, 1.77 / 0.69 deg median error; harder 27/30 / 29/30; other
-# shoes of the class 17/30 / 23/30; feature ICP 3/30 / 0/30. Re-measure with DON descriptors.
+# The report's final local refinement, off for the oracle's descriptors: it uses geometry alone and
+# the clutter pulls it. Measured (point-to-plane ICP) with / without: 30/30 both, 1.77 / 0.69 deg
+# median error; harder 27/30 / 29/30; other shoes of the class 17/30 / 23/30; feature ICP 3/30 /
+# 0/30. On for DON's (above). icp: point-to-plane ICP, links up to refine_max_distance_m;
+# filterreg: multi-link EM on geometry alone from refine_sigma_init_m.
 refine: false
 refine_method: icp
 refine_max_distance_m: 0.005
