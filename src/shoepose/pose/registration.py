@@ -8,7 +8,8 @@ Methods (``METHODS``): ``"feature_icp"`` (:mod:`shoepose.pose.feature_icp`, the 
 and ``"multilink"`` (:mod:`shoepose.pose.multilink`), each followed by a local geometric refinement
 (:mod:`shoepose.pose.refine`: point-to-plane ICP or geometric FilterReg) when ``cfg.refine``.
 Multi-link may keep several hypotheses (``cfg.hypotheses_kept``): each is refined, and the one of
-best fitness is returned.
+best fitness is returned. A pose from which geometric FilterReg's kernel reaches no observation
+point is dropped; with none left the status is ``"no_correspondences"``.
 
 Fitness, the same for every method and usable as the BOP score (:mod:`shoepose.pose.fitness`): the
 fraction of the (subsampled) template's vertices within ``cfg.inlier_distance_m`` of an observation
@@ -142,13 +143,16 @@ def register(
         except NoCorrespondences:
             return _failed("no_correspondences", start)
     if cfg.refine:
-        try:
-            poses = [
-                (refine(template.points_m, template.normals, points_camera_m, observation.normals_camera, T, cfg), iterations)
-                for T, iterations in poses
-            ]
-        except NoCorrespondences:  # FilterReg's kernel finds no point near a pose that ICP would have kept
+        refined = []
+        for T, iterations in poses:
+            try:
+                T = refine(template.points_m, template.normals, points_camera_m, observation.normals_camera, T, cfg)
+            except NoCorrespondences:  # FilterReg's kernel reaches no observation point from this pose
+                continue
+            refined.append((T, iterations))
+        if not refined:
             return _failed("no_correspondences", start)
+        poses = refined
     tree = cKDTree(points_camera_m)
     scores = [fitness(template.points_m, T, tree, cfg.inlier_distance_m) for T, _ in poses]
     best = int(np.argmax(scores))
