@@ -18,6 +18,7 @@ import pytest
 from scipy.linalg import expm
 from scipy.spatial import cKDTree
 
+import shoepose.pose.registration as registration_module
 from shoepose.config import compose
 from shoepose.errors import ConfigError
 from shoepose.geometry.camera import PinholeCamera
@@ -26,6 +27,7 @@ from shoepose.geometry.twist import hat, transform_to_twist, twist_to_transform
 from shoepose.pose.feature_icp import feature_icp, point_to_point_cost, point_to_point_step
 from shoepose.pose.fitness import fitness
 from shoepose.pose.multilink import (
+    NoCorrespondences,
     index_observation,
     kernel_sums_brute_force,
     kernel_sums_truncated,
@@ -433,6 +435,32 @@ def test_register_returns_the_kept_hypothesis_of_best_fitness(shoe, template, cf
     np.testing.assert_allclose(result.T_camera_template, refined[int(np.argmax(scores))], atol=1e-12)
     degrees, metres = pose_errors(result.T_camera_template, T_true)
     assert degrees < 5.0 and metres < 0.01, (degrees, metres)
+
+
+def test_register_drops_a_kept_pose_that_cannot_be_refined(shoe, template, cfg, monkeypatch):
+    """A kept pose whose refinement finds no observation point is dropped; with none left, no_correspondences."""
+    rng = np.random.default_rng(8)
+    T_true = known_pose(rng)
+    observation = observe(*instance(shoe, T_true, rng, True, crop_fraction=0.3, outlier_fraction=0.3), cfg)
+    settings = dataclasses.replace(registration_for_source(cfg, "don"), sigma_descriptor=0.05)
+    calls = []
+
+    def refine_all_but_the_first(*args):
+        calls.append(len(calls))
+        if len(calls) == 1:
+            raise NoCorrespondences("no observation point within the kernel")
+        return refine(*args)
+
+    monkeypatch.setattr(registration_module, "refine", refine_all_but_the_first)
+    result = register("multilink", template, observation, settings)
+    assert result.status == "ok" and len(calls) == settings.hypotheses_kept
+
+    def refine_none(*args):
+        raise NoCorrespondences("no observation point within the kernel")
+
+    monkeypatch.setattr(registration_module, "refine", refine_none)
+    result = register("multilink", template, observation, settings)
+    assert result.status == "no_correspondences" and np.isnan(result.T_camera_template).all()
 
 
 def test_facing_camera_culls_the_far_side(template):
