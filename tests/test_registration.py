@@ -18,6 +18,7 @@ import pytest
 from scipy.linalg import expm
 from scipy.spatial import cKDTree
 
+import shoepose.pose.multilink as multilink_module
 import shoepose.pose.registration as registration_module
 from shoepose.config import compose
 from shoepose.errors import ConfigError
@@ -461,6 +462,60 @@ def test_register_drops_a_kept_pose_that_cannot_be_refined(shoe, template, cfg, 
     monkeypatch.setattr(registration_module, "refine", refine_none)
     result = register("multilink", template, observation, settings)
     assert result.status == "no_correspondences" and np.isnan(result.T_camera_template).all()
+
+
+def test_hypotheses_run_on_the_coarse_observation_and_the_kept_on_the_observation(shoe, template, cfg, monkeypatch):
+    """With ``hypothesis_voxel_size_m``, the hypotheses' short EM sees the observation averaged per
+    voxel of that size, the kept ones' EM the observation itself, and the pose is still found."""
+    rng = np.random.default_rng(8)
+    T_true = known_pose(rng)
+    observation = observe(*instance(shoe, T_true, rng, True, crop_fraction=0.3, outlier_fraction=0.3), cfg)
+    settings = dataclasses.replace(registration_for_source(cfg, "don"), sigma_descriptor=0.05)
+    assert settings.hypothesis_voxel_size_m > cfg.voxel_size_m
+    coarse, _ = voxel_average(observation.points_camera_m, observation.descriptors, settings.hypothesis_voxel_size_m)
+    seen = []
+    em = multilink_module._em
+
+    def recording_em(problem, *args):
+        seen.append(len(problem.index.points_camera_m))
+        return em(problem, *args)
+
+    monkeypatch.setattr(multilink_module, "_em", recording_em)
+    result = register("multilink", template, observation, settings)
+    turns = len(principal_turns(template.points_m, settings.hypothesis_turns))
+    assert seen[:turns] == [len(coarse)] * turns and len(coarse) < len(observation.points_camera_m)
+    assert seen[turns : turns + settings.hypotheses_kept] == [len(observation.points_camera_m)] * settings.hypotheses_kept
+    degrees, metres = pose_errors(result.T_camera_template, T_true)
+    assert result.status == "ok" and degrees < 5.0 and metres < 0.01, (degrees, metres)
+
+
+def test_multilink_drops_a_kept_pose_that_loses_every_link(shoe, template, cfg, monkeypatch):
+    """A kept hypothesis whose EM on the observation finds no link is dropped; with none left, NoCorrespondences."""
+    rng = np.random.default_rng(8)
+    T_true = known_pose(rng)
+    observation = observe(*instance(shoe, T_true, rng, True, crop_fraction=0.3, outlier_fraction=0.3), cfg)
+    settings = dataclasses.replace(registration_for_source(cfg, "don"), sigma_descriptor=0.05)
+    full = len(observation.points_camera_m)
+    em = multilink_module._em
+    args = (template.points_m, template.normals, template.descriptors, observation.points_camera_m, observation.descriptors)
+
+    def losing_em(lost: int):
+        calls = []
+
+        def run(problem, *rest):
+            if len(problem.index.points_camera_m) == full:
+                calls.append(len(calls))
+                if len(calls) <= lost:
+                    raise NoCorrespondences("no vertex within the kernel")
+            return em(problem, *rest)
+
+        return run
+
+    monkeypatch.setattr(multilink_module, "_em", losing_em(1))
+    assert len(multilink(*args, None, settings, np.random.default_rng(0))) == settings.hypotheses_kept - 1
+    monkeypatch.setattr(multilink_module, "_em", losing_em(settings.hypotheses_kept))
+    with pytest.raises(NoCorrespondences, match=f"each of the {settings.hypotheses_kept} kept poses lost every link"):
+        multilink(*args, None, settings, np.random.default_rng(0))
 
 
 def test_facing_camera_culls_the_far_side(template):

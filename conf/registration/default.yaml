@@ -57,6 +57,9 @@ hypothesis_score: descriptor
 # How many of the best-ranked hypotheses go on to convergence (and refinement); the one of best
 # fitness is returned.
 hypotheses_kept: 1
+# The hypotheses' short EM runs on the observation averaged per voxel of this size (0: the
+# observation itself); the kept ones go on with the observation itself.
+hypothesis_voxel_size_m: 0
 # The settings above that differ for the network's descriptors (DON units: its hinge margin, 0.5,
 # sets their scale). Measured with the demo's crop DON, success at 10 deg / 2 cm, true masks /
 # Mask R-CNN + SLIC. The sixth and seventh sessions' numbers are on the first 30 clutter test
@@ -94,6 +97,13 @@ don:
   hypothesis_iterations: 10
   hypothesis_score: fitness
   hypotheses_kept: 3
+  # The 24 short runs on the observation averaged per 1.5 cm voxel (tenth session, the same 226
+  # validation shoes, true masks / Mask R-CNN + SLIC, median ms per registration): 0 (the 5 mm
+  # observation itself) 0.633 / 0.447 at 1,028 / 1,638 ms; 1 cm 0.633 / 0.438 at 450 / 696 ms;
+  # 1.5 cm 0.633 / 0.438 at 316 / 487 ms; 2 cm (true masks) 0.619 at 309 ms; 3 cm 0.642 at 257 ms
+  # (1, 2 and 3 cm with the descriptor-only pose also from the averaged observation; two runs at a
+  # time on the 2 cores).
+  hypothesis_voxel_size_m: 0.015
   refine: true
   refine_method: filterreg
 # The report's final local refinement, off for the oracle's descriptors: it uses geometry alone and

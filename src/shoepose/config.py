@@ -499,6 +499,7 @@ class DonRegistrationConfig:
     hypothesis_iterations: int = _bounded(ge=0, le=10_000)
     hypothesis_score: str = _choice("descriptor", "fitness")
     hypotheses_kept: int = _bounded(ge=1, le=10_000)
+    hypothesis_voxel_size_m: float = _bounded(ge=0, le=0.1)
     refine: bool = MISSING
     refine_method: str = _choice(*REFINE_METHODS)
 
@@ -522,7 +523,8 @@ class RegistrationConfig:
     and in refinement); without an initial pose, ``hypotheses`` minimal-set poses besides the
     descriptor-only one, each also tried turned about the template's principal axes by
     ``hypothesis_turns`` (``none``, ``half_turns`` or ``rotation_group``), each run for
-    ``hypothesis_iterations`` (0: scored as drawn) and ranked by ``hypothesis_score``
+    ``hypothesis_iterations`` (0: scored as drawn) on the observation averaged per voxel of
+    ``hypothesis_voxel_size_m`` (0: the observation itself) and ranked by ``hypothesis_score``
     (``descriptor`` or ``fitness``), the ``hypotheses_kept`` best going on; at most
     ``multilink_iterations`` EM iterations. Both stop when the pose update's twist norm falls below
     ``tolerance``. ``don``: the settings that differ for the network's descriptors
@@ -557,6 +559,7 @@ class RegistrationConfig:
     hypothesis_iterations: int = _bounded(ge=0, le=10_000)
     hypothesis_score: str = _choice("descriptor", "fitness")
     hypotheses_kept: int = _bounded(ge=1, le=10_000)
+    hypothesis_voxel_size_m: float = _bounded(ge=0, le=0.1)
     don: DonRegistrationConfig = field(default_factory=DonRegistrationConfig)
     refine: bool = MISSING
     refine_method: str = _choice(*REFINE_METHODS)

@@ -56,7 +56,11 @@ iterations from ``sigma_init_m`` (0: none) and is ranked by ``hypothesis_score``
 ``"descriptor"``, over template vertices within ``inlier_distance_m`` of their nearest observation
 point, the sum of those pairs' descriptor kernels; ``"fitness"``, the fraction of template
 vertices within ``inlier_distance_m`` (:mod:`shoepose.pose.fitness`, geometry alone, for
-descriptors too ambiguous to rank poses by). The ``hypotheses_kept`` best go on to convergence;
+descriptors too ambiguous to rank poses by). With ``hypothesis_voxel_size_m`` > 0 those short runs
+see the observation averaged per voxel of that size (:func:`shoepose.pose.observation.voxel_average`:
+from a wide kernel each vertex links to nearly every point, so this is where the time goes); the
+hypotheses themselves, their ranking and everything after it see the observation itself. The ``hypotheses_kept`` best go on to convergence on the observation itself (a
+kept pose that loses every link there is dropped);
 :func:`shoepose.pose.registration.register` refines each and keeps the one of best fitness.
 
 Geometry alone. With ``sigma_descriptor = inf`` the descriptor factor leaves the kernel and the
@@ -77,7 +81,7 @@ from shoepose.geometry.transforms import invert_transform, make_transform, rotat
 from shoepose.geometry.twist import transform_to_twist, twist_to_transform
 from shoepose.pose.feature_icp import point_to_point_normal_equations
 from shoepose.pose.fitness import fitness
-from shoepose.pose.observation import facing_camera
+from shoepose.pose.observation import facing_camera, voxel_average
 
 _MATCH_FRACTION = 0.25  # minimal sets are drawn from this best fraction of descriptor matches
 _MIN_EDGE_FRACTION = 0.2  # a minimal set's edges: at least this fraction of the template's extent
@@ -230,6 +234,24 @@ class _Problem(NamedTuple):
     index: ObservationIndex
     volume_m3: float
     volume_descriptor: float
+
+
+def _problem(
+    points_template_m: np.ndarray,
+    normals_template: np.ndarray,
+    descriptors_template: np.ndarray,
+    points_camera_m: np.ndarray,
+    descriptors_camera: np.ndarray,
+    cfg: RegistrationConfig,
+) -> _Problem:
+    """The :class:`_Problem` of a template (M, 3), (M, 3), (M, D) and observation points (N, 3) metres
+    with descriptors (N, D)."""
+    return _Problem(
+        points_template_m, normals_template, descriptors_template,
+        index_observation(points_camera_m, descriptors_camera),
+        float(np.prod(np.maximum(np.ptp(points_camera_m, axis=0), cfg.sigma_min_m))),
+        float(np.prod(np.maximum(np.ptp(descriptors_camera, axis=0), cfg.sigma_descriptor))),
+    )  # fmt: skip
 
 
 def _outlier_constant(problem: _Problem, sigma_m: float, cfg: RegistrationConfig) -> float:
@@ -410,12 +432,8 @@ def multilink(
     (the descriptors are ignored; local only). Raises :class:`NoCorrespondences` when no vertex has
     a link.
     """
-    problem = _Problem(
-        points_template_m, normals_template, descriptors_template,
-        index_observation(points_camera_m, descriptors_camera),
-        float(np.prod(np.maximum(np.ptp(points_camera_m, axis=0), cfg.sigma_min_m))),
-        float(np.prod(np.maximum(np.ptp(descriptors_camera, axis=0), cfg.sigma_descriptor))),
-    )  # fmt: skip
+    template = (points_template_m, normals_template, descriptors_template)
+    problem = _problem(*template, points_camera_m, descriptors_camera, cfg)
     if T_init is not None:
         T_start = np.asarray(T_init, dtype=np.float64)
         T, _, iterations = _em(problem, T_start, cfg.sigma_init_m, cfg.multilink_iterations, cfg)
@@ -425,13 +443,17 @@ def multilink(
     targets, weights = _targets_and_weights(*_e_step(problem, None, np.inf, cfg))
     candidates = [weighted_kabsch(points_template_m, targets, weights)]
     candidates += _minimal_set_poses(problem, cfg.hypotheses, rng) if cfg.hypotheses > 0 else []
+    search = problem
+    if cfg.hypothesis_voxel_size_m > 0:
+        coarse = voxel_average(points_camera_m, descriptors_camera, cfg.hypothesis_voxel_size_m)
+        search = _problem(*template, *coarse, cfg)
     turns = principal_turns(points_template_m, cfg.hypothesis_turns)
     candidates = [T @ turn for T in candidates for turn in turns]
     short = min(cfg.hypothesis_iterations, cfg.multilink_iterations)
     runs = []
     for T in candidates:
         try:
-            runs.append(_em(problem, T, cfg.sigma_init_m, short, cfg))
+            runs.append(_em(search, T, cfg.sigma_init_m, short, cfg))
         except NoCorrespondences:  # a far-off hypothesis: no vertex links within the kernel
             continue
     if not runs:
@@ -439,8 +461,13 @@ def multilink(
     ranked = np.argsort(-_hypothesis_scores(problem, [run[0] for run in runs], cfg), kind="stable")
     kept = []
     for T, sigma_m, done in (runs[k] for k in ranked[: cfg.hypotheses_kept]):
-        if not 0 < done < short:  # not converged already
-            T, _, more = _em(problem, T, sigma_m, cfg.multilink_iterations - done, cfg)
+        if search is not problem or not 0 < done < short:  # on the coarse observation, or not converged
+            try:
+                T, _, more = _em(problem, T, sigma_m, cfg.multilink_iterations - done, cfg)
+            except NoCorrespondences:  # it drifted out of reach of every observation point
+                continue
             done += more
         kept.append((T, done))
+    if not kept:
+        raise NoCorrespondences(f"each of the {min(len(runs), cfg.hypotheses_kept)} kept poses lost every link")
     return kept
