@@ -13,7 +13,7 @@ the true visible masks and with Mask R-CNN + SLIC masks (every shoe in those ima
 missed one is a failure), and the report's Table III on those scenes (``evaluate_poses``' selection:
 heavily occluded views, background left in, other shoes taken out, no initial pose): successes and
 median ms of multi-link and feature ICP.
-Run: ``.venv/bin/python benchmarks/bench_don_registration.py`` (or ``make bench``); about 35 minutes.
+Run: ``.venv/bin/python benchmarks/bench_don_registration.py`` (or ``make bench``); about 30 minutes.
 """
 
 from __future__ import annotations
@@ -42,12 +42,13 @@ VALIDATION_SEED = 5  # render_clutter's own seed is 2 (the test scenes), render_
 # The seventh session's search, the chosen one (conf/registration/default.yaml, registration.don),
 # and some of its choices undone in turn.
 _SEVENTH = {"hypotheses": 8, "hypothesis_turns": "half_turns", "hypothesis_iterations": 30, "hypotheses_kept": 1,
-            "refine": False}
+            "hypothesis_voxel_size_m": 0.0, "refine": False}
 _CHOSEN = {"hypotheses": 0, "hypothesis_turns": "rotation_group", "hypothesis_iterations": 10, "hypotheses_kept": 3,
-           "refine": True, "refine_method": "filterreg"}
+           "hypothesis_voxel_size_m": 0.015, "refine": True, "refine_method": "filterreg"}
 SETTINGS = (
     _SEVENTH,
     _CHOSEN,
+    {**_CHOSEN, "hypothesis_voxel_size_m": 0.0},
     {**_CHOSEN, "hypothesis_turns": "half_turns"},
     {**_CHOSEN, "refine": False},
     {**_CHOSEN, "refine_method": "icp"},
