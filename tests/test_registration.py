@@ -484,20 +484,23 @@ def test_hypotheses_run_on_the_coarse_observation_and_the_kept_on_the_observatio
     result = register("multilink", template, observation, settings)
     turns = len(principal_turns(template.points_m, settings.hypothesis_turns))
     assert seen[:turns] == [len(coarse)] * turns and len(coarse) < len(observation.points_camera_m)
-    assert seen[turns : turns + settings.hypotheses_kept] == [len(observation.points_camera_m)] * settings.hypotheses_kept
+    kept = settings.hypotheses_kept
+    assert seen[turns : turns + kept] == [len(observation.points_camera_m)] * kept
     degrees, metres = pose_errors(result.T_camera_template, T_true)
     assert result.status == "ok" and degrees < 5.0 and metres < 0.01, (degrees, metres)
 
 
 def test_multilink_drops_a_kept_pose_that_loses_every_link(shoe, template, cfg, monkeypatch):
-    """A kept hypothesis whose EM on the observation finds no link is dropped; with none left, NoCorrespondences."""
+    """A kept hypothesis whose EM on the observation finds no link is dropped; with none left,
+    NoCorrespondences."""
     rng = np.random.default_rng(8)
     T_true = known_pose(rng)
     observation = observe(*instance(shoe, T_true, rng, True, crop_fraction=0.3, outlier_fraction=0.3), cfg)
     settings = dataclasses.replace(registration_for_source(cfg, "don"), sigma_descriptor=0.05)
     full = len(observation.points_camera_m)
     em = multilink_module._em
-    args = (template.points_m, template.normals, template.descriptors, observation.points_camera_m, observation.descriptors)
+    args = (template.points_m, template.normals, template.descriptors, observation.points_camera_m,
+            observation.descriptors)  # fmt: skip
 
     def losing_em(lost: int):
         calls = []

@@ -59,9 +59,10 @@ vertices within ``inlier_distance_m`` (:mod:`shoepose.pose.fitness`, geometry al
 descriptors too ambiguous to rank poses by). With ``hypothesis_voxel_size_m`` > 0 those short runs
 see the observation averaged per voxel of that size (:func:`shoepose.pose.observation.voxel_average`:
 from a wide kernel each vertex links to nearly every point, so this is where the time goes); the
-hypotheses themselves, their ranking and everything after it see the observation itself. The ``hypotheses_kept`` best go on to convergence on the observation itself (a
-kept pose that loses every link there is dropped);
-:func:`shoepose.pose.registration.register` refines each and keeps the one of best fitness.
+hypotheses themselves, their ranking and everything after it see the observation itself. The
+``hypotheses_kept`` best go on to convergence on the observation itself (a kept pose that loses
+every link there is dropped); :func:`shoepose.pose.registration.register` refines each and keeps
+the one of best fitness.
 
 Geometry alone. With ``sigma_descriptor = inf`` the descriptor factor leaves the kernel and the
 outlier constant (``kappa / V`` is then the spatial part alone): FilterReg's point-set registration,
