@@ -89,7 +89,9 @@ don:
   # 98.5 % within 10 deg / 2 cm, point-to-plane ICP at 5 mm 88 %), and the best fitness returned.
   # Also measured (true masks): 6 kept 0.637; hypotheses from sigma_init_m 5 cm 0.615, 3 cm 0.597.
   # About 1.4 s per registration with true masks, 1.8 s with Mask R-CNN + SLIC (0.23 / 0.75 s
-  # before). benchmarks/bench_don_registration.py undoes the choices one at a time.
+  # before); 0.36 / 0.58 s on the test scenes since the short runs see a 1.5 cm observation
+  # (hypothesis_voxel_size_m, below). benchmarks/bench_don_registration.py undoes the choices one
+  # at a time.
   sigma_descriptor: 0.1
   sigma_init_m: 0.1
   hypotheses: 0
