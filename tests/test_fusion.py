@@ -35,7 +35,7 @@ from shoepose.fusion.template import (
     template_frame,
     visible_from_cameras,
 )
-from shoepose.fusion.tsdf import fuse_depth_frames
+from shoepose.fusion.tsdf import fuse_depth_frames, in_canonical_order
 from shoepose.geometry.camera import PinholeCamera, camera_rays
 from shoepose.geometry.transforms import invert_transform, look_at, make_transform, transform_points
 from shoepose.io.don import GROUND_TRUTH_DIR
@@ -117,6 +117,42 @@ def test_fused_sphere_has_the_true_radius_normals_and_colour():
     assert np.median(outward) > 0.99
     expected_colours = np.broadcast_to(np.array([40, 120, 200]) / 255, vertices.shape)
     np.testing.assert_allclose(np.asarray(mesh.vertex_colors), expected_colours, atol=1e-6)
+
+
+def _oriented_faces(mesh: o3d.geometry.TriangleMesh) -> set:
+    """Each triangle as its three vertex positions, starting at the smallest (orientation kept)."""
+    corners = np.asarray(mesh.vertices)[np.asarray(mesh.triangles)]  # (T, 3 corners, 3)
+    faces = set()
+    for triangle in corners.tolist():
+        start = min(range(3), key=lambda k: triangle[k])
+        faces.add(tuple(tuple(triangle[(start + k) % 3]) for k in range(3)))
+    return faces
+
+
+def test_a_mesh_in_canonical_order_has_an_order_set_by_its_geometry():
+    """Fusion returns its mesh in this order (its volume's parallel hash map keeps none): the same
+    surface, vertex colours and triangle orientations, in one order whatever order they came in."""
+    rng = np.random.default_rng(0)
+    mesh = o3d.geometry.TriangleMesh.create_sphere(0.05, 10)
+    vertices, triangles = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+    colours = rng.random((len(vertices), 3))
+    mesh.vertex_colors = o3d.utility.Vector3dVector(colours)
+    permutation = rng.permutation(len(vertices))
+    position = np.argsort(permutation)  # vertex k of the mesh is vertex position[k] of the shuffled one
+    shuffled = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(vertices[permutation]),
+        o3d.utility.Vector3iVector(np.roll(position[triangles], 1, axis=1)[rng.permutation(len(triangles))]),
+    )
+    shuffled.vertex_colors = o3d.utility.Vector3dVector(colours[permutation])
+    a, b = in_canonical_order(mesh), in_canonical_order(shuffled)
+    for name in ("vertices", "triangles", "vertex_colors"):
+        np.testing.assert_array_equal(np.asarray(getattr(a, name)), np.asarray(getattr(b, name)))
+    assert _oriented_faces(a) == _oriented_faces(mesh)
+    canonical = np.asarray(a.vertices)
+    assert (np.lexsort(canonical.T[::-1]) == np.arange(len(canonical))).all()
+    colour_of = {tuple(v): tuple(c) for v, c in zip(vertices.tolist(), colours.tolist(), strict=True)}
+    canonical_colours = np.asarray(a.vertex_colors).tolist()
+    assert all(colour_of[tuple(v)] == tuple(c) for v, c in zip(canonical.tolist(), canonical_colours, strict=True))
 
 
 def test_fused_box_has_the_true_extents():

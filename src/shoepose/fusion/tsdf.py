@@ -11,7 +11,10 @@ that point: pixel centres at half-integers (measured: given our K unchanged, a s
 view is fused half a pixel off). It is therefore given ``cx + 0.5`` and ``cy + 0.5``, so that the
 depth of our pixel (u, v) is integrated along the ray through (u, v); tests/test_fusion.py checks
 this to a twentieth of a pixel. The surface is extracted with marching cubes over the voxels that have
-been observed (integration weight above ``MIN_WEIGHT``).
+been observed (integration weight above ``MIN_WEIGHT``). The volume's hash map is filled in
+parallel, so the same frames give the same surface in another vertex and triangle order on each
+run (measured on the demo's template scene), and the template sampled from it would differ; the mesh
+is returned in a canonical order (:func:`in_canonical_order`).
 """
 
 from __future__ import annotations
@@ -126,5 +129,26 @@ def fuse_depth_frames(
             f"TSDF fusion of {len(depths_m)} depth images ({readings} readings within max_depth_m = {max_depth_m} m) "
             f"produced no surface (voxel_size_m = {voxel_size_m}, sdf_trunc_m = {sdf_trunc_m})"
         )
+    mesh = in_canonical_order(mesh)
     mesh.compute_vertex_normals()
     return mesh
+
+
+def in_canonical_order(mesh: o3d.geometry.TriangleMesh) -> o3d.geometry.TriangleMesh:
+    """The same surface with its vertices sorted by (x, y, z) (colours along) and its triangles, each
+    starting at its smallest vertex index (orientation kept), sorted by their indices: a mesh's order
+    depends only on its geometry. Normals are not carried over."""
+    vertices = np.asarray(mesh.vertices)
+    order = np.lexsort(vertices.T[::-1])
+    new_index = np.empty_like(order)
+    new_index[order] = np.arange(len(order))
+    triangles = new_index[np.asarray(mesh.triangles)]
+    roll = (triangles.argmin(axis=1)[:, None] + np.arange(3)) % 3
+    triangles = np.take_along_axis(triangles, roll, axis=1)
+    triangles = triangles[np.lexsort(triangles.T[::-1])]
+    out = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(vertices[order]), o3d.utility.Vector3iVector(triangles.astype(np.int32))
+    )
+    if mesh.has_vertex_colors():
+        out.vertex_colors = o3d.utility.Vector3dVector(np.asarray(mesh.vertex_colors)[order])
+    return out
