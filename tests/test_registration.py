@@ -415,12 +415,19 @@ def test_geometric_filterreg_recovers_a_local_offset(shoe, template, cfg):
         geometric_filterreg(template.points_m, template.normals, observation.points_camera_m, T_start, 0.001, 30, cfg)
 
 
-def test_register_returns_the_kept_hypothesis_of_best_fitness(shoe, template, cfg):
-    """With several kept hypotheses, each is refined and the one of best fitness is the result."""
+@pytest.fixture(scope="module")
+def don_view(shoe, cfg):
+    """(T_true, observation, settings): a single view with 30 % cut away and 30 % clutter, and
+    ``registration.don``'s search with a kernel for these descriptors' scale."""
     rng = np.random.default_rng(8)
     T_true = known_pose(rng)
     observation = observe(*instance(shoe, T_true, rng, True, crop_fraction=0.3, outlier_fraction=0.3), cfg)
-    settings = dataclasses.replace(registration_for_source(cfg, "don"), sigma_descriptor=0.05)
+    return T_true, observation, dataclasses.replace(registration_for_source(cfg, "don"), sigma_descriptor=0.05)
+
+
+def test_register_returns_the_kept_hypothesis_of_best_fitness(template, don_view):
+    """With several kept hypotheses, each is refined and the one of best fitness is the result."""
+    T_true, observation, settings = don_view
     assert settings.hypotheses_kept > 1 and settings.refine
     kept = multilink(
         template.points_m, template.normals, template.descriptors, observation.points_camera_m, observation.descriptors,
@@ -438,12 +445,9 @@ def test_register_returns_the_kept_hypothesis_of_best_fitness(shoe, template, cf
     assert degrees < 5.0 and metres < 0.01, (degrees, metres)
 
 
-def test_register_drops_a_kept_pose_that_cannot_be_refined(shoe, template, cfg, monkeypatch):
+def test_register_drops_a_kept_pose_that_cannot_be_refined(template, don_view, monkeypatch):
     """A kept pose whose refinement finds no observation point is dropped; with none left, no_correspondences."""
-    rng = np.random.default_rng(8)
-    T_true = known_pose(rng)
-    observation = observe(*instance(shoe, T_true, rng, True, crop_fraction=0.3, outlier_fraction=0.3), cfg)
-    settings = dataclasses.replace(registration_for_source(cfg, "don"), sigma_descriptor=0.05)
+    _, observation, settings = don_view
     calls = []
 
     def refine_all_but_the_first(*args):
@@ -464,13 +468,10 @@ def test_register_drops_a_kept_pose_that_cannot_be_refined(shoe, template, cfg, 
     assert result.status == "no_correspondences" and np.isnan(result.T_camera_template).all()
 
 
-def test_hypotheses_run_on_the_coarse_observation_and_the_kept_on_the_observation(shoe, template, cfg, monkeypatch):
+def test_hypotheses_run_on_the_coarse_observation_and_the_kept_on_the_observation(template, cfg, don_view, monkeypatch):
     """With ``hypothesis_voxel_size_m``, the hypotheses' short EM sees the observation averaged per
     voxel of that size, the kept ones' EM the observation itself, and the pose is still found."""
-    rng = np.random.default_rng(8)
-    T_true = known_pose(rng)
-    observation = observe(*instance(shoe, T_true, rng, True, crop_fraction=0.3, outlier_fraction=0.3), cfg)
-    settings = dataclasses.replace(registration_for_source(cfg, "don"), sigma_descriptor=0.05)
+    T_true, observation, settings = don_view
     assert settings.hypothesis_voxel_size_m > cfg.voxel_size_m
     coarse, _ = voxel_average(observation.points_camera_m, observation.descriptors, settings.hypothesis_voxel_size_m)
     seen = []
@@ -490,13 +491,10 @@ def test_hypotheses_run_on_the_coarse_observation_and_the_kept_on_the_observatio
     assert result.status == "ok" and degrees < 5.0 and metres < 0.01, (degrees, metres)
 
 
-def test_multilink_drops_a_kept_pose_that_loses_every_link(shoe, template, cfg, monkeypatch):
+def test_multilink_drops_a_kept_pose_that_loses_every_link(template, don_view, monkeypatch):
     """A kept hypothesis whose EM on the observation finds no link is dropped; with none left,
     NoCorrespondences."""
-    rng = np.random.default_rng(8)
-    T_true = known_pose(rng)
-    observation = observe(*instance(shoe, T_true, rng, True, crop_fraction=0.3, outlier_fraction=0.3), cfg)
-    settings = dataclasses.replace(registration_for_source(cfg, "don"), sigma_descriptor=0.05)
+    _, observation, settings = don_view
     full = len(observation.points_camera_m)
     em = multilink_module._em
     args = (template.points_m, template.normals, template.descriptors, observation.points_camera_m,
