@@ -1,10 +1,11 @@
-"""Pose errors on hand-computed cases, the BOP results CSV, and the matching rule."""
+"""Pose errors on hand-computed cases, the BOP results CSV, the matching rule, and paired comparisons."""
 
 import numpy as np
 import pytest
 
 from shoepose.errors import DataFileError
 from shoepose.evaluation.pose_errors import adds_m, match_estimates, rotation_error_deg, translation_error_cm
+from shoepose.evaluation.pose_evaluation import InstanceResult, mcnemar_exact_p, paired_comparison
 from shoepose.geometry.transforms import axis_angle_to_matrix, make_transform
 from shoepose.io.bop_results import PoseEstimate, read_bop_results, write_bop_results
 
@@ -60,3 +61,35 @@ def test_matching_one_estimate_two_ground_truths():
     # the estimate takes the ground truth it fits best; the other stays unmatched (a failure)
     assert match_estimates(np.array([0.7]), np.array([[0.2, 0.03]])) == {1: 0}
     assert match_estimates(np.array([]), np.zeros((0, 2))) == {}
+
+
+def results_of(successes, visible=None):
+    """One InstanceResult per entry of ``successes`` (True: within 1 deg and 1 mm, False: unmatched)."""
+    visible = visible or [1.0] * len(successes)
+    nan = float("nan")
+    return [InstanceResult(scene_id=0, im_id=0, gt_index=g, obj_id=1, visib_fract=v, matched=ok,
+                           rotation_error_deg=1.0 if ok else nan, translation_error_cm=0.1 if ok else nan,
+                           adds_m=0.001 if ok else nan, diameter_m=0.3)
+            for g, (ok, v) in enumerate(zip(successes, visible))]
+
+
+def test_mcnemar_exact_p_by_hand():
+    # 10 discordant instances, all one way: two-sided 2 * 0.5^10
+    assert mcnemar_exact_p(10, 0) == pytest.approx(2 * 0.5**10)
+    # 3 against 1: P(X <= 1) + P(X >= 3) for X ~ Binomial(4, 1/2) = (1 + 4 + 4 + 1) / 16
+    assert mcnemar_exact_p(3, 1) == pytest.approx(10 / 16)
+    assert mcnemar_exact_p(0, 0) == 1.0
+    with pytest.raises(ValueError, match="only_a, only_b"):
+        mcnemar_exact_p(-1, 2)
+
+
+def test_paired_comparison_counts_instance_by_instance():
+    a = results_of([True, True, True, False, False], visible=[1.0, 0.2, 0.9, 0.8, 0.1])
+    b = results_of([True, False, False, True, False], visible=[1.0, 0.2, 0.9, 0.8, 0.1])
+    row = paired_comparison(a, b)
+    assert (row["both"], row["only_a"], row["only_b"], row["neither"]) == (1, 2, 1, 1)
+    assert row["difference"] == pytest.approx(0.2) and row["p_mcnemar"] == pytest.approx(1.0)
+    visible = paired_comparison(a, b, min_visib_fract=0.3)  # instances 0, 2 and 3
+    assert (visible["instances"], visible["only_a"], visible["only_b"]) == (3, 1, 1)
+    with pytest.raises(ValueError, match="the same instances"):
+        paired_comparison(a, b[:4])

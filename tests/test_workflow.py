@@ -69,7 +69,9 @@ def test_pipeline_writes_every_output(pipeline):
     metrics = json.loads((results / "eval" / "pose_metrics.json").read_text())
     assert set(metrics["ablation"]) == set(poses) and set(metrics["table3"]) == {"don", "oracle"}
     assert all(set(table) == {"feature_icp", "multilink"} for table in metrics["table3"].values())
+    assert "multilink-maskrcnn_slic-don vs multilink-maskrcnn-don" in metrics["paired"] and len(metrics["paired"]) == 12
     assert "Table III" in (results / "eval" / "tables.md").read_text()
+    assert "Paired comparisons of mask sources" in (results / "eval" / "tables.md").read_text()
     for sheet in ("objects/models_sheet.png", "scenes/single_contact_sheet.png", "scenes/clutter_contact_sheet.png",
                   "maskrcnn/overlays.png", "descriptors/descriptor_images.png", "templates/template.png",
                   "eval/overlays.png", "eval/error_curves.png"):

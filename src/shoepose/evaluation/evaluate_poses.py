@@ -2,7 +2,8 @@
 
 Writes into ``out_dir``: ``pose_metrics.json`` (per combination: success rates overall, for
 instances at least 30 % visible and by visible fraction, median errors, time; per instance
-records; Table III per descriptor source), ``tables.md`` (the ablation and Table III as tables),
+records; the paired comparisons of ``MASK_COMPARISONS``; Table III per descriptor source),
+``tables.md`` (the ablation, the paired comparisons and Table III as tables),
 ``error_curves.png`` (cumulative rotation and translation error, one line per combination) and
 ``overlays.png`` (the template at its estimated poses projected onto a few images, the truth beside
 it: the report's Figures 11 and 12).
@@ -25,6 +26,7 @@ from shoepose.evaluation.pose_evaluation import (  # noqa: E402
     THRESHOLDS,
     InstanceResult,
     evaluate_estimates,
+    paired_comparison,
     rates_by_visibility,
     results_as_records,
     success_rates,
@@ -41,7 +43,7 @@ from shoepose.geometry.transforms import invert_transform, transform_points  # n
 from shoepose.io.bop import read_bop_scene  # noqa: E402
 from shoepose.io.bop_results import read_bop_results  # noqa: E402
 from shoepose.io.images import atomic_write_text, read_json, write_json  # noqa: E402
-from shoepose.pose.combinations import combinations  # noqa: E402
+from shoepose.pose.combinations import Combination, combinations  # noqa: E402
 from shoepose.pose.pipeline import (  # noqa: E402
     oracle_descriptors,
     registration_for_source,
@@ -53,6 +55,10 @@ from shoepose.visualization import save_figure  # noqa: E402
 
 MIN_VISIBLE = 0.3  # the issue's "visible fraction >= 0.3" column
 ADDS_POINTS = 1000  # model vertices used for ADD-S (every k-th)
+# The questions the report left open, as paired comparisons of two mask sources on the same
+# instances (same descriptors and method): does SLIC help, does segmentation matter at all, and
+# what the masks still cost against the true ones.
+MASK_COMPARISONS = (("maskrcnn_slic", "maskrcnn"), ("maskrcnn", "none"), ("gt", "maskrcnn_slic"))
 
 
 def model_points_and_diameters(models_dir: Path, models_info_path: Path) -> tuple[dict[int, np.ndarray], dict[int, float]]:
@@ -135,6 +141,40 @@ def overlays_figure(
     save_figure(fig, path)
 
 
+def paired_rows(results: dict[str, list[InstanceResult]], estimate: EstimatePosesConfig) -> dict[str, dict]:
+    """:func:`paired_comparison` at the headline threshold, over all instances and over those at least
+    ``MIN_VISIBLE`` visible, for each pair of ``MASK_COMPARISONS`` whose two combinations ran, keyed
+    ``"<a> vs <b>"``."""
+    rows = {}
+    for descriptors in estimate.descriptor_sources:
+        for method in estimate.methods:
+            for masks_a, masks_b in MASK_COMPARISONS:
+                a, b = Combination(masks_a, descriptors, method).name, Combination(masks_b, descriptors, method).name
+                if a in results and b in results:
+                    every = paired_comparison(results[a], results[b])
+                    visible = paired_comparison(results[a], results[b], min_visib_fract=MIN_VISIBLE)
+                    rows[f"{a} vs {b}"] = {"all": every, f"visible_{MIN_VISIBLE:g}": visible}
+    return rows
+
+
+def paired_markdown(rows: dict[str, dict]) -> str:
+    """The paired comparisons as a Markdown table, one row per pair."""
+    head = ["a vs b", "instances", "both", "only a", "only b", "neither", "a - b", "p (McNemar)",
+            f"a - b (visible >= {MIN_VISIBLE:g})", f"p (visible >= {MIN_VISIBLE:g})"]
+    lines = [f"## Paired comparisons of mask sources: success at {HEADLINE.deg:g} deg, {HEADLINE.cm:g} cm, "
+             "instance by instance", "",
+             "p: McNemar's exact test, the chance of a split of the instances only one got right at least this "
+             "uneven if a and b succeeded equally often.", "",
+             "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for name, row in rows.items():
+        every, visible = row["all"], row[f"visible_{MIN_VISIBLE:g}"]
+        cells = [name] + [f"{every[k]:.0f}" for k in ("instances", "both", "only_a", "only_b", "neither")]
+        cells += [f"{every['difference']:+.3f}", f"{every['p_mcnemar']:.3g}",
+                  f"{visible['difference']:+.3f}", f"{visible['p_mcnemar']:.3g}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def evaluate_poses(
     cfg: EvaluatePosesConfig,
     estimate: EstimatePosesConfig,
@@ -179,13 +219,16 @@ def evaluate_poses(
             cases, descriptor_image_of, templates[source], T_template_model, registration_for_source(registration, source)
         )
 
+    paired = paired_rows(all_results, estimate)
     out_dir = Path(out_dir)
     write_json(out_dir / "pose_metrics.json", {
         "ablation": rows,
+        "paired": paired,
         "table3": table3,
         "instances": {name: results_as_records(results) for name, results in all_results.items()},
     })
-    atomic_write_text(out_dir / "tables.md", "# Pose evaluation\n\n" + ablation_markdown(rows) + "\n" + table3_markdown(table3, registration.refine))
+    tables = [ablation_markdown(rows), paired_markdown(paired), table3_markdown(table3, registration.refine)]
+    atomic_write_text(out_dir / "tables.md", "# Pose evaluation\n\n" + "\n".join(tables))
     error_curves_figure(all_results, out_dir / "error_curves.png")
     shown = next((c.name for c in combinations(estimate) if c.name == "multilink-maskrcnn_slic-don"), combinations(estimate)[0].name)
     overlays_figure(shown, Path(poses_dir) / f"{shown}.csv", Path(clutter_dir), fused.points_m, T_template_model,
@@ -195,6 +238,10 @@ def evaluate_poses(
     for name, row in rows.items():
         metrics[f"{name}.success_{HEADLINE.name}"] = row["all"][f"success_{HEADLINE.name}"]
         metrics[f"{name}.success_{HEADLINE.name}_visible_{MIN_VISIBLE:g}"] = row[f"visible_{MIN_VISIBLE:g}"][f"success_{HEADLINE.name}"]
+    for name, row in paired.items():
+        key = name.replace(" vs ", "_vs_")
+        metrics[f"paired.{key}.difference"] = row["all"]["difference"]
+        metrics[f"paired.{key}.p_mcnemar"] = row["all"]["p_mcnemar"]
     for source, table in table3.items():
         for method, row in table.items():
             metrics[f"table3.{source}.{method}.success_rate"] = row["success_rate"]

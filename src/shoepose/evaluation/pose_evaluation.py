@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from scipy.stats import binomtest
 
 from shoepose.errors import DataFileError
 from shoepose.evaluation.pose_errors import (
@@ -119,6 +120,46 @@ def rates_by_visibility(results: Sequence[InstanceResult]) -> dict[str, dict[str
         in_bin = [r for r in results if low <= r.visib_fract < high]
         out[f"{low:g}-{min(high, 1.0):g}"] = success_rates(in_bin)
     return out
+
+
+def mcnemar_exact_p(only_a: int, only_b: int) -> float:
+    """McNemar's exact two-sided p-value of a paired comparison with ``only_a`` instances that only
+    method a got right and ``only_b`` that only b did: under the hypothesis that a and b succeed
+    equally often, each of those discordant instances goes either way with probability 1/2
+    (a binomial test); 1.0 without discordant instances."""
+    if only_a < 0 or only_b < 0:
+        raise ValueError(f"only_a, only_b: expected counts >= 0, got {only_a}, {only_b}")
+    return float(binomtest(only_a, only_a + only_b, 0.5).pvalue) if only_a + only_b else 1.0
+
+
+def paired_comparison(
+    a: Sequence[InstanceResult], b: Sequence[InstanceResult], threshold: SuccessThreshold = HEADLINE,
+    min_visib_fract: float = 0.0,
+) -> dict[str, float]:
+    """Success of two combinations on the same instances (each instance at least ``min_visib_fract``
+    visible), instance by instance at ``threshold``: how many both, only a, only b and neither got
+    right, the difference of the success rates (a - b) and :func:`mcnemar_exact_p`.
+
+    ``a`` and ``b`` must score the same ground-truth instances (two results of
+    :func:`evaluate_estimates` on one set of scenes), else ValueError.
+    """
+    def by_instance(results: Sequence[InstanceResult]) -> dict[tuple[int, int, int], InstanceResult]:
+        return {(r.scene_id, r.im_id, r.gt_index): r for r in results if r.visib_fract >= min_visib_fract}
+
+    in_a, in_b = by_instance(a), by_instance(b)
+    if set(in_a) != set(in_b):
+        unshared = len(set(in_a) ^ set(in_b))
+        raise ValueError(f"a, b: expected results of the same instances, got {unshared} that only one has")
+    success_a = np.array([in_a[k].success(threshold) for k in sorted(in_a)], dtype=bool)
+    success_b = np.array([in_b[k].success(threshold) for k in sorted(in_a)], dtype=bool)
+    only_a, only_b = int(np.sum(success_a & ~success_b)), int(np.sum(~success_a & success_b))
+    n = len(success_a)
+    return {
+        "instances": float(n), "both": float(np.sum(success_a & success_b)), "only_a": float(only_a),
+        "only_b": float(only_b), "neither": float(np.sum(~success_a & ~success_b)),
+        "difference": float(success_a.mean() - success_b.mean()) if n else float("nan"),
+        "p_mcnemar": mcnemar_exact_p(only_a, only_b),
+    }
 
 
 def results_as_records(results: Sequence[InstanceResult]) -> list[dict]:
