@@ -1,6 +1,7 @@
 """``shoepose predict`` with the ci pipeline's trained artifacts: rendered frames, another frame size,
-a frame without shoes, the real PrimeSense frame, the DON scene folder, and bad input."""
+a frame without shoes, another template, the real PrimeSense frame, the DON scene folder, and bad input."""
 
+import dataclasses
 import json
 
 import cv2
@@ -8,7 +9,9 @@ import numpy as np
 import pytest
 from ci_pipeline import REALDATA, shoepose
 
+from shoepose.config import read_config
 from shoepose.errors import DataFileError
+from shoepose.fusion.fuse_template import fuse_template
 from shoepose.evaluation.pose_errors import rotation_error_deg, translation_error_cm
 from shoepose.io.bop import read_bop_scene
 from shoepose.io.bop_results import read_bop_results
@@ -53,9 +56,9 @@ def _well_visible(scene, im_id):
     return [scene.mask_visib(im_id, k) for k in keep], [image.gts[k].T_camera_model for k in keep]
 
 
-def test_predict_recovers_the_poses_of_a_rendered_frame(results, predictor):
-    """With true masks and oracle descriptors (the upper bound of estimate_poses) every well-visible
-    shoe's pose comes back: the predictor's frames, template and output poses are right."""
+def _oracle_hits(results, predictor) -> list[bool]:
+    """:func:`_recovered` for the well-visible shoes of the first clutter scene, with their true masks and
+    oracle descriptors."""
     scene = _scene(results)
     hits = []
     for im_id in scene.images:
@@ -63,7 +66,28 @@ def test_predict_recovers_the_poses_of_a_rendered_frame(results, predictor):
         prediction = predictor.predict_frame(scene.rgb(im_id), scene.depth_m(im_id), scene.images[im_id].camera, masks=masks,
                                              descriptor_image=oracle_descriptors(scene, im_id), descriptor_source="oracle")
         hits += _recovered(prediction, masks, truths)
+    return hits
+
+
+def test_predict_recovers_the_poses_of_a_rendered_frame(results, predictor):
+    """With true masks and oracle descriptors (the upper bound of estimate_poses) every well-visible
+    shoe's pose comes back: the predictor's frames, template and output poses are right."""
+    hits = _oracle_hits(results, predictor)
     assert len(hits) >= 2 and np.mean(hits) >= 0.75, hits
+
+
+def test_predict_with_a_template_of_its_own(results, predictor, tmp_path):
+    """``template_dir``: a template fused with another sampling seed is the one registered, in its own
+    template frame, and the poses still come back in the object frame."""
+    cfg = read_config(results / "config.yaml")
+    fuse_template(dataclasses.replace(cfg.fuse_template, seed=cfg.fuse_template.seed + 1), cfg.descriptors,
+                  results / "scenes" / "single", results / "descriptors" / "model.pt", None, tmp_path / "template")
+    other = Predictor(results, mask_source="none", template_dir=tmp_path / "template")
+    assert not np.allclose(other.template_points_m[:10], predictor.template_points_m[:10])
+    hits = _oracle_hits(results, other)
+    assert len(hits) >= 2 and np.mean(hits) >= 0.75, hits
+    with pytest.raises(DataFileError, match="missing"):
+        Predictor(results, mask_source="none", template_dir=tmp_path / "missing")
 
 
 def test_predict_at_twice_the_training_size(results, predictor):
@@ -127,7 +151,7 @@ def test_predict_cli_on_a_frame_and_on_a_don_scene(results, tmp_path):
     assert again.returncode == 2 and "already exists" in again.stderr
 
     result = shoepose("predict", str(results), "--scene", str(single), "--out", str(tmp_path / "scene"), "--masks", "maskrcnn",
-                      "--method", "feature_icp")
+                      "--method", "feature_icp", "--template", str(results / "templates"))
     assert result.returncode == 0, result.stderr
     frames = sorted((tmp_path / "scene").glob("[0-9]*.json"))
     assert len(frames) == 4 and len(list((tmp_path / "scene").glob("*_overlay.png"))) == 4
@@ -155,6 +179,9 @@ def test_predict_rejects_bad_input(results, predictor, tmp_path):
         Predictor(tmp_path)
     result = shoepose("predict", str(results), "--rgb", str(images / "000000_rgb.png"), "--out", str(tmp_path / "x"))
     assert result.returncode == 2 and "give either --scene" in result.stderr
+    result = shoepose("predict", str(results), "--scene", str(images.parents[1]), "--out", str(tmp_path / "y"),
+                      "--template", str(tmp_path / "no_template"))
+    assert result.returncode == 2 and "no_template" in result.stderr and not (tmp_path / "y").exists()
 
 
 def test_predict_on_the_real_primesense_frame(results, predictor, tmp_path):

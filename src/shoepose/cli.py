@@ -248,6 +248,7 @@ def _predict(args: list[str]) -> int:
     parser.add_argument("--out", type=Path, required=True, help="folder to create for the JSON, BOP CSV and overlays")
     parser.add_argument("--masks", choices=MASK_SOURCES, default="maskrcnn_slic", help="instance masks (default: maskrcnn_slic)")
     parser.add_argument("--method", choices=METHODS, default="multilink", help="registration method (default: multilink)")
+    parser.add_argument("--template", type=Path, help="a template folder of fuse_template's (default: the results folder's)")
     ns = parser.parse_args(args)
     given = [a is not None for a in (ns.rgb, ns.depth, ns.camera)]
     if (ns.scene is not None and any(given)) or (ns.scene is None and not all(given)):
@@ -256,7 +257,7 @@ def _predict(args: list[str]) -> int:
         print(f"shoepose predict: error: {ns.out}: already exists; remove it first, it is never replaced", file=sys.stderr)
         return 2
     try:
-        predictor = Predictor(ns.results_dir, mask_source=ns.masks, method=ns.method)
+        predictor = Predictor(ns.results_dir, mask_source=ns.masks, method=ns.method, template_dir=ns.template)
         if ns.scene is not None:
             predictions = predict_scene(predictor, ns.scene, ns.out)
         else:

@@ -135,10 +135,15 @@ class Predictor:
 
     ``results_dir`` needs ``config.yaml``, the Mask R-CNN (unless ``mask_source`` is ``none``), the
     SLIC search (for ``maskrcnn_slic``), the descriptor model, the template and the template scene's
-    ``object.yaml``: what ``make demo`` leaves in ``results/<profile>/``.
+    ``object.yaml``: what ``make demo`` leaves in ``results/<profile>/``. ``template_dir``: another
+    class template to register (the four files of ``fuse_template``, of one of the results folder's
+    single-shoe scenes, whose ``object.yaml`` gives its object frame) instead of the folder's own.
     """
 
-    def __init__(self, results_dir: str | Path, mask_source: str = "maskrcnn_slic", method: str = "multilink") -> None:
+    def __init__(
+        self, results_dir: str | Path, mask_source: str = "maskrcnn_slic", method: str = "multilink",
+        template_dir: str | Path | None = None,
+    ) -> None:
         if mask_source not in MASK_SOURCES:
             raise ValueError(f"mask_source: expected one of {', '.join(MASK_SOURCES)}, got {mask_source!r}")
         if method not in METHODS:
@@ -150,7 +155,7 @@ class Predictor:
         self.maskrcnn = load_maskrcnn(paths.maskrcnn_model, expected_cfg=cfg.maskrcnn)[0] if mask_source != "none" else None
         self.slic = slic_with_k_star(cfg.slic, paths.slic_search) if mask_source == "maskrcnn_slic" else cfg.slic
         self.network = load_descriptor_net(paths.descriptors_model, expected_cfg=cfg.descriptors)
-        fused = read_template(paths.templates_dir)
+        fused = read_template(paths.templates_dir if template_dir is None else Path(template_dir))
         self.T_template_model = template_to_model(fused, paths.single_scenes_dir)
         self.templates = registration_templates(fused, self.T_template_model, cfg.registration)
         self.template_points_m = fused.points_m
