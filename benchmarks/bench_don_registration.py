@@ -27,7 +27,7 @@ from common import DEMO_RESULTS, demo_run_missing, write_result
 from shoepose.config import RegistrationConfig, read_config
 from shoepose.descriptors.network import load_descriptor_net
 from shoepose.evaluation.evaluate_poses import model_points_and_diameters
-from shoepose.evaluation.pose_evaluation import evaluate_estimates, success_rates
+from shoepose.evaluation.pose_evaluation import InstanceResult, evaluate_estimates, success_rates
 from shoepose.evaluation.table3 import network_descriptor_images, run_table3, select_cases
 from shoepose.fusion.fuse_template import read_template
 from shoepose.io.bop import read_bop_scene
@@ -74,12 +74,13 @@ def with_setting(registration: RegistrationConfig, setting: dict) -> Registratio
     return dataclasses.replace(registration, don=dataclasses.replace(registration.don, **setting))
 
 
-def run_setting(
-    predictor: Predictor, scenes_dir: Path, images: list, mask_source: str, setting: dict, model_points: tuple
-) -> dict:
-    """``model_points``: (points, diameters) of :func:`model_points_and_diameters`."""
-    registration = with_setting(predictor.config.registration, setting)
-    predictor.config = dataclasses.replace(predictor.config, registration=registration)
+def predict_and_evaluate(
+    predictor: Predictor, scenes_dir: Path, images: list, mask_source: str, model_points: tuple
+) -> tuple[list[InstanceResult], list[float]]:
+    """The results of ``predictor`` on ``images`` (of :func:`clutter_images`) with ``mask_source``'s
+    masks (``gt``: the true visible masks; else the predictor's own), every shoe of those images
+    counted, and the ms of each registration; ``model_points``: (points, diameters) of
+    :func:`model_points_and_diameters`."""
     estimates, milliseconds = [], []
     for scene, im_id in images:
         masks = None
@@ -92,13 +93,28 @@ def run_setting(
             for instance in prediction.poses
         ]
     seen = {(int(scene.scene_dir.name), im_id) for scene, im_id in images}
-    results = [r for r in evaluate_estimates(estimates, scenes_dir, *model_points) if (r.scene_id, r.im_id) in seen]
+    results = evaluate_estimates(estimates, scenes_dir, *model_points)
+    return [r for r in results if (r.scene_id, r.im_id) in seen], milliseconds
+
+
+def rates_row(results: list[InstanceResult], milliseconds: list[float]) -> dict:
+    """The success rates of ``results`` and the median of ``milliseconds``, rounded for the JSON."""
     rates = success_rates(results)
     return {
-        "masks": mask_source, **setting, "instances": len(results),
+        "instances": len(results),
         **{name: round(rates[name], 3) for name in ("success_10deg_2cm", "success_15deg_5cm", "success_adds_0.1d")},
         "ms_per_registration": round(statistics.median(milliseconds), 1) if milliseconds else None,
     }
+
+
+def run_setting(
+    predictor: Predictor, scenes_dir: Path, images: list, mask_source: str, setting: dict, model_points: tuple
+) -> dict:
+    """:func:`rates_row` of ``predictor`` with ``setting`` in its ``registration.don``."""
+    registration = with_setting(predictor.config.registration, setting)
+    predictor.config = dataclasses.replace(predictor.config, registration=registration)
+    results, milliseconds = predict_and_evaluate(predictor, scenes_dir, images, mask_source, model_points)
+    return {"masks": mask_source, **setting, **rates_row(results, milliseconds)}
 
 
 def table3_rows(scenes_dir: Path) -> list[dict]:
