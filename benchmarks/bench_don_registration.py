@@ -18,9 +18,11 @@ Run: ``.venv/bin/python benchmarks/bench_don_registration.py`` (or ``make bench`
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import statistics
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 from common import DEMO_RESULTS, demo_run_missing, write_result
@@ -62,6 +64,16 @@ def render_validation_scenes(out_dir: Path) -> Path:
     settings = dataclasses.replace(cfg.render_clutter, num_scenes=VALIDATION_SCENES, seed=VALIDATION_SEED)
     render_clutter_scenes(cfg.render, settings, DEMO_RESULTS.models_dir, out_dir)
     return out_dir
+
+
+@contextlib.contextmanager
+def validation_set() -> Iterator[tuple[Path, list, tuple]]:
+    """The validation scenes rendered into a temporary folder (removed afterwards), the first ``IMAGES``
+    of their images (:func:`clutter_images`) and the demo models' (points, diameters)."""
+    model_points = model_points_and_diameters(DEMO_RESULTS.models_dir, DEMO_RESULTS.models_info)
+    with tempfile.TemporaryDirectory() as tmp:
+        scenes_dir = render_validation_scenes(Path(tmp) / "validation")
+        yield scenes_dir, clutter_images(scenes_dir), model_points
 
 
 def clutter_images(scenes_dir: Path) -> list:
@@ -138,10 +150,7 @@ def table3_rows(scenes_dir: Path) -> list[dict]:
 def main() -> None:
     if demo_run_missing("bench_don_registration"):
         return
-    model_points = model_points_and_diameters(DEMO_RESULTS.models_dir, DEMO_RESULTS.models_info)
-    with tempfile.TemporaryDirectory() as tmp:
-        scenes_dir = render_validation_scenes(Path(tmp) / "validation")
-        images = clutter_images(scenes_dir)
+    with validation_set() as (scenes_dir, images, model_points):
         rows = []
         for mask_source in MASK_SOURCES:
             predictor = Predictor(DEMO_RESULTS.results_dir, mask_source="none" if mask_source == "gt" else mask_source)

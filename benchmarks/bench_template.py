@@ -26,15 +26,13 @@ from __future__ import annotations
 import dataclasses
 import statistics
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
-from bench_don_registration import clutter_images, predict_and_evaluate, rates_row, render_validation_scenes
+from bench_don_registration import predict_and_evaluate, rates_row, validation_set
 from common import DEMO_RESULTS, demo_run_missing, write_result
 from shoepose.config import read_config
 from shoepose.descriptors.scenes import scene_dirs
-from shoepose.evaluation.evaluate_poses import model_points_and_diameters
 from shoepose.evaluation.pose_evaluation import HEADLINE, InstanceResult, paired_comparison
 from shoepose.fusion.fuse_template import fuse_template
 from shoepose.io.bop import read_bop_scene
@@ -129,16 +127,14 @@ def seeds_rows(scenes_dir: Path, images: list, model_points: tuple, tmp: Path) -
 def main(parts: list[str]) -> None:
     if demo_run_missing("bench_template"):
         return
-    model_points = model_points_and_diameters(DEMO_RESULTS.models_dir, DEMO_RESULTS.models_info)
-    with tempfile.TemporaryDirectory() as tmp:
-        scenes_dir = render_validation_scenes(Path(tmp) / "validation")
-        images = clutter_images(scenes_dir)
+    with validation_set() as (scenes_dir, images, model_points):
         for part in parts:
             result = {"validation_images": len(images), "method": "multilink", "descriptors": "don"}
             if part == "scenes":
-                result["rows"] = scenes_rows(scenes_dir, images, model_points, Path(tmp))
+                result["rows"] = scenes_rows(scenes_dir, images, model_points, scenes_dir.parent)
             else:
-                result["rows"], result[f"{SUCCESS}_over_seeds"] = seeds_rows(scenes_dir, images, model_points, Path(tmp))
+                result["rows"], result[f"{SUCCESS}_over_seeds"] = seeds_rows(scenes_dir, images, model_points,
+                                                                             scenes_dir.parent)
             print(write_result(f"template_{part}", result))
 
 
