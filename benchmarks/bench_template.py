@@ -28,14 +28,12 @@ import statistics
 import sys
 from pathlib import Path
 
-import numpy as np
 from bench_don_registration import predict_and_evaluate, rates_row, validation_set
 from common import DEMO_RESULTS, demo_run_missing, write_result
 from shoepose.config import read_config
 from shoepose.descriptors.scenes import scene_dirs
-from shoepose.evaluation.pose_evaluation import HEADLINE, InstanceResult, paired_comparison
+from shoepose.evaluation.pose_evaluation import HEADLINE, InstanceResult, paired_comparison, success_rates
 from shoepose.fusion.fuse_template import fuse_template
-from shoepose.io.bop import read_bop_scene
 from shoepose.io.don import GROUND_TRUTH_DIR
 from shoepose.io.images import read_yaml
 from shoepose.predict import Predictor
@@ -62,25 +60,25 @@ def first_scene_of_each_shoe() -> dict[int, int]:
     return first
 
 
-def seen_from_the_sole(scenes_dir: Path) -> set[tuple[int, int, int]]:
-    """(scene_id, im_id, gt_index) of the shoes whose camera lies below their mid-height plane."""
+def seen_from_the_sole(images: list) -> set[tuple[int, int, int]]:
+    """(scene_id, im_id, gt_index) of the shoes of ``images`` (of ``clutter_images``) whose camera
+    lies below their mid-height plane."""
     keys = set()
-    for scene_dir in sorted(p for p in scenes_dir.iterdir() if p.is_dir()):
-        scene = read_bop_scene(scene_dir)
-        for im_id, image in scene.images.items():
-            for g, gt in enumerate(image.gts):
-                camera_in_object = -gt.T_camera_model[:3, :3].T @ gt.T_camera_model[:3, 3]
-                if camera_in_object[2] < 0:
-                    keys.add((int(scene_dir.name), im_id, g))
+    for scene, im_id in images:
+        for g, gt in enumerate(scene.images[im_id].gts):
+            camera_in_object = -gt.T_camera_model[:3, :3].T @ gt.T_camera_model[:3, 3]
+            if camera_in_object[2] < 0:
+                keys.add((int(scene.scene_dir.name), im_id, g))
     return keys
 
 
 def success(results: list[InstanceResult]) -> float | None:
-    return round(float(np.mean([r.success(HEADLINE) for r in results])), 3) if results else None
+    """The headline success rate of ``results`` (``success_rates``), rounded; None for no results."""
+    return round(success_rates(results)[SUCCESS], 3) if results else None
 
 
 def scenes_rows(scenes_dir: Path, images: list, model_points: tuple, tmp: Path) -> list[dict]:
-    sole_side = seen_from_the_sole(scenes_dir)
+    sole_side = seen_from_the_sole(images)
     rows = []
     for obj_id, scene in first_scene_of_each_shoe().items():
         template_dir = fuse(scene, 0, tmp / f"scene_{scene}")
@@ -88,10 +86,11 @@ def scenes_rows(scenes_dir: Path, images: list, model_points: tuple, tmp: Path) 
         results, milliseconds = predict_and_evaluate(predictor, scenes_dir, images, "gt", model_points)
         visible = [r for r in results if r.visib_fract >= MIN_VISIBLE]
         from_sole = [r for r in visible if (r.scene_id, r.im_id, r.gt_index) in sole_side]
+        from_above = [r for r in visible if (r.scene_id, r.im_id, r.gt_index) not in sole_side]
         rows.append({"scene": scene, "obj_id": obj_id, **rates_row(results, milliseconds),
                      f"{SUCCESS}_visible_{MIN_VISIBLE:g}": success(visible), "seen_from_the_sole": len(from_sole),
                      f"{SUCCESS}_seen_from_the_sole": success(from_sole),
-                     f"{SUCCESS}_seen_from_above": success([r for r in visible if r not in from_sole])})
+                     f"{SUCCESS}_seen_from_above": success(from_above)})
         print(rows[-1], flush=True)
     return rows
 

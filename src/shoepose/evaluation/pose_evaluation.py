@@ -150,8 +150,9 @@ def paired_comparison(
     if set(in_a) != set(in_b):
         unshared = len(set(in_a) ^ set(in_b))
         raise ValueError(f"a, b: expected results of the same instances, got {unshared} that only one has")
-    success_a = np.array([in_a[k].success(threshold) for k in sorted(in_a)], dtype=bool)
-    success_b = np.array([in_b[k].success(threshold) for k in sorted(in_a)], dtype=bool)
+    keys = sorted(in_a)
+    success_a = np.array([in_a[k].success(threshold) for k in keys], dtype=bool)
+    success_b = np.array([in_b[k].success(threshold) for k in keys], dtype=bool)
     only_a, only_b = int(np.sum(success_a & ~success_b)), int(np.sum(~success_a & success_b))
     n = len(success_a)
     return {
