@@ -118,4 +118,22 @@ refine_method: icp
 refine_max_distance_m: 0.005
 refine_sigma_init_m: 0.01
 refine_iterations: 30
+# The rest of a mask (pose/mask_rest.py): the demo's Mask R-CNN gives touching shoes one mask (74
+# of its 257 detections on the validation clutter scenes cover more than half of two shoes), and
+# one registration finds one of them. After each registration, the mask's pixels farther than
+# mask_rest_distance_m from the posed template (all its points) are registered again when their
+# observation keeps mask_rest_min_fraction of the first's points, for mask_rest_rounds rounds.
+# Chosen on the 30 validation clutter scenes (render_clutter seed 5, 203 shoes at least 30 %
+# visible), Mask R-CNN + SLIC, multi-link, success at 10 deg / 2 cm (a /tmp prototype, twelfth
+# session). DON: no rest 0.453; 1.5 cm, fraction 0.3: 0.502 (175 more registrations); 1.5 cm, 0.5:
+# 0.498 (93 more). Oracle, no rest 0.709; distance 1 / 1.5 / 2 cm, each at fraction 0.2 / 0.3 / 0.5:
+# 0.714 / 0.709 / 0.729, 0.724 / 0.729 / 0.744, 0.729 / 0.729 / 0.739. A second round (the rest's
+# rest; a prototype that kept the first observation's points and descriptors instead of observing
+# the rest's pixels anew, Mask R-CNN + SLIC with DON, Mask R-CNN with the oracle): DON 0.488 ->
+# 0.483, oracle 0.744 -> 0.759. Kept: 1.5 cm (1.5 inlier distances) and 0.3, DON's best; the rest of
+# a mask over two shoes is the smaller shoe's share of it, below 0.5 unless the first pose took the
+# smaller one.
+mask_rest_rounds: 1
+mask_rest_distance_m: 0.015
+mask_rest_min_fraction: 0.3
 seed: 0

@@ -533,7 +533,10 @@ class RegistrationConfig:
     ``refine_max_distance_m``) or ``filterreg`` (multi-link EM on geometry alone from
     ``refine_sigma_init_m``), at most ``refine_iterations``; the kept pose of best fitness is
     returned. Fitness (every method, the BOP score): the fraction of template vertices within
-    ``inlier_distance_m`` of an observation point. ``seed``: the hypotheses' draws.
+    ``inlier_distance_m`` of an observation point. ``seed``: the hypotheses' draws. The rest of a
+    mask (:mod:`shoepose.pose.mask_rest`): after a registration, the mask's pixels farther than
+    ``mask_rest_distance_m`` from the posed template, registered again when their observation keeps
+    ``mask_rest_min_fraction`` of the first's points, for at most ``mask_rest_rounds`` rounds.
     """
 
     voxel_size_m: float = _bounded(ge=0, le=0.1)
@@ -566,6 +569,9 @@ class RegistrationConfig:
     refine_max_distance_m: float = _bounded(gt=0, le=1)
     refine_sigma_init_m: float = _bounded(gt=0, le=1)
     refine_iterations: int = _bounded(ge=1, le=10_000)
+    mask_rest_rounds: int = _bounded(ge=0, le=100)
+    mask_rest_distance_m: float = _bounded(gt=0, le=1)
+    mask_rest_min_fraction: float = _bounded(gt=0, le=1)
     seed: int = MISSING
 
     def cross_checks(self) -> list[tuple[str, str]]:

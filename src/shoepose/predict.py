@@ -15,14 +15,17 @@ Conventions, stated once:
 - Mask sources (``MASK_SOURCES``): ``maskrcnn_slic`` (the default, the report's pipeline),
   ``maskrcnn``, and ``none`` (the whole depth image as one observation). A caller with masks of its
   own passes them to :meth:`Predictor.predict_frame` instead.
+- Each detection's mask is registered, then the rest of it that the pose leaves unexplained when
+  that is large enough (:mod:`shoepose.pose.mask_rest`): a mask over two touching shoes gives two
+  instances, the second with ``rest_round`` 1 and the rest as its mask.
 - A frame without shoes is not an error: no detection gives an empty list of instances. An instance
   whose registration fails (too few points with depth, no correspondences) is kept with its status
   and a NaN pose; only instances with status ``"ok"`` are written to the BOP CSV.
 
 Outputs (:func:`predict_frame_files`, :func:`predict_scene`): per frame ``<name>.json`` (timings and
-every instance: status, detection score, fitness, box, mask as COCO RLE, ``T_camera_model``) and
-``<name>_overlay.png`` (masks tinted, the template drawn at each pose with its axes); per call
-``poses.csv`` in the BOP results format. Everything is written into ``<out>.partial`` and renamed to
+every instance: status, detection score, fitness, box, mask as COCO RLE, ``T_camera_model``, rest
+round) and ``<name>_overlay.png`` (masks tinted, the template drawn at each pose with its axes); per
+call ``poses.csv`` in the BOP results format. Everything is written into ``<out>.partial`` and renamed to
 ``<out>`` when complete; an existing ``<out>`` is never replaced.
 """
 
@@ -48,15 +51,16 @@ from shoepose.io.don import read_camera_info, read_don_scene
 from shoepose.io.images import PartialFolder, read_depth_m, read_rgb, write_json, write_rgb
 from shoepose.io.redwood import read_open3d_intrinsics
 from shoepose.paths import ResultPaths
-from shoepose.pose.observation import observe
+from shoepose.pose.mask_rest import register_mask
 from shoepose.pose.pipeline import (
     CLASS_OBJ_ID,
+    observer,
     registration_for_source,
     registration_templates,
     slic_with_k_star,
     template_to_model,
 )
-from shoepose.pose.registration import METHODS, register
+from shoepose.pose.registration import METHODS
 from shoepose.segmentation.maskrcnn import drop_duplicates, load_maskrcnn, predict
 from shoepose.segmentation.slic import refine_detection
 
@@ -74,8 +78,9 @@ class InstancePose:
     status: the registration's status ("ok", "too_few_points", "no_correspondences").
     fitness: the registration fitness in [0, 1] (0 when not "ok").
     T_camera_model: (4, 4) float64 pose of the object frame in the camera frame, metres; NaN when not "ok".
-    observed_points: points of the observation after down-sampling. seconds: observation + registration
-    (+ the instance's descriptors, for a crop network).
+    observed_points: points of the observation after down-sampling. rest_round: 0 for a detection's
+    mask, k for the k-th rest of it (:mod:`shoepose.pose.mask_rest`; its own mask and box).
+    seconds: observation + registration (+ the instance's descriptors, for a crop network).
     """
 
     detection_score: float
@@ -85,6 +90,7 @@ class InstancePose:
     fitness: float
     T_camera_model: np.ndarray
     observed_points: int
+    rest_round: int
     seconds: float
 
 
@@ -215,17 +221,23 @@ class Predictor:
         template = self.templates[descriptor_source]
         registration = registration_for_source(self.config.registration, descriptor_source)
         rng = np.random.default_rng([self.config.registration.seed, seed])
+        observe_mask = observer(camera, depth_m, rgb, descriptor_image, self.network, self.config.registration)
         instances = []
         for score, box, mask in detections:
             t0 = time.perf_counter()
-            instance_descriptors = compute_descriptors(self.network, rgb, mask) if descriptor_image is None else descriptor_image
-            observation = observe(camera, depth_m, mask, instance_descriptors, self.config.registration)
-            result = register(self.method, template, observation, registration, rng=rng)
-            instances.append(InstancePose(
-                detection_score=score, box_xyxy=box, mask=mask, status=result.status, fitness=result.fitness,
-                T_camera_model=result.T_camera_template @ self.T_template_model, observed_points=len(observation.points_camera_m),
-                seconds=time.perf_counter() - t0,
-            ))
+            observation = observe_mask(mask)
+            observation_seconds = time.perf_counter() - t0
+            for done in register_mask(
+                self.method, template, self.template_points_m, mask, observation, observe_mask, camera, depth_m,
+                registration, rng,
+            ):  # fmt: skip
+                instances.append(InstancePose(
+                    detection_score=score, box_xyxy=box if done.round == 0 else _box_of(done.mask), mask=done.mask,
+                    status=done.result.status, fitness=done.result.fitness,
+                    T_camera_model=done.result.T_camera_template @ self.T_template_model,
+                    observed_points=done.observed_points, rest_round=done.round,
+                    seconds=done.seconds + (observation_seconds if done.round == 0 else 0.0),
+                ))
         instances.sort(key=lambda i: -i.fitness)
         total = time.perf_counter() - start
         seconds = {"masks": mask_seconds, "descriptors": descriptor_seconds,
@@ -267,6 +279,7 @@ def prediction_record(prediction: FramePrediction, camera: PinholeCamera) -> dic
                 "mask_area_px": int(i.mask.sum()),
                 "mask_rle": mask_to_rle(i.mask),
                 "observed_points": i.observed_points,
+                "rest_round": i.rest_round,
                 "T_camera_model": i.T_camera_model.tolist() if i.status == "ok" else None,
             }
             for i in prediction.instances

@@ -14,6 +14,9 @@ Conventions, stated once:
   coordinates in units of ``ORACLE_UNIT_M``, an upper bound on what descriptors can give; the
   template's are its points' coordinates in the template shoe's object frame; background pixels
   get ``ORACLE_BACKGROUND``, far from every shoe).
+- Each mask is registered, then the rest of it that the pose leaves unexplained, when that is large
+  enough (:mod:`shoepose.pose.mask_rest`, ``registration.mask_rest_*``): one mask can give more
+  than one estimate.
 - Time per image (the CSV's ``time``): what producing that combination's estimates cost: the masks
   (Mask R-CNN, SLIC), the descriptors (network inference) and, per instance, the observation and
   the registration.
@@ -26,6 +29,7 @@ import logging
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from tqdm import tqdm
@@ -38,17 +42,19 @@ from shoepose.config import (
     RegistrationConfig,
     SlicConfig,
 )
-from shoepose.descriptors.network import compute_descriptors, load_descriptor_net
+from shoepose.descriptors.network import DenseDescriptorNet, compute_descriptors, load_descriptor_net
 from shoepose.errors import DataFileError
 from shoepose.fusion.fuse_template import FusedTemplate, read_template
+from shoepose.geometry.camera import PinholeCamera
 from shoepose.geometry.transforms import invert_transform, transform_points
 from shoepose.io.bop import BopScene, read_bop_scene
 from shoepose.io.bop_results import PoseEstimate, write_bop_results
 from shoepose.io.don import GROUND_TRUTH_DIR
 from shoepose.io.images import read_json, read_object_coords, read_yaml, write_json
 from shoepose.pose.combinations import combinations
-from shoepose.pose.observation import observe
-from shoepose.pose.registration import Template, register, subsample_template
+from shoepose.pose.mask_rest import register_mask
+from shoepose.pose.observation import Observation, observe
+from shoepose.pose.registration import Template, subsample_template
 from shoepose.segmentation.maskrcnn import drop_duplicates, load_maskrcnn, predict
 from shoepose.segmentation.slic import refine_detection
 from shoepose.synth.scenes import OBJECT_COORDS_DIR
@@ -93,6 +99,24 @@ def oracle_descriptors(scene: BopScene, im_id: int) -> np.ndarray:
     coords = read_object_coords(scene.scene_dir / OBJECT_COORDS_DIR / f"{im_id:06d}.png") / ORACLE_UNIT_M
     coords[~np.isfinite(coords).all(axis=-1)] = ORACLE_BACKGROUND
     return coords
+
+
+def observer(
+    camera: PinholeCamera,
+    depth_m: np.ndarray,
+    rgb: np.ndarray,
+    descriptor_image: np.ndarray | None,
+    network: DenseDescriptorNet,
+    cfg: RegistrationConfig,
+) -> Callable[[np.ndarray], Observation]:
+    """``observe_mask(mask)``: the :class:`Observation` of ``mask`` (H, W) bool in this frame, its
+    descriptors from ``descriptor_image`` (H, W, D), or with None from ``network`` on the mask's crop."""
+
+    def observe_mask(mask: np.ndarray) -> Observation:
+        image = compute_descriptors(network, rgb, mask) if descriptor_image is None else descriptor_image
+        return observe(camera, depth_m, mask, image, cfg)
+
+    return observe_mask
 
 
 class _Segmenter:
@@ -140,8 +164,9 @@ def estimate_poses(
     out_dir: Path,
 ) -> dict[str, float]:
     """Write ``out_dir/<method>-<masks>-<descriptors>.csv`` for every combination and
-    ``out_dir/summary.json`` (per combination: instances registered, statuses, mean seconds per
-    image and per registration); returns those as flat metrics."""
+    ``out_dir/summary.json`` (per combination: registrations, of them those of a mask's rest, those
+    that succeeded, estimates, mean seconds per image and ms per registration); returns those as
+    flat metrics."""
     combos = combinations(cfg)
     sources = sorted({c.masks for c in combos})
     slic = slic_with_k_star(slic, Path(slic_search_path)) if "maskrcnn_slic" in sources else slic
@@ -153,7 +178,10 @@ def estimate_poses(
     templates = registration_templates(fused, T_template_model, registration)
 
     estimates: dict[str, list[PoseEstimate]] = {c.name: [] for c in combos}
-    stats = {c.name: {"registrations": 0, "ok": 0, "registration_seconds": 0.0, "image_seconds": 0.0} for c in combos}
+    stats = {
+        c.name: {"registrations": 0, "rest_registrations": 0, "ok": 0, "registration_seconds": 0.0, "image_seconds": 0.0}
+        for c in combos
+    }
     scenes = {d: read_bop_scene(d) for d in sorted(p for p in Path(clutter_dir).iterdir() if p.is_dir())}
     images = [(d, im_id) for d, scene in scenes.items() for im_id in scene.images]
     if cfg.max_images:
@@ -173,26 +201,28 @@ def estimate_poses(
             descriptor_images["oracle"] = oracle_descriptors(scene, im_id)
         for (mask_source, descriptor_source), group in itertools.groupby(combos, key=lambda c: (c.masks, c.descriptors)):
             mask_list, mask_seconds = masks[mask_source]
+            observe_mask = observer(camera, depth_m, rgb, descriptor_images[descriptor_source], network, registration)
             observations = []
             for mask in mask_list:
                 start = time.perf_counter()
-                descriptor_image = descriptor_images[descriptor_source]
-                if descriptor_image is None:
-                    descriptor_image = compute_descriptors(network, rgb, mask)
-                observation = observe(camera, depth_m, mask, descriptor_image, registration)
-                observations.append((observation, time.perf_counter() - start))
+                observations.append((mask, observe_mask(mask), time.perf_counter() - start))
             source_registration = registration_for_source(registration, descriptor_source)
             for combo in group:
                 image_estimates, seconds = [], mask_seconds + descriptor_seconds[descriptor_source]
                 rng = np.random.default_rng([registration.seed, int(scene_dir.name), im_id])
-                for observation, observation_seconds in observations:
-                    result = register(combo.method, templates[descriptor_source], observation, source_registration, rng=rng)
-                    seconds += observation_seconds + result.seconds
-                    stats[combo.name]["registrations"] += 1
-                    stats[combo.name]["registration_seconds"] += result.seconds
-                    if result.status == "ok":
-                        stats[combo.name]["ok"] += 1
-                        image_estimates.append((result.fitness, result.T_camera_template @ T_template_model))
+                for mask, observation, observation_seconds in observations:
+                    seconds += observation_seconds
+                    for done in register_mask(
+                        combo.method, templates[descriptor_source], fused.points_m, mask, observation, observe_mask,
+                        camera, depth_m, source_registration, rng,
+                    ):  # fmt: skip
+                        seconds += done.seconds
+                        stats[combo.name]["registrations"] += 1
+                        stats[combo.name]["rest_registrations"] += done.round > 0
+                        stats[combo.name]["registration_seconds"] += done.result.seconds
+                        if done.result.status == "ok":
+                            stats[combo.name]["ok"] += 1
+                            image_estimates.append((done.result.fitness, done.result.T_camera_template @ T_template_model))
                 stats[combo.name]["image_seconds"] += seconds
                 estimates[combo.name] += [
                     PoseEstimate(int(scene_dir.name), im_id, CLASS_OBJ_ID, score, T, seconds) for score, T in image_estimates
@@ -206,6 +236,7 @@ def estimate_poses(
         summary[combo.name] = {
             "images": len(images),
             "registrations": s["registrations"],
+            "rest_registrations": s["rest_registrations"],
             "registered": s["ok"],
             "estimates": len(estimates[combo.name]),
             "seconds_per_image": s["image_seconds"] / max(1, len(images)),

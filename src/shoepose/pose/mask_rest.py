@@ -1,0 +1,105 @@
+"""The rest of a mask: the pixels a registered pose leaves unexplained, registered again.
+
+A mask may hold more than one shoe. The demo's Mask R-CNN often gives touching shoes one mask: of
+its 257 detections on the validation clutter scenes, 74 cover more than half of two shoes. One
+registration places the template on one of them and the other shoe is lost. So, after each
+registration, the mask's pixels whose points lie farther than ``mask_rest_distance_m`` from the
+template at the registered pose are the mask's rest; when the rest's observation keeps at least
+``mask_rest_min_fraction`` of the first observation's points it is registered too, and its rest
+after it, for at most ``mask_rest_rounds`` rounds (0: one registration per mask, as before).
+
+Conventions: the OpenCV camera frame and metres (:mod:`shoepose.geometry.camera`); depth is z-depth
+in metres, 0 or NaN where the sensor gave none; masks are (H, W) bool.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from shoepose.config import RegistrationConfig
+from shoepose.geometry.camera import PinholeCamera, depth_to_points
+from shoepose.geometry.transforms import transform_points
+from shoepose.pose.observation import Observation
+from shoepose.pose.registration import RegistrationResult, Template, register
+
+
+@dataclass(frozen=True)
+class MaskRegistration:
+    """One registration of a mask or of its rest.
+
+    mask: (H, W) bool, the pixels observed. result: the registration (pose ``T_camera_template``).
+    observed_points: points of the observation. seconds: the observation (for the rest) and the
+    registration. round: 0 for the mask itself, k for its k-th rest.
+    """
+
+    mask: np.ndarray
+    result: RegistrationResult
+    observed_points: int
+    seconds: float
+    round: int
+
+
+def unexplained_mask(
+    camera: PinholeCamera,
+    depth_m: np.ndarray,
+    mask: np.ndarray,
+    template_points_camera_m: np.ndarray,
+    distance_m: float,
+) -> np.ndarray:
+    """(H, W) bool: the pixels of ``mask`` with valid ``depth_m`` (H, W) whose camera-frame point is
+    farther than ``distance_m`` from every one of ``template_points_camera_m`` (M, 3), the template
+    posed in the camera frame."""
+    if np.ndim(template_points_camera_m) != 2 or np.shape(template_points_camera_m)[1] != 3:
+        raise ValueError(f"template_points_camera_m: expected shape (M, 3), got {np.shape(template_points_camera_m)}")
+    if distance_m <= 0:
+        raise ValueError(f"distance_m: expected a distance > 0, got {distance_m}")
+    points_camera_m, uv = depth_to_points(camera, depth_m, np.asarray(mask, bool))
+    rest = np.zeros((camera.height, camera.width), dtype=bool)
+    if len(points_camera_m) and len(template_points_camera_m):
+        distances = cKDTree(template_points_camera_m).query(points_camera_m)[0]
+        far = uv[distances > distance_m]
+        rest[far[:, 1], far[:, 0]] = True
+    return rest
+
+
+def register_mask(
+    method: str,
+    template: Template,
+    template_points_m: np.ndarray,
+    mask: np.ndarray,
+    observation: Observation,
+    observe_mask: Callable[[np.ndarray], Observation],
+    camera: PinholeCamera,
+    depth_m: np.ndarray,
+    cfg: RegistrationConfig,
+    rng: np.random.Generator,
+) -> list[MaskRegistration]:
+    """The registration of ``observation`` (of ``mask``) and of its rests (module docstring).
+
+    ``template`` is what is registered; ``template_points_m`` (M, 3), the template frame's points
+    (the whole template, denser than the registered subsample) that decide which pixels a pose
+    explains. ``observe_mask(mask)`` gives the observation of a rest (its descriptors too). The
+    first entry is always the mask's own registration, whatever its status; a rest is registered
+    only after an "ok" pose.
+    """
+    start = time.perf_counter()
+    result = register(method, template, observation, cfg, rng=rng)
+    out = [MaskRegistration(mask, result, len(observation.points_camera_m), time.perf_counter() - start, 0)]
+    first_points = len(observation.points_camera_m)
+    for round_ in range(1, cfg.mask_rest_rounds + 1):
+        if out[-1].result.status != "ok":
+            break
+        start = time.perf_counter()
+        posed = transform_points(out[-1].result.T_camera_template, template_points_m)
+        mask = unexplained_mask(camera, depth_m, mask, posed, cfg.mask_rest_distance_m)
+        rest = observe_mask(mask)
+        if rest.status != "ok" or len(rest.points_camera_m) < cfg.mask_rest_min_fraction * first_points:
+            break
+        result = register(method, template, rest, cfg, rng=rng)
+        out.append(MaskRegistration(mask, result, len(rest.points_camera_m), time.perf_counter() - start, round_))
+    return out
