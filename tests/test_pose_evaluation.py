@@ -1,12 +1,23 @@
-"""Pose errors on hand-computed cases, the BOP results CSV, the matching rule, and paired comparisons."""
+"""Pose errors on hand-computed cases, the BOP results CSV, the matching rule (by hand and on a ci
+image), and paired comparisons."""
 
 import numpy as np
 import pytest
 
 from shoepose.errors import DataFileError
 from shoepose.evaluation.pose_errors import adds_m, match_estimates, rotation_error_deg, translation_error_cm
-from shoepose.evaluation.pose_evaluation import InstanceResult, mcnemar_exact_p, paired_comparison
+from shoepose.evaluation.evaluate_poses import model_points_and_diameters
+from shoepose.evaluation.pose_evaluation import (
+    ADDS_SUCCESS,
+    HEADLINE,
+    THRESHOLDS,
+    InstanceResult,
+    evaluate_estimates,
+    mcnemar_exact_p,
+    paired_comparison,
+)
 from shoepose.geometry.transforms import axis_angle_to_matrix, make_transform
+from shoepose.io.bop import read_bop_scene
 from shoepose.io.bop_results import PoseEstimate, read_bop_results, write_bop_results
 
 
@@ -63,13 +74,50 @@ def test_matching_one_estimate_two_ground_truths():
     assert match_estimates(np.array([]), np.zeros((0, 2))) == {}
 
 
+def test_matching_within_a_criterion():
+    # the better-scoring estimate fits the ground truth outside the criterion: it takes nothing, and
+    # the other, within it, takes the ground truth (without a criterion the first would)
+    costs, scores = np.array([[0.2], [0.01]]), np.array([0.9, 0.4])
+    assert match_estimates(scores, costs, admissible=np.array([[False], [True]])) == {0: 1}
+    assert match_estimates(scores, costs) == {0: 0}
+    assert match_estimates(scores, costs, admissible=np.zeros((2, 1), bool)) == {}
+    with pytest.raises(ValueError, match=r"admissible: expected shape \(2, 1\)"):
+        match_estimates(scores, costs, admissible=np.ones((1, 2), bool))
+
+
+def test_bop_rule_on_a_ci_image(pipeline):
+    """A ci clutter image with two shoes, their true poses as estimates and a stray estimate 30 cm
+    off: scored best, the stray takes a place among the n = 2 counted and fits neither shoe, so the
+    shoe whose true estimate it pushes out fails; scored worst, it is not counted and both succeed."""
+    results = pipeline / "results" / "ci"
+    clutter = results / "scenes" / "clutter"
+    scene = read_bop_scene(clutter / "000000")
+    image = scene.images[0]
+    assert len(image.gts) == 2
+    truths = [gt.T_camera_model for gt in image.gts]
+    stray_pose = truths[1] @ make_transform(np.eye(3), np.array([0.3, 0.0, 0.0]))
+    points = model_points_and_diameters(results / "objects" / "models", results / "objects" / "models_info.json")
+
+    def scored(stray_score):
+        estimates = [PoseEstimate(0, 0, 1, stray_score, stray_pose, 0.0),
+                     PoseEstimate(0, 0, 1, 0.5, truths[0], 0.0), PoseEstimate(0, 0, 1, 0.4, truths[1], 0.0)]
+        return [r for r in evaluate_estimates(estimates, clutter, *points) if (r.scene_id, r.im_id) == (0, 0)]
+
+    first, second = scored(0.9)
+    assert all(first.successes.values()) and not any(second.successes.values())
+    assert first.matched and second.matched  # without a criterion the two counted take one shoe each
+    assert set(first.successes) == {t.name for t in THRESHOLDS} | {ADDS_SUCCESS}
+    assert all(r.success(HEADLINE) and r.adds_success() for r in scored(0.1))
+
+
 def results_of(successes, visible=None):
     """One InstanceResult per entry of ``successes`` (True: within 1 deg and 1 mm, False: unmatched)."""
     visible = visible or [1.0] * len(successes)
     nan = float("nan")
     return [InstanceResult(scene_id=0, im_id=0, gt_index=g, obj_id=1, visib_fract=v, matched=ok,
                            rotation_error_deg=1.0 if ok else nan, translation_error_cm=0.1 if ok else nan,
-                           adds_m=0.001 if ok else nan, diameter_m=0.3)
+                           adds_m=0.001 if ok else nan, diameter_m=0.3,
+                           successes={**{t.name: ok for t in THRESHOLDS}, ADDS_SUCCESS: ok})
             for g, (ok, v) in enumerate(zip(successes, visible))]
 
 

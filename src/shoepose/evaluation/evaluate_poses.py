@@ -76,6 +76,8 @@ def ablation_markdown(rows: dict[str, dict]) -> str:
     head += [f"{HEADLINE.deg:g} deg, {HEADLINE.cm:g} cm (visible >= {MIN_VISIBLE:g})", "ADD-S < 0.1 d",
              "median deg", "median cm", "s / image"]
     lines = ["## Pose estimation on the clutter scenes: success rates", "",
+             "BOP's rule: of each image's estimates the n best-scoring count (n: its shoes), matched greedily by score, "
+             "each to a free shoe it fits within the criterion; medians are of the errors matched without a criterion.", "",
              "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for name, row in rows.items():
         every, visible = row["all"], row[f"visible_{MIN_VISIBLE:g}"]

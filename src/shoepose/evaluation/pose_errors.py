@@ -55,22 +55,25 @@ class SuccessThreshold:
         return f"{self.deg:g}deg_{self.cm:g}cm"
 
 
-def match_estimates(scores: np.ndarray, costs: np.ndarray) -> dict[int, int]:
+def match_estimates(scores: np.ndarray, costs: np.ndarray, admissible: np.ndarray | None = None) -> dict[int, int]:
     """Greedy matching by score (BOP's rule): {ground-truth index: estimate index}.
 
     ``scores`` (E,) of the estimates; ``costs`` (E, G) the error of estimate e against ground truth
-    g (here ADD-S). In order of decreasing score, each estimate takes the unmatched ground truth it
-    fits best; estimates left when every ground truth is taken stay unmatched, and so does
-    ground truth no estimate reached (a failure).
+    g (here ADD-S); ``admissible`` (E, G) bool, the pairs that may be matched (BOP: the error is
+    within the success threshold; None: every pair). In order of decreasing score, each estimate
+    takes the unmatched admissible ground truth it fits best, or none; ground truth that no
+    estimate takes stays unmatched (a failure).
     """
     scores = np.asarray(scores, dtype=np.float64)
     costs = np.asarray(costs, dtype=np.float64)
     if costs.ndim != 2 or costs.shape[0] != len(scores):
         raise ValueError(f"costs: expected shape ({len(scores)}, G) to match scores, got {costs.shape}")
+    allowed = np.ones(costs.shape, dtype=bool) if admissible is None else np.asarray(admissible, dtype=bool)
+    if allowed.shape != costs.shape:
+        raise ValueError(f"admissible: expected shape {costs.shape} to match costs, got {allowed.shape}")
     matched: dict[int, int] = {}
     for e in np.argsort(-scores, kind="stable"):
-        free = [g for g in range(costs.shape[1]) if g not in matched]
-        if not free:
-            break
-        matched[min(free, key=lambda g: costs[e, g])] = int(e)
+        free = [g for g in range(costs.shape[1]) if g not in matched and allowed[e, g]]
+        if free:
+            matched[min(free, key=lambda g: costs[e, g])] = int(e)
     return matched

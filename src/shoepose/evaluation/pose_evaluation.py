@@ -2,16 +2,24 @@
 
 Conventions, stated once: an estimate is a row of a BOP results CSV (:mod:`shoepose.io.bop_results`),
 ``T_camera_model`` of the class's object frame (which every shoe shares: origin at the bounding-box
-centre, x heel to toe, z up). Every ground-truth instance of every image gets one
-:class:`InstanceResult`: matched to an estimate by :func:`match_estimates` (costs: ADD-S), or
-unmatched, which counts as a failure at every threshold. Errors are degrees, centimetres and metres.
+centre, x heel to toe, z up). Errors are degrees, centimetres and metres.
+
+BOP's rule (its ``pose_matching.match_poses`` in the ViVo task): of an image's estimates only the n
+best-scoring count, n being the image's number of ground-truth instances; then, for each success
+criterion (each of ``THRESHOLDS`` and ADD-S < 0.1 d), :func:`match_estimates` matches them greedily
+by score, each to the free instance it fits best (ADD-S) among those it fits within the criterion.
+An instance is a success at a criterion when that criterion's matching gives it an estimate.
+So an estimate that fits no instance takes none, and it cannot take one from a better estimate.
+Every ground-truth instance of every image gets one :class:`InstanceResult`; its errors are those of
+the estimate that the same matching without a criterion gives it (for error curves and medians),
+NaN when it gets none.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 from scipy.stats import binomtest
@@ -35,9 +43,14 @@ ADDS_DIAMETER_FRACTION = 0.1
 VISIBILITY_BINS = ((0.0, 0.3), (0.3, 0.7), (0.7, 1.01))
 
 
+ADDS_SUCCESS = "adds_0.1d"  # the key of ADD-S < 0.1 d in InstanceResult.successes
+
+
 @dataclass
 class InstanceResult:
-    """One ground-truth instance and the errors of the estimate matched to it (NaN when unmatched)."""
+    """One ground-truth instance: the errors of the estimate matched to it without a criterion (NaN
+    when unmatched) and, per success criterion (``SuccessThreshold.name`` and ``ADDS_SUCCESS``),
+    whether that criterion's matching gave it an estimate (module docstring)."""
 
     scene_id: int
     im_id: int
@@ -49,12 +62,18 @@ class InstanceResult:
     translation_error_cm: float
     adds_m: float
     diameter_m: float
+    successes: dict[str, bool]
 
     def success(self, threshold: SuccessThreshold) -> bool:
-        return self.matched and self.rotation_error_deg < threshold.deg and self.translation_error_cm < threshold.cm
+        return self.successes[threshold.name]
 
     def adds_success(self) -> bool:
-        return self.matched and self.adds_m < ADDS_DIAMETER_FRACTION * self.diameter_m
+        return self.successes[ADDS_SUCCESS]
+
+
+def _pairwise(estimates: Sequence[PoseEstimate], gts: Sequence, error: Callable) -> np.ndarray:
+    """(E, G) ``error(T_camera_model of estimate e, ground truth g)``."""
+    return np.array([[error(e.T_camera_model, gt) for gt in gts] for e in estimates]).reshape(len(estimates), len(gts))
 
 
 def evaluate_estimates(
@@ -75,22 +94,28 @@ def evaluate_estimates(
         scene_id = int(scene_dir.name)
         for im_id, image in scene.images.items():
             seen.add((scene_id, im_id))
-            image_estimates = by_image.get((scene_id, im_id), [])
-            costs = np.array([
-                [adds_m(e.T_camera_model, gt.T_camera_model, model_points_m[gt.obj_id]) for gt in image.gts]
-                for e in image_estimates
-            ]).reshape(len(image_estimates), len(image.gts))
-            matches = match_estimates(np.array([e.score for e in image_estimates]), costs)
+            best_first = sorted(by_image.get((scene_id, im_id), []), key=lambda e: -e.score)
+            image_estimates = best_first[: len(image.gts)]  # BOP: the n best-scoring of the image
+            adds = _pairwise(image_estimates, image.gts, lambda T, gt: adds_m(T, gt.T_camera_model, model_points_m[gt.obj_id]))
+            degrees = _pairwise(image_estimates, image.gts, lambda T, gt: rotation_error_deg(T, gt.T_camera_model))
+            centimetres = _pairwise(image_estimates, image.gts, lambda T, gt: translation_error_cm(T, gt.T_camera_model))
+            scores = np.array([e.score for e in image_estimates])
+            criteria = {t.name: (degrees < t.deg) & (centimetres < t.cm) for t in THRESHOLDS}
+            diameters = np.array([diameters_m[gt.obj_id] for gt in image.gts])
+            criteria[ADDS_SUCCESS] = adds < ADDS_DIAMETER_FRACTION * diameters[None, :]
+            within = {name: match_estimates(scores, adds, admissible) for name, admissible in criteria.items()}
+            matches = match_estimates(scores, adds)
+            nan = float("nan")
             for g, (gt, info) in enumerate(zip(image.gts, image.gt_info)):
                 e = matches.get(g)
-                T_est = image_estimates[e].T_camera_model if e is not None else None
                 results.append(InstanceResult(
                     scene_id=scene_id, im_id=im_id, gt_index=g, obj_id=gt.obj_id, visib_fract=float(info["visib_fract"]),
                     matched=e is not None,
-                    rotation_error_deg=rotation_error_deg(T_est, gt.T_camera_model) if e is not None else float("nan"),
-                    translation_error_cm=translation_error_cm(T_est, gt.T_camera_model) if e is not None else float("nan"),
-                    adds_m=float(costs[e, g]) if e is not None else float("nan"),
+                    rotation_error_deg=float(degrees[e, g]) if e is not None else nan,
+                    translation_error_cm=float(centimetres[e, g]) if e is not None else nan,
+                    adds_m=float(adds[e, g]) if e is not None else nan,
                     diameter_m=float(diameters_m[gt.obj_id]),
+                    successes={name: g in matched for name, matched in within.items()},
                 ))
     unknown = sorted(set(by_image) - seen)
     if unknown:
