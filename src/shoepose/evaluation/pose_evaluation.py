@@ -39,11 +39,9 @@ from shoepose.io.bop_results import PoseEstimate
 THRESHOLDS = (SuccessThreshold(5, 1), SuccessThreshold(10, 2), SuccessThreshold(15, 5))
 HEADLINE = THRESHOLDS[1]
 ADDS_DIAMETER_FRACTION = 0.1
+ADDS_SUCCESS = "adds_0.1d"  # the key of ADD-S < 0.1 d in InstanceResult.successes
 # visible-fraction bins: [low, high)
 VISIBILITY_BINS = ((0.0, 0.3), (0.3, 0.7), (0.7, 1.01))
-
-
-ADDS_SUCCESS = "adds_0.1d"  # the key of ADD-S < 0.1 d in InstanceResult.successes
 
 
 @dataclass
@@ -130,7 +128,7 @@ def success_rates(results: Sequence[InstanceResult], min_visib_fract: float = 0.
     rates: dict[str, float] = {"instances": float(len(kept))}
     for threshold in THRESHOLDS:
         rates[f"success_{threshold.name}"] = float(np.mean([r.success(threshold) for r in kept])) if kept else float("nan")
-    rates["success_adds_0.1d"] = float(np.mean([r.adds_success() for r in kept])) if kept else float("nan")
+    rates[f"success_{ADDS_SUCCESS}"] = float(np.mean([r.adds_success() for r in kept])) if kept else float("nan")
     matched = [r for r in kept if r.matched]
     rates["matched"] = float(len(matched))
     for name in ("rotation_error_deg", "translation_error_cm", "adds_m"):

@@ -59,11 +59,10 @@ def unexplained_mask(
     if distance_m <= 0:
         raise ValueError(f"distance_m: expected a distance > 0, got {distance_m}")
     points_camera_m, uv = depth_to_points(camera, depth_m, np.asarray(mask, bool))
+    distances = cKDTree(template_points_camera_m).query(points_camera_m)[0]  # inf without template points
+    far = uv[distances > distance_m]
     rest = np.zeros((camera.height, camera.width), dtype=bool)
-    if len(points_camera_m) and len(template_points_camera_m):
-        distances = cKDTree(template_points_camera_m).query(points_camera_m)[0]
-        far = uv[distances > distance_m]
-        rest[far[:, 1], far[:, 0]] = True
+    rest[far[:, 1], far[:, 0]] = True
     return rest
 
 
