@@ -12,6 +12,7 @@ from shoepose.geometry.transforms import (
     matrix_to_quaternion,
     quaternion_to_matrix,
     rotation_angle_deg,
+    scale_about,
     transform_points,
 )
 
@@ -101,3 +102,15 @@ def test_bad_shapes_name_the_argument():
         invert_transform(np.eye(3))
     with pytest.raises(ValueError, match="points_camera_m"):
         project(CAMERA, np.zeros((3,)))
+
+
+def test_scale_about_keeps_the_centre_and_scales_offsets():
+    points = np.array([[1.0, 2.0, 3.0], [0.5, 0.5, 0.5]])
+    centre = np.array([0.5, 0.5, 0.5])
+    np.testing.assert_allclose(scale_about(points, centre, 2.0), [[1.5, 3.5, 5.5], [0.5, 0.5, 0.5]])
+    with pytest.raises(ValueError, match=r"points_m: expected shape \(Nx3\), got \(3,\)"):
+        scale_about(np.zeros(3), centre, 1.0)
+    with pytest.raises(ValueError, match=r"centre_m: expected shape \(3\), got \(2,\)"):
+        scale_about(points, np.zeros(2), 1.0)
+    with pytest.raises(ValueError, match=r"scale: expected a factor > 0, got 0\.0"):
+        scale_about(points, centre, 0.0)

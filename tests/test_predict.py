@@ -145,6 +145,9 @@ def test_predict_cli_on_a_frame_and_on_a_don_scene(results, tmp_path):
     record = json.loads((out / "frame.json").read_text())
     assert record["image_size"] == [160, 120] and record["mask_source"] == "maskrcnn_slic"
     assert len(read_bop_results(out / "poses.csv")) == sum(i["status"] == "ok" for i in record["instances"])
+    don = read_config(results / "config.yaml").registration.don  # multilink with DON: the template's size fitted
+    assert all((i["scale"] is None) == (i["status"] != "ok") for i in record["instances"])
+    assert all(don.scale_min <= i["scale"] <= don.scale_max for i in record["instances"] if i["status"] == "ok")
     assert cv2.imread(str(out / "frame_overlay.png")).shape == (120, 160, 3)
     again = shoepose("predict", str(results), "--rgb", str(images / "000000_rgb.png"), "--depth", str(images / "000000_depth.png"),
                      "--camera", str(images / "camera_info.yaml"), "--out", str(out))
@@ -155,6 +158,8 @@ def test_predict_cli_on_a_frame_and_on_a_don_scene(results, tmp_path):
     assert result.returncode == 0, result.stderr
     frames = sorted((tmp_path / "scene").glob("[0-9]*.json"))
     assert len(frames) == 4 and len(list((tmp_path / "scene").glob("*_overlay.png"))) == 4
+    scales = [i["scale"] for f in frames for i in json.loads(f.read_text())["instances"] if i["status"] == "ok"]
+    assert all(don.scale_min <= s <= don.scale_max for s in scales)  # fitted by the geometric refinement
     assert {e.im_id for e in read_bop_results(tmp_path / "scene" / "poses.csv")} <= {int(f.stem) for f in frames}
     assert not list(tmp_path.glob("*.partial"))
 

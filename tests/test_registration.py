@@ -23,7 +23,14 @@ import shoepose.pose.registration as registration_module
 from shoepose.config import compose
 from shoepose.errors import ConfigError
 from shoepose.geometry.camera import PinholeCamera
-from shoepose.geometry.transforms import axis_angle_to_matrix, make_transform, rotation_angle_deg, transform_points
+from shoepose.geometry.transforms import (
+    axis_angle_to_matrix,
+    make_transform,
+    rotate_vectors,
+    rotation_angle_deg,
+    scale_about,
+    transform_points,
+)
 from shoepose.geometry.twist import hat, transform_to_twist, twist_to_transform
 from shoepose.pose.feature_icp import feature_icp, point_to_point_cost, point_to_point_step
 from shoepose.pose.fitness import fitness
@@ -178,6 +185,35 @@ def test_point_to_plane_steps_reduce_the_cost(point_weight):
     assert pose_errors(T, T_true)[0] < 0.05
 
 
+def test_point_to_plane_steps_with_a_scale_reduce_the_cost():
+    """With the scale lever the step's seventh entry is the change of log scale; steps from the true
+    size's 0.85 recover both the pose and the scale."""
+    rng = np.random.default_rng(3)
+    points = rng.normal(scale=0.1, size=(300, 3))
+    normals = rng.normal(size=(300, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    centre, scale_true = np.array([0.01, -0.02, 0.03]), 1.2
+    T_true = make_transform(axis_angle_to_matrix([0.3, -1.0, 0.2], 0.2), [0.02, 0.01, -0.03])
+    targets = transform_points(T_true, scale_about(points, centre, scale_true))
+    weights = rng.uniform(0.5, 1.0, 300)
+
+    def cost(T, scale):
+        residuals = transform_points(T, scale_about(points, centre, scale)) - targets
+        along_normals = np.einsum("ij,ij->i", normals @ T[:3, :3].T, residuals)
+        return float(weights @ (along_normals**2 + 0.3 * np.einsum("ij,ij->i", residuals, residuals)))
+
+    T, scale = np.eye(4), 1.02
+    for _ in range(4):
+        scaled = scale_about(points, centre, scale)
+        lever = rotate_vectors(T, scaled - centre)
+        step = point_to_plane_step(T, scaled, normals, targets, weights, 0.3, lever)
+        assert step.shape == (7,)
+        T_next, scale_next = twist_to_transform(step[:6]) @ T, scale * np.exp(step[6])
+        assert cost(T_next, scale_next) < cost(T, scale)
+        T, scale = T_next, scale_next
+    assert pose_errors(T, T_true)[0] < 0.05 and abs(scale - scale_true) < 1e-3, (pose_errors(T, T_true), scale)
+
+
 # --------------------------------------------------------------------------- the fast E-step
 
 
@@ -303,6 +339,11 @@ def test_config_cross_checks():
     expected = r"registration\.don\.hypothesis_score = 'best': expected one of descriptor, fitness"
     with pytest.raises(ConfigError, match=expected):
         compose(["profile=ci", "registration.don.hypothesis_score=best"])
+    expected = r"registration\.point_to_plane = False: expected true when a scale range is given"
+    with pytest.raises(ConfigError, match=expected):
+        compose(["profile=ci", "registration.point_to_plane=false"])  # registration.don has a scale range
+    with pytest.raises(ConfigError, match=r"registration\.scale_max = 0\.9: expected a value >= 1"):
+        compose(["profile=ci", "registration.scale_max=0.9"])
 
 
 # --------------------------------------------------------------------------- recovering known poses
@@ -408,11 +449,12 @@ def test_geometric_filterreg_recovers_a_local_offset(shoe, template, cfg):
     observation = observe(points_camera, np.zeros((len(points_camera), 3)), cfg)
     offset = make_transform(axis_angle_to_matrix(rng.normal(size=3), np.radians(8.0)), [0.02, 0.0, 0.0])
     T_start = T_true @ offset  # about the template origin
-    T = geometric_filterreg(template.points_m, template.normals, observation.points_camera_m, T_start, 0.01, 30, cfg)
+    args = (template.points_m, template.normals, template.centre_m, observation.points_camera_m, T_start, 1.0)
+    T, scale = geometric_filterreg(*args, 0.01, 30, cfg)
     degrees, metres = pose_errors(T, T_true)
-    assert degrees < 2.0 and metres < 0.005, (degrees, metres)
+    assert degrees < 2.0 and metres < 0.005 and scale == 1.0, (degrees, metres, scale)
     with pytest.raises(ValueError, match=r"expected sigma_init_m >= sigma_min_m = 0\.004 and iterations >= 1, got 0\.001 and 30"):
-        geometric_filterreg(template.points_m, template.normals, observation.points_camera_m, T_start, 0.001, 30, cfg)
+        geometric_filterreg(*args, 0.001, 30, cfg)
 
 
 @pytest.fixture(scope="module")
@@ -431,18 +473,43 @@ def test_register_returns_the_kept_hypothesis_of_best_fitness(template, don_view
     assert settings.hypotheses_kept > 1 and settings.refine
     kept = multilink(
         template.points_m, template.normals, template.descriptors, observation.points_camera_m, observation.descriptors,
-        None, settings, np.random.default_rng(settings.seed),
+        None, settings, np.random.default_rng(settings.seed), template.centre_m,
     )  # fmt: skip
     assert len(kept) == settings.hypotheses_kept
     tree = cKDTree(observation.points_camera_m)
-    refined = [refine(template.points_m, template.normals, observation.points_camera_m, observation.normals_camera, T, settings)
-               for T, _ in kept]  # fmt: skip
-    scores = [fitness(template.points_m, T, tree, settings.inlier_distance_m) for T in refined]
+    refined = [refine(template.points_m, template.normals, template.centre_m, observation.points_camera_m,
+                      observation.normals_camera, T, scale, settings) for T, _, scale in kept]  # fmt: skip
+    scores = [fitness(scale_about(template.points_m, template.centre_m, scale), T, tree, settings.inlier_distance_m)
+              for T, scale in refined]  # fmt: skip
     result = register("multilink", template, observation, settings)
     assert result.fitness == max(scores)
-    np.testing.assert_allclose(result.T_camera_template, refined[int(np.argmax(scores))], atol=1e-12)
+    T_best, scale_best = refined[int(np.argmax(scores))]
+    np.testing.assert_allclose(result.T_camera_template, T_best, atol=1e-12)
+    assert result.scale == scale_best
     degrees, metres = pose_errors(result.T_camera_template, T_true)
     assert degrees < 5.0 and metres < 0.01, (degrees, metres)
+
+
+def test_multilink_fits_the_size_of_a_bigger_shoe(shoe, template, don_view):
+    """A view of the shoe made 18 % bigger about the template's centre: with ``registration.don``'s
+    scale range the registered scale is within 3 % of it and the pose (of the centre and axes) as
+    close as for the shoe itself; held rigid, the template fits fewer of its vertices."""
+    _, _, settings = don_view
+    assert settings.scale_min < 1.18 < settings.scale_max
+    rng = np.random.default_rng(8)
+    T_true = known_pose(rng)
+    bigger = o3d.geometry.TriangleMesh(shoe).scale(1.18, center=template.centre_m)
+    bigger.compute_triangle_normals()
+    observation = observe(*instance(bigger, T_true, rng, True, crop_fraction=0.3, outlier_fraction=0.3), settings)
+    result = register("multilink", template, observation, settings)
+    degrees, metres = pose_errors(result.T_camera_template, T_true)
+    assert result.status == "ok" and abs(result.scale / 1.18 - 1) < 0.03, result.scale
+    assert degrees < 5.0 and metres < 0.01, (degrees, metres)
+    rigid = register("multilink", template, observation, dataclasses.replace(settings, scale_min=1.0, scale_max=1.0))
+    assert rigid.scale == 1.0 and rigid.fitness < result.fitness
+    posed = result.posed_points_camera_m(template.points_m, template.centre_m)
+    np.testing.assert_allclose(posed, transform_points(T_true, scale_about(template.points_m, template.centre_m, 1.18)),
+                               atol=0.02)  # fmt: skip
 
 
 def test_register_drops_a_kept_pose_that_cannot_be_refined(template, don_view, monkeypatch):
@@ -477,9 +544,9 @@ def test_hypotheses_run_on_the_coarse_observation_and_the_kept_on_the_observatio
     seen = []
     em = multilink_module._em
 
-    def recording_em(problem, *args):
+    def recording_em(problem, *args, **kwargs):
         seen.append(len(problem.index.points_camera_m))
-        return em(problem, *args)
+        return em(problem, *args, **kwargs)
 
     monkeypatch.setattr(multilink_module, "_em", recording_em)
     result = register("multilink", template, observation, settings)
@@ -503,12 +570,12 @@ def test_multilink_drops_a_kept_pose_that_loses_every_link(template, don_view, m
     def losing_em(lost: int):
         calls = []
 
-        def run(problem, *rest):
+        def run(problem, *rest, **kwargs):
             if len(problem.index.points_camera_m) == full:
                 calls.append(len(calls))
                 if len(calls) <= lost:
                     raise NoCorrespondences("no vertex within the kernel")
-            return em(problem, *rest)
+            return em(problem, *rest, **kwargs)
 
         return run
 

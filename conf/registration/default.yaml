@@ -60,6 +60,11 @@ hypotheses_kept: 1
 # The hypotheses' short EM runs on the observation averaged per voxel of this size (0: the
 # observation itself); the kept ones go on with the observation itself.
 hypothesis_voxel_size_m: 0
+# The template's scale about the class frame's origin, a seventh unknown of multi-link's point-to-plane
+# M-step (and of geometric refinement), kept within [scale_min, scale_max]; both 1: rigid. The
+# oracle's descriptors are the instance's own object coordinates, which already carry its size.
+scale_min: 1.0
+scale_max: 1.0
 # The settings above that differ for the network's descriptors (DON units: its hinge margin, 0.5,
 # sets their scale). Measured with the demo's crop DON, success at 10 deg / 2 cm, true masks /
 # Mask R-CNN + SLIC. The sixth and seventh sessions' numbers are on the first 30 clutter test
@@ -106,6 +111,17 @@ don:
   # (1, 2 and 3 cm with the descriptor-only pose also from the averaged observation; two runs at a
   # time on the 2 cores).
   hypothesis_voxel_size_m: 0.015
+  # The template's scale (pose/multilink.py, "Scale"): the demo's shoes are 22-32 cm long
+  # (objects.procedural.length_m_range) and its template's shoe 25 cm, so 0.88-1.28 of it. Measured
+  # (thirteenth session, /tmp prototype: register() on the 203 validation shoes at least 30 % visible,
+  # true masks, success at 10 deg / 2 cm): rigid 0.690; 0.85-1.3 estimated in every EM run 0.709 (the
+  # hypotheses' short runs from the 10 cm kernel shrink it), only in geometric refinement 0.744, in the
+  # kept hypotheses' convergence and refinement 0.754; the same with 0.9-1.3 0.764 (the small shoes'
+  # estimates sit at the lower bound: biased low by about 5 %). By shoe, rigid -> 0.9-1.3: the 32 cm
+  # shoe 0.10 -> 0.70 (median scale 1.26, true 1.26), the 30 cm shoe 0.44 -> 0.61; the template's own
+  # shoe 1.00 -> 1.00.
+  scale_min: 0.9
+  scale_max: 1.3
   refine: true
   refine_method: filterreg
 # The report's final local refinement, off for the oracle's descriptors: it uses geometry alone and

@@ -500,6 +500,8 @@ class DonRegistrationConfig:
     hypothesis_score: str = _choice("descriptor", "fitness")
     hypotheses_kept: int = _bounded(ge=1, le=10_000)
     hypothesis_voxel_size_m: float = _bounded(ge=0, le=0.1)
+    scale_min: float = _bounded(gt=0, le=1)
+    scale_max: float = _bounded(ge=1, le=10)
     refine: bool = MISSING
     refine_method: str = _choice(*REFINE_METHODS)
 
@@ -527,7 +529,9 @@ class RegistrationConfig:
     ``hypothesis_voxel_size_m`` (0: the observation itself) and ranked by ``hypothesis_score``
     (``descriptor`` or ``fitness``), the ``hypotheses_kept`` best going on; at most
     ``multilink_iterations`` EM iterations. Both stop when the pose update's twist norm falls below
-    ``tolerance``. ``don``: the settings that differ for the network's descriptors
+    ``tolerance``. Multi-link's M-step also estimates the template's scale about the class frame's
+    origin, within [``scale_min``, ``scale_max``] (both 1: rigid), in its EM and in geometric
+    refinement; the shoes of a class differ in size. ``don``: the settings that differ for the network's descriptors
     (:class:`DonRegistrationConfig`). ``refine``: a local geometric refinement of each kept pose
     after either method, by ``refine_method``: ``icp`` (point-to-plane ICP, links up to
     ``refine_max_distance_m``) or ``filterreg`` (multi-link EM on geometry alone from
@@ -563,6 +567,8 @@ class RegistrationConfig:
     hypothesis_score: str = _choice("descriptor", "fitness")
     hypotheses_kept: int = _bounded(ge=1, le=10_000)
     hypothesis_voxel_size_m: float = _bounded(ge=0, le=0.1)
+    scale_min: float = _bounded(gt=0, le=1)
+    scale_max: float = _bounded(ge=1, le=10)
     don: DonRegistrationConfig = field(default_factory=DonRegistrationConfig)
     refine: bool = MISSING
     refine_method: str = _choice(*REFINE_METHODS)
@@ -584,6 +590,9 @@ class RegistrationConfig:
             problems.append(("refine_sigma_init_m", f"at least sigma_min_m = {self.sigma_min_m}"))
         if self.hypothesis_iterations > self.multilink_iterations:
             problems.append(("hypothesis_iterations", f"at most multilink_iterations = {self.multilink_iterations}"))
+        scaled = self.scale_min < self.scale_max or self.don.scale_min < self.don.scale_max
+        if scaled and not self.point_to_plane:
+            problems.append(("point_to_plane", "true when a scale range is given (scale is a Gauss-Newton unknown)"))
         if self.don.hypothesis_iterations > self.multilink_iterations:
             expected = f"at least don.hypothesis_iterations = {self.don.hypothesis_iterations}"
             problems.append(("multilink_iterations", expected))

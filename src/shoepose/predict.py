@@ -23,8 +23,8 @@ Conventions, stated once:
   and a NaN pose; only instances with status ``"ok"`` are written to the BOP CSV.
 
 Outputs (:func:`predict_frame_files`, :func:`predict_scene`): per frame ``<name>.json`` (timings and
-every instance: status, detection score, fitness, box, mask as COCO RLE, ``T_camera_model``, rest
-round) and ``<name>_overlay.png`` (masks tinted, the template drawn at each pose with its axes); per
+every instance: status, detection score, fitness, box, mask as COCO RLE, ``T_camera_model``, the
+template's fitted scale, rest round) and ``<name>_overlay.png`` (masks tinted, the template drawn at each pose with its axes); per
 call ``poses.csv`` in the BOP results format. Everything is written into ``<out>.partial`` and renamed to
 ``<out>`` when complete; an existing ``<out>`` is never replaced.
 """
@@ -78,6 +78,8 @@ class InstancePose:
     status: the registration's status ("ok", "too_few_points", "no_correspondences").
     fitness: the registration fitness in [0, 1] (0 when not "ok").
     T_camera_model: (4, 4) float64 pose of the object frame in the camera frame, metres; NaN when not "ok".
+    scale: the template's size that fitted, relative to its own, about the object frame's origin
+    (``registration.scale_min`` to ``scale_max``; NaN when not "ok").
     observed_points: points of the observation after down-sampling. rest_round: 0 for a detection's
     mask, k for the k-th rest of it (:mod:`shoepose.pose.mask_rest`; its own mask and box).
     seconds: observation + registration (+ the instance's descriptors, for a crop network).
@@ -89,6 +91,7 @@ class InstancePose:
     status: str
     fitness: float
     T_camera_model: np.ndarray
+    scale: float
     observed_points: int
     rest_round: int
     seconds: float
@@ -234,7 +237,7 @@ class Predictor:
                 instances.append(InstancePose(
                     detection_score=score, box_xyxy=box if done.round == 0 else _box_of(done.mask), mask=done.mask,
                     status=done.result.status, fitness=done.result.fitness,
-                    T_camera_model=done.result.T_camera_template @ self.T_template_model,
+                    T_camera_model=done.result.T_camera_template @ self.T_template_model, scale=done.result.scale,
                     observed_points=done.observed_points, rest_round=done.round,
                     seconds=done.seconds + (observation_seconds if done.round == 0 else 0.0),
                 ))
@@ -281,6 +284,7 @@ def prediction_record(prediction: FramePrediction, camera: PinholeCamera) -> dic
                 "observed_points": i.observed_points,
                 "rest_round": i.rest_round,
                 "T_camera_model": i.T_camera_model.tolist() if i.status == "ok" else None,
+                "scale": i.scale if i.status == "ok" else None,
             }
             for i in prediction.instances
         ],
@@ -301,7 +305,8 @@ def overlay_image(rgb: np.ndarray, camera: PinholeCamera, prediction: FramePredi
         if instance.status != "ok":
             continue
         colour = palette[k % len(palette)]
-        uv, z = project(camera, transform_points(instance.T_camera_model @ T_model_template, predictor.template_points_m))
+        points_model_m = instance.scale * transform_points(T_model_template, predictor.template_points_m)
+        uv, z = project(camera, transform_points(instance.T_camera_model, points_model_m))
         for u, v in uv[z > 0].round().astype(int):
             if 0 <= u < camera.width and 0 <= v < camera.height:
                 cv2.circle(out, (int(u), int(v)), 1, colour, -1)

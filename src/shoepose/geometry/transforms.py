@@ -130,3 +130,12 @@ def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
     R_b = _check_shape("R_b", R_b, (3, 3))
     cos = (np.trace(R_a.T @ R_b) - 1.0) / 2.0
     return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
+def scale_about(points_m: np.ndarray, centre_m: np.ndarray, scale: float) -> np.ndarray:
+    """Points (N, 3) metres scaled by ``scale`` (> 0) about ``centre_m`` (3,): ``c + s (p - c)``, in their own frame."""
+    points_m = _check_shape("points_m", points_m, (None, 3))
+    centre_m = _check_shape("centre_m", np.reshape(centre_m, -1), (3,))
+    if not scale > 0:
+        raise ValueError(f"scale: expected a factor > 0, got {scale}")
+    return centre_m + scale * (points_m - centre_m)

@@ -23,7 +23,6 @@ from scipy.spatial import cKDTree
 
 from shoepose.config import RegistrationConfig
 from shoepose.geometry.camera import PinholeCamera, depth_to_points
-from shoepose.geometry.transforms import transform_points
 from shoepose.pose.observation import Observation
 from shoepose.pose.registration import RegistrationResult, Template, register
 
@@ -94,7 +93,7 @@ def register_mask(
         if out[-1].result.status != "ok":
             break
         start = time.perf_counter()
-        posed = transform_points(out[-1].result.T_camera_template, template_points_m)
+        posed = out[-1].result.posed_points_camera_m(template_points_m, template.centre_m)
         mask = unexplained_mask(camera, depth_m, mask, posed, cfg.mask_rest_distance_m)
         rest = observe_mask(mask)
         if rest.status != "ok" or len(rest.points_camera_m) < cfg.mask_rest_min_fraction * first_points:

@@ -64,6 +64,16 @@ hypotheses themselves, their ranking and everything after it see the observation
 every link there is dropped); :func:`shoepose.pose.registration.register` refines each and keeps
 the one of best fitness.
 
+Scale. The shoes of a class differ in size (the demo's are 22-32 cm long, its template 25 cm), and
+a rigid template fits a much bigger or smaller shoe only in part. With ``scale_min < scale_max`` the
+template's size is a seventh unknown: vertex i sits at ``p_i = T (c + s (v_i - c))``, scaled by
+``s`` about ``c`` (the class frame's origin: :attr:`shoepose.pose.registration.Template.centre_m`),
+and the point-to-plane M-step's Gauss-Newton step also solves for ``d log s`` (its Jacobian column
+is ``p_i - T c``), the result clipped to [``scale_min``, ``scale_max``]. The hypotheses' short runs
+keep ``s = 1`` (from a wide kernel a free scale shrinks the template into the middle of the
+observation); the kept ones' convergence and geometric refinement estimate it. The Kabsch M-step
+keeps it fixed (a configuration with a scale range needs ``point_to_plane``).
+
 Geometry alone. With ``sigma_descriptor = inf`` the descriptor factor leaves the kernel and the
 outlier constant (``kappa / V`` is then the spatial part alone): FilterReg's point-set registration,
 which :mod:`shoepose.pose.refine` runs as a local refinement.
@@ -78,7 +88,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from shoepose.config import HYPOTHESIS_TURNS, RegistrationConfig
-from shoepose.geometry.transforms import invert_transform, make_transform, rotate_vectors, transform_points
+from shoepose.geometry.transforms import invert_transform, make_transform, rotate_vectors, scale_about, transform_points
 from shoepose.geometry.twist import transform_to_twist, twist_to_transform
 from shoepose.pose.feature_icp import point_to_point_normal_equations
 from shoepose.pose.fitness import fitness
@@ -204,21 +214,34 @@ def point_to_plane_step(
     targets_camera_m: np.ndarray,
     weights: np.ndarray,
     point_weight: float,
+    scale_lever_m: np.ndarray | None = None,
 ) -> np.ndarray:
     """The Gauss-Newton twist (6,) for ``sum_i w_i ((n_i . r_i)^2 + point_weight |r_i|^2)`` at ``xi = 0``,
-    ``r_i = exp(xi) T v_i - u_i``.
+    ``r_i = exp(xi) T v_i - u_i``; with ``scale_lever_m`` (M, 3), the twist and the change of log scale (7,).
 
     ``n_i`` are the template normals (M, 3) rotated by ``T``; a plane residual's Jacobian is the row
     ``[p_i x n_i, n_i]``. The point-to-point term keeps the descriptors' pull along the surface, which
-    the plane term alone ignores (it slides on a view of few planes). Least squares, so a degenerate
-    set gets the minimum-norm step.
+    the plane term alone ignores (it slides on a view of few planes). ``scale_lever_m``: ``dp_i / d
+    log s``, the vertex's offset from the scaling centre rotated into the camera frame, when the
+    template's scale is a seventh unknown (module docstring). Least squares, so a degenerate set
+    gets the minimum-norm step.
     """
     p = transform_points(T_camera_template, points_template_m)
     n = rotate_vectors(T_camera_template, normals_template)
     residuals = p - targets_camera_m
     J = np.hstack([np.cross(p, n), n])
     r = np.einsum("ij,ij->i", n, residuals)
-    A_point, b_point = point_to_point_normal_equations(p, residuals, weights)
+    if scale_lever_m is None:
+        A_point, b_point = point_to_point_normal_equations(p, residuals, weights)
+    else:
+        J = np.hstack([J, np.einsum("ij,ij->i", n, scale_lever_m)[:, None]])
+        J_point = np.zeros((len(p), 3, 7))  # each vertex's [-hat(p_i), I, lever_i]
+        J_point[:, 0, 1], J_point[:, 0, 2], J_point[:, 1, 2] = p[:, 2], -p[:, 1], p[:, 0]
+        J_point[:, 1, 0], J_point[:, 2, 0], J_point[:, 2, 1] = -p[:, 2], p[:, 1], -p[:, 0]
+        J_point[:, :, 3:6] = np.eye(3)
+        J_point[:, :, 6] = scale_lever_m
+        A_point = np.einsum("m,mki,mkj->ij", weights, J_point, J_point)
+        b_point = np.einsum("m,mki,mk->i", weights, J_point, residuals)
     A = J.T @ (weights[:, None] * J) + point_weight * A_point
     b = J.T @ (weights * r) + point_weight * b_point
     return np.linalg.lstsq(A, -b, rcond=None)[0]
@@ -232,9 +255,16 @@ class _Problem(NamedTuple):
     points_template_m: np.ndarray
     normals_template: np.ndarray
     descriptors_template: np.ndarray
+    centre_template_m: np.ndarray
     index: ObservationIndex
     volume_m3: float
     volume_descriptor: float
+
+    def at_scale(self, scale: float) -> "_Problem":
+        """The problem with the template scaled by ``scale`` about its centre."""
+        return self if scale == 1.0 else self._replace(
+            points_template_m=scale_about(self.points_template_m, self.centre_template_m, scale)
+        )
 
 
 def _problem(
@@ -243,12 +273,13 @@ def _problem(
     descriptors_template: np.ndarray,
     points_camera_m: np.ndarray,
     descriptors_camera: np.ndarray,
+    centre_template_m: np.ndarray,
     cfg: RegistrationConfig,
 ) -> _Problem:
-    """The :class:`_Problem` of a template (M, 3), (M, 3), (M, D) and observation points (N, 3) metres
-    with descriptors (N, D)."""
+    """The :class:`_Problem` of a template (M, 3), (M, 3), (M, D) scaled about ``centre_template_m``
+    (3,) and observation points (N, 3) metres with descriptors (N, D)."""
     return _Problem(
-        points_template_m, normals_template, descriptors_template,
+        points_template_m, normals_template, descriptors_template, np.asarray(centre_template_m, dtype=np.float64),
         index_observation(points_camera_m, descriptors_camera),
         float(np.prod(np.maximum(np.ptp(points_camera_m, axis=0), cfg.sigma_min_m))),
         float(np.prod(np.maximum(np.ptp(descriptors_camera, axis=0), cfg.sigma_descriptor))),
@@ -316,37 +347,56 @@ def _variance_m2(T: np.ndarray, points_template_m: np.ndarray, sums: KernelSums,
 
 
 def _em(
-    problem: _Problem, T: np.ndarray, sigma_m: float, iterations: int, cfg: RegistrationConfig
-) -> tuple[np.ndarray, float, int]:
-    """Up to ``iterations`` EM iterations from pose ``T`` and ``sigma_m``: (pose, sigma, iterations run).
+    problem: _Problem,
+    T: np.ndarray,
+    sigma_m: float,
+    iterations: int,
+    cfg: RegistrationConfig,
+    scale: float = 1.0,
+    estimate_scale: bool = True,
+) -> tuple[np.ndarray, float, int, float]:
+    """Up to ``iterations`` EM iterations from pose ``T``, ``sigma_m`` and template ``scale``:
+    (pose, sigma, iterations run, scale).
 
-    Converged when both the pose update's twist norm and the change of sigma (metres) are below
-    ``cfg.tolerance``.
+    The scale is an unknown (kept within [``cfg.scale_min``, ``cfg.scale_max``]) when
+    ``estimate_scale`` and the range is not empty, else fixed. Converged when both the update's norm
+    (the twist and the change of log scale) and the change of sigma (metres) are below ``cfg.tolerance``.
     """
-    v = problem.points_template_m
+    estimate_scale = estimate_scale and cfg.scale_min < cfg.scale_max
     for iteration in range(1, iterations + 1):
-        sums, c = _e_step(problem, T, sigma_m, cfg)
+        scaled = problem.at_scale(scale)
+        v = scaled.points_template_m
+        sums, c = _e_step(scaled, T, sigma_m, cfg)
         targets, weights = _targets_and_weights(sums, c)
+        scale_new = scale
         if cfg.point_to_plane:
-            xi = point_to_plane_step(T, v, problem.normals_template, targets, weights, cfg.point_to_point_weight)
-            T_new = twist_to_transform(xi) @ T
+            lever = rotate_vectors(T, v - problem.centre_template_m) if estimate_scale else None
+            step = point_to_plane_step(
+                T, v, problem.normals_template, targets, weights, cfg.point_to_point_weight, lever
+            )
+            T_new = twist_to_transform(step[:6]) @ T
+            if estimate_scale:
+                scale_new = float(np.clip(scale * np.exp(step[6]), cfg.scale_min, cfg.scale_max))
         else:
             T_new = weighted_kabsch(v, targets, weights)
-            xi = transform_to_twist(T_new @ invert_transform(T))
-        sigma_new = max(np.sqrt(_variance_m2(T_new, v, sums, c)), cfg.sigma_min_m)
-        step = np.linalg.norm(xi)
-        converged = step < cfg.tolerance and abs(sigma_new - sigma_m) < cfg.tolerance
-        T, sigma_m = T_new, sigma_new
+            step = transform_to_twist(T_new @ invert_transform(T))
+        change = np.hypot(np.linalg.norm(step[:6]), np.log(scale_new / scale))
+        variance_m2 = _variance_m2(T_new, problem.at_scale(scale_new).points_template_m, sums, c)
+        sigma_new = max(np.sqrt(variance_m2), cfg.sigma_min_m)
+        converged = change < cfg.tolerance and abs(sigma_new - sigma_m) < cfg.tolerance
+        T, sigma_m, scale = T_new, sigma_new, scale_new
         if converged:
-            return T, sigma_m, iteration
-    return T, sigma_m, iterations
+            return T, sigma_m, iteration, scale
+    return T, sigma_m, iterations, scale
 
 
-def _descriptor_fitness(problem: _Problem, poses: list[np.ndarray], cfg: RegistrationConfig) -> np.ndarray:
-    """The hypotheses' scores (P,) at ``poses`` (P of (4, 4)): over template vertices within
-    ``cfg.inlier_distance_m`` of their nearest observation point, the sum of the descriptor kernels
-    of those nearest pairs (one KD-tree query for all poses)."""
-    points = np.concatenate([transform_points(T, problem.points_template_m) for T in poses])
+def _descriptor_fitness(
+    problem: _Problem, poses: list[np.ndarray], scales: list[float], cfg: RegistrationConfig
+) -> np.ndarray:
+    """The hypotheses' scores (P,) at ``poses`` (P of (4, 4)) and template ``scales`` (P): over
+    template vertices within ``cfg.inlier_distance_m`` of their nearest observation point, the sum
+    of the descriptor kernels of those nearest pairs (one KD-tree query for all poses)."""
+    points = np.concatenate([transform_points(T, problem.at_scale(s).points_template_m) for T, s in zip(poses, scales)])
     distances, nearest = problem.index.tree_points.query(points, distance_upper_bound=cfg.inlier_distance_m)
     near = np.isfinite(distances)
     descriptors_template = np.tile(problem.descriptors_template, (len(poses), 1))
@@ -356,12 +406,17 @@ def _descriptor_fitness(problem: _Problem, poses: list[np.ndarray], cfg: Registr
     return kernel.reshape(len(poses), -1).sum(axis=1)
 
 
-def _hypothesis_scores(problem: _Problem, poses: list[np.ndarray], cfg: RegistrationConfig) -> np.ndarray:
-    """The scores (P,) of poses (P of (4, 4)) by ``cfg.hypothesis_score`` (module docstring)."""
+def _hypothesis_scores(
+    problem: _Problem, poses: list[np.ndarray], scales: list[float], cfg: RegistrationConfig
+) -> np.ndarray:
+    """The scores (P,) of poses (P of (4, 4)) at template ``scales`` (P) by ``cfg.hypothesis_score``
+    (module docstring)."""
     if cfg.hypothesis_score == "descriptor":
-        return _descriptor_fitness(problem, poses, cfg)
+        return _descriptor_fitness(problem, poses, scales, cfg)
     tree = problem.index.tree_points
-    return np.array([fitness(problem.points_template_m, T, tree, cfg.inlier_distance_m) for T in poses])
+    return np.array([
+        fitness(problem.at_scale(s).points_template_m, T, tree, cfg.inlier_distance_m) for T, s in zip(poses, scales)
+    ])
 
 
 def _principal_frame(points_template_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -422,23 +477,28 @@ def multilink(
     T_init: np.ndarray | None,
     cfg: RegistrationConfig,
     rng: np.random.Generator,
-) -> list[tuple[np.ndarray, int]]:
-    """Poses ``T_camera_template`` (4, 4) by multi-link EM, each with the EM iterations on its path.
+    centre_template_m: np.ndarray | None = None,
+    scale_init: float = 1.0,
+) -> list[tuple[np.ndarray, int, float]]:
+    """Poses ``T_camera_template`` (4, 4) by multi-link EM, each with the EM iterations on its path and
+    the template's scale about ``centre_template_m`` (3,; None: the vertices' centroid).
 
     Template vertices (M, 3) metres, outward unit normals (M, 3), descriptors (M, D); observation
-    points (N, 3) metres, descriptors (N, D). With ``T_init`` (4, 4): local EM from it, one pose.
-    Without: global registration from descriptor-only links and ``cfg.hypotheses`` minimal-set
-    hypotheses (module docstring), drawn with ``rng``; the ``cfg.hypotheses_kept`` best-ranked
-    hypotheses, each run to convergence, best first. ``cfg.sigma_descriptor = inf``: geometry alone
-    (the descriptors are ignored; local only). Raises :class:`NoCorrespondences` when no vertex has
-    a link.
+    points (N, 3) metres, descriptors (N, D). With ``T_init`` (4, 4): local EM from it and
+    ``scale_init``, one pose. Without: global registration from descriptor-only links and
+    ``cfg.hypotheses`` minimal-set hypotheses (module docstring), drawn with ``rng``, each from scale
+    1; the ``cfg.hypotheses_kept`` best-ranked hypotheses, each run to convergence, best first. The
+    scale stays fixed unless ``cfg.scale_min < cfg.scale_max``. ``cfg.sigma_descriptor = inf``:
+    geometry alone (the descriptors are ignored; local only). Raises :class:`NoCorrespondences` when
+    no vertex has a link.
     """
+    centre = points_template_m.mean(axis=0) if centre_template_m is None else centre_template_m
     template = (points_template_m, normals_template, descriptors_template)
-    problem = _problem(*template, points_camera_m, descriptors_camera, cfg)
+    problem = _problem(*template, points_camera_m, descriptors_camera, centre, cfg)
     if T_init is not None:
         T_start = np.asarray(T_init, dtype=np.float64)
-        T, _, iterations = _em(problem, T_start, cfg.sigma_init_m, cfg.multilink_iterations, cfg)
-        return [(T, iterations)]
+        T, _, iterations, scale = _em(problem, T_start, cfg.sigma_init_m, cfg.multilink_iterations, cfg, scale_init)
+        return [(T, iterations, scale)]
     if np.isinf(cfg.sigma_descriptor):
         raise ValueError("sigma_descriptor: global registration needs a finite descriptor kernel, got inf")
     targets, weights = _targets_and_weights(*_e_step(problem, None, np.inf, cfg))
@@ -447,28 +507,28 @@ def multilink(
     search = problem
     if cfg.hypothesis_voxel_size_m > 0:
         coarse = voxel_average(points_camera_m, descriptors_camera, cfg.hypothesis_voxel_size_m)
-        search = _problem(*template, *coarse, cfg)
+        search = _problem(*template, *coarse, centre, cfg)
     turns = principal_turns(points_template_m, cfg.hypothesis_turns)
     candidates = [T @ turn for T in candidates for turn in turns]
     short = min(cfg.hypothesis_iterations, cfg.multilink_iterations)
     runs = []
     for T in candidates:
         try:
-            runs.append(_em(search, T, cfg.sigma_init_m, short, cfg))
+            runs.append(_em(search, T, cfg.sigma_init_m, short, cfg, 1.0, estimate_scale=False))
         except NoCorrespondences:  # a far-off hypothesis: no vertex links within the kernel
             continue
     if not runs:
         raise NoCorrespondences(f"none of the {len(candidates)} initial poses has a template vertex with links")
-    ranked = np.argsort(-_hypothesis_scores(problem, [run[0] for run in runs], cfg), kind="stable")
+    scores = _hypothesis_scores(problem, [run[0] for run in runs], [run[3] for run in runs], cfg)
     kept = []
-    for T, sigma_m, done in (runs[k] for k in ranked[: cfg.hypotheses_kept]):
+    for T, sigma_m, done, scale in (runs[k] for k in np.argsort(-scores, kind="stable")[: cfg.hypotheses_kept]):
         if search is not problem or not 0 < done < short:  # on the coarse observation, or not converged
             try:
-                T, _, more = _em(problem, T, sigma_m, cfg.multilink_iterations - done, cfg)
+                T, _, more, scale = _em(problem, T, sigma_m, cfg.multilink_iterations - done, cfg, scale)
             except NoCorrespondences:  # it drifted out of reach of every observation point
                 continue
             done += more
-        kept.append((T, done))
+        kept.append((T, done, scale))
     if not kept:
         raise NoCorrespondences(f"each of the {min(len(runs), cfg.hypotheses_kept)} kept poses lost every link")
     return kept

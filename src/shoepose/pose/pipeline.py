@@ -79,11 +79,13 @@ def template_to_model(template: FusedTemplate, single_scenes_dir: Path) -> np.nd
 
 
 def registration_templates(template: FusedTemplate, T_template_model: np.ndarray, cfg: RegistrationConfig) -> dict[str, Template]:
-    """The (subsampled) template with each descriptor source's descriptors."""
+    """The (subsampled) template with each descriptor source's descriptors, its scale (when
+    registration fits one) about the class frame's origin."""
     oracle = transform_points(invert_transform(T_template_model), template.points_m) / ORACLE_UNIT_M
+    origin = T_template_model[:3, 3]
     full = {
-        "don": Template(template.points_m, template.normals, template.descriptors.astype(np.float64)),
-        "oracle": Template(template.points_m, template.normals, oracle),
+        "don": Template(template.points_m, template.normals, template.descriptors.astype(np.float64), origin),
+        "oracle": Template(template.points_m, template.normals, oracle, origin),
     }
     return {name: subsample_template(t, cfg.template_points) for name, t in full.items()}
 

@@ -28,6 +28,7 @@ import numpy as np
 import open3d as o3d
 
 from shoepose.config import REFINE_METHODS, RegistrationConfig
+from shoepose.geometry.transforms import scale_about
 from shoepose.pose.multilink import multilink
 from shoepose.pose.observation import facing_camera
 
@@ -66,45 +67,53 @@ def point_to_plane_icp(
 def geometric_filterreg(
     points_template_m: np.ndarray,
     normals_template: np.ndarray,
+    centre_template_m: np.ndarray,
     points_camera_m: np.ndarray,
     T_init: np.ndarray,
+    scale_init: float,
     sigma_init_m: float,
     iterations: int,
     cfg: RegistrationConfig,
-) -> np.ndarray:
-    """``T_camera_template`` (4, 4) refined from ``T_init`` (4, 4) by at most ``iterations`` EM
-    iterations of multi-link on geometry alone from ``sigma_init_m`` metres (module docstring); the
-    other multi-link settings are ``cfg``'s. Raises :class:`shoepose.pose.multilink.NoCorrespondences`
+) -> tuple[np.ndarray, float]:
+    """``T_camera_template`` (4, 4) and the template's scale about ``centre_template_m`` (3,) refined
+    from ``T_init`` (4, 4) and ``scale_init`` by at most ``iterations`` EM iterations of multi-link on
+    geometry alone from ``sigma_init_m`` metres (module docstring); the other multi-link settings,
+    the scale range too, are ``cfg``'s. Raises :class:`shoepose.pose.multilink.NoCorrespondences`
     when no vertex has an observation point within the kernel."""
     if sigma_init_m < cfg.sigma_min_m or iterations < 1:
         expected = f"sigma_init_m >= sigma_min_m = {cfg.sigma_min_m} and iterations >= 1"
         raise ValueError(f"expected {expected}, got {sigma_init_m} and {iterations}")
     geometric = dataclasses.replace(cfg, sigma_descriptor=np.inf, sigma_init_m=sigma_init_m, multilink_iterations=iterations)
     no_descriptors_template, no_descriptors_camera = np.zeros((len(points_template_m), 1)), np.zeros((len(points_camera_m), 1))
-    [(T, _)] = multilink(
+    [(T, _, scale)] = multilink(
         points_template_m, normals_template, no_descriptors_template, points_camera_m, no_descriptors_camera,
-        T_init, geometric, np.random.default_rng(0),
+        T_init, geometric, np.random.default_rng(0), centre_template_m, scale_init,
     )  # fmt: skip
-    return T
+    return T, scale
 
 
 def refine(
     points_template_m: np.ndarray,
     normals_template: np.ndarray,
+    centre_template_m: np.ndarray,
     points_camera_m: np.ndarray,
     normals_camera: np.ndarray,
     T_init: np.ndarray,
+    scale: float,
     cfg: RegistrationConfig,
-) -> np.ndarray:
-    """``T_init`` (4, 4) refined by ``cfg.refine_method`` (one of ``REFINE_METHODS``) with its settings
-    of ``cfg`` (``refine_max_distance_m`` or ``refine_sigma_init_m``, ``refine_iterations``)."""
+) -> tuple[np.ndarray, float]:
+    """``T_init`` (4, 4) and the template's ``scale`` about ``centre_template_m`` (3,) refined by
+    ``cfg.refine_method`` (one of ``REFINE_METHODS``) with its settings of ``cfg``
+    (``refine_max_distance_m`` or ``refine_sigma_init_m``, ``refine_iterations``); ICP keeps the scale."""
     if cfg.refine_method not in REFINE_METHODS:
         raise ValueError(f"refine_method: expected one of {', '.join(REFINE_METHODS)}, got {cfg.refine_method!r}")
     if cfg.refine_method == "icp":
-        return point_to_plane_icp(
-            points_template_m, normals_template, points_camera_m, normals_camera, T_init,
-            cfg.refine_max_distance_m, cfg.refine_iterations, cfg.cull_back_faces,
+        T = point_to_plane_icp(
+            scale_about(points_template_m, centre_template_m, scale), normals_template, points_camera_m, normals_camera,
+            T_init, cfg.refine_max_distance_m, cfg.refine_iterations, cfg.cull_back_faces,
         )  # fmt: skip
+        return T, scale
     return geometric_filterreg(
-        points_template_m, normals_template, points_camera_m, T_init, cfg.refine_sigma_init_m, cfg.refine_iterations, cfg
-    )
+        points_template_m, normals_template, centre_template_m, points_camera_m, T_init, scale,
+        cfg.refine_sigma_init_m, cfg.refine_iterations, cfg,
+    )  # fmt: skip

@@ -7,8 +7,11 @@ Conventions: the template lives in the template frame (the class template of
 Methods (``METHODS``): ``"feature_icp"`` (:mod:`shoepose.pose.feature_icp`, the report's baseline)
 and ``"multilink"`` (:mod:`shoepose.pose.multilink`), each followed by a local geometric refinement
 (:mod:`shoepose.pose.refine`: point-to-plane ICP or geometric FilterReg) when ``cfg.refine``.
-Multi-link may keep several hypotheses (``cfg.hypotheses_kept``): each is refined, and the one of
-best fitness is returned. A pose from which geometric FilterReg's kernel reaches no observation
+With ``cfg.scale_min < cfg.scale_max`` multi-link also fits the template's size
+(:mod:`shoepose.pose.multilink`, "Scale"), and so does geometric FilterReg refinement, after
+either method; feature ICP and ICP refinement keep the size they start from. Multi-link may keep
+several hypotheses (``cfg.hypotheses_kept``): each is refined, and the one of best fitness is
+returned. A pose from which geometric FilterReg's kernel reaches no observation
 point is dropped; with none left the status is ``"no_correspondences"``.
 
 Fitness, the same for every method and usable as the BOP score (:mod:`shoepose.pose.fitness`): the
@@ -30,6 +33,7 @@ import open3d as o3d
 from scipy.spatial import cKDTree
 
 from shoepose.config import RegistrationConfig
+from shoepose.geometry.transforms import scale_about, transform_points
 from shoepose.pose.feature_icp import feature_icp
 from shoepose.pose.fitness import fitness
 from shoepose.pose.multilink import NoCorrespondences, multilink
@@ -45,16 +49,22 @@ class Template:
     """The class template, in the template frame (stored as float64).
 
     points_m: (M, 3) metres. normals: (M, 3) unit vectors pointing out of the object (culling relies
-    on it). descriptors: (M, D), the descriptor of each vertex.
+    on it). descriptors: (M, D), the descriptor of each vertex. centre_m: (3,) metres, the point a
+    registration's scale is about (the class frame's origin; None: the points' centroid).
     """
 
     points_m: np.ndarray
     normals: np.ndarray
     descriptors: np.ndarray
+    centre_m: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         for name in ("points_m", "normals", "descriptors"):
             object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=np.float64))
+        centre = self.points_m.mean(axis=0) if self.centre_m is None else np.asarray(self.centre_m, dtype=np.float64)
+        if centre.shape != (3,):
+            raise ValueError(f"centre_m: expected shape (3,), got {centre.shape}")
+        object.__setattr__(self, "centre_m", centre)
         m = len(self.points_m)
         if self.points_m.ndim != 2 or self.points_m.shape[1] != 3 or m < 3:
             raise ValueError(f"points_m: expected shape (M, 3) with M >= 3, got {self.points_m.shape}")
@@ -68,10 +78,13 @@ class Template:
 class RegistrationResult:
     """What :func:`register` returns.
 
-    T_camera_template: (4, 4) float64 (NaN when status is not "ok"). fitness: in [0, 1] (module
-    docstring). iterations: Gauss-Newton (feature ICP) or EM (multi-link, along the returned pose's
-    hypothesis) iterations; refinement's are not counted (Open3D does not report them). seconds:
-    wall time of the whole :func:`register` call. status: one of ``STATUSES``.
+    T_camera_template: (4, 4) float64 (NaN when status is not "ok"), the pose of the template scaled
+    by ``scale`` about its ``centre_m`` c: template point v is at ``T_camera_template @ (c + scale (v
+    - c))`` (:meth:`posed_points_camera_m`). scale: 1 when held rigid, NaN when not "ok". fitness:
+    in [0, 1] (module docstring), of the scaled template. iterations: Gauss-Newton (feature ICP) or
+    EM (multi-link, along the returned pose's hypothesis) iterations; refinement's are not counted
+    (Open3D does not report them). seconds: wall time of the whole :func:`register` call. status:
+    one of ``STATUSES``.
     """
 
     T_camera_template: np.ndarray
@@ -79,6 +92,11 @@ class RegistrationResult:
     iterations: int
     seconds: float
     status: str
+    scale: float = 1.0
+
+    def posed_points_camera_m(self, template_points_m: np.ndarray, centre_m: np.ndarray) -> np.ndarray:
+        """Template-frame points (M, 3) metres at this result's scale about ``centre_m`` (3,) and pose."""
+        return transform_points(self.T_camera_template, scale_about(template_points_m, centre_m, self.scale))
 
 
 def subsample_template(template: Template, num_points: int) -> Template:
@@ -91,11 +109,11 @@ def subsample_template(template: Template, num_points: int) -> Template:
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(template.points_m))
     kept = cloud.farthest_point_down_sample(num_points)
     index = cKDTree(template.points_m).query(np.asarray(kept.points))[1]
-    return Template(template.points_m[index], template.normals[index], template.descriptors[index])
+    return Template(template.points_m[index], template.normals[index], template.descriptors[index], template.centre_m)
 
 
 def _failed(status: str, start: float) -> RegistrationResult:
-    return RegistrationResult(np.full((4, 4), np.nan), 0.0, 0, time.perf_counter() - start, status)
+    return RegistrationResult(np.full((4, 4), np.nan), 0.0, 0, time.perf_counter() - start, status, np.nan)
 
 
 def register(
@@ -130,31 +148,37 @@ def register(
     template = subsample_template(template, cfg.template_points)
     points_camera_m = observation.points_camera_m
     if method == "feature_icp":
-        poses = [feature_icp(
+        poses = [(*feature_icp(
             template.points_m, template.descriptors, points_camera_m, observation.descriptors,
             T_init, cfg.feature_icp_iterations, cfg.tolerance,
-        )]  # fmt: skip
+        ), 1.0)]  # fmt: skip
     else:
         try:
             poses = multilink(
                 template.points_m, template.normals, template.descriptors, points_camera_m, observation.descriptors,
-                T_init, cfg, np.random.default_rng(cfg.seed) if rng is None else rng,
+                T_init, cfg, np.random.default_rng(cfg.seed) if rng is None else rng, template.centre_m,
             )  # fmt: skip
         except NoCorrespondences:
             return _failed("no_correspondences", start)
     if cfg.refine:
         refined = []
-        for T, iterations in poses:
+        for T, iterations, scale in poses:
             try:
-                T = refine(template.points_m, template.normals, points_camera_m, observation.normals_camera, T, cfg)
+                T, scale = refine(
+                    template.points_m, template.normals, template.centre_m, points_camera_m, observation.normals_camera,
+                    T, scale, cfg,
+                )  # fmt: skip
             except NoCorrespondences:  # FilterReg's kernel reaches no observation point from this pose
                 continue
-            refined.append((T, iterations))
+            refined.append((T, iterations, scale))
         if not refined:
             return _failed("no_correspondences", start)
         poses = refined
     tree = cKDTree(points_camera_m)
-    scores = [fitness(template.points_m, T, tree, cfg.inlier_distance_m) for T, _ in poses]
+    scores = [
+        fitness(scale_about(template.points_m, template.centre_m, scale), T, tree, cfg.inlier_distance_m)
+        for T, _, scale in poses
+    ]
     best = int(np.argmax(scores))
-    T, iterations = poses[best]
-    return RegistrationResult(T, scores[best], iterations, time.perf_counter() - start, "ok")
+    T, iterations, scale = poses[best]
+    return RegistrationResult(T, scores[best], iterations, time.perf_counter() - start, "ok", scale)
