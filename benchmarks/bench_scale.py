@@ -78,7 +78,8 @@ def register_shoes(scenes_dir: Path, scale_range: tuple[float, float]) -> list[d
                 T = result.T_camera_template @ T_template_model
                 success = result.status == "ok" and rotation_error_deg(T, gt.T_camera_model) < 10
                 success = success and translation_error_cm(T, gt.T_camera_model) < 2
-                rows.append({"obj_id": gt.obj_id, "success": success, "scale": result.scale, "ms": 1000 * result.seconds})
+                row = {"obj_id": gt.obj_id, "success": success, "scale": result.scale, "ms": 1000 * result.seconds}
+                rows.append(row)
     return rows
 
 
