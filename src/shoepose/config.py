@@ -529,9 +529,9 @@ class RegistrationConfig:
     ``hypothesis_voxel_size_m`` (0: the observation itself) and ranked by ``hypothesis_score``
     (``descriptor`` or ``fitness``), the ``hypotheses_kept`` best going on; at most
     ``multilink_iterations`` EM iterations. Both stop when the pose update's twist norm falls below
-    ``tolerance``. Multi-link's M-step also estimates the template's scale about the class frame's
-    origin, within [``scale_min``, ``scale_max``] (both 1: rigid), in its EM and in geometric
-    refinement; the shoes of a class differ in size. ``don``: the settings that differ for the network's descriptors
+    ``tolerance``. The kept hypotheses' EM and geometric refinement also fit the template's scale
+    about the class frame's origin, within [``scale_min``, ``scale_max``] (both 1: rigid; the shoes
+    of a class differ in size). ``don``: the settings that differ for the network's descriptors
     (:class:`DonRegistrationConfig`). ``refine``: a local geometric refinement of each kept pose
     after either method, by ``refine_method``: ``icp`` (point-to-plane ICP, links up to
     ``refine_max_distance_m``) or ``filterreg`` (multi-link EM on geometry alone from

@@ -24,8 +24,8 @@ Conventions, stated once:
 
 Outputs (:func:`predict_frame_files`, :func:`predict_scene`): per frame ``<name>.json`` (timings and
 every instance: status, detection score, fitness, box, mask as COCO RLE, ``T_camera_model``, the
-template's fitted scale, rest round) and ``<name>_overlay.png`` (masks tinted, the template drawn at each pose with its axes); per
-call ``poses.csv`` in the BOP results format. Everything is written into ``<out>.partial`` and renamed to
+template's fitted scale, rest round) and ``<name>_overlay.png`` (masks tinted, the template drawn at
+each pose and size with its axes); per call ``poses.csv`` in the BOP results format. Everything is written into ``<out>.partial`` and renamed to
 ``<out>`` when complete; an existing ``<out>`` is never replaced.
 """
 
@@ -78,8 +78,8 @@ class InstancePose:
     status: the registration's status ("ok", "too_few_points", "no_correspondences").
     fitness: the registration fitness in [0, 1] (0 when not "ok").
     T_camera_model: (4, 4) float64 pose of the object frame in the camera frame, metres; NaN when not "ok".
-    scale: the template's size that fitted, relative to its own, about the object frame's origin
-    (``registration.scale_min`` to ``scale_max``; NaN when not "ok").
+    scale: the template's fitted size, relative to its own, about the object frame's origin (within
+    the descriptor source's ``scale_min`` to ``scale_max``; 1 when held rigid; NaN when not "ok").
     observed_points: points of the observation after down-sampling. rest_round: 0 for a detection's
     mask, k for the k-th rest of it (:mod:`shoepose.pose.mask_rest`; its own mask and box).
     seconds: observation + registration (+ the instance's descriptors, for a crop network).
