@@ -231,17 +231,15 @@ def point_to_plane_step(
     residuals = p - targets_camera_m
     J = np.hstack([np.cross(p, n), n])
     r = np.einsum("ij,ij->i", n, residuals)
-    if scale_lever_m is None:
-        A_point, b_point = point_to_point_normal_equations(p, residuals, weights)
-    else:
-        J = np.hstack([J, np.einsum("ij,ij->i", n, scale_lever_m)[:, None]])
-        J_point = np.zeros((len(p), 3, 7))  # each vertex's [-hat(p_i), I, lever_i]
-        J_point[:, 0, 1], J_point[:, 0, 2], J_point[:, 1, 2] = p[:, 2], -p[:, 1], p[:, 0]
-        J_point[:, 1, 0], J_point[:, 2, 0], J_point[:, 2, 1] = -p[:, 2], p[:, 1], -p[:, 0]
-        J_point[:, :, 3:6] = np.eye(3)
-        J_point[:, :, 6] = scale_lever_m
-        A_point = np.einsum("m,mki,mkj->ij", weights, J_point, J_point)
-        b_point = np.einsum("m,mki,mk->i", weights, J_point, residuals)
+    A_point, b_point = point_to_point_normal_equations(p, residuals, weights)
+    if scale_lever_m is not None:
+        # the point Jacobian [-hat(p_i), I] gains the column lever_i: border the 6 x 6 system with it
+        lever, w = scale_lever_m, weights
+        cross_term = np.concatenate([np.cross(w[:, None] * p, lever).sum(axis=0), w @ lever])
+        lever_term = np.einsum("i,ij,ij->", w, lever, lever)
+        A_point = np.block([[A_point, cross_term[:, None]], [cross_term[None, :], lever_term]])
+        b_point = np.append(b_point, np.einsum("i,ij,ij->", w, lever, residuals))
+        J = np.hstack([J, np.einsum("ij,ij->i", n, lever)[:, None]])
     A = J.T @ (weights[:, None] * J) + point_weight * A_point
     b = J.T @ (weights * r) + point_weight * b_point
     return np.linalg.lstsq(A, -b, rcond=None)[0]

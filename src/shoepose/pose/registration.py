@@ -92,7 +92,7 @@ class RegistrationResult:
     iterations: int
     seconds: float
     status: str
-    scale: float = 1.0
+    scale: float
 
     def posed_points_camera_m(self, template_points_m: np.ndarray, centre_m: np.ndarray) -> np.ndarray:
         """Template-frame points (M, 3) metres at this result's scale about ``centre_m`` (3,) and pose."""
