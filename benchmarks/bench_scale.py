@@ -28,16 +28,17 @@ from bench_don_registration import validation_set  # noqa: E402
 from common import DEMO_RESULTS, RESULTS_DIR, demo_run_missing, write_result  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from shoepose.config import read_config  # noqa: E402
-from shoepose.descriptors.network import compute_descriptors, load_descriptor_net  # noqa: E402
+from shoepose.config import Config, read_config  # noqa: E402
+from shoepose.descriptors.network import DenseDescriptorNet, compute_descriptors, load_descriptor_net  # noqa: E402
 from shoepose.evaluation.pose_errors import rotation_error_deg, translation_error_cm  # noqa: E402
+from shoepose.evaluation.pose_evaluation import HEADLINE  # noqa: E402
 from shoepose.fusion.fuse_template import read_template  # noqa: E402
 from shoepose.io.bop import read_bop_scene  # noqa: E402
 from shoepose.io.images import read_json, read_yaml  # noqa: E402
 from shoepose.io.don import GROUND_TRUTH_DIR  # noqa: E402
 from shoepose.pose.observation import observe  # noqa: E402
 from shoepose.pose.pipeline import registration_for_source, registration_templates, template_to_model  # noqa: E402
-from shoepose.pose.registration import register  # noqa: E402
+from shoepose.pose.registration import Template, register  # noqa: E402
 
 SCALE_RANGES = ((1.0, 1.0), (0.85, 1.3), (0.9, 1.3), (0.9, 1.2))  # rigid, and ranges about the class's 0.88-1.28
 MIN_VISIBLE = 0.3
@@ -52,16 +53,13 @@ def shoe_length_ratios() -> dict[int, float]:
     return {int(k): v["size_x"] / info[str(template_obj)]["size_x"] for k, v in info.items()}
 
 
-def register_shoes(scenes_dir: Path, scale_range: tuple[float, float]) -> list[dict]:
+def register_shoes(scenes_dir: Path, scale_range: tuple[float, float], cfg: Config, network: DenseDescriptorNet,
+                   template: Template, T_template_model: np.ndarray) -> list[dict]:  # fmt: skip
     """Per shoe at least ``MIN_VISIBLE`` visible: obj_id, success, fitted scale and ms, with DON's
-    settings and ``scale_range`` as ``registration.don``'s scale range."""
-    cfg = read_config(DEMO_RESULTS.config_yaml)
+    settings of ``cfg`` (the demo's) and ``scale_range`` as ``registration.don``'s scale range;
+    ``template`` (DON's, of :func:`registration_templates`) and ``T_template_model`` the demo's."""
     don = dataclasses.replace(cfg.registration.don, scale_min=scale_range[0], scale_max=scale_range[1])
     registration = registration_for_source(dataclasses.replace(cfg.registration, don=don), "don")
-    fused = read_template(DEMO_RESULTS.templates_dir)
-    T_template_model = template_to_model(fused, DEMO_RESULTS.single_scenes_dir)
-    template = registration_templates(fused, T_template_model, registration)["don"]
-    network = load_descriptor_net(DEMO_RESULTS.descriptors_model, expected_cfg=cfg.descriptors)
     scenes = [read_bop_scene(d) for d in sorted(p for p in scenes_dir.iterdir() if p.is_dir())]
     rows = []
     for scene in tqdm(scenes, desc=f"scale {scale_range[0]}-{scale_range[1]}", unit="scene"):
@@ -76,8 +74,8 @@ def register_shoes(scenes_dir: Path, scale_range: tuple[float, float]) -> list[d
                 rng = np.random.default_rng([registration.seed, int(scene.scene_dir.name), im_id, g])
                 result = register("multilink", template, observation, registration, rng=rng)
                 T = result.T_camera_template @ T_template_model
-                success = result.status == "ok" and rotation_error_deg(T, gt.T_camera_model) < 10
-                success = success and translation_error_cm(T, gt.T_camera_model) < 2
+                success = result.status == "ok" and rotation_error_deg(T, gt.T_camera_model) < HEADLINE.deg
+                success = success and translation_error_cm(T, gt.T_camera_model) < HEADLINE.cm
                 row = {"obj_id": gt.obj_id, "success": success, "scale": result.scale, "ms": 1000 * result.seconds}
                 rows.append(row)
     return rows
@@ -123,8 +121,16 @@ def main() -> None:
     if demo_run_missing("bench_scale"):
         return
     ratios = shoe_length_ratios()
+    cfg = read_config(DEMO_RESULTS.config_yaml)
+    network = load_descriptor_net(DEMO_RESULTS.descriptors_model, expected_cfg=cfg.descriptors)
+    fused = read_template(DEMO_RESULTS.templates_dir)
+    T_template_model = template_to_model(fused, DEMO_RESULTS.single_scenes_dir)
+    template = registration_templates(fused, T_template_model, cfg.registration)["don"]
     with validation_set() as (scenes_dir, _, _):
-        results = {scale_range: register_shoes(scenes_dir, scale_range) for scale_range in SCALE_RANGES}
+        results = {
+            scale_range: register_shoes(scenes_dir, scale_range, cfg, network, template, T_template_model)
+            for scale_range in SCALE_RANGES
+        }
     rows = [{"scale_min": lo, "scale_max": hi, **summary(r, ratios)} for (lo, hi), r in results.items()]
     for row in rows:
         print({k: v for k, v in row.items() if k != "per_shoe"}, flush=True)
