@@ -9,6 +9,12 @@ outlier_neighbours: 20
 outlier_std_ratio: 2.0
 normal_neighbours: 20
 min_points: 50
+# The support plane (geometry/support_plane.py): the table the shoes rest on, the dominant plane of
+# the frame's depth, its pixels within support_plane_distance_m dropped before any mask is observed
+# (0: kept). A mask that bleeds onto the table then brings none of the table's points. A frame whose
+# dominant plane holds less than support_plane_min_fraction of its valid pixels keeps them all.
+support_plane_distance_m: 0.01
+support_plane_min_fraction: 0.2
 # Measured: 200 vertices 30/30 at 11.4 ms, 0.69 deg median error; 300: 30/30 at 12.8 ms, 0.67 deg.
 template_points: 200
 # Fitness counts template vertices within 1 cm (two voxels) of the observation (the BOP score).

@@ -510,13 +510,15 @@ class DonRegistrationConfig:
 class RegistrationConfig:
     """Group ``registration``: the template registered to each instance (:mod:`shoepose.pose`).
 
-    Observation: the masked depth's points averaged per voxel of ``voxel_size_m`` (0: none), points
-    whose mean distance to their ``outlier_neighbours`` nearest (0: no removal) is more than
-    ``outlier_std_ratio`` standard deviations above the mean dropped, normals from the
-    ``normal_neighbours`` nearest; fewer than ``min_points`` points left: status too_few_points.
-    Template: farthest-point subsampled to ``template_points`` vertices. Feature ICP: at most
-    ``feature_icp_iterations`` Gauss-Newton iterations. Multi-link: descriptor kernel
-    ``sigma_descriptor`` (descriptor units: the oracle's object coordinates and the synthetic
+    Observation: the frame's depth without the pixels within ``support_plane_distance_m`` (0: kept)
+    of its support plane, the dominant plane when it holds at least ``support_plane_min_fraction`` of
+    the valid pixels (:mod:`shoepose.geometry.support_plane`); the masked depth's points averaged per
+    voxel of ``voxel_size_m`` (0: none), points whose mean distance to their ``outlier_neighbours``
+    nearest (0: no removal) is more than ``outlier_std_ratio`` standard deviations above the mean
+    dropped, normals from the ``normal_neighbours`` nearest; fewer than ``min_points`` points left:
+    status too_few_points. Template: farthest-point subsampled to ``template_points`` vertices.
+    Feature ICP: at most ``feature_icp_iterations`` Gauss-Newton iterations. Multi-link: descriptor
+    kernel ``sigma_descriptor`` (descriptor units: the oracle's object coordinates and the synthetic
     benchmarks' descriptors); spatial sigma from ``sigma_init_m``, updated in closed form, never
     below ``sigma_min_m``; ``outlier_weight``, CPD's mixture weight w < 1 of uniform clutter; the
     kernel truncated at ``kernel_truncation_std`` standard deviations; a point-to-plane M-step with
@@ -548,6 +550,8 @@ class RegistrationConfig:
     outlier_std_ratio: float = _bounded(gt=0)
     normal_neighbours: int = _bounded(ge=3, le=1000)
     min_points: int = _bounded(ge=3)
+    support_plane_distance_m: float = _bounded(ge=0, le=1)
+    support_plane_min_fraction: float = _bounded(ge=0, le=1)
     template_points: int = _bounded(ge=3, le=1_000_000)
     inlier_distance_m: float = _bounded(gt=0, le=1)
     tolerance: float = _bounded(gt=0)

@@ -15,6 +15,8 @@ Conventions, stated once:
 - Mask sources (``MASK_SOURCES``): ``maskrcnn_slic`` (the default, the report's pipeline),
   ``maskrcnn``, and ``none`` (the whole depth image as one observation). A caller with masks of its
   own passes them to :meth:`Predictor.predict_frame` instead.
+- Every mask is observed in the frame's depth without its support plane, the table or floor
+  (``registration.support_plane_*`` of the results' config; 0 keeps it, for frames without one).
 - Each detection's mask is registered, then the rest of it that the pose leaves unexplained when
   that is large enough (:mod:`shoepose.pose.mask_rest`): a mask over two touching shoes gives two
   instances, the second with ``rest_round`` 1 and the rest as its mask.
@@ -52,6 +54,7 @@ from shoepose.io.images import PartialFolder, read_depth_m, read_rgb, write_json
 from shoepose.io.redwood import read_open3d_intrinsics
 from shoepose.paths import ResultPaths
 from shoepose.pose.mask_rest import register_mask
+from shoepose.pose.observation import without_support_plane
 from shoepose.pose.pipeline import (
     CLASS_OBJ_ID,
     observer,
@@ -224,6 +227,7 @@ class Predictor:
         template = self.templates[descriptor_source]
         registration = registration_for_source(self.config.registration, descriptor_source)
         rng = np.random.default_rng([self.config.registration.seed, seed])
+        depth_m = without_support_plane(camera, depth_m, self.config.registration)  # what every mask is observed in
         observe_mask = observer(camera, depth_m, rgb, descriptor_image, self.network, self.config.registration)
         instances = []
         for score, box, mask in detections:

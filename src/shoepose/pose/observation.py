@@ -5,9 +5,10 @@ in metres, 0 or NaN where the sensor gave none. A descriptor image (H, W, D) hol
 dense descriptor of every pixel (the DON output, float). Normals are unit vectors in the camera frame,
 oriented towards the camera centre (the side the sensor saw).
 
-Processing order: pixels inside the mask with valid depth -> voxel down-sampling (points and
-descriptors averaged per voxel) -> statistical outlier removal -> normals (Open3D, k nearest
-neighbours). An instance left with fewer than ``min_points`` points at any step is returned with
+Processing order: the frame's support plane (the table) taken out of its depth, once per frame
+(:func:`without_support_plane`) -> pixels inside the mask with valid depth -> voxel down-sampling
+(points and descriptors averaged per voxel) -> statistical outlier removal -> normals (Open3D, k
+nearest neighbours). An instance left with fewer than ``min_points`` points at any step is returned with
 ``status = "too_few_points"`` and its normals not estimated (NaN); it is a result, not an error.
 """
 
@@ -20,6 +21,7 @@ import open3d as o3d
 
 from shoepose.config import RegistrationConfig
 from shoepose.geometry.camera import PinholeCamera, depth_to_points
+from shoepose.geometry.support_plane import support_plane_pixels
 from shoepose.geometry.transforms import rotate_vectors, transform_points
 
 STATUSES = ("ok", "too_few_points")
@@ -156,6 +158,19 @@ def build_observation(
     return observation_from_points(
         points_camera_m, descriptors, voxel_size_m, outlier_neighbours, outlier_std_ratio, normal_neighbours, min_points
     )
+
+
+def without_support_plane(camera: PinholeCamera, depth_m: np.ndarray, cfg: RegistrationConfig) -> np.ndarray:
+    """``depth_m`` (H, W) metres with the pixels within ``cfg.support_plane_distance_m`` of the frame's
+    support plane (:func:`~shoepose.geometry.support_plane.support_plane_pixels`, at least
+    ``cfg.support_plane_min_fraction`` of the valid pixels) set to 0, no reading: a copy, or
+    ``depth_m`` itself when the distance is 0."""
+    if cfg.support_plane_distance_m == 0:
+        return depth_m
+    on_plane = support_plane_pixels(
+        camera, depth_m, cfg.support_plane_distance_m, cfg.support_plane_min_fraction, cfg.seed
+    )
+    return np.where(on_plane, 0.0, depth_m).astype(np.asarray(depth_m).dtype, copy=False)
 
 
 def observe(

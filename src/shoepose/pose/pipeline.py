@@ -7,9 +7,12 @@ Conventions, stated once:
   class's object frame, ``T_camera_template @ T_template_model``. ``T_template_model`` places the
   template's shoe's object frame in the template frame; it is read once from the template scene's
   ground truth (for a user's own template this is the one-off choice of the class frame).
+- Every mask is observed in the image's depth without its support plane, the table
+  (:func:`~shoepose.pose.observation.without_support_plane`, ``registration.support_plane_*``).
 - Mask sources: ``none`` (every pixel with depth, one observation per image: the report's failing
-  case), ``maskrcnn`` (detections at ``detection.score_threshold``), ``maskrcnn_slic`` (each
-  detection refined by Algorithm 1 with k* of ``optimize_slic``), ``gt`` (the true visible masks).
+  case, here every shoe of the image at once, the table taken out), ``maskrcnn`` (detections at
+  ``detection.score_threshold``), ``maskrcnn_slic`` (each detection refined by Algorithm 1 with k*
+  of ``optimize_slic``), ``gt`` (the true visible masks).
 - Descriptor sources: ``don`` (the trained network) and ``oracle`` (the renderer's object-frame
   coordinates in units of ``ORACLE_UNIT_M``, an upper bound on what descriptors can give; the
   template's are its points' coordinates in the template shoe's object frame; background pixels
@@ -18,8 +21,8 @@ Conventions, stated once:
   enough (:mod:`shoepose.pose.mask_rest`, ``registration.mask_rest_*``): one mask can give more
   than one estimate.
 - Time per image (the CSV's ``time``): what producing that combination's estimates cost: the masks
-  (Mask R-CNN, SLIC), the descriptors (network inference) and, per instance, the observation and
-  the registration.
+  (Mask R-CNN, SLIC), the descriptors (network inference), the support plane and, per instance,
+  the observation and the registration.
 """
 
 from __future__ import annotations
@@ -53,7 +56,7 @@ from shoepose.io.don import GROUND_TRUTH_DIR
 from shoepose.io.images import read_json, read_object_coords, read_yaml, write_json
 from shoepose.pose.combinations import combinations
 from shoepose.pose.mask_rest import register_mask
-from shoepose.pose.observation import Observation, observe
+from shoepose.pose.observation import Observation, observe, without_support_plane
 from shoepose.pose.registration import Template, subsample_template
 from shoepose.segmentation.maskrcnn import drop_duplicates, load_maskrcnn, predict
 from shoepose.segmentation.slic import refine_detection
@@ -193,6 +196,9 @@ def estimate_poses(
         camera = scene.images[im_id].camera
         rgb, depth_m = scene.rgb(im_id), scene.depth_m(im_id)
         masks = segmenter.masks(sources, scene, im_id, rgb, depth_m)
+        start = time.perf_counter()
+        depth_m = without_support_plane(camera, depth_m, registration)  # what every mask is observed in
+        plane_seconds = time.perf_counter() - start
         # one descriptor image per image and source; a crop network's (None here) is made per mask
         descriptor_images, descriptor_seconds = {"don": None}, {"oracle": 0.0, "don": 0.0}
         if "don" in cfg.descriptor_sources and not network.crop_size:
@@ -210,7 +216,7 @@ def estimate_poses(
                 observations.append((mask, observe_mask(mask), time.perf_counter() - start))
             source_registration = registration_for_source(registration, descriptor_source)
             for combo in group:
-                image_estimates, seconds = [], mask_seconds + descriptor_seconds[descriptor_source]
+                image_estimates, seconds = [], plane_seconds + mask_seconds + descriptor_seconds[descriptor_source]
                 rng = np.random.default_rng([registration.seed, int(scene_dir.name), im_id])
                 for mask, observation, observation_seconds in observations:
                     seconds += observation_seconds
