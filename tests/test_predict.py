@@ -17,7 +17,7 @@ from shoepose.io.bop import read_bop_scene
 from shoepose.io.bop_results import read_bop_results
 from shoepose.io.images import read_rgb
 from shoepose.pose.pipeline import oracle_descriptors
-from shoepose.predict import Predictor, predict_frame_files, read_camera
+from shoepose.predict import POSED_STATUSES, Predictor, predict_frame_files, read_camera
 
 
 @pytest.fixture(scope="module")
@@ -74,6 +74,25 @@ def test_predict_recovers_the_poses_of_a_rendered_frame(results, predictor):
     shoe's pose comes back: the predictor's frames, template and output poses are right."""
     hits = _oracle_hits(results, predictor)
     assert len(hits) >= 2 and np.mean(hits) >= 0.75, hits
+
+
+def test_a_shoe_estimated_twice_is_one_pose(results, predictor):
+    """The same true mask given twice registers twice to the same pose: every instance after the
+    first (the second mask's, and any rest's) is a "duplicate" with its pose, and only the first is
+    a pose of the frame."""
+    scene = _scene(results)
+    im_id = next(iter(scene.images))
+    masks, _ = _well_visible(scene, im_id)
+    prediction = predictor.predict_frame(scene.rgb(im_id), scene.depth_m(im_id), scene.images[im_id].camera,
+                                         masks=[masks[0], masks[0]], descriptor_image=oracle_descriptors(scene, im_id),
+                                         descriptor_source="oracle")
+    statuses = [i.status for i in prediction.instances]
+    assert statuses[0] == "ok" and len(statuses) >= 2 and set(statuses[1:]) == {"duplicate"}, statuses
+    assert len(prediction.poses) == 1 and np.isfinite(prediction.instances[1].T_camera_model).all()
+    kept, others = prediction.instances[0], prediction.instances[1:]
+    assert all(kept.fitness >= i.fitness for i in others)
+    distance = predictor.config.registration.duplicate_distance_m
+    assert all(np.linalg.norm(i.T_camera_model[:3, 3] - kept.T_camera_model[:3, 3]) < distance for i in others)
 
 
 def test_predict_with_a_template_of_its_own(results, predictor, tmp_path):
@@ -146,7 +165,7 @@ def test_predict_cli_on_a_frame_and_on_a_don_scene(results, tmp_path):
     assert record["image_size"] == [160, 120] and record["mask_source"] == "maskrcnn_slic"
     assert len(read_bop_results(out / "poses.csv")) == sum(i["status"] == "ok" for i in record["instances"])
     don = read_config(results / "config.yaml").registration.don  # multilink with DON: the template's size fitted
-    assert all((i["scale"] is None) == (i["status"] != "ok") for i in record["instances"])
+    assert all((i["scale"] is None) == (i["status"] not in POSED_STATUSES) for i in record["instances"])
     assert all(don.scale_min <= i["scale"] <= don.scale_max for i in record["instances"] if i["status"] == "ok")
     assert cv2.imread(str(out / "frame_overlay.png")).shape == (120, 160, 3)
     again = shoepose("predict", str(results), "--rgb", str(images / "000000_rgb.png"), "--depth", str(images / "000000_depth.png"),

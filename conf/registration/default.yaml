@@ -158,4 +158,10 @@ refine_iterations: 30
 mask_rest_rounds: 1
 mask_rest_distance_m: 0.015
 mask_rest_min_fraction: 0.3
+# Duplicates (pose/duplicates.py): an estimate whose object-frame origin lies within
+# duplicate_distance_m of a better-scoring estimate's in the same image is a second estimate of that
+# shoe and is dropped (0: all kept). On the validation scenes' ground truth no two shoes' origins lie
+# closer than 7.1 cm (5th percentile 8.7 cm), while half of Mask R-CNN + SLIC's estimates (oracle
+# descriptors) lie within 3 cm of a better one and 0.6 % at 3-5 cm.
+duplicate_distance_m: 0.04
 seed: 0

@@ -543,6 +543,8 @@ class RegistrationConfig:
     mask (:mod:`shoepose.pose.mask_rest`): after a registration, the mask's pixels farther than
     ``mask_rest_distance_m`` from the posed template, registered again when their observation keeps
     ``mask_rest_min_fraction`` of the first's points, for at most ``mask_rest_rounds`` rounds.
+    Duplicates (:mod:`shoepose.pose.duplicates`): of an image's estimates whose object-frame origins
+    lie within ``duplicate_distance_m`` (0: none dropped), only the best-scoring one is kept.
     """
 
     voxel_size_m: float = _bounded(ge=0, le=0.1)
@@ -582,6 +584,7 @@ class RegistrationConfig:
     mask_rest_rounds: int = _bounded(ge=0, le=100)
     mask_rest_distance_m: float = _bounded(gt=0, le=1)
     mask_rest_min_fraction: float = _bounded(gt=0, le=1)
+    duplicate_distance_m: float = _bounded(ge=0, le=1)
     seed: int = MISSING
 
     def cross_checks(self) -> list[tuple[str, str]]:

@@ -19,10 +19,12 @@ Conventions, stated once:
   (``registration.support_plane_*`` of the results' config; 0 keeps it, for frames without one).
 - Each detection's mask is registered, then the rest of it that the pose leaves unexplained when
   that is large enough (:mod:`shoepose.pose.mask_rest`): a mask over two touching shoes gives two
-  instances, the second with ``rest_round`` 1 and the rest as its mask.
+  instances, the second with ``rest_round`` 1 and the rest as its mask. An instance registered
+  within ``registration.duplicate_distance_m`` of a better-scoring one's origin is a second estimate
+  of that shoe: its status is ``"duplicate"`` (it keeps its pose; :mod:`shoepose.pose.duplicates`).
 - A frame without shoes is not an error: no detection gives an empty list of instances. An instance
   whose registration fails (too few points with depth, no correspondences) is kept with its status
-  and a NaN pose; only instances with status ``"ok"`` are written to the BOP CSV.
+  and a NaN pose; only instances with status ``"ok"`` are written to the BOP CSV and drawn.
 
 Outputs (:func:`predict_frame_files`, :func:`predict_scene`): per frame ``<name>.json`` (timings and
 every instance: status, detection score, fitness, box, mask as COCO RLE, ``T_camera_model``, the
@@ -34,7 +36,7 @@ each pose and size with its axes); per call ``poses.csv`` in the BOP results for
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -53,6 +55,7 @@ from shoepose.io.don import read_camera_info, read_don_scene
 from shoepose.io.images import PartialFolder, read_depth_m, read_rgb, write_json, write_rgb
 from shoepose.io.redwood import read_open3d_intrinsics
 from shoepose.paths import ResultPaths
+from shoepose.pose.duplicates import duplicate_poses
 from shoepose.pose.mask_rest import register_mask
 from shoepose.pose.observation import without_support_plane
 from shoepose.pose.pipeline import (
@@ -68,6 +71,7 @@ from shoepose.segmentation.maskrcnn import drop_duplicates, load_maskrcnn, predi
 from shoepose.segmentation.slic import refine_detection
 
 MASK_SOURCES = ("maskrcnn_slic", "maskrcnn", "none")
+POSED_STATUSES = ("ok", "duplicate")  # the instance statuses that carry a pose
 AXIS_LENGTH_M = 0.05  # the object-frame axes drawn in the overlay
 MIN_AXIS_DEPTH_M = 0.01  # axes with an end closer to the camera plane are not drawn (they project far off)
 
@@ -78,11 +82,14 @@ class InstancePose:
 
     detection_score: Mask R-CNN's score in [0, 1] (1.0 for a given mask or the ``none`` source).
     box_xyxy: (4,) float pixels of the frame. mask: (H, W) bool at the frame's size.
-    status: the registration's status ("ok", "too_few_points", "no_correspondences").
-    fitness: the registration fitness in [0, 1] (0 when not "ok").
-    T_camera_model: (4, 4) float64 pose of the object frame in the camera frame, metres; NaN when not "ok".
+    status: the registration's status ("ok", "too_few_points", "no_correspondences"), or "duplicate":
+    registered, but a second estimate of a shoe that a better-scoring instance holds
+    (:mod:`shoepose.pose.duplicates`, ``registration.duplicate_distance_m``).
+    fitness: the registration fitness in [0, 1] (0 unless the status is "ok" or "duplicate").
+    T_camera_model: (4, 4) float64 pose of the object frame in the camera frame, metres; NaN unless
+    the status is "ok" or "duplicate".
     scale: the template's fitted size, relative to its own, about the object frame's origin (within
-    the descriptor source's ``scale_min`` to ``scale_max``; 1 when held rigid; NaN when not "ok").
+    the descriptor source's ``scale_min`` to ``scale_max``; 1 when held rigid; NaN as the pose).
     observed_points: points of the observation after down-sampling. rest_round: 0 for a detection's
     mask, k for the k-th rest of it (:mod:`shoepose.pose.mask_rest`; its own mask and box).
     seconds: observation + registration (+ the instance's descriptors, for a crop network).
@@ -246,6 +253,7 @@ class Predictor:
                     seconds=done.seconds + (observation_seconds if done.round == 0 else 0.0),
                 ))
         instances.sort(key=lambda i: -i.fitness)
+        instances = _mark_duplicates(instances, self.config.registration.duplicate_distance_m)
         total = time.perf_counter() - start
         seconds = {"masks": mask_seconds, "descriptors": descriptor_seconds,
                    "registration": total - mask_seconds - descriptor_seconds, "total": total}
@@ -271,6 +279,18 @@ class Predictor:
         return out
 
 
+def _mark_duplicates(instances: list[InstancePose], min_distance_m: float) -> list[InstancePose]:
+    """``instances`` with status "duplicate" for each "ok" one that :func:`duplicate_poses` finds a
+    second estimate of a shoe that a better-scoring instance holds."""
+    ok = [k for k, i in enumerate(instances) if i.status == "ok"]
+    poses = np.array([instances[k].T_camera_model for k in ok]).reshape(-1, 4, 4)
+    duplicate = duplicate_poses(np.array([instances[k].fitness for k in ok]), poses, min_distance_m)
+    out = list(instances)
+    for k in np.asarray(ok)[duplicate]:
+        out[k] = replace(out[k], status="duplicate")
+    return out
+
+
 def prediction_record(prediction: FramePrediction, camera: PinholeCamera) -> dict:
     """The JSON record of one frame's prediction (see the module docstring)."""
     return {
@@ -287,8 +307,8 @@ def prediction_record(prediction: FramePrediction, camera: PinholeCamera) -> dic
                 "mask_rle": mask_to_rle(i.mask),
                 "observed_points": i.observed_points,
                 "rest_round": i.rest_round,
-                "T_camera_model": i.T_camera_model.tolist() if i.status == "ok" else None,
-                "scale": i.scale if i.status == "ok" else None,
+                "T_camera_model": i.T_camera_model.tolist() if i.status in POSED_STATUSES else None,
+                "scale": i.scale if i.status in POSED_STATUSES else None,
             }
             for i in prediction.instances
         ],

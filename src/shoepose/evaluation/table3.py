@@ -3,7 +3,8 @@
 Each case is one shoe of a clutter image with a visible fraction in the configured range (heavy
 occlusion), observed as every depth pixel inside its visible box grown by ``context_px`` on each
 side, less the pixels of the image's other shoes: the table and whatever else is in the box are
-left in as outliers (the report: "we treat the background as outliers"), and the shoe stays as
+left in as outliers (the report: "we treat the background as outliers"; unlike the pipeline, which
+takes the support plane out first, ``registration.support_plane_*``), and the shoe stays as
 occluded as it is. The other shoes are taken out because they are the class too: a registration
 that lands on a neighbour has found a shoe, and this benchmark asks whether the one in view is
 found despite occlusion and outliers, not which instance a box meant (with them left in, the

@@ -19,7 +19,8 @@ Conventions, stated once:
   get ``ORACLE_BACKGROUND``, far from every shoe).
 - Each mask is registered, then the rest of it that the pose leaves unexplained, when that is large
   enough (:mod:`shoepose.pose.mask_rest`, ``registration.mask_rest_*``): one mask can give more
-  than one estimate.
+  than one estimate. Of an image's estimates of one shoe only the best-scoring is written
+  (:mod:`shoepose.pose.duplicates`, ``registration.duplicate_distance_m``).
 - Time per image (the CSV's ``time``): what producing that combination's estimates cost: the masks
   (Mask R-CNN, SLIC), the descriptors (network inference), the support plane and, per instance,
   the observation and the registration.
@@ -55,6 +56,7 @@ from shoepose.io.bop_results import PoseEstimate, write_bop_results
 from shoepose.io.don import GROUND_TRUTH_DIR
 from shoepose.io.images import read_json, read_object_coords, read_yaml, write_json
 from shoepose.pose.combinations import combinations
+from shoepose.pose.duplicates import duplicate_poses
 from shoepose.pose.mask_rest import register_mask
 from shoepose.pose.observation import Observation, observe, without_support_plane
 from shoepose.pose.registration import Template, subsample_template
@@ -184,7 +186,8 @@ def estimate_poses(
 
     estimates: dict[str, list[PoseEstimate]] = {c.name: [] for c in combos}
     stats = {
-        c.name: {"registrations": 0, "rest_registrations": 0, "ok": 0, "registration_seconds": 0.0, "image_seconds": 0.0}
+        c.name: {"registrations": 0, "rest_registrations": 0, "ok": 0, "duplicates": 0, "registration_seconds": 0.0,
+                 "image_seconds": 0.0}
         for c in combos
     }
     scenes = {d: read_bop_scene(d) for d in sorted(p for p in Path(clutter_dir).iterdir() if p.is_dir())}
@@ -232,8 +235,13 @@ def estimate_poses(
                             stats[combo.name]["ok"] += 1
                             image_estimates.append((done.result.fitness, done.result.T_camera_template @ T_template_model))
                 stats[combo.name]["image_seconds"] += seconds
+                scores = np.array([score for score, _ in image_estimates])
+                poses = np.array([T for _, T in image_estimates]).reshape(-1, 4, 4)
+                duplicate = duplicate_poses(scores, poses, registration.duplicate_distance_m)
+                stats[combo.name]["duplicates"] += int(duplicate.sum())
                 estimates[combo.name] += [
-                    PoseEstimate(int(scene_dir.name), im_id, CLASS_OBJ_ID, score, T, seconds) for score, T in image_estimates
+                    PoseEstimate(int(scene_dir.name), im_id, CLASS_OBJ_ID, score, T, seconds)
+                    for score, T, dropped in zip(scores, poses, duplicate) if not dropped
                 ]
 
     out_dir = Path(out_dir)
@@ -246,6 +254,7 @@ def estimate_poses(
             "registrations": s["registrations"],
             "rest_registrations": s["rest_registrations"],
             "registered": s["ok"],
+            "duplicates": s["duplicates"],
             "estimates": len(estimates[combo.name]),
             "seconds_per_image": s["image_seconds"] / max(1, len(images)),
             "ms_per_registration": 1000 * s["registration_seconds"] / max(1, s["registrations"]),
