@@ -12,6 +12,8 @@ import pytest
 from shoepose.config import compose
 from shoepose.geometry.camera import PinholeCamera, depth_to_points
 from shoepose.geometry.support_plane import dominant_plane, support_plane_pixels
+from shoepose.io.images import read_depth_m
+from shoepose.io.redwood import read_open3d_intrinsics, read_trajectory_log
 from shoepose.pose.observation import without_support_plane
 
 CAMERA = PinholeCamera(width=160, height=120, fx=150.0, fy=150.0, cx=79.5, cy=59.5)
@@ -42,7 +44,8 @@ def table_with_box():
 def test_dominant_plane_is_the_table(table_with_box):
     depth, box, normal = table_with_box
     points, _ = depth_to_points(CAMERA, depth)
-    found_normal, offset_m, fraction = dominant_plane(points, 0.01, seed=0)
+    found_normal, offset_m, near = dominant_plane(points, 0.01, seed=0)
+    fraction = near.mean()
     sign = np.sign(found_normal @ normal)
     assert np.degrees(np.arccos(min(1.0, sign * found_normal @ normal))) < 1.0
     assert sign * offset_m == pytest.approx(0.8, abs=0.003)
@@ -94,9 +97,6 @@ def test_without_support_plane_follows_the_config(table_with_box):
 def test_real_frames_agree_on_the_plane():
     """The dominant plane of each of the 5 PrimeSense frames, taken to the world frame by the
     trajectory, is the same plane (measured: normals within 0.5 deg, offsets within 1.7 cm)."""
-    from shoepose.io.redwood import read_open3d_intrinsics, read_trajectory_log
-    from shoepose.io.images import read_depth_m
-
     rgbd, intrinsics = REALDATA / "RGBD", REALDATA / "camera_primesense.json"
     if not rgbd.is_dir() or not intrinsics.is_file():
         pytest.skip(f"real RGB-D test data not found: {rgbd} and {intrinsics}")
@@ -105,8 +105,8 @@ def test_real_frames_agree_on_the_plane():
     for i, T_world_camera in enumerate(read_trajectory_log(rgbd / "trajectory.log")):
         depth = read_depth_m(rgbd / "depth" / f"{i:05d}.png")
         points, _ = depth_to_points(camera, depth)
-        normal, offset_m, fraction = dominant_plane(points, 0.01, seed=0)
-        assert 0.2 < fraction < 0.35  # measured: 0.23-0.26 of the valid pixels
+        normal, offset_m, near = dominant_plane(points, 0.01, seed=0)
+        assert 0.2 < near.mean() < 0.35  # measured: 0.23-0.26 of the valid pixels
         normal_world = T_world_camera[:3, :3] @ normal
         offset_world_m = offset_m - normal_world @ T_world_camera[:3, 3]
         sign = np.sign(offset_world_m)

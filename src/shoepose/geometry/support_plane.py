@@ -24,9 +24,9 @@ RANSAC_ITERATIONS = 1000  # at a 0.2 inlier fraction 1 sample in 125 is all inli
 
 def dominant_plane(
     points_camera_m: np.ndarray, distance_m: float, seed: int
-) -> tuple[np.ndarray, float, float]:
+) -> tuple[np.ndarray, float, np.ndarray]:
     """The plane (n (3,), d metres) holding the most of ``points_camera_m`` (N, 3) within ``distance_m``,
-    and the fraction of them it holds. RANSAC on a sample drawn with ``seed`` (module docstring)."""
+    and which of them it holds ((N,) bool). RANSAC on a sample drawn with ``seed`` (module docstring)."""
     points = np.asarray(points_camera_m, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3 or len(points) < 3:
         raise ValueError(f"points_camera_m: expected shape (N, 3) with N >= 3, got {points.shape}")
@@ -41,8 +41,7 @@ def dominant_plane(
     normal, offset = np.asarray(plane[:3]), float(plane[3])
     scale = np.linalg.norm(normal)
     normal, offset = normal / scale, offset / scale
-    fraction = float(np.mean(np.abs(points @ normal + offset) < distance_m))
-    return normal, offset, fraction
+    return normal, offset, np.abs(points @ normal + offset) < distance_m
 
 
 def support_plane_pixels(
@@ -57,9 +56,8 @@ def support_plane_pixels(
     on_plane = np.zeros((camera.height, camera.width), dtype=bool)
     if len(points) < 3:
         return on_plane
-    normal, offset, fraction = dominant_plane(points, distance_m, seed)
-    if fraction < min_fraction:
+    _, _, near = dominant_plane(points, distance_m, seed)
+    if near.mean() < min_fraction:
         return on_plane
-    near = np.abs(points @ normal + offset) < distance_m
     on_plane[uv[near, 1], uv[near, 0]] = True
     return on_plane

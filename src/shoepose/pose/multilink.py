@@ -361,8 +361,8 @@ def _em(
     (the twist and the change of log scale) and the change of sigma (metres) are below ``cfg.tolerance``.
     """
     estimate_scale = estimate_scale and cfg.scale_min < cfg.scale_max
+    scaled = problem.at_scale(scale)
     for iteration in range(1, iterations + 1):
-        scaled = problem.at_scale(scale)
         v = scaled.points_template_m
         sums, c = _e_step(scaled, T, sigma_m, cfg)
         targets, weights = _targets_and_weights(sums, c)
@@ -379,10 +379,11 @@ def _em(
             T_new = weighted_kabsch(v, targets, weights)
             step = transform_to_twist(T_new @ invert_transform(T))
         change = np.hypot(np.linalg.norm(step[:6]), np.log(scale_new / scale))
-        variance_m2 = _variance_m2(T_new, problem.at_scale(scale_new).points_template_m, sums, c)
+        scaled_new = problem.at_scale(scale_new)
+        variance_m2 = _variance_m2(T_new, scaled_new.points_template_m, sums, c)
         sigma_new = max(np.sqrt(variance_m2), cfg.sigma_min_m)
         converged = change < cfg.tolerance and abs(sigma_new - sigma_m) < cfg.tolerance
-        T, sigma_m, scale = T_new, sigma_new, scale_new
+        T, sigma_m, scale, scaled = T_new, sigma_new, scale_new, scaled_new
         if converged:
             return T, sigma_m, iteration, scale
     return T, sigma_m, iterations, scale
