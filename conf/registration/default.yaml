@@ -154,8 +154,12 @@ refine_iterations: 30
 # the rest's pixels anew, Mask R-CNN + SLIC with DON, Mask R-CNN with the oracle): DON 0.488 ->
 # 0.483, oracle 0.744 -> 0.759. Kept: 1.5 cm (1.5 inlier distances) and 0.3, DON's best; the rest of
 # a mask over two shoes is the smaller shoe's share of it, below 0.5 unless the first pose took the
-# smaller one.
-mask_rest_rounds: 1
+# smaller one. Rounds, once duplicates are dropped and the table taken out (fourteenth session, the
+# 59 validation images, Predictor): 1 -> 2 takes the oracle 0.916 -> 0.941 and leaves DON at 0.596
+# (a rest that finds its shoe again is now dropped as a duplicate instead of taking another's place);
+# on the test scenes (fifteenth session, Predictor, 248 shoes) the whole image 0.214 -> 0.282 with DON
+# and 0.419 -> 0.565 with the oracle, true masks unchanged (0.754 DON, 0.996 oracle).
+mask_rest_rounds: 2
 mask_rest_distance_m: 0.015
 mask_rest_min_fraction: 0.3
 # Duplicates (pose/duplicates.py): an estimate whose object-frame origin lies within
