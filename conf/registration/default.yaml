@@ -130,6 +130,18 @@ don:
   scale_max: 1.3
   refine: true
   refine_method: filterreg
+  # The turn check (sixteenth session). With true masks on the 203 validation shoes at least 30 %
+  # visible, 51 of DON's poses failed, 26 of them turned by 170-180 deg (heel for toe, upside down,
+  # or on the side with the ends swapped): every shoe but the template's own failed at 6-52 %, the
+  # template's shoe at 0 % (22/22). Fitness cannot tell: the truth, refined, had the higher fitness in
+  # only 19 of the 51 (median 0.335 against the wrong pose's 0.365). The free-space fraction can: it
+  # was lower at the truth in 50 of the 51 (median 0.035 against 0.13). A /tmp prototype of this
+  # check on those 203 shoes, each registered as below and its pose tried at the 23 other turns of
+  # the rotation group, each refined: 152 -> 170 successes with free_space_weight 2 (1: 162, 3: 167,
+  # 4: 164); fitness alone 140, coverage alone 161; half_turns (3 turns) 160; the turns scored
+  # unrefined 152 (none won). Each turn's refinement took 87 ms (median) on this slow VM: about 2 s
+  # more per registration.
+  turn_check: rotation_group
 # The report's final local refinement, off for the oracle's descriptors: it uses geometry alone and
 # the clutter pulls it. Measured (point-to-plane ICP) with / without: 30/30 both, 1.77 / 0.69 deg
 # median error; harder 27/30 / 29/30; other shoes of the class 17/30 / 23/30; feature ICP 3/30 /
@@ -140,6 +152,15 @@ refine_method: icp
 refine_max_distance_m: 0.005
 refine_sigma_init_m: 0.01
 refine_iterations: 30
+# The turn check (pose/turn_check.py): a global registration given the frame's depth also tries each
+# kept pose turned by turn_check's rotations about the template's principal axes (none: no check),
+# each refined, and returns the one of best coverage (the fraction of observation points within
+# inlier_distance_m of the posed template) - free_space_weight x free-space fraction (the template
+# points more than free_space_margin_m in front of the depth reading at their pixel). The oracle's
+# descriptors know which end is which: none. For DON's, see don.
+turn_check: none
+free_space_margin_m: 0.01
+free_space_weight: 2.0
 # The rest of a mask (pose/mask_rest.py): the demo's Mask R-CNN gives touching shoes one mask (74
 # of its 257 detections on the validation clutter scenes cover more than half of two shoes), and
 # one registration finds one of them. After each registration, the mask's pixels farther than

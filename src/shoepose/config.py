@@ -504,6 +504,7 @@ class DonRegistrationConfig:
     scale_max: float = _bounded(ge=1, le=10)
     refine: bool = MISSING
     refine_method: str = _choice(*REFINE_METHODS)
+    turn_check: str = _choice(*HYPOTHESIS_TURNS)
 
 
 @dataclass
@@ -539,7 +540,11 @@ class RegistrationConfig:
     ``refine_max_distance_m``) or ``filterreg`` (multi-link EM on geometry alone from
     ``refine_sigma_init_m``), at most ``refine_iterations``; the kept pose of best fitness is
     returned. Fitness (every method, the BOP score): the fraction of template vertices within
-    ``inlier_distance_m`` of an observation point. ``seed``: the hypotheses' draws. The rest of a
+    ``inlier_distance_m`` of an observation point. The turn check (:mod:`shoepose.pose.turn_check`,
+    global registrations given the frame's depth): each kept pose also turned by ``turn_check``
+    (``none``: no check), refined, and the one of best coverage - ``free_space_weight`` x its
+    fraction of template points more than ``free_space_margin_m`` in front of the depth reading at
+    their pixel returned. ``seed``: the hypotheses' draws. The rest of a
     mask (:mod:`shoepose.pose.mask_rest`): after a registration, the mask's pixels farther than
     ``mask_rest_distance_m`` from the posed template, registered again when their observation keeps
     ``mask_rest_min_fraction`` of the first's points, for at most ``mask_rest_rounds`` rounds.
@@ -581,6 +586,9 @@ class RegistrationConfig:
     refine_max_distance_m: float = _bounded(gt=0, le=1)
     refine_sigma_init_m: float = _bounded(gt=0, le=1)
     refine_iterations: int = _bounded(ge=1, le=10_000)
+    turn_check: str = _choice(*HYPOTHESIS_TURNS)
+    free_space_margin_m: float = _bounded(gt=0, le=1)
+    free_space_weight: float = _bounded(ge=0)
     mask_rest_rounds: int = _bounded(ge=0, le=100)
     mask_rest_distance_m: float = _bounded(gt=0, le=1)
     mask_rest_min_fraction: float = _bounded(gt=0, le=1)

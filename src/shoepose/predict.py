@@ -67,6 +67,7 @@ from shoepose.pose.pipeline import (
     template_to_model,
 )
 from shoepose.pose.registration import METHODS
+from shoepose.pose.turn_check import DepthView
 from shoepose.segmentation.maskrcnn import drop_duplicates, load_maskrcnn, predict
 from shoepose.segmentation.slic import refine_detection
 
@@ -234,6 +235,7 @@ class Predictor:
         template = self.templates[descriptor_source]
         registration = registration_for_source(self.config.registration, descriptor_source)
         rng = np.random.default_rng([self.config.registration.seed, seed])
+        view = DepthView(camera, depth_m)  # the whole frame, for the turn check
         depth_m = without_support_plane(camera, depth_m, self.config.registration)  # what every mask is observed in
         observe_mask = observer(camera, depth_m, rgb, descriptor_image, self.network, self.config.registration)
         instances = []
@@ -243,7 +245,7 @@ class Predictor:
             observation_seconds = time.perf_counter() - t0
             for done in register_mask(
                 self.method, template, self.template_points_m, mask, observation, observe_mask, camera, depth_m,
-                registration, rng,
+                registration, rng, view,
             ):  # fmt: skip
                 instances.append(InstancePose(
                     detection_score=score, box_xyxy=box if done.round == 0 else _box_of(done.mask), mask=done.mask,

@@ -29,6 +29,7 @@ from shoepose.evaluation.pose_evaluation import HEADLINE
 from shoepose.io.bop import BopScene, read_bop_scene
 from shoepose.pose.observation import observe
 from shoepose.pose.registration import METHODS, Template, register
+from shoepose.pose.turn_check import DepthView
 
 # the report's Table III: successes of 30 and milliseconds per registration
 REPORT_TABLE3 = {"multilink": (29, 13.0), "feature_icp": (25, 34.0)}
@@ -109,12 +110,13 @@ def run_table3(
         scene = scenes[case.scene_dir]
         image = scene.images[case.im_id]
         region = observed_region(scene, case)
-        observation = observe(image.camera, scene.depth_m(case.im_id), region,
+        view = DepthView(image.camera, scene.depth_m(case.im_id))
+        observation = observe(image.camera, view.depth_m, region,
                               descriptor_image_of(scene, case.im_id, region), registration)
         T_gt = image.gts[case.gt_index].T_camera_model
         for method in METHODS:
             rng = np.random.default_rng([registration.seed, case.im_id, case.gt_index])
-            result = register(method, template, observation, registration, rng=rng)
+            result = register(method, template, observation, registration, rng=rng, view=view)
             if result.status == "ok":
                 T_est = result.T_camera_template @ T_template_model
                 rows[method].append((rotation_error_deg(T_est, T_gt), translation_error_cm(T_est, T_gt), result.seconds))

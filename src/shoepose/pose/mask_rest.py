@@ -25,6 +25,7 @@ from shoepose.config import RegistrationConfig
 from shoepose.geometry.camera import PinholeCamera, depth_to_points
 from shoepose.pose.observation import Observation
 from shoepose.pose.registration import RegistrationResult, Template, register
+from shoepose.pose.turn_check import DepthView
 
 
 @dataclass(frozen=True)
@@ -76,17 +77,19 @@ def register_mask(
     depth_m: np.ndarray,
     cfg: RegistrationConfig,
     rng: np.random.Generator,
+    view: DepthView | None = None,
 ) -> list[MaskRegistration]:
     """The registration of ``observation`` (of ``mask``) and of its rests (module docstring).
 
     ``template`` is what is registered; ``template_points_m`` (M, 3), the template frame's points
     (the whole template, denser than the registered subsample) that decide which pixels a pose
-    explains. ``observe_mask(mask)`` gives the observation of a rest (its descriptors too). The
-    first entry is always the mask's own registration, whatever its status; a rest is registered
-    only after an "ok" pose.
+    explains. ``observe_mask(mask)`` gives the observation of a rest (its descriptors too). ``depth_m``
+    is the depth the masks are observed in; ``view``, the frame's own depth for the turn check of
+    every registration (:func:`~shoepose.pose.registration.register`). The first entry is always
+    the mask's own registration, whatever its status; a rest is registered only after an "ok" pose.
     """
     start = time.perf_counter()
-    result = register(method, template, observation, cfg, rng=rng)
+    result = register(method, template, observation, cfg, rng=rng, view=view)
     out = [MaskRegistration(mask, result, len(observation.points_camera_m), time.perf_counter() - start, 0)]
     first_points = len(observation.points_camera_m)
     for round_ in range(1, cfg.mask_rest_rounds + 1):
@@ -98,6 +101,6 @@ def register_mask(
         rest = observe_mask(mask)
         if rest.status != "ok" or len(rest.points_camera_m) < cfg.mask_rest_min_fraction * first_points:
             break
-        result = register(method, template, rest, cfg, rng=rng)
+        result = register(method, template, rest, cfg, rng=rng, view=view)
         out.append(MaskRegistration(mask, result, len(rest.points_camera_m), time.perf_counter() - start, round_))
     return out

@@ -60,6 +60,7 @@ from shoepose.pose.duplicates import duplicate_poses
 from shoepose.pose.mask_rest import register_mask
 from shoepose.pose.observation import Observation, observe, without_support_plane
 from shoepose.pose.registration import Template, subsample_template
+from shoepose.pose.turn_check import DepthView
 from shoepose.segmentation.maskrcnn import drop_duplicates, load_maskrcnn, predict
 from shoepose.segmentation.slic import refine_detection
 from shoepose.synth.scenes import OBJECT_COORDS_DIR
@@ -200,6 +201,7 @@ def estimate_poses(
         rgb, depth_m = scene.rgb(im_id), scene.depth_m(im_id)
         masks = segmenter.masks(sources, scene, im_id, rgb, depth_m)
         start = time.perf_counter()
+        view = DepthView(camera, depth_m)  # the whole frame, for the turn check
         depth_m = without_support_plane(camera, depth_m, registration)  # what every mask is observed in
         plane_seconds = time.perf_counter() - start
         # one descriptor image per image and source; a crop network's (None here) is made per mask
@@ -225,7 +227,7 @@ def estimate_poses(
                     seconds += observation_seconds
                     for done in register_mask(
                         combo.method, templates[descriptor_source], fused.points_m, mask, observation, observe_mask,
-                        camera, depth_m, source_registration, rng,
+                        camera, depth_m, source_registration, rng, view,
                     ):  # fmt: skip
                         seconds += done.seconds
                         stats[combo.name]["registrations"] += 1

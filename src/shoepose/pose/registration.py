@@ -12,7 +12,10 @@ With ``cfg.scale_min < cfg.scale_max`` multi-link also fits the template's size
 either method; feature ICP and ICP refinement keep the size they start from. Multi-link may keep
 several hypotheses (``cfg.hypotheses_kept``): each is refined, and the one of best fitness is
 returned. A pose from which geometric FilterReg's kernel reaches no observation
-point is dropped; with none left the status is ``"no_correspondences"``.
+point is dropped; with none left the status is ``"no_correspondences"``. Given the frame's depth
+(a :class:`~shoepose.pose.turn_check.DepthView`) and ``cfg.turn_check`` other than ``"none"``, a
+global registration then returns that pose or one of its turns, the one of best view score
+(:mod:`shoepose.pose.turn_check`).
 
 Fitness, the same for every method and usable as the BOP score (:mod:`shoepose.pose.fitness`): the
 fraction of the (subsampled) template's vertices within ``cfg.inlier_distance_m`` of an observation
@@ -39,6 +42,7 @@ from shoepose.pose.fitness import fitness
 from shoepose.pose.multilink import NoCorrespondences, multilink
 from shoepose.pose.observation import Observation
 from shoepose.pose.refine import refine
+from shoepose.pose.turn_check import DepthView, check_turns
 
 METHODS = ("feature_icp", "multilink")
 STATUSES = ("ok", "too_few_points", "no_correspondences")
@@ -123,13 +127,16 @@ def register(
     cfg: RegistrationConfig,
     T_init: np.ndarray | None = None,
     rng: np.random.Generator | None = None,
+    view: DepthView | None = None,
 ) -> RegistrationResult:
     """Register ``template`` to ``observation`` with ``method`` (one of ``METHODS``), then refine when
     ``cfg.refine``; of several kept poses, the one of best fitness.
 
     ``T_init`` (4, 4) ``T_camera_template``: start there (local registration); None: global
     registration from the descriptors alone. ``rng`` draws multi-link's hypotheses (default:
-    ``numpy.random.default_rng(cfg.seed)``). A template with more than ``cfg.template_points``
+    ``numpy.random.default_rng(cfg.seed)``). ``view``: the frame the observation came from; with it
+    a global registration runs the turn check of ``cfg.turn_check`` (:func:`check_turns`) and
+    returns its pick. A template with more than ``cfg.template_points``
     vertices is subsampled inside the call (and inside its time): pass one from
     :func:`subsample_template` to keep that out of every call.
     """
@@ -175,10 +182,15 @@ def register(
             return _failed("no_correspondences", start)
         poses = refined
     tree = cKDTree(points_camera_m)
-    scores = [
-        fitness(scale_about(template.points_m, template.centre_m, scale), T, tree, cfg.inlier_distance_m)
-        for T, _, scale in poses
-    ]
+
+    def fitness_of(T: np.ndarray, scale: float) -> float:
+        return fitness(scale_about(template.points_m, template.centre_m, scale), T, tree, cfg.inlier_distance_m)
+
+    scores = [fitness_of(T, scale) for T, _, scale in poses]
     best = int(np.argmax(scores))
     T, iterations, scale = poses[best]
-    return RegistrationResult(T, scores[best], iterations, time.perf_counter() - start, "ok", scale)
+    score = scores[best]
+    if view is not None and T_init is None and cfg.turn_check != "none":
+        T, scale = check_turns(template.points_m, template.normals, template.centre_m, observation, view, T, scale, cfg)
+        score = fitness_of(T, scale)
+    return RegistrationResult(T, score, iterations, time.perf_counter() - start, "ok", scale)

@@ -1,0 +1,130 @@
+"""The turn check: a registered pose against its turns, judged by what the camera sees.
+
+A template of one shoe registered to another shoe by descriptors that do not quite hold across
+shoes often ends turned the wrong way round: heel and toe swapped, upside down, or laid on its side
+with its ends swapped (on the validation scenes with true masks, 26 of DON's 51 failures were
+turned by 170-180 degrees). Geometric fitness (template vertices near the observation) cannot tell
+these apart: the other shoe's shape fits the template's either way about as well, and the wrong
+pose often fits better. The depth image can. A depth reading d at a pixel says that the ray through
+it is empty up to d, so a template point that projects there at a depth z < d - margin sits in
+space the camera sees through: a pose turned the wrong way sticks out of the shoe's outline over
+the table, or over the shoe behind it.
+
+So the pose a registration returns is also tried turned by each rotation of ``cfg.turn_check``
+about the template's principal axes (:func:`shoepose.pose.multilink.principal_turns`), each turned
+pose refined as the registration's own are (``cfg.refine``), and the one with the best view score
+wins:
+
+    view score = coverage - free_space_weight * free-space fraction
+
+- coverage: the fraction of observation points within ``inlier_distance_m`` of a posed template
+  point (how much of what was seen the pose explains);
+- free-space fraction: the fraction of posed template points that project into the image at a
+  depth reading farther than theirs by more than ``free_space_margin_m``.
+
+Conventions: the OpenCV camera frame and metres (:mod:`shoepose.geometry.camera`), poses
+``T_camera_template`` (4, 4); depth is z-depth in metres, 0 or NaN where the sensor gave none.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from shoepose.config import RegistrationConfig
+from shoepose.geometry.camera import PinholeCamera, project
+from shoepose.geometry.transforms import scale_about, transform_points
+from shoepose.pose.multilink import NoCorrespondences, principal_turns
+from shoepose.pose.observation import Observation
+from shoepose.pose.refine import refine
+
+
+@dataclass(frozen=True)
+class DepthView:
+    """The frame a registration's observation came from: its ``camera`` and its whole ``depth_m``
+    (H, W) metres, as the sensor gave it (the table included: it shows where a shoe is not)."""
+
+    camera: PinholeCamera
+    depth_m: np.ndarray
+
+    def __post_init__(self) -> None:
+        shape = (self.camera.height, self.camera.width)
+        if np.shape(self.depth_m) != shape:
+            raise ValueError(f"depth_m: expected shape {shape} to match the camera, got {np.shape(self.depth_m)}")
+
+
+def free_space_fraction(points_camera_m: np.ndarray, view: DepthView, margin_m: float) -> float:
+    """The fraction of ``points_camera_m`` (M, 3) lying in front of the depth reading at their pixel
+    by more than ``margin_m``; a point outside the image, behind the camera or on a pixel without a
+    reading is not counted as one."""
+    points_camera_m = np.asarray(points_camera_m, dtype=np.float64)
+    if points_camera_m.ndim != 2 or points_camera_m.shape[1] != 3 or not len(points_camera_m):
+        raise ValueError(f"points_camera_m: expected shape (M, 3) with M >= 1, got {points_camera_m.shape}")
+    uv, z = project(view.camera, points_camera_m)
+    with np.errstate(invalid="ignore"):
+        pixel = np.rint(uv)
+        inside = (
+            (z > 0) & np.isfinite(pixel).all(axis=1)
+            & (pixel[:, 0] >= 0) & (pixel[:, 0] < view.camera.width)
+            & (pixel[:, 1] >= 0) & (pixel[:, 1] < view.camera.height)
+        )
+    u, v = pixel[inside, 0].astype(np.int64), pixel[inside, 1].astype(np.int64)
+    seen_m = np.asarray(view.depth_m, dtype=np.float64)[v, u]
+    with np.errstate(invalid="ignore"):
+        violations = np.isfinite(seen_m) & (seen_m > 0) & (seen_m > z[inside] + margin_m)
+    return float(violations.sum() / len(points_camera_m))
+
+
+def coverage(points_camera_m: np.ndarray, observation_points_camera_m: np.ndarray, distance_m: float) -> float:
+    """The fraction of ``observation_points_camera_m`` (N, 3) within ``distance_m`` of one of the
+    posed template's ``points_camera_m`` (M, 3); 0 without observation points."""
+    if not len(observation_points_camera_m):
+        return 0.0
+    distances, _ = cKDTree(points_camera_m).query(observation_points_camera_m, distance_upper_bound=distance_m)
+    return float(np.mean(np.isfinite(distances)))
+
+
+def view_score(points_camera_m: np.ndarray, observation: Observation, view: DepthView, cfg: RegistrationConfig) -> float:
+    """coverage - ``cfg.free_space_weight`` x free-space fraction of the posed template (M, 3) (module docstring)."""
+    explained = coverage(points_camera_m, observation.points_camera_m, cfg.inlier_distance_m)
+    return explained - cfg.free_space_weight * free_space_fraction(points_camera_m, view, cfg.free_space_margin_m)
+
+
+def check_turns(
+    points_template_m: np.ndarray,
+    normals_template: np.ndarray,
+    centre_template_m: np.ndarray,
+    observation: Observation,
+    view: DepthView,
+    T_camera_template: np.ndarray,
+    scale: float,
+    cfg: RegistrationConfig,
+) -> tuple[np.ndarray, float]:
+    """(T_camera_template (4, 4), scale): of the pose ``T_camera_template`` with the template's
+    ``scale`` and of each of its turns by ``cfg.turn_check``'s rotations (refined when
+    ``cfg.refine``), the one of best :func:`view_score`.
+
+    Template vertices (M, 3) metres with outward unit normals (M, 3), scaled about
+    ``centre_template_m`` (3,). A turned pose whose refinement reaches no observation point is
+    skipped; a tie goes to the pose itself.
+    """
+    turns = principal_turns(points_template_m, cfg.turn_check)[1:]  # the first is the identity: the pose itself
+    candidates = [(np.asarray(T_camera_template, dtype=np.float64), scale)]
+    for turn in turns:
+        turned, turned_scale = candidates[0][0] @ turn, scale
+        if cfg.refine:
+            try:
+                turned, turned_scale = refine(
+                    points_template_m, normals_template, centre_template_m, observation.points_camera_m,
+                    observation.normals_camera, turned, turned_scale, cfg,
+                )  # fmt: skip
+            except NoCorrespondences:
+                continue
+        candidates.append((turned, turned_scale))
+    scores = [
+        view_score(transform_points(T, scale_about(points_template_m, centre_template_m, s)), observation, view, cfg)
+        for T, s in candidates
+    ]
+    return candidates[int(np.argmax(scores))]

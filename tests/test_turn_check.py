@@ -1,0 +1,119 @@
+"""The turn check: free space and coverage on hand-made points, and a shoe registered turned round
+put back by what the camera sees.
+
+The shoe: procedural shoe 0 of the ci profile standing on a table, its depth rendered exactly
+(``SceneRenderer``) at 160x120 from 0.55 m above and beside it. The template is that shoe's own
+surface, sampled with Open3D, in its object frame.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import open3d as o3d
+import pytest
+
+from shoepose.config import compose
+from shoepose.geometry.camera import PinholeCamera
+from shoepose.geometry.transforms import invert_transform, look_at, make_transform, rotation_angle_deg
+from shoepose.pose.multilink import principal_turns
+from shoepose.pose.observation import observe
+from shoepose.pose.pipeline import registration_for_source
+from shoepose.pose.registration import Template, register, subsample_template
+from shoepose.pose.turn_check import DepthView, check_turns, coverage, free_space_fraction
+from shoepose.synth.renderer import Light, PlacedObject, SceneRenderer, Table
+from shoepose.synth.shoes import generate_shoe
+
+CAMERA = PinholeCamera(160, 120, 131.25, 131.25, 79.5, 59.5)
+LIGHT = Light(np.array([0.0, 0.0, 1.0]), intensity=0.8, ambient=0.3, shadows=False)
+TABLE = Table(2.0, "plain", (0.6, 0.6, 0.6), (0.5, 0.5, 0.5), 0.3, 0)
+
+
+def _point_at_pixel(u: float, v: float, z_m: float) -> list[float]:
+    return [(u - CAMERA.cx) * z_m / CAMERA.fx, (v - CAMERA.cy) * z_m / CAMERA.fy, z_m]
+
+
+def test_free_space_counts_the_points_in_front_of_the_reading():
+    depth_m = np.ones((CAMERA.height, CAMERA.width))
+    depth_m[10, 20] = 0.0  # no reading there
+    points = np.array([
+        _point_at_pixel(80, 60, 0.5),    # 0.5 m in front of the 1 m reading: in free space
+        _point_at_pixel(80, 60, 0.995),  # within the 1 cm margin of it
+        _point_at_pixel(80, 60, 1.5),    # behind it: hidden, not contradicted
+        _point_at_pixel(20, 10, 0.5),    # on the pixel without a reading
+        _point_at_pixel(400, 60, 0.5),   # outside the image
+        [0.0, 0.0, -0.5],                # behind the camera
+    ])
+    view = DepthView(CAMERA, depth_m)
+    assert free_space_fraction(points, view, 0.01) == pytest.approx(1 / 6)
+    assert free_space_fraction(points, view, 0.6) == 0.0
+    with pytest.raises(ValueError, match=r"depth_m: expected shape \(120, 160\) to match the camera, got \(10, 10\)"):
+        DepthView(CAMERA, np.ones((10, 10)))
+    with pytest.raises(ValueError, match=r"points_camera_m: expected shape \(M, 3\) with M >= 1, got \(0, 3\)"):
+        free_space_fraction(np.zeros((0, 3)), view, 0.01)
+
+
+def test_coverage_is_the_fraction_of_observation_points_near_the_template():
+    template = np.zeros((1, 3))
+    observed = np.array([[0.0, 0.0, 0.0], [0.005, 0.0, 0.0], [0.05, 0.0, 0.0]])
+    assert coverage(template, observed, 0.01) == pytest.approx(2 / 3)
+    assert coverage(template, np.zeros((0, 3)), 0.01) == 0.0
+
+
+@pytest.fixture(scope="module")
+def standing_shoe():
+    """(template, T_true (camera from template), observation, view, settings) of the rendered shoe."""
+    cfg = compose(["profile=ci"])
+    mesh = generate_shoe(0, cfg.objects.procedural)
+    height_m = np.ptp(mesh.vertices_m[:, 2])
+    T_world_object = make_transform(np.eye(3), [0.0, 0.0, height_m / 2 + 1e-4])  # the sole on the table
+    T_world_camera = look_at([0.3, -0.35, 0.45], [0.0, 0.0, height_m / 2])
+    out = SceneRenderer([PlacedObject(1, mesh, T_world_object)], TABLE, (0, 0, 0)).render(
+        CAMERA, T_world_camera, LIGHT, np.random.default_rng(0)
+    )
+    surface = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh.vertices_m), o3d.utility.Vector3iVector(mesh.triangles))
+    surface.compute_triangle_normals()
+    o3d.utility.random.seed(0)
+    samples = surface.sample_points_uniformly(2000, use_triangle_normal=True)
+    points = np.asarray(samples.points)
+    # descriptors that swap heel and toe, and left and right: the shoe turned by 180 deg about its
+    # vertical axis has the descriptors of the shoe as it stands
+    low, high = points.min(axis=0), points.max(axis=0)
+    descriptors = (points - low) / (high - low)
+    descriptors[:, :2] = 1.0 - descriptors[:, :2]
+    settings = dataclasses.replace(registration_for_source(cfg.registration, "don"), sigma_descriptor=0.05)
+    template = subsample_template(Template(points, np.asarray(samples.normals), descriptors), settings.template_points)
+    observed_descriptors = np.zeros((CAMERA.height, CAMERA.width, 3))
+    observed_descriptors[out.instance_id == 1] = (out.object_coords_m[out.instance_id == 1] - low) / (high - low)
+    observation = observe(CAMERA, out.depth_m, out.instance_id == 1, observed_descriptors, settings)
+    T_true = invert_transform(T_world_camera) @ T_world_object
+    return template, T_true, observation, DepthView(CAMERA, out.depth_m), settings
+
+
+def _errors(T: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
+    return rotation_angle_deg(T[:3, :3], T_true[:3, :3]), float(np.linalg.norm(T[:3, 3] - T_true[:3, 3]))
+
+
+@pytest.mark.parametrize("turn", [1, 2, 3])
+def test_a_shoe_turned_round_about_each_axis_is_turned_back(standing_shoe, turn):
+    template, T_true, observation, view, settings = standing_shoe
+    assert settings.turn_check == "rotation_group" and settings.refine
+    T_turned = T_true @ principal_turns(template.points_m, "half_turns")[turn]
+    assert _errors(T_turned, T_true)[0] > 170
+    T, scale = check_turns(template.points_m, template.normals, template.centre_m, observation, view, T_turned, 1.0, settings)
+    degrees, metres = _errors(T, T_true)
+    assert degrees < 5.0 and metres < 0.01, (degrees, metres)
+
+
+def test_register_with_the_frame_turns_back_what_the_descriptors_turned_round(standing_shoe):
+    """The descriptors put heel for toe: the global registration lands turned round by 180 deg,
+    whatever its own search (none here); given the frame's depth, the turn check puts it back."""
+    template, T_true, observation, view, settings = standing_shoe
+    search = dataclasses.replace(settings, hypothesis_turns="none", hypothesis_iterations=0, hypotheses_kept=1)
+    assert _errors(register("multilink", template, observation, search).T_camera_template, T_true)[0] > 150
+    result = register("multilink", template, observation, search, view=view)
+    degrees, metres = _errors(result.T_camera_template, T_true)
+    assert result.status == "ok" and degrees < 5.0 and metres < 0.01, (degrees, metres)
+    unchecked = dataclasses.replace(search, turn_check="none")
+    assert _errors(register("multilink", template, observation, unchecked, view=view).T_camera_template, T_true)[0] > 150
