@@ -72,7 +72,8 @@ def standing_shoe():
     out = SceneRenderer([PlacedObject(1, mesh, T_world_object)], TABLE, (0, 0, 0)).render(
         CAMERA, T_world_camera, LIGHT, np.random.default_rng(0)
     )
-    surface = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh.vertices_m), o3d.utility.Vector3iVector(mesh.triangles))
+    vertices, triangles = o3d.utility.Vector3dVector(mesh.vertices_m), o3d.utility.Vector3iVector(mesh.triangles)
+    surface = o3d.geometry.TriangleMesh(vertices, triangles)
     surface.compute_triangle_normals()
     o3d.utility.random.seed(0)
     samples = surface.sample_points_uniformly(2000, use_triangle_normal=True)
@@ -101,7 +102,9 @@ def test_a_shoe_turned_round_about_each_axis_is_turned_back(standing_shoe, turn)
     assert settings.turn_check == "rotation_group" and settings.refine
     T_turned = T_true @ principal_turns(template.points_m, "half_turns")[turn]
     assert _errors(T_turned, T_true)[0] > 170
-    T, scale = check_turns(template.points_m, template.normals, template.centre_m, observation, view, T_turned, 1.0, settings)
+    T, _ = check_turns(
+        template.points_m, template.normals, template.centre_m, observation, view, T_turned, 1.0, settings
+    )
     degrees, metres = _errors(T, T_true)
     assert degrees < 5.0 and metres < 0.01, (degrees, metres)
 
@@ -116,4 +119,5 @@ def test_register_with_the_frame_turns_back_what_the_descriptors_turned_round(st
     degrees, metres = _errors(result.T_camera_template, T_true)
     assert result.status == "ok" and degrees < 5.0 and metres < 0.01, (degrees, metres)
     unchecked = dataclasses.replace(search, turn_check="none")
-    assert _errors(register("multilink", template, observation, unchecked, view=view).T_camera_template, T_true)[0] > 150
+    T_unchecked = register("multilink", template, observation, unchecked, view=view).T_camera_template
+    assert _errors(T_unchecked, T_true)[0] > 150

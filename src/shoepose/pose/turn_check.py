@@ -86,7 +86,9 @@ def coverage(points_camera_m: np.ndarray, observation_points_camera_m: np.ndarra
     return float(np.mean(np.isfinite(distances)))
 
 
-def view_score(points_camera_m: np.ndarray, observation: Observation, view: DepthView, cfg: RegistrationConfig) -> float:
+def view_score(
+    points_camera_m: np.ndarray, observation: Observation, view: DepthView, cfg: RegistrationConfig
+) -> float:
     """coverage - ``cfg.free_space_weight`` x free-space fraction of the posed template (M, 3) (module docstring)."""
     explained = coverage(points_camera_m, observation.points_camera_m, cfg.inlier_distance_m)
     return explained - cfg.free_space_weight * free_space_fraction(points_camera_m, view, cfg.free_space_margin_m)
