@@ -152,9 +152,9 @@ refine_method: icp
 refine_max_distance_m: 0.005
 refine_sigma_init_m: 0.01
 refine_iterations: 30
-# The turn check (pose/turn_check.py): a global registration given the frame's depth also tries each
-# kept pose turned by turn_check's rotations about the template's principal axes (none: no check),
-# each refined, and returns the one of best coverage (the fraction of observation points within
+# The turn check (pose/turn_check.py): a global registration given the frame's depth also tries the
+# pose it returns (its kept pose of best fitness) turned by turn_check's rotations about the
+# template's principal axes (none: no check), each refined, and returns the one of best coverage (the fraction of observation points within
 # inlier_distance_m of the posed template) - free_space_weight x free-space fraction (the template
 # points more than free_space_margin_m in front of the depth reading at their pixel). The oracle's
 # descriptors know which end is which: none. For DON's, see don.

@@ -541,8 +541,8 @@ class RegistrationConfig:
     ``refine_sigma_init_m``), at most ``refine_iterations``; the kept pose of best fitness is
     returned. Fitness (every method, the BOP score): the fraction of template vertices within
     ``inlier_distance_m`` of an observation point. The turn check (:mod:`shoepose.pose.turn_check`,
-    global registrations given the frame's depth): each kept pose also turned by ``turn_check``
-    (``none``: no check), refined, and the one of best coverage - ``free_space_weight`` x its
+    global registrations given the frame's depth): the kept pose of best fitness also turned by
+    ``turn_check`` (``none``: no check), refined, and the one of best coverage - ``free_space_weight`` x its
     fraction of template points more than ``free_space_margin_m`` in front of the depth reading at
     their pixel returned. ``seed``: the hypotheses' draws. The rest of a
     mask (:mod:`shoepose.pose.mask_rest`): after a registration, the mask's pixels farther than
