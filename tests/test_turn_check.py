@@ -2,7 +2,7 @@
 put back by what the camera sees.
 
 The shoe: procedural shoe 0 of the ci profile standing on a table, its depth rendered exactly
-(``SceneRenderer``) at 160x120 from 0.55 m above and beside it. The template is that shoe's own
+(``SceneRenderer``) at 160x120 from about 0.6 m above and beside it. The template is that shoe's own
 surface, sampled with Open3D, in its object frame.
 """
 
