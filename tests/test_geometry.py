@@ -3,7 +3,14 @@
 import numpy as np
 import pytest
 
-from shoepose.geometry.camera import PinholeCamera, backproject, camera_rays, depth_to_points, project
+from shoepose.geometry.camera import (
+    PinholeCamera,
+    backproject,
+    camera_rays,
+    depth_to_points,
+    project,
+    project_to_pixels,
+)
 from shoepose.geometry.transforms import (
     axis_angle_to_matrix,
     invert_transform,
@@ -42,6 +49,23 @@ def test_principal_point_is_pixel_centre_convention():
 def test_points_behind_camera_do_not_project():
     uv, _ = project(CAMERA, np.array([[0.1, 0.1, -1.0]]))
     assert np.isnan(uv).all()
+
+
+def test_project_to_pixels_rounds_and_flags_points_outside_the_image():
+    """The nearest pixel of each point; behind the camera, left of column 0 and below the last row are
+    not inside (CAMERA: 640 x 480, principal point (319.5, 239.5), fx 525, fy 530)."""
+    points = np.array([
+        [0.0, 0.0, 1.0],  # (319.5, 239.5): rounds to the even neighbour, (320, 240)
+        [0.1, -0.05, 0.5],  # (424.5, 186.5) -> (424, 186)
+        [0.1, 0.1, -1.0],  # behind the camera
+        [-0.7, 0.0, 1.0],  # u = -48
+        [0.0, 0.46, 1.0],  # v = 483.3
+    ])  # fmt: skip
+    pixels, z, inside = project_to_pixels(CAMERA, points)
+    assert pixels.dtype == np.int64
+    np.testing.assert_array_equal(inside, [True, True, False, False, False])
+    np.testing.assert_array_equal(pixels, [[320, 240], [424, 186], [0, 0], [0, 0], [0, 0]])
+    np.testing.assert_allclose(z, points[:, 2])
 
 
 def test_depth_to_points_skips_invalid_depth():

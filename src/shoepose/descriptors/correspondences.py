@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shoepose.geometry.camera import PinholeCamera, backproject, project
+from shoepose.geometry.camera import PinholeCamera, backproject, project_to_pixels
 from shoepose.geometry.transforms import invert_transform, transform_points
 
 # non-match samples this close (pixels, Euclidean) to the true match in B are dropped
@@ -104,15 +104,8 @@ def find_matches(
     uv_a = sample_pixels(valid_a, num_samples, rng)
     points_a = backproject(camera_a, uv_a, depth_a[uv_a[:, 1], uv_a[:, 0]])
     T_b_a = invert_transform(T_world_camera_b) @ np.asarray(T_world_camera_a, dtype=np.float64)
-    uv_b_float, z_b = project(camera_b, transform_points(T_b_a, points_a))
-    with np.errstate(invalid="ignore"):
-        uv_b = np.rint(uv_b_float)
-        inside = (
-            np.isfinite(uv_b).all(axis=1)
-            & (uv_b[:, 0] >= 0) & (uv_b[:, 0] < camera_b.width)
-            & (uv_b[:, 1] >= 0) & (uv_b[:, 1] < camera_b.height)
-        )
-    uv_a, uv_b, z_b = uv_a[inside], uv_b[inside].astype(np.int64), z_b[inside]
+    uv_b, z_b, inside = project_to_pixels(camera_b, transform_points(T_b_a, points_a))
+    uv_a, uv_b, z_b = uv_a[inside], uv_b[inside], z_b[inside]
     seen_b = depth_b[uv_b[:, 1], uv_b[:, 0]]
     with np.errstate(invalid="ignore"):
         visible = np.isfinite(seen_b) & (seen_b > 0) & (np.abs(seen_b - z_b) <= occlusion_margin_m)

@@ -72,6 +72,23 @@ def project(camera: PinholeCamera, points_camera_m: np.ndarray) -> tuple[np.ndar
     return uv, z
 
 
+def project_to_pixels(camera: PinholeCamera, points_camera_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pixel each of (N, 3) camera-frame points projects to, rounded to the nearest.
+
+    Returns ``pixels`` (N, 2) int64 (u, v), ``z_m`` (N,) depths and ``inside`` (N,) bool: the point
+    is in front of the camera and its pixel in the image. ``pixels`` is 0 where ``inside`` is False.
+    """
+    uv, z = project(camera, points_camera_m)
+    with np.errstate(invalid="ignore"):
+        pixels = np.rint(uv)
+        inside = (
+            np.isfinite(pixels).all(axis=1)
+            & (pixels[:, 0] >= 0) & (pixels[:, 0] < camera.width)
+            & (pixels[:, 1] >= 0) & (pixels[:, 1] < camera.height)
+        )
+    return np.where(inside[:, None], pixels, 0).astype(np.int64), z, inside
+
+
 def backproject(camera: PinholeCamera, uv: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
     """Camera-frame points (N, 3) of pixels ``uv`` (N, 2) at z-depths ``depth_m`` (N,)."""
     uv = np.asarray(uv, dtype=np.float64)

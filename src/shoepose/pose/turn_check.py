@@ -34,7 +34,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from shoepose.config import RegistrationConfig
-from shoepose.geometry.camera import PinholeCamera, project
+from shoepose.geometry.camera import PinholeCamera, project_to_pixels
 from shoepose.geometry.transforms import scale_about, transform_points
 from shoepose.pose.multilink import NoCorrespondences, principal_turns
 from shoepose.pose.observation import Observation
@@ -62,16 +62,8 @@ def free_space_fraction(points_camera_m: np.ndarray, view: DepthView, margin_m: 
     points_camera_m = np.asarray(points_camera_m, dtype=np.float64)
     if points_camera_m.ndim != 2 or points_camera_m.shape[1] != 3 or not len(points_camera_m):
         raise ValueError(f"points_camera_m: expected shape (M, 3) with M >= 1, got {points_camera_m.shape}")
-    uv, z = project(view.camera, points_camera_m)
-    with np.errstate(invalid="ignore"):
-        pixel = np.rint(uv)
-        inside = (
-            (z > 0) & np.isfinite(pixel).all(axis=1)
-            & (pixel[:, 0] >= 0) & (pixel[:, 0] < view.camera.width)
-            & (pixel[:, 1] >= 0) & (pixel[:, 1] < view.camera.height)
-        )
-    u, v = pixel[inside, 0].astype(np.int64), pixel[inside, 1].astype(np.int64)
-    seen_m = np.asarray(view.depth_m, dtype=np.float64)[v, u]
+    pixels, z, inside = project_to_pixels(view.camera, points_camera_m)
+    seen_m = np.asarray(view.depth_m, dtype=np.float64)[pixels[inside, 1], pixels[inside, 0]]
     with np.errstate(invalid="ignore"):
         violations = np.isfinite(seen_m) & (seen_m > 0) & (seen_m > z[inside] + margin_m)
     return float(violations.sum() / len(points_camera_m))
