@@ -408,8 +408,27 @@ def test_rotation_group_lays_the_template_axes_along_one_another(template):
     assert (np.array(angles) + 100 * np.eye(24) > 1.0).all()  # pairwise distinct
     for F in principal_turns(template.points_m, "half_turns")[1:]:
         assert min(rotation_angle_deg(F[:3, :3], T[:3, :3]) for T in turns) < 1e-6
-    with pytest.raises(ValueError, match=r"turns: expected one of none, half_turns, rotation_group, got 'all'"):
+    expected = r"turns: expected one of none, half_turns, length_axis, rotation_group, got 'all'"
+    with pytest.raises(ValueError, match=expected):
         principal_turns(template.points_m, "all")
+
+
+def test_length_axis_turns_keep_the_longest_axis_on_its_line(template):
+    """The 8 rotations of the group that map the longest principal axis onto itself or its opposite,
+    the identity first; 4 of them turn the shoe end for end; the half-turns are among them."""
+    centre = template.points_m.mean(axis=0)
+    _, _, axes = np.linalg.svd(template.points_m - centre)
+    turns = principal_turns(template.points_m, "length_axis")
+    group = principal_turns(template.points_m, "rotation_group")
+    assert len(turns) == 8
+    np.testing.assert_allclose(turns[0], np.eye(4), atol=1e-12)
+    length_along = [axes[0] @ T[:3, :3] @ axes[0] for T in turns]
+    np.testing.assert_allclose(np.abs(length_along), 1.0, atol=1e-9)
+    assert sum(np.isclose(length_along, -1.0)) == 4
+    for T in turns:
+        assert min(rotation_angle_deg(T[:3, :3], G[:3, :3]) for G in group) < 1e-6
+    for F in principal_turns(template.points_m, "half_turns")[1:]:
+        assert min(rotation_angle_deg(F[:3, :3], T[:3, :3]) for T in turns) < 1e-6
 
 
 @pytest.mark.parametrize("seed", [1, 12])

@@ -96,12 +96,16 @@ def _errors(T: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
     return rotation_angle_deg(T[:3, :3], T_true[:3, :3]), float(np.linalg.norm(T[:3, 3] - T_true[:3, 3]))
 
 
-@pytest.mark.parametrize("turn", [1, 2, 3])
-def test_a_shoe_turned_round_about_each_axis_is_turned_back(standing_shoe, turn):
+@pytest.mark.parametrize("turns", ["rotation_group", "length_axis"])
+@pytest.mark.parametrize("turn", range(1, 8))
+def test_a_shoe_rolled_or_turned_end_for_end_is_turned_back(standing_shoe, turn, turns):
+    """Each of the 7 turns that keep the shoe's length on its line (quarter and half turns about it,
+    half-turns end for end), by either turn set that holds them."""
     template, T_true, observation, view, settings = standing_shoe
     assert settings.turn_check == "rotation_group" and settings.refine
-    T_turned = T_true @ principal_turns(template.points_m, "half_turns")[turn]
-    assert _errors(T_turned, T_true)[0] > 170
+    T_turned = T_true @ principal_turns(template.points_m, "length_axis")[turn]
+    assert _errors(T_turned, T_true)[0] > 85
+    settings = dataclasses.replace(settings, turn_check=turns)
     T, _ = check_turns(
         template.points_m, template.normals, template.centre_m, observation, view, T_turned, 1.0, settings
     )

@@ -140,7 +140,18 @@ don:
   # the rotation group, each refined: 152 -> 170 successes with free_space_weight 2 (1: 162, 3: 167,
   # 4: 164); fitness alone 140, coverage alone 161; half_turns (3 turns) 160; the turns scored
   # unrefined 152 (none won). Each turn's refinement took 87 ms (median) on this slow VM: about 2 s
-  # more per registration.
+  # more per registration. Cheaper checks (seventeenth session; validation true masks / whole image,
+  # then test scenes true masks / whole image, Predictor, shoes at least 30 % visible; the rotation
+  # group 0.837 / 0.463, 0.806 / 0.403):
+  # - length_axis, the 7 turns that keep the shoe's length on its line (quarter turns about it, or
+  #   end for end): on the 203 validation shoes with true masks they were the only turns that ever
+  #   won. 0.837 / 0.448, 0.810 / 0.363 at 0.59 s per check against 1.95 s (the prototype); Table
+  #   III 9/30 at 2,940 ms against 4,779.
+  # - the turns refined on the observation averaged per 1 cm voxel for 10 iterations, the winner
+  #   again on the observation itself (a /tmp prototype, not in the code): 0.828 / 0.453, 0.810 /
+  #   0.383 at 0.62 s (1.5 cm: 164 of 203 at 0.56 s; 1.5 cm and 5 iterations: 161 at 0.32 s).
+  # Kept: the rotation group, best on the whole image, where several shoes share the observation.
+  # registration.don.turn_check=length_axis takes a third of the time.
   turn_check: rotation_group
 # The report's final local refinement, off for the oracle's descriptors: it uses geometry alone and
 # the clutter pulls it. Measured (point-to-plane ICP) with / without: 30/30 both, 1.77 / 0.69 deg
@@ -154,10 +165,11 @@ refine_sigma_init_m: 0.01
 refine_iterations: 30
 # The turn check (pose/turn_check.py): a global registration given the frame's depth also tries the
 # pose it returns (its kept pose of best fitness) turned by turn_check's rotations about the
-# template's principal axes (none: no check), each refined, and returns the one of best coverage (the fraction of observation points within
-# inlier_distance_m of the posed template) - free_space_weight x free-space fraction (the template
-# points more than free_space_margin_m in front of the depth reading at their pixel). The oracle's
-# descriptors know which end is which: none. For DON's, see don.
+# template's principal axes (none: no check), each refined, and returns the one of best coverage
+# (the fraction of observation points within inlier_distance_m of the posed template) -
+# free_space_weight x free-space fraction (the template points more than free_space_margin_m in
+# front of the depth reading at their pixel). The oracle's descriptors know which end is which:
+# none. For DON's, see don.
 turn_check: none
 free_space_margin_m: 0.01
 free_space_weight: 2.0

@@ -375,7 +375,7 @@ MASK_SOURCES = ("none", "maskrcnn", "maskrcnn_slic", "gt")
 DESCRIPTOR_SOURCES = ("don", "oracle")
 METHODS = ("feature_icp", "multilink")
 # multi-link's turned copies of each hypothesis (shoepose.pose.multilink.principal_turns) and the local refinements
-HYPOTHESIS_TURNS = ("none", "half_turns", "rotation_group")
+HYPOTHESIS_TURNS = ("none", "half_turns", "length_axis", "rotation_group")
 REFINE_METHODS = ("icp", "filterreg")
 
 
@@ -527,7 +527,7 @@ class RegistrationConfig:
     weighted Kabsch); ``cull_back_faces``: only template vertices facing the camera take part (here
     and in refinement); without an initial pose, ``hypotheses`` minimal-set poses besides the
     descriptor-only one, each also tried turned about the template's principal axes by
-    ``hypothesis_turns`` (``none``, ``half_turns`` or ``rotation_group``), each run for
+    ``hypothesis_turns`` (one of ``HYPOTHESIS_TURNS``), each run for
     ``hypothesis_iterations`` (0: scored as drawn) on the observation averaged per voxel of
     ``hypothesis_voxel_size_m`` (0: the observation itself) and ranked by ``hypothesis_score``
     (``descriptor`` or ``fitness``), the ``hypotheses_kept`` best going on; at most

@@ -434,7 +434,9 @@ def principal_turns(points_template_m: np.ndarray, turns: str) -> list[np.ndarra
     ``"none"``: the identity alone. ``"half_turns"``: also 180 deg about each principal axis (largest
     spread first). ``"rotation_group"``: the 24 rotations that map the principal axes onto
     themselves or their opposites (the rotation group of a cube aligned with them): every way of
-    laying a shoe's length, width and height along one another's lines.
+    laying a shoe's length, width and height along one another's lines. ``"length_axis"``: the 8 of
+    those that keep the first axis (a shoe's length) on its line: rolled about it by quarter turns,
+    each also end for end (the half-turns about the other two axes and the two diagonals between them).
     """
     if turns not in HYPOTHESIS_TURNS:
         raise ValueError(f"turns: expected one of {', '.join(HYPOTHESIS_TURNS)}, got {turns!r}")
@@ -446,6 +448,8 @@ def principal_turns(points_template_m: np.ndarray, turns: str) -> list[np.ndarra
     else:
         group = Rotation.create_group("O").as_matrix()
         rotations_principal = group[np.argsort([np.linalg.norm(R - np.eye(3)) for R in group], kind="stable")]
+        if turns == "length_axis":
+            rotations_principal = rotations_principal[np.isclose(np.abs(rotations_principal[:, 0, 0]), 1.0)]
     rotations = axes.T @ rotations_principal @ axes  # each (3, 3): from the principal frame to the template's
     return [make_transform(R, centre - R @ centre) for R in rotations]
 
