@@ -145,8 +145,8 @@ don:
   # group 0.837 / 0.463, 0.806 / 0.403):
   # - length_axis, the 7 turns that keep the shoe's length on its line (quarter turns about it, or
   #   end for end): on the 203 validation shoes with true masks they were the only turns that ever
-  #   won. 0.837 / 0.448, 0.810 / 0.363 at 0.59 s per check against 1.95 s (the prototype); Table
-  #   III 9/30 at 2,940 ms against 4,779.
+  #   won. 0.842 / 0.448, 0.810 / 0.363; 0.59 s per check against 1.95 s (the prototype); Table
+  #   III 9/30 at 2,940 ms against 4,779 (each beside another job).
   # - the turns refined on the observation averaged per 1 cm voxel for 10 iterations, the winner
   #   again on the observation itself (a /tmp prototype, not in the code): 0.828 / 0.453, 0.810 /
   #   0.383 at 0.62 s (1.5 cm: 164 of 203 at 0.56 s; 1.5 cm and 5 iterations: 161 at 0.32 s).

@@ -50,8 +50,9 @@ only when its three template edges, at least a fifth of the template's extent, a
 observation's within 10 %. Each of those poses is also tried turned about the template's principal
 axes through its centroid, by ``hypothesis_turns`` (:func:`principal_turns`): ``half_turns``, 180 deg
 about each axis, for a descriptor that does not tell a shoe's heel from its toe, or its top from its
-sole; ``rotation_group``, the 24 rotations that lay the axes along one another's lines, for one that
-does not tell its top from its side either. Each candidate runs ``hypothesis_iterations`` EM
+sole; ``length_axis``, the 8 rotations that keep its length on its line (rolled by quarter turns,
+or end for end); ``rotation_group``, the 24 rotations that lay the axes along one another's lines,
+for one that does not tell its top from its side either. Each candidate runs ``hypothesis_iterations`` EM
 iterations from ``sigma_init_m`` (0: none) and is ranked by ``hypothesis_score``:
 ``"descriptor"``, over template vertices within ``inlier_distance_m`` of their nearest observation
 point, the sum of those pairs' descriptor kernels; ``"fitness"``, the fraction of template
