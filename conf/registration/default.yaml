@@ -106,6 +106,9 @@ don:
   sigma_descriptor: 0.1
   sigma_init_m: 0.1
   hypotheses: 0
+  # length_axis (8 turns that keep the length on its line) here as well as in the turn check
+  # (seventeenth session, Predictor, validation, shoes at least 30 % visible): true masks 0.778,
+  # whole image 0.424, against 0.842 / 0.448 with the rotation group here and length_axis there.
   hypothesis_turns: rotation_group
   hypothesis_iterations: 10
   hypothesis_score: fitness
