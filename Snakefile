@@ -5,6 +5,7 @@
 from pathlib import Path
 
 from shoepose.config import as_dict, compose, to_yaml
+from shoepose.io.bop_results import scales_path
 from shoepose.io.images import atomic_write_text
 from shoepose.paths import ResultPaths
 from shoepose.pose.combinations import combinations

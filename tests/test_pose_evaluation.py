@@ -18,7 +18,7 @@ from shoepose.evaluation.pose_evaluation import (
 )
 from shoepose.geometry.transforms import axis_angle_to_matrix, make_transform
 from shoepose.io.bop import read_bop_scene
-from shoepose.io.bop_results import PoseEstimate, read_bop_results, write_bop_results
+from shoepose.io.bop_results import PoseEstimate, read_bop_results, scales_path, write_bop_results
 
 
 def pose(axis, angle_deg, t_m):
@@ -47,15 +47,28 @@ def test_adds_by_hand():
 
 
 def test_bop_results_round_trip(tmp_path):
-    estimates = [PoseEstimate(3, 7, 1, 0.875, pose([1, 2, 3], 77, [0.05, -0.02, 0.61]), 0.25),
+    estimates = [PoseEstimate(3, 7, 1, 0.875, pose([1, 2, 3], 77, [0.05, -0.02, 0.61]), 0.25, 1.125),
                  PoseEstimate(3, 8, 1, 0.5, np.eye(4), 0.125)]
     path = tmp_path / "results.csv"
     write_bop_results(path, estimates)
     assert path.read_text().splitlines()[0] == "scene_id,im_id,obj_id,score,R,t,time"
+    assert scales_path(path).read_text().splitlines() == ["scene_id,im_id,scale", "3,7,1.125", "3,8,1"]
     back = read_bop_results(path)
-    assert [(e.scene_id, e.im_id, e.obj_id, e.score, e.time_s) for e in back] == [(3, 7, 1, 0.875, 0.25), (3, 8, 1, 0.5, 0.125)]
+    assert [(e.scene_id, e.im_id, e.obj_id, e.score, e.time_s, e.scale) for e in back] == [
+        (3, 7, 1, 0.875, 0.25, 1.125), (3, 8, 1, 0.5, 0.125, 1.0)]
     for a, b in zip(estimates, back):
         np.testing.assert_allclose(b.T_camera_model, a.T_camera_model, atol=1e-8)
+    # a sidecar that disagrees with its CSV is named; a CSV from another tool, without one, is rigid
+    scales_path(path).write_text("scene_id,im_id,scale\n3,7,1.125\n")
+    with pytest.raises(DataFileError, match="results_scales.csv.*one row per estimate"):
+        read_bop_results(path)
+    scales_path(path).write_text("scene_id,im_id,scale\n3,7,1.125\n3,9,1\n")
+    with pytest.raises(DataFileError, match="results_scales.csv.*line 3"):
+        read_bop_results(path)
+    scales_path(path).unlink()
+    assert [e.scale for e in read_bop_results(path)] == [1.0, 1.0]
+    with pytest.raises(ValueError, match="3/7.*scale"):
+        write_bop_results(path, [PoseEstimate(3, 7, 1, 0.5, np.eye(4), 0.1, float("nan"))])
     write_bop_results(path, [])
     assert read_bop_results(path) == []
     path.write_text("scene_id,im_id,obj_id,score,R,t,time\n1,2,3,0.5,1 0 0,0 0 0,0.1\n")

@@ -163,9 +163,10 @@ def test_predict_cli_on_a_frame_and_on_a_don_scene(results, tmp_path):
     assert result.returncode == 0, result.stderr
     record = json.loads((out / "frame.json").read_text())
     assert record["image_size"] == [160, 120] and record["mask_source"] == "maskrcnn_slic"
-    assert len(read_bop_results(out / "poses.csv")) == sum(i["status"] == "ok" for i in record["instances"])
     don = read_config(results / "config.yaml").registration.don  # multilink with DON: the template's size fitted
     assert all((i["scale"] is None) == (i["status"] not in POSED_STATUSES) for i in record["instances"])
+    written = read_bop_results(out / "poses.csv")  # with the scales of its sidecar, in the JSON's order
+    assert [e.scale for e in written] == pytest.approx([i["scale"] for i in record["instances"] if i["status"] == "ok"])
     assert all(don.scale_min <= i["scale"] <= don.scale_max for i in record["instances"] if i["status"] == "ok")
     assert cv2.imread(str(out / "frame_overlay.png")).shape == (120, 160, 3)
     again = shoepose("predict", str(results), "--rgb", str(images / "000000_rgb.png"), "--depth", str(images / "000000_depth.png"),

@@ -8,6 +8,9 @@ import mlflow
 import numpy as np
 import open3d as o3d
 import pytest
+from shoepose.config import read_config
+from shoepose.io.bop_results import read_bop_results, scales_path
+
 from ci_pipeline import REALDATA, REPO, RULES, SNAKEMAKE, clean_env, planned_rules, shoepose, snakemake
 
 def test_dry_run_lists_every_rule(tmp_path):
@@ -66,6 +69,10 @@ def test_pipeline_writes_every_output(pipeline):
     poses = json.loads((results / "poses" / "summary.json").read_text())["combinations"]
     assert len(poses) == 16 and all((results / "poses" / f"{name}.csv").is_file() for name in poses)
     assert poses["multilink-gt-oracle"]["registrations"] > 0
+    don = read_config(results / "config.yaml").registration.don  # DON's rows fit the template's size
+    fitted = [e.scale for e in read_bop_results(results / "poses" / "multilink-gt-don.csv")]
+    assert all(scales_path(results / "poses" / f"{name}.csv").is_file() for name in poses)
+    assert all(don.scale_min <= s <= don.scale_max for s in fitted)
     metrics = json.loads((results / "eval" / "pose_metrics.json").read_text())
     assert set(metrics["ablation"]) == set(poses) and set(metrics["table3"]) == {"don", "oracle"}
     assert all(set(table) == {"feature_icp", "multilink"} for table in metrics["table3"].values())

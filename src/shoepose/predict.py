@@ -355,7 +355,8 @@ def _write_frame(out_dir: Path, name: str, rgb: np.ndarray, camera: PinholeCamer
 
 
 def _estimates(prediction: FramePrediction, im_id: int) -> list[PoseEstimate]:
-    return [PoseEstimate(0, im_id, CLASS_OBJ_ID, i.fitness, i.T_camera_model, prediction.seconds["total"]) for i in prediction.poses]
+    return [PoseEstimate(0, im_id, CLASS_OBJ_ID, i.fitness, i.T_camera_model, prediction.seconds["total"], i.scale)
+            for i in prediction.poses]
 
 
 def predict_frame_files(predictor: Predictor, rgb_path: Path, depth_path: Path, camera_path: Path, out_dir: Path) -> FramePrediction:

@@ -8,6 +8,7 @@ rule estimate_poses:
         template=rules.fuse_template.output.summary,
     output:
         csvs=[str(P.poses_dir / f"{c.name}.csv") for c in combinations(CFG.estimate_poses)],
+        scales=[str(scales_path(P.poses_dir / f"{c.name}.csv")) for c in combinations(CFG.estimate_poses)],
         summary=str(P.poses_dir / "summary.json"),
     params:
         estimate_poses=as_dict(CFG.estimate_poses),

@@ -112,8 +112,8 @@ def overlays_figure(
     name: str, estimates_csv: Path, clutter_dir: Path, template_points_m: np.ndarray, T_template_model: np.ndarray,
     model_points_m: dict[int, np.ndarray], count: int, path: Path,
 ) -> None:
-    """For ``count`` images: the template at each estimated pose (left) and the true meshes (right),
-    projected onto the RGB image; the report's Figures 11 and 12 in 2-D."""
+    """For ``count`` images: the template at each estimated pose and fitted scale (left) and the true
+    meshes (right), projected onto the RGB image; the report's Figures 11 and 12 in 2-D."""
     estimates = read_bop_results(estimates_csv)
     keys = sorted({(e.scene_id, e.im_id) for e in estimates})[:count]
     if not keys:  # nothing estimated at all: show the first images with their truth alone
@@ -121,7 +121,7 @@ def overlays_figure(
                 for im_id in read_bop_scene(d).images][:count]
     fig, axes = plt.subplots(len(keys), 2, figsize=(8, 3.1 * len(keys)), squeeze=False)
     palette = plt.get_cmap("tab10")
-    T_model_template = invert_transform(T_template_model)
+    template_points_model_m = transform_points(invert_transform(T_template_model), template_points_m)
     for (scene_id, im_id), (ax_est, ax_gt) in zip(keys, axes):
         scene = read_bop_scene(Path(clutter_dir) / f"{scene_id:06d}")
         image = scene.images[im_id]
@@ -133,7 +133,7 @@ def overlays_figure(
             ax.axis("off")
         mine = [e for e in estimates if (e.scene_id, e.im_id) == (scene_id, im_id)]
         for k, e in enumerate(mine):
-            uv, _ = project(image.camera, transform_points(e.T_camera_model @ T_model_template, template_points_m))
+            uv, _ = project(image.camera, transform_points(e.T_camera_model, e.scale * template_points_model_m))
             ax_est.scatter(uv[:, 0], uv[:, 1], s=0.3, color=palette(k % 10), alpha=0.6)
         for k, gt in enumerate(image.gts):
             uv, _ = project(image.camera, transform_points(gt.T_camera_model, model_points_m[gt.obj_id]))

@@ -235,15 +235,16 @@ def estimate_poses(
                         stats[combo.name]["registration_seconds"] += done.result.seconds
                         if done.result.status == "ok":
                             stats[combo.name]["ok"] += 1
-                            image_estimates.append((done.result.fitness, done.result.T_camera_template @ T_template_model))
+                            image_estimates.append((done.result.fitness, done.result.T_camera_template @ T_template_model,
+                                                    done.result.scale))
                 stats[combo.name]["image_seconds"] += seconds
-                scores = np.array([score for score, _ in image_estimates])
-                poses = np.array([T for _, T in image_estimates]).reshape(-1, 4, 4)
+                scores = np.array([score for score, _, _ in image_estimates])
+                poses = np.array([T for _, T, _ in image_estimates]).reshape(-1, 4, 4)
                 duplicate = duplicate_poses(scores, poses, registration.duplicate_distance_m)
                 stats[combo.name]["duplicates"] += int(duplicate.sum())
                 estimates[combo.name] += [
-                    PoseEstimate(int(scene_dir.name), im_id, CLASS_OBJ_ID, score, T, seconds)
-                    for score, T, dropped in zip(scores, poses, duplicate) if not dropped
+                    PoseEstimate(int(scene_dir.name), im_id, CLASS_OBJ_ID, score, T, seconds, scale)
+                    for (score, T, scale), dropped in zip(image_estimates, duplicate) if not dropped
                 ]
 
     out_dir = Path(out_dir)
