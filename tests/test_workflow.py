@@ -3,6 +3,7 @@
 import json
 import re
 import subprocess
+from dataclasses import replace
 
 import mlflow
 import numpy as np
@@ -10,6 +11,7 @@ import open3d as o3d
 import pytest
 from shoepose.config import read_config
 from shoepose.io.bop_results import read_bop_results, scales_path
+from shoepose.pose.pipeline import estimate_poses
 
 from ci_pipeline import REALDATA, REPO, RULES, SNAKEMAKE, clean_env, planned_rules, shoepose, snakemake
 
@@ -118,6 +120,30 @@ def test_parallel_jobs_lose_no_run_and_no_metric(pipeline):
         assert steps == list(range(1, iterations + 1)), (stage, steps)
     for run in runs:
         assert run.data.metrics, f"{run.info.run_name} logged no metric"
+
+
+def test_estimate_poses_gives_in_one_process_what_its_workers_gave(pipeline, tmp_path):
+    """The DAG ran estimate_poses with --cores 2, two worker processes; one process gives the same
+    estimates (every image draws from its own seeded generator)."""
+    results = pipeline / "results" / "ci"
+    client = mlflow.tracking.MlflowClient(f"sqlite:///{pipeline}/results/mlflow.db")
+    runs = client.search_runs([client.get_experiment_by_name("shoepose").experiment_id], "attributes.run_name = 'estimate_poses'")
+    assert runs[0].data.params["workers"] == "2"
+    config = read_config(results / "config.yaml")
+    cfg = replace(config.estimate_poses, mask_sources=["gt"], descriptor_sources=["oracle"], methods=["multilink"])
+    args = (cfg, config.registration, config.maskrcnn, config.detection, config.slic, config.descriptors,
+            results / "scenes" / "clutter", results / "scenes" / "single", results / "maskrcnn" / "model.pt",
+            results / "slic" / "search.json", results / "descriptors" / "model.pt", results / "templates", tmp_path)
+    with pytest.raises(ValueError, match="workers: expected at least 1, got 0"):
+        estimate_poses(*args, workers=0)
+    estimate_poses(*args, workers=1)
+    alone = read_bop_results(tmp_path / "multilink-gt-oracle.csv")
+    pooled = read_bop_results(results / "poses" / "multilink-gt-oracle.csv")
+    assert len(alone) == len(pooled) > 0
+    for a, b in zip(alone, pooled):
+        assert (a.scene_id, a.im_id) == (b.scene_id, b.im_id)
+        np.testing.assert_allclose([a.score, a.scale], [b.score, b.scale], atol=1e-6)
+        np.testing.assert_allclose(a.T_camera_model, b.T_camera_model, atol=1e-6)
 
 
 def test_nothing_to_do_then_only_the_changed_stage(pipeline):

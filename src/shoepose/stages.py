@@ -317,20 +317,23 @@ def estimate_poses_stage(
     descriptors: DescriptorsConfig,
     inputs: dict[str, Path],
     out_dir: Path,
+    workers: int = 1,
 ) -> None:
     """The ``estimate_poses`` rule: one BOP results CSV per mask x descriptor x method combination.
 
     ``inputs``: ``clutter``, ``single``, ``maskrcnn_model``, ``slic_search``, ``descriptor_model``, ``template``.
+    ``workers``: images registered at once, each in its own process (the rule's ``threads``).
     """
     from shoepose.pose.pipeline import estimate_poses
 
     params = {"estimate_poses": as_dict(cfg), "registration": as_dict(registration), "maskrcnn": as_dict(maskrcnn),
-              "detection": as_dict(detection), "slic": as_dict(slic), "descriptors": as_dict(descriptors)}
+              "detection": as_dict(detection), "slic": as_dict(slic), "descriptors": as_dict(descriptors),
+              "workers": workers}
     with stage_run("estimate_poses", ctx.tracking, ctx.profile, params) as run:
         run.log_metrics(estimate_poses(
             cfg, registration, maskrcnn, detection, slic, descriptors, Path(inputs["clutter"]), Path(inputs["single"]),
             Path(inputs["maskrcnn_model"]), Path(inputs["slic_search"]), Path(inputs["descriptor_model"]),
-            Path(inputs["template"]), Path(out_dir),
+            Path(inputs["template"]), Path(out_dir), workers,
         ))
         run.log_artifact(Path(out_dir) / "summary.json")
 

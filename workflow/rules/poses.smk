@@ -17,6 +17,7 @@ rule estimate_poses:
         detection=as_dict(CFG.detection),
         slic=as_dict(CFG.slic),
         descriptors=as_dict(CFG.descriptors),
+    threads: workflow.cores
     log:
         str(P.logs_dir / "estimate_poses.log"),
     benchmark:

@@ -28,9 +28,12 @@ Conventions, stated once:
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Callable
@@ -156,6 +159,113 @@ class _Segmenter:
         return out
 
 
+class _ImageEstimator:
+    """Everything that registering one clutter image needs, loaded once per process: the models, the
+    template and the settings. Calling it with ``(scene_dir, im_id)`` gives, per combination name,
+    the image's estimates (duplicates dropped) and its counts (the keys of ``_STATS``)."""
+
+    def __init__(
+        self,
+        cfg: EstimatePosesConfig,
+        registration: RegistrationConfig,
+        maskrcnn: MaskRCNNConfig,
+        detection: DetectionConfig,
+        slic: SlicConfig,
+        descriptors: DescriptorsConfig,
+        single_scenes_dir: Path,
+        maskrcnn_model_path: Path,
+        descriptor_model_path: Path,
+        template_dir: Path,
+    ) -> None:
+        self.cfg, self.registration = cfg, registration
+        self.combos = combinations(cfg)
+        self.sources = sorted({c.masks for c in self.combos})
+        uses_maskrcnn = bool({"maskrcnn", "maskrcnn_slic"} & set(self.sources))
+        self.segmenter = _Segmenter(Path(maskrcnn_model_path) if uses_maskrcnn else None, maskrcnn, detection, slic)
+        self.network = load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors)
+        self.fused = read_template(Path(template_dir))
+        self.T_template_model = template_to_model(self.fused, Path(single_scenes_dir))
+        self.templates = registration_templates(self.fused, self.T_template_model, registration)
+        self.scenes: dict[Path, BopScene] = {}
+
+    def __call__(self, scene_dir: Path, im_id: int) -> dict[str, tuple[list[PoseEstimate], dict[str, float]]]:
+        cfg, registration = self.cfg, self.registration
+        if scene_dir not in self.scenes:
+            self.scenes[scene_dir] = read_bop_scene(scene_dir)
+        scene = self.scenes[scene_dir]
+        camera = scene.images[im_id].camera
+        rgb, depth_m = scene.rgb(im_id), scene.depth_m(im_id)
+        masks = self.segmenter.masks(self.sources, scene, im_id, rgb, depth_m)
+        start = time.perf_counter()
+        view = DepthView(camera, depth_m)  # the whole frame, for the turn check
+        depth_m = without_support_plane(camera, depth_m, registration)  # what every mask is observed in
+        plane_seconds = time.perf_counter() - start
+        # one descriptor image per image and source; a crop network's (None here) is made per mask
+        descriptor_images, descriptor_seconds = {"don": None}, {"oracle": 0.0, "don": 0.0}
+        if "don" in cfg.descriptor_sources and not self.network.crop_size:
+            start = time.perf_counter()
+            descriptor_images["don"] = compute_descriptors(self.network, rgb)
+            descriptor_seconds["don"] = time.perf_counter() - start
+        if "oracle" in cfg.descriptor_sources:
+            descriptor_images["oracle"] = oracle_descriptors(scene, im_id)
+        out = {}
+        for (mask_source, descriptor_source), group in itertools.groupby(self.combos, key=lambda c: (c.masks, c.descriptors)):
+            mask_list, mask_seconds = masks[mask_source]
+            observe_mask = observer(camera, depth_m, rgb, descriptor_images[descriptor_source], self.network, registration)
+            observations = []
+            for mask in mask_list:
+                start = time.perf_counter()
+                observations.append((mask, observe_mask(mask), time.perf_counter() - start))
+            source_registration = registration_for_source(registration, descriptor_source)
+            for combo in group:
+                stats = dict.fromkeys(_STATS, 0.0)
+                image_estimates, seconds = [], plane_seconds + mask_seconds + descriptor_seconds[descriptor_source]
+                rng = np.random.default_rng([registration.seed, int(scene_dir.name), im_id])
+                for mask, observation, observation_seconds in observations:
+                    seconds += observation_seconds
+                    for done in register_mask(
+                        combo.method, self.templates[descriptor_source], self.fused.points_m, mask, observation,
+                        observe_mask, camera, depth_m, source_registration, rng, view,
+                    ):  # fmt: skip
+                        seconds += done.seconds
+                        stats["registrations"] += 1
+                        stats["rest_registrations"] += done.round > 0
+                        stats["registration_seconds"] += done.result.seconds
+                        if done.result.status == "ok":
+                            stats["ok"] += 1
+                            image_estimates.append((done.result.fitness, done.result.T_camera_template @ self.T_template_model,
+                                                    done.result.scale))
+                stats["image_seconds"] = seconds
+                scores = np.array([score for score, _, _ in image_estimates])
+                poses = np.array([T for _, T, _ in image_estimates]).reshape(-1, 4, 4)
+                duplicate = duplicate_poses(scores, poses, registration.duplicate_distance_m)
+                stats["duplicates"] = int(duplicate.sum())
+                out[combo.name] = ([
+                    PoseEstimate(int(scene_dir.name), im_id, CLASS_OBJ_ID, score, T, seconds, scale)
+                    for (score, T, scale), dropped in zip(image_estimates, duplicate) if not dropped
+                ], stats)
+        return out
+
+
+# an image's counts, summed over the images per combination
+_STATS = ("registrations", "rest_registrations", "ok", "duplicates", "registration_seconds", "image_seconds")
+
+_worker_estimator: _ImageEstimator | None = None  # this worker process's, set by _start_worker
+
+
+def _start_worker(estimator_args: tuple) -> None:
+    """A worker process's set-up: one torch thread (the workers share the cores), its own models."""
+    import torch
+
+    global _worker_estimator
+    torch.set_num_threads(1)
+    _worker_estimator = _ImageEstimator(*estimator_args)
+
+
+def _estimate_in_worker(image: tuple[Path, int]) -> dict[str, tuple[list[PoseEstimate], dict[str, float]]]:
+    return _worker_estimator(*image)
+
+
 def estimate_poses(
     cfg: EstimatePosesConfig,
     registration: RegistrationConfig,
@@ -170,82 +280,48 @@ def estimate_poses(
     descriptor_model_path: Path,
     template_dir: Path,
     out_dir: Path,
+    workers: int = 1,
 ) -> dict[str, float]:
     """Write ``out_dir/<method>-<masks>-<descriptors>.csv`` for every combination and
     ``out_dir/summary.json`` (per combination: registrations, of them those of a mask's rest, those
     that succeeded, estimates, mean seconds per image and ms per registration); returns those as
-    flat metrics."""
-    combos = combinations(cfg)
-    sources = sorted({c.masks for c in combos})
-    slic = slic_with_k_star(slic, Path(slic_search_path)) if "maskrcnn_slic" in sources else slic
-    uses_maskrcnn = bool({"maskrcnn", "maskrcnn_slic"} & set(sources))
-    segmenter = _Segmenter(Path(maskrcnn_model_path) if uses_maskrcnn else None, maskrcnn, detection, slic)
-    network = load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors)
-    fused = read_template(Path(template_dir))
-    T_template_model = template_to_model(fused, Path(single_scenes_dir))
-    templates = registration_templates(fused, T_template_model, registration)
+    flat metrics.
 
-    estimates: dict[str, list[PoseEstimate]] = {c.name: [] for c in combos}
-    stats = {
-        c.name: {"registrations": 0, "rest_registrations": 0, "ok": 0, "duplicates": 0, "registration_seconds": 0.0,
-                 "image_seconds": 0.0}
-        for c in combos
-    }
-    scenes = {d: read_bop_scene(d) for d in sorted(p for p in Path(clutter_dir).iterdir() if p.is_dir())}
-    images = [(d, im_id) for d, scene in scenes.items() for im_id in scene.images]
+    ``workers`` > 1 registers that many images at once, each in its own process (started with
+    ``spawn``, so a script that calls this must keep its work under ``if __name__ == "__main__"``)
+    with its own copy of the models and one torch thread. Every image draws from its own seeded
+    generator, so the estimates do not depend on ``workers``; the times do, as the processes share
+    the machine.
+    """
+    if workers < 1:
+        raise ValueError(f"workers: expected at least 1, got {workers}")
+    combos = combinations(cfg)
+    if "maskrcnn_slic" in {c.masks for c in combos}:
+        slic = slic_with_k_star(slic, Path(slic_search_path))
+    estimator_args = (cfg, registration, maskrcnn, detection, slic, descriptors, Path(single_scenes_dir),
+                      Path(maskrcnn_model_path), Path(descriptor_model_path), Path(template_dir))
+    scene_dirs = sorted(p for p in Path(clutter_dir).iterdir() if p.is_dir())
+    images = [(d, im_id) for d in scene_dirs for im_id in read_bop_scene(d).images]
     if cfg.max_images:
         images = images[: cfg.max_images]
-    for scene_dir, im_id in tqdm(images, desc="estimate_poses", unit="image"):
-        scene = scenes[scene_dir]
-        camera = scene.images[im_id].camera
-        rgb, depth_m = scene.rgb(im_id), scene.depth_m(im_id)
-        masks = segmenter.masks(sources, scene, im_id, rgb, depth_m)
-        start = time.perf_counter()
-        view = DepthView(camera, depth_m)  # the whole frame, for the turn check
-        depth_m = without_support_plane(camera, depth_m, registration)  # what every mask is observed in
-        plane_seconds = time.perf_counter() - start
-        # one descriptor image per image and source; a crop network's (None here) is made per mask
-        descriptor_images, descriptor_seconds = {"don": None}, {"oracle": 0.0, "don": 0.0}
-        if "don" in cfg.descriptor_sources and not network.crop_size:
-            start = time.perf_counter()
-            descriptor_images["don"] = compute_descriptors(network, rgb)
-            descriptor_seconds["don"] = time.perf_counter() - start
-        if "oracle" in cfg.descriptor_sources:
-            descriptor_images["oracle"] = oracle_descriptors(scene, im_id)
-        for (mask_source, descriptor_source), group in itertools.groupby(combos, key=lambda c: (c.masks, c.descriptors)):
-            mask_list, mask_seconds = masks[mask_source]
-            observe_mask = observer(camera, depth_m, rgb, descriptor_images[descriptor_source], network, registration)
-            observations = []
-            for mask in mask_list:
-                start = time.perf_counter()
-                observations.append((mask, observe_mask(mask), time.perf_counter() - start))
-            source_registration = registration_for_source(registration, descriptor_source)
-            for combo in group:
-                image_estimates, seconds = [], plane_seconds + mask_seconds + descriptor_seconds[descriptor_source]
-                rng = np.random.default_rng([registration.seed, int(scene_dir.name), im_id])
-                for mask, observation, observation_seconds in observations:
-                    seconds += observation_seconds
-                    for done in register_mask(
-                        combo.method, templates[descriptor_source], fused.points_m, mask, observation, observe_mask,
-                        camera, depth_m, source_registration, rng, view,
-                    ):  # fmt: skip
-                        seconds += done.seconds
-                        stats[combo.name]["registrations"] += 1
-                        stats[combo.name]["rest_registrations"] += done.round > 0
-                        stats[combo.name]["registration_seconds"] += done.result.seconds
-                        if done.result.status == "ok":
-                            stats[combo.name]["ok"] += 1
-                            image_estimates.append((done.result.fitness, done.result.T_camera_template @ T_template_model,
-                                                    done.result.scale))
-                stats[combo.name]["image_seconds"] += seconds
-                scores = np.array([score for score, _, _ in image_estimates])
-                poses = np.array([T for _, T, _ in image_estimates]).reshape(-1, 4, 4)
-                duplicate = duplicate_poses(scores, poses, registration.duplicate_distance_m)
-                stats[combo.name]["duplicates"] += int(duplicate.sum())
-                estimates[combo.name] += [
-                    PoseEstimate(int(scene_dir.name), im_id, CLASS_OBJ_ID, score, T, seconds, scale)
-                    for (score, T, scale), dropped in zip(image_estimates, duplicate) if not dropped
-                ]
+
+    estimates: dict[str, list[PoseEstimate]] = {c.name: [] for c in combos}
+    stats = {c.name: dict.fromkeys(_STATS, 0.0) for c in combos}
+    with contextlib.ExitStack() as stack:
+        if workers == 1:
+            estimator = _ImageEstimator(*estimator_args)
+            per_image = (estimator(*image) for image in images)
+        else:
+            pool = stack.enter_context(ProcessPoolExecutor(
+                max_workers=max(1, min(workers, len(images))), mp_context=multiprocessing.get_context("spawn"),
+                initializer=_start_worker, initargs=(estimator_args,),
+            ))  # fmt: skip
+            per_image = pool.map(_estimate_in_worker, images)
+        for image_results in tqdm(per_image, total=len(images), desc="estimate_poses", unit="image"):
+            for name, (image_estimates, image_stats) in image_results.items():
+                estimates[name] += image_estimates
+                for key, value in image_stats.items():
+                    stats[name][key] += value
 
     out_dir = Path(out_dir)
     summary = {}
@@ -254,10 +330,10 @@ def estimate_poses(
         s = stats[combo.name]
         summary[combo.name] = {
             "images": len(images),
-            "registrations": s["registrations"],
-            "rest_registrations": s["rest_registrations"],
-            "registered": s["ok"],
-            "duplicates": s["duplicates"],
+            "registrations": int(s["registrations"]),
+            "rest_registrations": int(s["rest_registrations"]),
+            "registered": int(s["ok"]),
+            "duplicates": int(s["duplicates"]),
             "estimates": len(estimates[combo.name]),
             "seconds_per_image": s["image_seconds"] / max(1, len(images)),
             "ms_per_registration": 1000 * s["registration_seconds"] / max(1, s["registrations"]),

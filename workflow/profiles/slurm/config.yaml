@@ -24,6 +24,8 @@ set-resources:
   estimate_poses:
     mem_mb: 16000
     runtime: 240
+    cpus_per_task: 8
 set-threads:
   train_maskrcnn: 8
   train_descriptors: 8
+  estimate_poses: 8
