@@ -218,7 +218,7 @@ class _ImageEstimator:
                 observations.append((mask, observe_mask(mask), time.perf_counter() - start))
             source_registration = registration_for_source(registration, descriptor_source)
             for combo in group:
-                stats = dict.fromkeys(_STATS, 0.0)
+                stats = dict.fromkeys(_STATS, 0)
                 image_estimates, seconds = [], plane_seconds + mask_seconds + descriptor_seconds[descriptor_source]
                 rng = np.random.default_rng([registration.seed, int(scene_dir.name), im_id])
                 for mask, observation, observation_seconds in observations:
@@ -306,7 +306,7 @@ def estimate_poses(
         images = images[: cfg.max_images]
 
     estimates: dict[str, list[PoseEstimate]] = {c.name: [] for c in combos}
-    stats = {c.name: dict.fromkeys(_STATS, 0.0) for c in combos}
+    stats = {c.name: dict.fromkeys(_STATS, 0) for c in combos}
     with contextlib.ExitStack() as stack:
         if workers == 1:
             estimator = _ImageEstimator(*estimator_args)
@@ -330,10 +330,10 @@ def estimate_poses(
         s = stats[combo.name]
         summary[combo.name] = {
             "images": len(images),
-            "registrations": int(s["registrations"]),
-            "rest_registrations": int(s["rest_registrations"]),
-            "registered": int(s["ok"]),
-            "duplicates": int(s["duplicates"]),
+            "registrations": s["registrations"],
+            "rest_registrations": s["rest_registrations"],
+            "registered": s["ok"],
+            "duplicates": s["duplicates"],
             "estimates": len(estimates[combo.name]),
             "seconds_per_image": s["image_seconds"] / max(1, len(images)),
             "ms_per_registration": 1000 * s["registration_seconds"] / max(1, s["registrations"]),
