@@ -138,7 +138,7 @@ def test_twist_exp_and_log_invert_each_other(angle_rad):
 
 
 def test_twist_rejects_wrong_shapes():
-    with pytest.raises(ValueError, match=r"xi: expected shape \(6\), got \(5,\)"):
+    with pytest.raises(ValueError, match=r"xi: expected shape \(6,\) or \(K, 6\), got \(5,\)"):
         twist_to_transform(np.zeros(5))
     with pytest.raises(ValueError, match=r"T: expected shape \(4x4\), got \(3, 3\)"):
         transform_to_twist(np.eye(3))
@@ -238,6 +238,25 @@ def test_truncated_e_step_matches_the_brute_force_sum(sigma_m, cfg):
         assert np.max(np.abs(fast.m0 - exact.m0) / exact.m0) < 0.01
         assert target_error_m.max() < 0.03 * sigma_m
     assert np.all(fast.m0 <= exact.m0 + 1e-12)  # truncation only drops links
+
+
+def test_truncated_e_step_with_a_kernel_per_vertex_sums_each_within_its_own():
+    """Vertices of several hypotheses at once, each at its own kernel (the wide ones summed over every
+    pair, the narrow ones found by the KD-tree search): each vertex's sums are its exact joint
+    kernel's over the observation points within 3 of its own sigmas."""
+    rng = np.random.default_rng(4)
+    u, f = rng.uniform(0, 0.2, (900, 3)), rng.uniform(0, 1, (900, 3))
+    p, g = rng.uniform(0, 0.2, (300, 3)), rng.uniform(0, 1, (300, 3))
+    sigma_m = np.repeat([0.1, 0.005, 0.0052, 0.02], 75)
+    index = index_observation(u, f)
+    assert multilink_module._dense_is_cheaper(0.3, index) and not multilink_module._dense_is_cheaper(0.06, index)
+    sums = kernel_sums_truncated(p, g, index, sigma_m, 0.3, 3.0)
+    distance2 = ((p[:, None] - u[None]) ** 2).sum(axis=2)
+    K = np.exp(-0.5 * (distance2 / sigma_m[:, None] ** 2 + ((g[:, None] - f[None]) ** 2).sum(axis=2) / 0.3**2))
+    K[distance2 > (3 * sigma_m[:, None]) ** 2] = 0.0
+    np.testing.assert_allclose(sums.m0, K.sum(axis=1), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(sums.m1, K @ u, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(sums.m2, K @ (u * u).sum(axis=1), rtol=1e-9, atol=1e-12)
 
 
 # --------------------------------------------------------------------------- the observation
@@ -468,10 +487,14 @@ def test_geometric_filterreg_recovers_a_local_offset(shoe, template, cfg):
     observation = observe(points_camera, np.zeros((len(points_camera), 3)), cfg)
     offset = make_transform(axis_angle_to_matrix(rng.normal(size=3), np.radians(8.0)), [0.02, 0.0, 0.0])
     T_start = T_true @ offset  # about the template origin
-    args = (template.points_m, template.normals, template.centre_m, observation.points_camera_m, T_start, 1.0)
-    T, scale = geometric_filterreg(*args, 0.01, 30, cfg)
+    args = (template.points_m, template.normals, template.centre_m, observation.points_camera_m, T_start[None], [1.0])
+    [(T, scale)] = geometric_filterreg(*args, 0.01, 30, cfg)
     degrees, metres = pose_errors(T, T_true)
     assert degrees < 2.0 and metres < 0.005 and scale == 1.0, (degrees, metres, scale)
+    far = make_transform(np.eye(3), [0.0, 0.0, 5.0])  # 5 m away: no observation point within the kernel
+    both = geometric_filterreg(*args[:4], np.stack([far, T_start]), [1.0, 1.0], 0.01, 30, cfg)
+    assert both[0] is None and np.array_equal(both[1][0], T), "each start goes as it would alone"
+    assert geometric_filterreg(*args[:4], far[None], [1.0], 0.01, 30, cfg) == [None]
     with pytest.raises(ValueError, match=r"expected sigma_init_m >= sigma_min_m = 0\.004 and iterations >= 1, got 0\.001 and 30"):
         geometric_filterreg(*args, 0.001, 30, cfg)
 
@@ -496,8 +519,8 @@ def test_register_returns_the_kept_hypothesis_of_best_fitness(template, don_view
     )  # fmt: skip
     assert len(kept) == settings.hypotheses_kept
     tree = cKDTree(observation.points_camera_m)
-    refined = [refine(template.points_m, template.normals, template.centre_m, observation.points_camera_m,
-                      observation.normals_camera, T, scale, settings) for T, _, scale in kept]  # fmt: skip
+    refined = refine(template.points_m, template.normals, template.centre_m, observation.points_camera_m,
+                     observation.normals_camera, [(T, scale) for T, _, scale in kept], settings)  # fmt: skip
     scores = [fitness(scale_about(template.points_m, template.centre_m, scale), T, tree, settings.inlier_distance_m)
               for T, scale in refined]  # fmt: skip
     result = register("multilink", template, observation, settings)
@@ -537,17 +560,16 @@ def test_register_drops_a_kept_pose_that_cannot_be_refined(template, don_view, m
     calls = []
 
     def refine_all_but_the_first(*args):
-        calls.append(len(calls))
-        if len(calls) == 1:
-            raise NoCorrespondences("no observation point within the kernel")
-        return refine(*args)
+        refined = refine(*args)
+        calls.append(len(refined))
+        return [None, *refined[1:]]
 
     monkeypatch.setattr(registration_module, "refine", refine_all_but_the_first)
     result = register("multilink", template, observation, settings)
-    assert result.status == "ok" and len(calls) == settings.hypotheses_kept
+    assert result.status == "ok" and calls == [settings.hypotheses_kept]
 
     def refine_none(*args):
-        raise NoCorrespondences("no observation point within the kernel")
+        return [None] * len(refine(*args))
 
     monkeypatch.setattr(registration_module, "refine", refine_none)
     result = register("multilink", template, observation, settings)
@@ -563,16 +585,15 @@ def test_hypotheses_run_on_the_coarse_observation_and_the_kept_on_the_observatio
     seen = []
     em = multilink_module._em
 
-    def recording_em(problem, *args, **kwargs):
-        seen.append(len(problem.index.points_camera_m))
-        return em(problem, *args, **kwargs)
+    def recording_em(problem, T, *args, **kwargs):
+        seen.append((len(problem.index.points_camera_m), len(T)))
+        return em(problem, T, *args, **kwargs)
 
     monkeypatch.setattr(multilink_module, "_em", recording_em)
     result = register("multilink", template, observation, settings)
     turns = len(principal_turns(template.points_m, settings.hypothesis_turns))
-    assert seen[:turns] == [len(coarse)] * turns and len(coarse) < len(observation.points_camera_m)
-    kept = settings.hypotheses_kept
-    assert seen[turns : turns + kept] == [len(observation.points_camera_m)] * kept
+    assert len(coarse) < len(observation.points_camera_m)
+    assert seen[:2] == [(len(coarse), turns), (len(observation.points_camera_m), settings.hypotheses_kept)]
     degrees, metres = pose_errors(result.T_camera_template, T_true)
     assert result.status == "ok" and degrees < 5.0 and metres < 0.01, (degrees, metres)
 
@@ -587,14 +608,11 @@ def test_multilink_drops_a_kept_pose_that_loses_every_link(template, don_view, m
             observation.descriptors)  # fmt: skip
 
     def losing_em(lost: int):
-        calls = []
-
         def run(problem, *rest, **kwargs):
-            if len(problem.index.points_camera_m) == full:
-                calls.append(len(calls))
-                if len(calls) <= lost:
-                    raise NoCorrespondences("no vertex within the kernel")
-            return em(problem, *rest, **kwargs)
+            runs = em(problem, *rest, **kwargs)
+            if len(problem.index.points_camera_m) == full:  # the kept hypotheses' runs: the first `lost` lose
+                runs = runs._replace(lost=np.arange(len(runs.lost)) < lost)
+            return runs
 
         return run
 
@@ -605,9 +623,35 @@ def test_multilink_drops_a_kept_pose_that_loses_every_link(template, don_view, m
         multilink(*args, None, settings, np.random.default_rng(0))
 
 
+def test_em_runs_side_by_side_go_as_each_alone(template, don_view):
+    """EM from several poses at once (different kernels, budgets and scales, one start out of reach)
+    gives each run what it gives alone."""
+    _, observation, settings = don_view
+    problem = multilink_module._problem(
+        template.points_m, template.normals, template.descriptors, observation.points_camera_m,
+        observation.descriptors, template.centre_m, settings,
+    )  # fmt: skip
+    rng = np.random.default_rng(5)
+    centre = observation.points_camera_m.mean(axis=0)
+    turns = [axis_angle_to_matrix(rng.normal(size=3), rng.uniform(0, np.pi)) for _ in range(4)]
+    starts = np.stack([make_transform(R, centre) for R in turns])
+    starts[3, :3, 3] += 5.0  # out of reach of every observation point
+    sigmas, budgets = np.array([0.1, 0.02, 0.006, 0.01]), np.array([30, 5, 30, 30])
+    scales = np.array([1.0, 1.1, 0.95, 1.0])
+    together = multilink_module._em(problem, starts, sigmas, budgets, settings, scales)
+    assert together.lost.tolist() == [False, False, False, True] and together.iterations[1] == 5
+    for k in range(3):
+        one = slice(k, k + 1)
+        alone = multilink_module._em(problem, starts[one], sigmas[one], budgets[k], settings, scales[one])
+        np.testing.assert_allclose(together.T[k], alone.T[0], atol=1e-9)
+        assert together.iterations[k] == alone.iterations[0] and not alone.lost[0]
+        np.testing.assert_allclose(together.sigma_m[one], alone.sigma_m, rtol=1e-9)
+        np.testing.assert_allclose(together.scale[one], alone.scale, rtol=1e-9)
+
+
 def test_facing_camera_culls_the_far_side(template):
     T = make_transform(np.eye(3), [0.0, 0.0, 0.6])
-    facing = facing_camera(T, template.points_m, template.normals)
+    facing = facing_camera(transform_points(T, template.points_m), rotate_vectors(T, template.normals))
     assert 0.3 < facing.mean() < 0.7
     assert template.normals[facing, 2].mean() < 0 < template.normals[~facing, 2].mean()  # towards the camera: -z
 

@@ -6,8 +6,9 @@ Conventions (stated once for shoepose):
   radians (axis times angle), ``v`` (3,) the translational part in metres. Its matrix is
   ``[[hat(omega), v], [0, 0]]`` with ``hat(w) @ x = w x x`` (cross product).
 - ``twist_to_transform(xi)`` is the matrix exponential of that 4x4 matrix, a rigid transform
-  (``shoepose.geometry.transforms`` conventions); ``transform_to_twist`` is its inverse with the
-  rotation angle in [0, pi]. At exactly pi the axis sign is ambiguous; either one is returned.
+  (``shoepose.geometry.transforms`` conventions), for one twist or a stack of them;
+  ``transform_to_twist`` is its inverse (of one transform) with the rotation angle in [0, pi].
+  At exactly pi the axis sign is ambiguous; either one is returned.
 - The translation of ``exp(xi)`` is ``V(omega) @ v``, not ``v``: ``V = I + (1 - cos a) / a^2 hat
   + (a - sin a) / a^3 hat^2`` with ``a = |omega|``.
 
@@ -26,31 +27,46 @@ _SMALL_ANGLE_RAD = 1e-4  # below it: Taylor series (truncation error ~ a^4 / 504
 
 
 def hat(omega: np.ndarray) -> np.ndarray:
-    """The (3, 3) skew-symmetric matrix of the (3,) vector ``omega``: ``hat(omega) @ x = omega x x``."""
-    x, y, z = _check_shape("omega", np.reshape(omega, -1), (3,))
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    """The skew-symmetric matrices (..., 3, 3) of the vectors ``omega`` (..., 3): ``hat(omega) @ x = omega x x``."""
+    omega = np.asarray(omega, dtype=np.float64)
+    if omega.ndim == 0 or omega.shape[-1] != 3:
+        raise ValueError(f"omega: expected shape (..., 3), got {omega.shape}")
+    W = np.zeros((*omega.shape, 3))
+    W[..., 2, 1], W[..., 0, 2], W[..., 1, 0] = omega[..., 0], omega[..., 1], omega[..., 2]
+    W[..., 1, 2], W[..., 2, 0], W[..., 0, 1] = -omega[..., 0], -omega[..., 1], -omega[..., 2]
+    return W
 
 
-def _exp_coefficients(angle_rad: float) -> tuple[float, float, float]:
-    """``sin a / a``, ``(1 - cos a) / a^2`` and ``(a - sin a) / a^3`` for ``a = angle_rad >= 0``."""
-    a = angle_rad
-    if a < _SMALL_ANGLE_RAD:
-        a2 = a * a
-        return 1.0 - a2 / 6.0, 0.5 - a2 / 24.0, 1.0 / 6.0 - a2 / 120.0
-    half_sinc = np.sin(0.5 * a) / (0.5 * a)
-    return np.sin(a) / a, 0.5 * half_sinc**2, (a - np.sin(a)) / a**3  # 1 - cos a = 2 sin^2(a / 2)
+def _exp_coefficients(angle_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``sin a / a``, ``(1 - cos a) / a^2`` and ``(a - sin a) / a^3`` for each ``a`` of ``angle_rad`` (...) >= 0."""
+    a = np.asarray(angle_rad, dtype=np.float64)
+    a2 = a * a
+    small = a < _SMALL_ANGLE_RAD
+    if not small.any():
+        sin_a, sin_half = np.sin(a), np.sin(0.5 * a)
+        return sin_a / a, 2.0 * sin_half**2 / a2, (a - sin_a) / (a2 * a)  # 1 - cos a = 2 sin^2(a / 2)
+    safe = np.where(small, 1.0, a)  # the series below the threshold; no division by a tiny angle
+    large = _exp_coefficients(safe)
+    series = (1.0 - a2 / 6.0, 0.5 - a2 / 24.0, 1.0 / 6.0 - a2 / 120.0)
+    return tuple(np.where(small, near_zero, exact) for near_zero, exact in zip(series, large))
 
 
 def twist_to_transform(xi: np.ndarray) -> np.ndarray:
-    """The rigid transform (4, 4) ``exp(xi)`` of the twist ``xi = (omega, v)`` (6,), rad and metres."""
-    xi = _check_shape("xi", np.reshape(xi, -1), (6,))
-    omega, v = xi[:3], xi[3:]
+    """The rigid transforms ``exp(xi)``, (4, 4) or (K, 4, 4), of the twists ``xi = (omega, v)``, (6,)
+    or (K, 6), rad and metres."""
+    xi = np.asarray(xi, dtype=np.float64)
+    if xi.ndim not in (1, 2) or xi.shape[-1] != 6:
+        raise ValueError(f"xi: expected shape (6,) or (K, 6), got {xi.shape}")
+    omega, v = xi[..., :3], xi[..., 3:]
     W = hat(omega)
     W2 = W @ W
-    s, c, d = _exp_coefficients(float(np.linalg.norm(omega)))
-    R = np.eye(3) + s * W + c * W2
-    V = np.eye(3) + c * W + d * W2
-    return make_transform(R, V @ v)
+    s, c, d = (coefficient[..., None, None] for coefficient in _exp_coefficients(np.linalg.norm(omega, axis=-1)))
+    T = np.zeros((*xi.shape[:-1], 4, 4))
+    T[..., :3, :3] = s * W + c * W2
+    T[..., :3, :3] += np.eye(3)
+    T[..., :3, 3] = ((c * W + d * W2) @ v[..., None])[..., 0] + v
+    T[..., 3, 3] = 1.0
+    return T
 
 
 def _rotation_log(R: np.ndarray) -> np.ndarray:

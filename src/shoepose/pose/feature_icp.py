@@ -44,21 +44,24 @@ def point_to_point_cost(
 def point_to_point_normal_equations(
     points_camera_m: np.ndarray, residuals_m: np.ndarray, weights: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``(A, b)`` (6, 6) and (6,) of the Gauss-Newton system ``A xi = -b`` for ``sum_i w_i |exp(xi) p_i - u_i|^2``.
+    """``(A, b)`` (..., 6, 6) and (..., 6) of the Gauss-Newton system ``A xi = -b`` for
+    ``sum_i w_i |exp(xi) p_i - u_i|^2``.
 
-    ``p_i`` (M, 3) are the template vertices at the current pose, ``r_i = p_i - u_i`` (M, 3) their
-    residuals, ``w_i`` (M,) the weights. The Jacobian of ``exp(xi) p_i - u_i`` at xi = 0 is
-    ``[-hat(p_i), I]`` (3, 6), so ``A = sum_i w_i [[|p_i|^2 I - p_i p_i^T, hat(p_i)], [-hat(p_i), I]]``
-    and ``b = sum_i w_i [p_i x r_i, r_i]``.
+    ``p_i`` (..., M, 3) are the template vertices at the current pose, ``r_i = p_i - u_i`` (..., M, 3)
+    their residuals, ``w_i`` (..., M) the weights; leading dimensions are independent problems. The
+    Jacobian of ``exp(xi) p_i - u_i`` at xi = 0 is ``[-hat(p_i), I]`` (3, 6), so
+    ``A = sum_i w_i [[|p_i|^2 I - p_i p_i^T, hat(p_i)], [-hat(p_i), I]]`` and ``b = sum_i w_i [p_i x r_i, r_i]``.
     """
     p, r, w = points_camera_m, residuals_m, weights
-    wp = w[:, None] * p
-    A = np.zeros((6, 6))
-    A[:3, :3] = np.einsum("i,ij,ij->", w, p, p) * np.eye(3) - p.T @ wp
-    A[:3, 3:] = hat(wp.sum(axis=0))
-    A[3:, :3] = -A[:3, 3:]
-    A[3:, 3:] = w.sum() * np.eye(3)
-    return A, np.concatenate([np.cross(wp, r).sum(axis=0), w @ r])
+    wp = w[..., None] * p
+    A = np.zeros((*w.shape[:-1], 6, 6))
+    A[..., :3, :3] = (w * np.einsum("...ij,...ij->...i", p, p)).sum(axis=-1)[..., None, None] * np.eye(3) - (
+        np.swapaxes(p, -1, -2) @ wp
+    )
+    A[..., :3, 3:] = hat(wp.sum(axis=-2))
+    A[..., 3:, :3] = -A[..., :3, 3:]
+    A[..., 3:, 3:] = w.sum(axis=-1)[..., None, None] * np.eye(3)
+    return A, np.concatenate([np.cross(wp, r).sum(axis=-2), (w[..., None, :] @ r)[..., 0, :]], axis=-1)
 
 
 def point_to_point_step(

@@ -31,7 +31,20 @@ Every dropped link weighs less than ``exp(-k^2 / 2)`` (0.011 at k = 3). Toleranc
 copies among the observation points (half a kernel sigma of noise) and clutter around them
 (tests/test_registration.py): with a spatial kernel, ``m0`` within 1 % and the targets
 ``m1 / m0`` within 0.03 sigma for every vertex; descriptor-only, ``m0`` within 5 % and the targets
-within 5 mm (in a 20 cm box). The truncated sums never exceed the exact ones.
+within 5 mm (in a 20 cm box). The truncated sums never exceed the exact ones. A kernel whose
+truncation radius reaches at least ``_DENSE_RADIUS_FRACTION`` of the diagonal of the observation's
+bounding box links each vertex to most of its points (a search from a 10 cm kernel finds nearly
+all of them); its links are then summed over every pair by matrix products, those beyond the
+radius dropped: the same sums, several times faster than listing the pairs.
+
+Runs side by side. The hypotheses' short runs, the kept ones' convergence and the refinements of
+:mod:`shoepose.pose.refine` are many EM runs on one observation. :func:`_em` runs them together:
+each iteration, one E-step over the vertices of every run still going, each vertex at its own run's
+kernel (grouped so that one search serves kernels within ``_RADIUS_GROUP_RATIO`` of each other),
+then each run's own M-step, solved for all of them at once. Each run goes exactly as it would alone
+(tests/test_registration.py, to 1e-9), and stops on its own: converged, out of iterations, or
+with every link lost. With the numpy calls of one iteration shared by up to 24 runs, a DON
+registration (24 short runs, 3 kept, 23 turns refined) takes half the time it took run by run.
 
 M-step. Weighted Kabsch, ``min_T sum_i lambda_i |T v_i - m1_i / m0_i|^2`` in closed form; or, with
 ``point_to_plane``, one Gauss-Newton step on the twist of
@@ -89,7 +102,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from shoepose.config import HYPOTHESIS_TURNS, RegistrationConfig
-from shoepose.geometry.transforms import invert_transform, make_transform, rotate_vectors, scale_about, transform_points
+from shoepose.geometry.transforms import invert_transform, make_transform, scale_about, transform_points
 from shoepose.geometry.twist import transform_to_twist, twist_to_transform
 from shoepose.pose.feature_icp import point_to_point_normal_equations
 from shoepose.pose.fitness import fitness
@@ -99,6 +112,9 @@ _MATCH_FRACTION = 0.25  # minimal sets are drawn from this best fraction of desc
 _MIN_EDGE_FRACTION = 0.2  # a minimal set's edges: at least this fraction of the template's extent
 _EDGE_TOLERANCE = 0.1  # relative disagreement allowed between template and observation edge lengths
 _DRAWS_PER_HYPOTHESIS = 20  # minimal sets drawn per hypothesis wanted, before giving up
+_RADIUS_GROUP_RATIO = 1.25  # the truncated E-step searches vertices whose kernels differ by less at once
+_DENSE_RADIUS_FRACTION = 0.35  # kernels reaching this fraction of the observation's extent: summed over every pair
+_DENSE_ROWS = 256  # the dense sums' block of vertices
 
 
 class NoCorrespondences(Exception):
@@ -117,17 +133,22 @@ class KernelSums(NamedTuple):
 
 
 class ObservationIndex(NamedTuple):
-    """The observation's points (N, 3) metres and descriptors (N, D), each with its KD-tree."""
+    """The observation's points (N, 3) metres and descriptors (N, D), each with its KD-tree, and the
+    diagonal of the points' bounding box (metres)."""
 
     points_camera_m: np.ndarray
     descriptors_camera: np.ndarray
     tree_points: cKDTree
     tree_descriptors: cKDTree
+    extent_m: float
 
 
 def index_observation(points_camera_m: np.ndarray, descriptors_camera: np.ndarray) -> ObservationIndex:
     """The :class:`ObservationIndex` of observation points (N, 3) metres with descriptors (N, D)."""
-    return ObservationIndex(points_camera_m, descriptors_camera, cKDTree(points_camera_m), cKDTree(descriptors_camera))
+    extent_m = float(np.linalg.norm(np.ptp(points_camera_m, axis=0)))
+    return ObservationIndex(
+        points_camera_m, descriptors_camera, cKDTree(points_camera_m), cKDTree(descriptors_camera), extent_m
+    )
 
 
 def _sums(i: np.ndarray, j: np.ndarray, K: np.ndarray, points_camera_m: np.ndarray, M: int) -> KernelSums:
@@ -165,47 +186,134 @@ def kernel_sums_truncated(
     points_template_camera_m: np.ndarray,
     descriptors_template: np.ndarray,
     index: ObservationIndex,
-    sigma_m: float,
+    sigma_m: float | np.ndarray,
     sigma_descriptor: float,
     truncation_std: float,
 ) -> KernelSums:
     """:class:`KernelSums` over the links within ``truncation_std`` standard deviations (module docstring).
 
     Template vertices at the current pose (M, 3) metres with descriptors (M, D); ``index`` of the
-    observation. ``sigma_m = inf``: the descriptor kernel alone, links within ``truncation_std *
-    sigma_descriptor`` in descriptor space; else links within ``truncation_std * sigma_m`` in space,
-    each with its exact joint kernel.
+    observation. ``sigma_m``: the spatial kernel's sigma, one for all vertices or (M,), each
+    vertex's own (the vertices of several hypotheses at once, each at its own kernel); links within
+    ``truncation_std`` times it in space, each with its exact joint kernel. ``sigma_m = inf`` (a
+    float): the descriptor kernel alone, links within ``truncation_std * sigma_descriptor`` in
+    descriptor space.
     """
     M = len(points_template_camera_m)
-    if np.isinf(sigma_m):
+    if np.isscalar(sigma_m) and np.isinf(sigma_m):
         links = cKDTree(descriptors_template).sparse_distance_matrix(
             index.tree_descriptors, truncation_std * sigma_descriptor, output_type="ndarray"
         )
         K = np.exp(-0.5 * (links["v"] / sigma_descriptor) ** 2)
         return _sums(links["i"], links["j"], K, index.points_camera_m, M)
-    links = cKDTree(points_template_camera_m).sparse_distance_matrix(
-        index.tree_points, truncation_std * sigma_m, output_type="ndarray"
-    )
+    sigma_m = np.broadcast_to(np.asarray(sigma_m, dtype=np.float64), (M,))
+
+    def group_sums(group: np.ndarray | slice) -> KernelSums:  # vertices of similar kernels, at their widest
+        radius_m = truncation_std * sigma_m[group]
+        sum_over = _dense_sums if _dense_is_cheaper(radius_m.max(), index) else _sparse_sums
+        return sum_over(
+            points_template_camera_m[group], descriptors_template[group], index, sigma_m[group], radius_m,
+            sigma_descriptor,
+        )  # fmt: skip
+
+    groups = _radius_groups(sigma_m)
+    if len(groups) == 1:  # every vertex in one group
+        return group_sums(groups[0])
+    sums = KernelSums(np.zeros(M), np.zeros((M, 3)), np.zeros(M))
+    for group in groups:
+        for total, values in zip(sums, group_sums(group)):
+            total[group] = values
+    return sums
+
+
+def _sparse_sums(
+    points_m: np.ndarray, descriptors: np.ndarray, index: ObservationIndex, sigma_m: np.ndarray, radius_m: np.ndarray,
+    sigma_descriptor: float,
+) -> KernelSums:
+    """The truncated sums of vertices (G, 3), (G, D) with sigmas and radii (G,), by a KD-tree search for
+    the pairs within the largest radius, each then kept within its own."""
+    links = cKDTree(points_m).sparse_distance_matrix(index.tree_points, radius_m.max(), output_type="ndarray")
+    sigma_link_m = sigma_m[0]  # one kernel for the whole group: no pair to drop
+    if radius_m.min() < radius_m.max():
+        links = links[links["v"] <= radius_m[links["i"]]]
+        sigma_link_m = sigma_m[links["i"]]
     i, j = links["i"], links["j"]
-    difference = descriptors_template[i] - index.descriptors_camera[j]
-    d2 = (links["v"] / sigma_m) ** 2 + np.einsum("ij,ij->i", difference, difference) / sigma_descriptor**2
-    return _sums(i, j, np.exp(-0.5 * d2), index.points_camera_m, M)
+    difference = descriptors[i] - index.descriptors_camera[j]
+    d2 = (links["v"] / sigma_link_m) ** 2 + np.einsum("ij,ij->i", difference, difference) / sigma_descriptor**2
+    return _sums(i, j, np.exp(-0.5 * d2), index.points_camera_m, len(points_m))
+
+
+def _dense_sums(
+    points_m: np.ndarray, descriptors: np.ndarray, index: ObservationIndex, sigma_m: np.ndarray, radius_m: np.ndarray,
+    sigma_descriptor: float,
+) -> KernelSums:
+    """The same sums as :func:`_sparse_sums` over every vertex-point pair, those beyond the vertex's
+    radius dropped, in blocks of ``_DENSE_ROWS`` vertices (matrix products: for kernels that reach
+    most of the observation)."""
+    u, f = index.points_camera_m, index.descriptors_camera
+    u2, f2 = np.einsum("ij,ij->i", u, u), np.einsum("ij,ij->i", f, f)
+    parts = []
+    for rows in range(0, len(points_m), _DENSE_ROWS):
+        p, g = points_m[rows : rows + _DENSE_ROWS], descriptors[rows : rows + _DENSE_ROWS]
+        distance2_m2 = np.maximum(np.einsum("ij,ij->i", p, p)[:, None] + u2 - 2.0 * p @ u.T, 0.0)
+        descriptor2 = np.maximum(np.einsum("ij,ij->i", g, g)[:, None] + f2 - 2.0 * g @ f.T, 0.0)
+        sigma, radius = sigma_m[rows : rows + _DENSE_ROWS, None], radius_m[rows : rows + _DENSE_ROWS, None]
+        exponent = -0.5 * (distance2_m2 / sigma**2 + descriptor2 / sigma_descriptor**2)
+        K = np.where(distance2_m2 <= radius**2, np.exp(exponent), 0.0)
+        parts.append((K.sum(axis=1), K @ u, K @ u2))
+    return KernelSums(*(np.concatenate(part) for part in zip(*parts)))
+
+
+def _dense_is_cheaper(radius_m: float, index: ObservationIndex) -> bool:
+    """Whether a kernel of truncation radius ``radius_m`` reaches so much of the observation that summing
+    over every pair is cheaper than searching: when it is at least ``_DENSE_RADIUS_FRACTION`` of the
+    diagonal of the observation's bounding box."""
+    return radius_m >= _DENSE_RADIUS_FRACTION * index.extent_m
+
+
+def _radius_groups(sigma_m: np.ndarray) -> list[np.ndarray | slice]:
+    """The vertex indices of ``sigma_m`` (M,) in groups whose largest sigma is at most
+    ``_RADIUS_GROUP_RATIO`` times their smallest (a slice of all of them when that holds for all): a
+    KD-tree search at a group's widest kernel then finds at most that ratio squared as many links
+    as each vertex's own would on a surface."""
+    if not len(sigma_m):
+        return []
+    if sigma_m.max() <= _RADIUS_GROUP_RATIO * sigma_m.min():
+        return [slice(None)]
+    order = np.argsort(sigma_m, kind="stable")
+    sorted_sigma = sigma_m[order]
+    groups, start = [], 0
+    while start < len(order):
+        stop = int(np.searchsorted(sorted_sigma, _RADIUS_GROUP_RATIO * sorted_sigma[start], side="right"))
+        groups.append(order[start:stop])
+        start = stop
+    return groups
 
 
 def weighted_kabsch(points_template_m: np.ndarray, targets_camera_m: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """``T_camera_template`` (4, 4) minimising ``sum_i w_i |T v_i - u_i|^2`` over rigid transforms.
+    """``T_camera_template`` (..., 4, 4) minimising ``sum_i w_i |T v_i - u_i|^2`` over rigid transforms.
 
-    Points (M, 3) and targets (M, 3) metres, weights (M,) >= 0 with a positive sum (Umeyama's
-    closed form without scale: SVD of the weighted cross-covariance, reflection removed).
+    Points (..., M, 3) and targets (..., M, 3) metres, weights (..., M) >= 0 with a positive sum;
+    leading dimensions are independent problems (Umeyama's closed form without scale: SVD of the
+    weighted cross-covariance, reflection removed).
     """
-    w = weights / weights.sum()
-    centre_template = w @ points_template_m
-    centre_camera = w @ targets_camera_m
-    H = (points_template_m - centre_template).T @ (w[:, None] * (targets_camera_m - centre_camera))
+    w = weights / weights.sum(axis=-1, keepdims=True)
+    centre_template = (w[..., None, :] @ points_template_m)[..., 0, :]
+    centre_camera = (w[..., None, :] @ targets_camera_m)[..., 0, :]
+    H = np.swapaxes(points_template_m - centre_template[..., None, :], -1, -2) @ (
+        w[..., None] * (targets_camera_m - centre_camera[..., None, :])
+    )
     U, _, Vt = np.linalg.svd(H)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0])
-    R = Vt.T @ D @ U.T
-    return make_transform(R, centre_camera - R @ centre_template)
+    V, Ut = np.swapaxes(Vt, -1, -2), np.swapaxes(U, -1, -2)
+    sign = np.sign(np.linalg.det(V @ Ut))
+    D = np.zeros_like(H)
+    D[..., 0, 0], D[..., 1, 1], D[..., 2, 2] = 1.0, 1.0, np.where(sign == 0.0, 1.0, sign)
+    R = V @ D @ Ut
+    T = np.zeros((*H.shape[:-2], 4, 4))
+    T[..., :3, :3] = R
+    T[..., :3, 3] = centre_camera - (R @ centre_template[..., None])[..., 0]
+    T[..., 3, 3] = 1.0
+    return T
 
 
 def point_to_plane_step(
@@ -217,33 +325,48 @@ def point_to_plane_step(
     point_weight: float,
     scale_lever_m: np.ndarray | None = None,
 ) -> np.ndarray:
-    """The Gauss-Newton twist (6,) for ``sum_i w_i ((n_i . r_i)^2 + point_weight |r_i|^2)`` at ``xi = 0``,
-    ``r_i = exp(xi) T v_i - u_i``; with ``scale_lever_m`` (M, 3), the twist and the change of log scale (7,).
+    """The Gauss-Newton twist (..., 6) for ``sum_i w_i ((n_i . r_i)^2 + point_weight |r_i|^2)`` at ``xi = 0``,
+    ``r_i = exp(xi) T v_i - u_i``; with ``scale_lever_m`` (..., M, 3), the twist and the change of log scale (..., 7).
 
-    ``n_i`` are the template normals (M, 3) rotated by ``T``; a plane residual's Jacobian is the row
-    ``[p_i x n_i, n_i]``. The point-to-point term keeps the descriptors' pull along the surface, which
-    the plane term alone ignores (it slides on a view of few planes). ``scale_lever_m``: ``dp_i / d
-    log s``, the vertex's offset from the scaling centre rotated into the camera frame, when the
-    template's scale is a seventh unknown (module docstring). Least squares, so a degenerate set
-    gets the minimum-norm step.
+    Poses (..., 4, 4), template vertices (..., M, 3), their normals (M, 3) or (..., M, 3), targets
+    (..., M, 3) and weights (..., M): leading dimensions are independent problems. ``n_i`` are the
+    template normals rotated by ``T``; a plane residual's Jacobian is the row ``[p_i x n_i, n_i]``.
+    The point-to-point term keeps the descriptors' pull along the surface, which the plane term
+    alone ignores (it slides on a view of few planes). ``scale_lever_m``: ``dp_i / d log s``, the
+    vertex's offset from the scaling centre rotated into the camera frame, when the template's scale
+    is a seventh unknown (module docstring). Least squares, so a degenerate set gets the
+    minimum-norm step.
     """
-    p = transform_points(T_camera_template, points_template_m)
-    n = rotate_vectors(T_camera_template, normals_template)
+    R_transposed, t = np.swapaxes(T_camera_template[..., :3, :3], -1, -2), T_camera_template[..., :3, 3]
+    p = points_template_m @ R_transposed + t[..., None, :]
+    n = normals_template @ R_transposed
     residuals = p - targets_camera_m
-    J = np.hstack([np.cross(p, n), n])
-    r = np.einsum("ij,ij->i", n, residuals)
+    J = np.concatenate([np.cross(p, n), n], axis=-1)
+    r = np.einsum("...i,...i->...", n, residuals)
     A_point, b_point = point_to_point_normal_equations(p, residuals, weights)
+    w = weights
     if scale_lever_m is not None:
         # the point Jacobian [-hat(p_i), I] gains the column lever_i: border the 6 x 6 system with it
-        lever, w = scale_lever_m, weights
-        cross_term = np.concatenate([np.cross(w[:, None] * p, lever).sum(axis=0), w @ lever])
-        lever_term = np.einsum("i,ij,ij->", w, lever, lever)
-        A_point = np.block([[A_point, cross_term[:, None]], [cross_term[None, :], lever_term]])
-        b_point = np.append(b_point, np.einsum("i,ij,ij->", w, lever, residuals))
-        J = np.hstack([J, np.einsum("ij,ij->i", n, lever)[:, None]])
-    A = J.T @ (weights[:, None] * J) + point_weight * A_point
-    b = J.T @ (weights * r) + point_weight * b_point
-    return np.linalg.lstsq(A, -b, rcond=None)[0]
+        lever = scale_lever_m
+        cross_term = np.concatenate(
+            [np.cross(w[..., None] * p, lever).sum(axis=-2), (w[..., None, :] @ lever)[..., 0, :]], axis=-1
+        )
+        lever_term = (w * np.einsum("...ij,...ij->...i", lever, lever)).sum(axis=-1)
+        A_point = np.concatenate([
+            np.concatenate([A_point, cross_term[..., :, None]], axis=-1),
+            np.concatenate([cross_term, lever_term[..., None]], axis=-1)[..., None, :],
+        ], axis=-2)  # fmt: skip
+        lever_residual = (w * np.einsum("...ij,...ij->...i", lever, residuals)).sum(axis=-1)
+        b_point = np.concatenate([b_point, lever_residual[..., None]], axis=-1)
+        J = np.concatenate([J, np.einsum("...ij,...ij->...i", n, lever)[..., None]], axis=-1)
+    A = np.swapaxes(J * w[..., None], -1, -2) @ J + point_weight * A_point
+    b = (np.swapaxes(J, -1, -2) @ (w * r)[..., None])[..., 0] + point_weight * b_point
+    # A is symmetric positive semi-definite: its pseudo-inverse from the eigendecomposition, eigenvalues
+    # below numpy.linalg.lstsq's cut-off (eps x unknowns x the largest) dropped
+    eigenvalues, V = np.linalg.eigh(A)
+    kept = eigenvalues > np.finfo(np.float64).eps * A.shape[-1] * eigenvalues[..., -1:]
+    along = (np.swapaxes(V, -1, -2) @ b[..., None])[..., 0]
+    return -(V @ np.where(kept, along / np.where(kept, eigenvalues, 1.0), 0.0)[..., None])[..., 0]
 
 
 class _Problem(NamedTuple):
@@ -285,109 +408,157 @@ def _problem(
     )  # fmt: skip
 
 
-def _outlier_constant(problem: _Problem, sigma_m: float, cfg: RegistrationConfig) -> float:
-    """CPD's uniform component in kernel-mass units, ``c = w / (1 - w) N kappa / V`` (module docstring)."""
+def _outlier_constant(problem: _Problem, sigma_m: float | np.ndarray, cfg: RegistrationConfig) -> float | np.ndarray:
+    """CPD's uniform component in kernel-mass units, ``c = w / (1 - w) N kappa / V`` (module docstring),
+    at the spatial kernel ``sigma_m`` (a float, inf: descriptors alone; or (K,), one c each)."""
     D = problem.descriptors_template.shape[1]
     ratio = 1.0  # geometry alone (sigma_descriptor = inf): no descriptor factor in the kernel or in c
     if not np.isinf(cfg.sigma_descriptor):
         ratio = (2.0 * np.pi) ** (D / 2) * cfg.sigma_descriptor**D / problem.volume_descriptor
-    if not np.isinf(sigma_m):
-        ratio *= (2.0 * np.pi) ** 1.5 * sigma_m**3 / problem.volume_m3
+    if not (np.isscalar(sigma_m) and np.isinf(sigma_m)):
+        ratio = ratio * (2.0 * np.pi) ** 1.5 * np.asarray(sigma_m) ** 3 / problem.volume_m3
     w = cfg.outlier_weight
     return w / (1.0 - w) * len(problem.index.points_camera_m) * ratio
 
 
-def _e_step(
-    problem: _Problem, T: np.ndarray | None, sigma_m: float, cfg: RegistrationConfig
-) -> tuple[KernelSums, float]:
-    """The kernel sums at pose ``T`` and ``sigma_m`` (descriptor-only when ``T`` is None), and c.
-
-    With ``cfg.cull_back_faces`` and a pose, vertices facing away from the camera get no links.
-    """
-    if T is None:
-        sums = kernel_sums_truncated(
-            problem.points_template_m, problem.descriptors_template, problem.index,
-            np.inf, cfg.sigma_descriptor, cfg.kernel_truncation_std,
-        )  # fmt: skip
-        return sums, _outlier_constant(problem, np.inf, cfg)
-    active = (
-        facing_camera(T, problem.points_template_m, problem.normals_template)
-        if cfg.cull_back_faces
-        else np.ones(len(problem.points_template_m), dtype=bool)
-    )
-    partial = kernel_sums_truncated(
-        transform_points(T, problem.points_template_m[active]), problem.descriptors_template[active], problem.index,
-        sigma_m, cfg.sigma_descriptor, cfg.kernel_truncation_std,
+def _descriptor_e_step(problem: _Problem, cfg: RegistrationConfig) -> tuple[KernelSums, float]:
+    """The kernel sums of the descriptor kernel alone (no pose yet) and c."""
+    sums = kernel_sums_truncated(
+        problem.points_template_m, problem.descriptors_template, problem.index,
+        np.inf, cfg.sigma_descriptor, cfg.kernel_truncation_std,
     )  # fmt: skip
-    M = len(active)
-    m0, m1, m2 = np.zeros(M), np.zeros((M, 3)), np.zeros(M)
-    m0[active], m1[active], m2[active] = partial
-    return KernelSums(m0, m1, m2), _outlier_constant(problem, sigma_m, cfg)
+    return sums, _outlier_constant(problem, np.inf, cfg)
 
 
-def _targets_and_weights(sums: KernelSums, outlier_constant: float) -> tuple[np.ndarray, np.ndarray]:
-    """Each vertex's target ``m1 / m0`` (M, 3) (0 where m0 = 0) and its inlier weight ``m0 / (m0 + c)`` (M,)."""
+def _posed(problem: _Problem, T: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For K poses (K, 4, 4) of the template at scales (K,): its vertices scaled about its centre, in the
+    template frame (K, M, 3), the same posed in the camera frame (K, M, 3), and their normals rotated (K, M, 3)."""
+    centre = problem.centre_template_m
+    scaled = centre + scale[:, None, None] * (problem.points_template_m - centre)
+    R_transposed = np.swapaxes(T[:, :3, :3], 1, 2)
+    return scaled, scaled @ R_transposed + T[:, None, :3, 3], problem.normals_template @ R_transposed
+
+
+def _e_step(
+    problem: _Problem, posed_m: np.ndarray, normals_camera: np.ndarray, sigma_m: np.ndarray, cfg: RegistrationConfig
+) -> tuple[KernelSums, np.ndarray]:
+    """The kernel sums, each (K, M, ...), of K posed templates (K, M, 3) metres with rotated normals
+    (K, M, 3), each at its own ``sigma_m`` (K,), in one truncated sum; and c (K,).
+
+    With ``cfg.cull_back_faces``, vertices facing away from the camera get no links.
+    """
+    K, M = posed_m.shape[:2]
+    active = facing_camera(posed_m, normals_camera) if cfg.cull_back_faces else np.ones((K, M), dtype=bool)
+    linked = np.flatnonzero(active)  # into the K x M vertices
+    run, vertex = np.divmod(linked, M)
+    partial = kernel_sums_truncated(
+        posed_m.reshape(-1, 3)[linked], problem.descriptors_template[vertex], problem.index,
+        sigma_m[run], cfg.sigma_descriptor, cfg.kernel_truncation_std,
+    )  # fmt: skip
+    m0, m1, m2 = np.zeros(K * M), np.zeros((K * M, 3)), np.zeros(K * M)
+    m0[linked], m1[linked], m2[linked] = partial
+    sums = KernelSums(m0.reshape(K, M), m1.reshape(K, M, 3), m2.reshape(K, M))
+    return sums, _outlier_constant(problem, sigma_m, cfg)
+
+
+def _targets_and_weights(sums: KernelSums, outlier_constant: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each vertex's target ``m1 / m0`` (..., M, 3) (0 where m0 = 0) and its inlier weight ``m0 / (m0 + c)``
+    (..., M), for sums (..., M, ...) and c, a float or (...,)."""
     m0 = sums.m0
-    targets = np.divide(sums.m1, m0[:, None], out=np.zeros_like(sums.m1), where=m0[:, None] > 0)
-    weights = m0 / (m0 + outlier_constant)
-    if weights.sum() <= 1e-9:
-        raise NoCorrespondences(f"all {len(weights)} template vertices are outliers (max kernel sum {m0.max():.3g})")
-    return targets, weights
+    targets = np.divide(sums.m1, m0[..., None], out=np.zeros_like(sums.m1), where=m0[..., None] > 0)
+    return targets, m0 / (m0 + np.asarray(outlier_constant)[..., None])
 
 
-def _variance_m2(T: np.ndarray, points_template_m: np.ndarray, sums: KernelSums, outlier_constant: float) -> float:
-    """FilterReg's closed-form sigma^2 (m^2) of the links ``sums`` at the pose ``T``."""
-    p = transform_points(T, points_template_m)
-    m0 = sums.m0
+def _unlinked(weights: np.ndarray) -> np.ndarray:
+    """Which of the (...) templates, with inlier weights (..., M), have no vertex linked: all outliers."""
+    return weights.sum(axis=-1) <= 1e-9
+
+
+def _variance_m2(posed_m: np.ndarray, sums: KernelSums, outlier_constant: np.ndarray) -> np.ndarray:
+    """FilterReg's closed-form sigma^2 (K,) m^2 of the links ``sums`` (K, M, ...) with the K templates
+    posed at (K, M, 3) metres, c (K,)."""
+    m0, c = sums.m0, outlier_constant[:, None]
     # sum_j K_ij |p_i - u_j|^2 = m0_i |p_i|^2 - 2 p_i . m1_i + m2_i
-    spread = m0 * np.einsum("ij,ij->i", p, p) - 2.0 * np.einsum("ij,ij->i", p, sums.m1) + sums.m2
-    inlier_mass = (m0 / (m0 + outlier_constant)).sum()
-    return float((np.maximum(spread, 0.0) / (m0 + outlier_constant)).sum() / (3.0 * inlier_mass))
+    spread = (
+        m0 * np.einsum("kmi,kmi->km", posed_m, posed_m) - 2.0 * np.einsum("kmi,kmi->km", posed_m, sums.m1) + sums.m2
+    )
+    inlier_mass = (m0 / (m0 + c)).sum(axis=1)
+    return (np.maximum(spread, 0.0) / (m0 + c)).sum(axis=1) / (3.0 * inlier_mass)
+
+
+class _Runs(NamedTuple):
+    """P EM runs: poses (P, 4, 4), sigmas (P,) metres, template scales (P,), iterations run (P,) and
+    which lost every link (P,) bool (those runs' other entries are where they stood)."""
+
+    T: np.ndarray
+    sigma_m: np.ndarray
+    scale: np.ndarray
+    iterations: np.ndarray
+    lost: np.ndarray
 
 
 def _em(
     problem: _Problem,
     T: np.ndarray,
-    sigma_m: float,
-    iterations: int,
+    sigma_m: np.ndarray,
+    iterations: int | np.ndarray,
     cfg: RegistrationConfig,
-    scale: float = 1.0,
+    scale: np.ndarray,
     estimate_scale: bool = True,
-) -> tuple[np.ndarray, float, int, float]:
-    """Up to ``iterations`` EM iterations from pose ``T``, ``sigma_m`` and template ``scale``:
-    (pose, sigma, iterations run, scale).
+) -> _Runs:
+    """EM runs from P poses ``T`` (P, 4, 4), each with its ``sigma_m`` (P,), iteration budget
+    (``iterations``, one for all or (P,)) and template ``scale`` (P,), side by side: each iteration
+    does one E-step for every run still going (:func:`_e_step`) and each run's own M-step.
 
     The scale is an unknown (kept within [``cfg.scale_min``, ``cfg.scale_max``]) when
-    ``estimate_scale`` and the range is not empty, else fixed. Converged when both the update's norm
-    (the twist and the change of log scale) and the change of sigma (metres) are below ``cfg.tolerance``.
+    ``estimate_scale`` and the range is not empty, else fixed. A run stops when both its update's
+    norm (the twist and the change of log scale) and its change of sigma (metres) are below
+    ``cfg.tolerance``, when its budget is spent, or when it loses every link (:attr:`_Runs.lost`).
+    Each run goes exactly as it would alone.
     """
     estimate_scale = estimate_scale and cfg.scale_min < cfg.scale_max
-    scaled = problem.at_scale(scale)
-    for iteration in range(1, iterations + 1):
-        v = scaled.points_template_m
-        sums, c = _e_step(scaled, T, sigma_m, cfg)
+    T, sigma_m, scale = (np.array(values, dtype=np.float64) for values in (T, sigma_m, scale))
+    budget = np.broadcast_to(iterations, (len(T),))
+    done, lost = np.zeros(len(T), dtype=int), np.zeros(len(T), dtype=bool)
+    going = np.flatnonzero(budget > 0)
+    while len(going):
+        scaled, posed, normals = _posed(problem, T[going], scale[going])
+        sums, c = _e_step(problem, posed, normals, sigma_m[going], cfg)
         targets, weights = _targets_and_weights(sums, c)
-        scale_new = scale
+        unlinked = _unlinked(weights)
+        lost[going[unlinked]] = True
+        if unlinked.any():
+            keep = ~unlinked
+            going, scaled, targets, weights, c = going[keep], scaled[keep], targets[keep], weights[keep], c[keep]
+            sums = KernelSums(*(m[keep] for m in sums))
+            if not len(going):
+                break
+        T_old, scale_old = T[going], scale[going]
+        scale_new = scale_old
         if cfg.point_to_plane:
-            lever = rotate_vectors(T, v - problem.centre_template_m) if estimate_scale else None
-            step = point_to_plane_step(
-                T, v, problem.normals_template, targets, weights, cfg.point_to_point_weight, lever
-            )
-            T_new = twist_to_transform(step[:6]) @ T
+            lever = None
             if estimate_scale:
-                scale_new = float(np.clip(scale * np.exp(step[6]), cfg.scale_min, cfg.scale_max))
+                lever = (scaled - problem.centre_template_m) @ np.swapaxes(T_old[:, :3, :3], 1, 2)
+            step = point_to_plane_step(
+                T_old, scaled, problem.normals_template, targets, weights, cfg.point_to_point_weight, lever
+            )
+            T_new = twist_to_transform(step[:, :6]) @ T_old
+            if estimate_scale:
+                scale_new = np.clip(scale_old * np.exp(step[:, 6]), cfg.scale_min, cfg.scale_max)
+            twist_norm = np.linalg.norm(step[:, :6], axis=1)
         else:
-            T_new = weighted_kabsch(v, targets, weights)
-            step = transform_to_twist(T_new @ invert_transform(T))
-        change = np.hypot(np.linalg.norm(step[:6]), np.log(scale_new / scale))
-        scaled_new = problem.at_scale(scale_new)
-        variance_m2 = _variance_m2(T_new, scaled_new.points_template_m, sums, c)
-        sigma_new = max(np.sqrt(variance_m2), cfg.sigma_min_m)
-        converged = change < cfg.tolerance and abs(sigma_new - sigma_m) < cfg.tolerance
-        T, sigma_m, scale, scaled = T_new, sigma_new, scale_new, scaled_new
-        if converged:
-            return T, sigma_m, iteration, scale
-    return T, sigma_m, iterations, scale
+            T_new = weighted_kabsch(scaled, targets, weights)
+            twist_norm = np.array([
+                np.linalg.norm(transform_to_twist(new @ invert_transform(old))) for new, old in zip(T_new, T_old)
+            ])  # fmt: skip
+        change = np.hypot(twist_norm, np.log(scale_new / scale_old))
+        _, posed_new, _ = _posed(problem, T_new, scale_new)
+        sigma_new = np.maximum(np.sqrt(_variance_m2(posed_new, sums, c)), cfg.sigma_min_m)
+        converged = (change < cfg.tolerance) & (np.abs(sigma_new - sigma_m[going]) < cfg.tolerance)
+        T[going], sigma_m[going], scale[going] = T_new, sigma_new, scale_new
+        done[going] += 1
+        going = going[~converged & (done[going] < budget[going])]
+    return _Runs(T, sigma_m, scale, done, lost)
 
 
 def _descriptor_fitness(
@@ -482,30 +653,41 @@ def multilink(
     cfg: RegistrationConfig,
     rng: np.random.Generator,
     centre_template_m: np.ndarray | None = None,
-    scale_init: float = 1.0,
-) -> list[tuple[np.ndarray, int, float]]:
+    scale_init: np.ndarray | None = None,
+) -> list[tuple[np.ndarray, int, float] | None]:
     """Poses ``T_camera_template`` (4, 4) by multi-link EM, each with the EM iterations on its path and
     the template's scale about ``centre_template_m`` (3,; None: the vertices' centroid).
 
     Template vertices (M, 3) metres, outward unit normals (M, 3), descriptors (M, D); observation
-    points (N, 3) metres, descriptors (N, D). With ``T_init`` (4, 4): local EM from it and
-    ``scale_init``, one pose. Without: global registration from descriptor-only links and
-    ``cfg.hypotheses`` minimal-set hypotheses (module docstring), drawn with ``rng``, each from scale
-    1; the ``cfg.hypotheses_kept`` best-ranked hypotheses, each run to convergence, best first. The
-    scale stays fixed unless ``cfg.scale_min < cfg.scale_max``. ``cfg.sigma_descriptor = inf``:
-    geometry alone (the descriptors are ignored; local only). Raises :class:`NoCorrespondences` when
-    no vertex has a link.
+    points (N, 3) metres, descriptors (N, D). With ``T_init`` (P, 4, 4): local EM from each start at
+    its ``scale_init`` (P,; None: 1), side by side, one entry per start, None for a start that lost
+    every link. Without: global registration from descriptor-only links and ``cfg.hypotheses``
+    minimal-set hypotheses (module docstring), drawn with ``rng``, each from scale 1; the
+    ``cfg.hypotheses_kept`` best-ranked hypotheses, each run to convergence, best first (none is
+    None). The scale stays fixed unless ``cfg.scale_min < cfg.scale_max``. ``cfg.sigma_descriptor =
+    inf``: geometry alone (the descriptors are ignored; local only). Raises
+    :class:`NoCorrespondences` when a global registration keeps no pose.
     """
     centre = points_template_m.mean(axis=0) if centre_template_m is None else centre_template_m
     template = (points_template_m, normals_template, descriptors_template)
     problem = _problem(*template, points_camera_m, descriptors_camera, centre, cfg)
     if T_init is not None:
         T_start = np.asarray(T_init, dtype=np.float64)
-        T, _, iterations, scale = _em(problem, T_start, cfg.sigma_init_m, cfg.multilink_iterations, cfg, scale_init)
-        return [(T, iterations, scale)]
+        if T_start.ndim != 3 or T_start.shape[1:] != (4, 4):
+            raise ValueError(f"T_init: expected shape (P, 4, 4), got {T_start.shape}")
+        starts = len(T_start)
+        scales = np.ones(starts) if scale_init is None else np.asarray(scale_init, dtype=np.float64)
+        runs = _em(problem, T_start, np.full(starts, cfg.sigma_init_m), cfg.multilink_iterations, cfg, scales)
+        return [
+            None if runs.lost[k] else (runs.T[k], int(runs.iterations[k]), float(runs.scale[k])) for k in range(starts)
+        ]
     if np.isinf(cfg.sigma_descriptor):
         raise ValueError("sigma_descriptor: global registration needs a finite descriptor kernel, got inf")
-    targets, weights = _targets_and_weights(*_e_step(problem, None, np.inf, cfg))
+    sums, outlier_constant = _descriptor_e_step(problem, cfg)
+    targets, weights = _targets_and_weights(sums, outlier_constant)
+    if _unlinked(weights):
+        message = f"all {len(weights)} template vertices are outliers (max kernel sum {sums.m0.max():.3g})"
+        raise NoCorrespondences(message)
     candidates = [weighted_kabsch(points_template_m, targets, weights)]
     candidates += _minimal_set_poses(problem, cfg.hypotheses, rng) if cfg.hypotheses > 0 else []
     search = problem
@@ -513,26 +695,27 @@ def multilink(
         coarse = voxel_average(points_camera_m, descriptors_camera, cfg.hypothesis_voxel_size_m)
         search = _problem(*template, *coarse, centre, cfg)
     turns = principal_turns(points_template_m, cfg.hypothesis_turns)
-    candidates = [T @ turn for T in candidates for turn in turns]
+    candidates = np.stack([T @ turn for T in candidates for turn in turns])
     short = min(cfg.hypothesis_iterations, cfg.multilink_iterations)
-    runs = []
-    for T in candidates:
-        try:
-            runs.append(_em(search, T, cfg.sigma_init_m, short, cfg, 1.0, estimate_scale=False))
-        except NoCorrespondences:  # a far-off hypothesis: no vertex links within the kernel
-            continue
-    if not runs:
-        raise NoCorrespondences(f"none of the {len(candidates)} initial poses has a template vertex with links")
-    scores = _hypothesis_scores(problem, [run[0] for run in runs], [run[3] for run in runs], cfg)
-    kept = []
-    for T, sigma_m, done, scale in (runs[k] for k in np.argsort(-scores, kind="stable")[: cfg.hypotheses_kept]):
-        if search is not problem or not 0 < done < short:  # on the coarse observation, or not converged
-            try:
-                T, _, more, scale = _em(problem, T, sigma_m, cfg.multilink_iterations - done, cfg, scale)
-            except NoCorrespondences:  # it drifted out of reach of every observation point
-                continue
-            done += more
-        kept.append((T, done, scale))
+    count = len(candidates)
+    runs = _em(search, candidates, np.full(count, cfg.sigma_init_m), short, cfg, np.ones(count), estimate_scale=False)
+    reached = np.flatnonzero(~runs.lost)  # a far-off hypothesis: no vertex links within the kernel
+    if not len(reached):
+        raise NoCorrespondences(f"none of the {count} initial poses has a template vertex with links")
+    scores = _hypothesis_scores(problem, list(runs.T[reached]), list(runs.scale[reached]), cfg)
+    best = reached[np.argsort(-scores, kind="stable")[: cfg.hypotheses_kept]]
+    done = runs.iterations[best]
+    # on the coarse observation, or not converged within the short run: on to convergence on the observation
+    goes_on = (search is not problem) | ~((0 < done) & (done < short))
+    final = _em(
+        problem, runs.T[best], runs.sigma_m[best], np.where(goes_on, cfg.multilink_iterations - done, 0), cfg,
+        runs.scale[best],
+    )  # fmt: skip
+    kept = [  # a lost one drifted out of reach of every observation point
+        (final.T[k], int(done[k] + final.iterations[k]), float(final.scale[k]))
+        for k in range(len(best))
+        if not final.lost[k]
+    ]
     if not kept:
-        raise NoCorrespondences(f"each of the {min(len(runs), cfg.hypotheses_kept)} kept poses lost every link")
+        raise NoCorrespondences(f"each of the {len(best)} kept poses lost every link")
     return kept

@@ -22,7 +22,6 @@ import open3d as o3d
 from shoepose.config import RegistrationConfig
 from shoepose.geometry.camera import PinholeCamera, depth_to_points
 from shoepose.geometry.support_plane import support_plane_pixels
-from shoepose.geometry.transforms import rotate_vectors, transform_points
 
 STATUSES = ("ok", "too_few_points")
 
@@ -183,11 +182,8 @@ def observe(
     )
 
 
-def facing_camera(
-    T_camera_template: np.ndarray, points_template_m: np.ndarray, normals_template: np.ndarray
-) -> np.ndarray:
-    """(M,) bool: which template vertices (M, 3), with outward unit normals (M, 3), face the camera
-    (at the camera-frame origin) at pose ``T_camera_template`` (4, 4); only those can be observed."""
-    points_camera_m = transform_points(T_camera_template, points_template_m)
-    normals_camera = rotate_vectors(T_camera_template, normals_template)
-    return np.einsum("ij,ij->i", normals_camera, points_camera_m) < 0.0
+def facing_camera(points_camera_m: np.ndarray, normals_camera: np.ndarray) -> np.ndarray:
+    """(...) bool: which posed template vertices (..., 3), camera frame, metres, with their outward
+    unit normals rotated into the camera frame (..., 3), face the camera (at the camera-frame
+    origin); only those can be observed."""
+    return np.einsum("...i,...i->...", normals_camera, points_camera_m) < 0.0

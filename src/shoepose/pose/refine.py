@@ -28,7 +28,7 @@ import numpy as np
 import open3d as o3d
 
 from shoepose.config import REFINE_METHODS, RegistrationConfig
-from shoepose.geometry.transforms import scale_about
+from shoepose.geometry.transforms import rotate_vectors, scale_about, transform_points
 from shoepose.pose.multilink import multilink
 from shoepose.pose.observation import facing_camera
 
@@ -51,7 +51,8 @@ def point_to_plane_icp(
         raise ValueError(f"expected max_distance_m > 0 and iterations >= 1, got {max_distance_m} and {iterations}")
     T_init = np.asarray(T_init, dtype=np.float64)
     if cull_back_faces:
-        points_template_m = points_template_m[facing_camera(T_init, points_template_m, normals_template)]
+        facing = facing_camera(transform_points(T_init, points_template_m), rotate_vectors(T_init, normals_template))
+        points_template_m = points_template_m[facing]
     source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points_template_m))
     target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points_camera_m))
     target.normals = o3d.utility.Vector3dVector(normals_camera)
@@ -70,26 +71,26 @@ def geometric_filterreg(
     centre_template_m: np.ndarray,
     points_camera_m: np.ndarray,
     T_init: np.ndarray,
-    scale_init: float,
+    scale_init: np.ndarray,
     sigma_init_m: float,
     iterations: int,
     cfg: RegistrationConfig,
-) -> tuple[np.ndarray, float]:
-    """``T_camera_template`` (4, 4) and the template's scale about ``centre_template_m`` (3,) refined
-    from ``T_init`` (4, 4) and ``scale_init`` by at most ``iterations`` EM iterations of multi-link on
-    geometry alone from ``sigma_init_m`` metres (module docstring); the other multi-link settings,
-    the scale range too, are ``cfg``'s. Raises :class:`shoepose.pose.multilink.NoCorrespondences`
-    when no vertex has an observation point within the kernel."""
+) -> list[tuple[np.ndarray, float] | None]:
+    """For each start ``T_init`` (P, 4, 4) at ``scale_init`` (P,), ``T_camera_template`` (4, 4) and the
+    template's scale about ``centre_template_m`` (3,) refined by at most ``iterations`` EM iterations
+    of multi-link on geometry alone from ``sigma_init_m`` metres (module docstring), the starts side
+    by side; the other multi-link settings, the scale range too, are ``cfg``'s. None for a start
+    from which no vertex has an observation point within the kernel."""
     if sigma_init_m < cfg.sigma_min_m or iterations < 1:
         expected = f"sigma_init_m >= sigma_min_m = {cfg.sigma_min_m} and iterations >= 1"
         raise ValueError(f"expected {expected}, got {sigma_init_m} and {iterations}")
     geometric = dataclasses.replace(cfg, sigma_descriptor=np.inf, sigma_init_m=sigma_init_m, multilink_iterations=iterations)
     no_descriptors_template, no_descriptors_camera = np.zeros((len(points_template_m), 1)), np.zeros((len(points_camera_m), 1))
-    [(T, _, scale)] = multilink(
+    runs = multilink(
         points_template_m, normals_template, no_descriptors_template, points_camera_m, no_descriptors_camera,
         T_init, geometric, np.random.default_rng(0), centre_template_m, scale_init,
     )  # fmt: skip
-    return T, scale
+    return [None if run is None else (run[0], run[2]) for run in runs]
 
 
 def refine(
@@ -98,22 +99,27 @@ def refine(
     centre_template_m: np.ndarray,
     points_camera_m: np.ndarray,
     normals_camera: np.ndarray,
-    T_init: np.ndarray,
-    scale: float,
+    poses: list[tuple[np.ndarray, float]],
     cfg: RegistrationConfig,
-) -> tuple[np.ndarray, float]:
-    """``T_init`` (4, 4) and the template's ``scale`` about ``centre_template_m`` (3,) refined by
-    ``cfg.refine_method`` (one of ``REFINE_METHODS``) with its settings of ``cfg``
-    (``refine_max_distance_m`` or ``refine_sigma_init_m``, ``refine_iterations``); ICP keeps the scale."""
+) -> list[tuple[np.ndarray, float] | None]:
+    """Each of ``poses``, ``(T_camera_template (4, 4), scale)`` with the template's scale about
+    ``centre_template_m`` (3,), refined by ``cfg.refine_method`` (one of ``REFINE_METHODS``) with its
+    settings of ``cfg`` (``refine_max_distance_m`` or ``refine_sigma_init_m``, ``refine_iterations``);
+    ICP keeps the scale. None where geometric FilterReg's kernel reaches no observation point."""
     if cfg.refine_method not in REFINE_METHODS:
         raise ValueError(f"refine_method: expected one of {', '.join(REFINE_METHODS)}, got {cfg.refine_method!r}")
+    if not poses:
+        return []
     if cfg.refine_method == "icp":
-        T = point_to_plane_icp(
-            scale_about(points_template_m, centre_template_m, scale), normals_template, points_camera_m, normals_camera,
-            T_init, cfg.refine_max_distance_m, cfg.refine_iterations, cfg.cull_back_faces,
-        )  # fmt: skip
-        return T, scale
+        return [
+            (point_to_plane_icp(
+                scale_about(points_template_m, centre_template_m, scale), normals_template, points_camera_m,
+                normals_camera, T, cfg.refine_max_distance_m, cfg.refine_iterations, cfg.cull_back_faces,
+            ), scale)
+            for T, scale in poses
+        ]  # fmt: skip
     return geometric_filterreg(
-        points_template_m, normals_template, centre_template_m, points_camera_m, T_init, scale,
+        points_template_m, normals_template, centre_template_m, points_camera_m,
+        np.stack([T for T, _ in poses]), np.array([scale for _, scale in poses]),
         cfg.refine_sigma_init_m, cfg.refine_iterations, cfg,
     )  # fmt: skip

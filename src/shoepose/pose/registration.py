@@ -163,24 +163,22 @@ def register(
         try:
             poses = multilink(
                 template.points_m, template.normals, template.descriptors, points_camera_m, observation.descriptors,
-                T_init, cfg, np.random.default_rng(cfg.seed) if rng is None else rng, template.centre_m,
+                None if T_init is None else np.asarray(T_init)[None], cfg,
+                np.random.default_rng(cfg.seed) if rng is None else rng, template.centre_m,
             )  # fmt: skip
         except NoCorrespondences:
             return _failed("no_correspondences", start)
+        poses = [pose for pose in poses if pose is not None]  # a local start that lost every link
     if cfg.refine:
-        refined = []
-        for T, iterations, scale in poses:
-            try:
-                T, scale = refine(
-                    template.points_m, template.normals, template.centre_m, points_camera_m, observation.normals_camera,
-                    T, scale, cfg,
-                )  # fmt: skip
-            except NoCorrespondences:  # FilterReg's kernel reaches no observation point from this pose
-                continue
-            refined.append((T, iterations, scale))
-        if not refined:
-            return _failed("no_correspondences", start)
-        poses = refined
+        refined = refine(
+            template.points_m, template.normals, template.centre_m, points_camera_m, observation.normals_camera,
+            [(T, scale) for T, _, scale in poses], cfg,
+        )  # fmt: skip
+        poses = [  # a pose from which FilterReg's kernel reaches no observation point is dropped
+            (pose[0], iterations, pose[1]) for pose, (_, iterations, _) in zip(refined, poses) if pose is not None
+        ]
+    if not poses:
+        return _failed("no_correspondences", start)
     tree = cKDTree(points_camera_m)
 
     def fitness_of(T: np.ndarray, scale: float) -> float:

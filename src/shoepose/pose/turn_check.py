@@ -36,7 +36,7 @@ from scipy.spatial import cKDTree
 from shoepose.config import RegistrationConfig
 from shoepose.geometry.camera import PinholeCamera, project_to_pixels
 from shoepose.geometry.transforms import scale_about, transform_points
-from shoepose.pose.multilink import NoCorrespondences, principal_turns
+from shoepose.pose.multilink import principal_turns
 from shoepose.pose.observation import Observation
 from shoepose.pose.refine import refine
 
@@ -105,18 +105,14 @@ def check_turns(
     skipped; a tie goes to the pose itself.
     """
     turns = principal_turns(points_template_m, cfg.turn_check)[1:]  # the first is the identity: the pose itself
-    candidates = [(np.asarray(T_camera_template, dtype=np.float64), scale)]
-    for turn in turns:
-        turned, turned_scale = candidates[0][0] @ turn, scale
-        if cfg.refine:
-            try:
-                turned, turned_scale = refine(
-                    points_template_m, normals_template, centre_template_m, observation.points_camera_m,
-                    observation.normals_camera, turned, turned_scale, cfg,
-                )  # fmt: skip
-            except NoCorrespondences:
-                continue
-        candidates.append((turned, turned_scale))
+    T_camera_template = np.asarray(T_camera_template, dtype=np.float64)
+    turned = [(T_camera_template @ turn, scale) for turn in turns]
+    if cfg.refine:
+        turned = refine(
+            points_template_m, normals_template, centre_template_m, observation.points_camera_m,
+            observation.normals_camera, turned, cfg,
+        )  # fmt: skip
+    candidates = [(T_camera_template, scale)] + [pose for pose in turned if pose is not None]
     scores = [
         view_score(transform_points(T, scale_about(points_template_m, centre_template_m, s)), observation, view, cfg)
         for T, s in candidates
