@@ -63,16 +63,16 @@ def pristine(pipeline):
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_stage_stops_on_bad_input(case, pristine, tmp_path, monkeypatch, capsys):
+def test_stage_stops_on_bad_input(case, pristine, tmp_path, mlflow_uri, monkeypatch, capsys):
     command, pick, damage, outputs, expected, overrides = CASES[case]
     results = tmp_path / "ci"
-    shutil.copytree(pristine, results)
+    shutil.copytree(pristine, results, ignore=shutil.ignore_patterns("train_state"))  # no stage reads the checkpoints
     for output in outputs:
         path = results / output
         shutil.rmtree(path) if path.is_dir() else path.unlink()
     if damage is not None:
         damage(pick(results))
-    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path}/mlflow.db")
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", mlflow_uri)
     with pytest.raises(SystemExit) as stopped:
         main([command, "profile=ci", f"results_root={tmp_path}", *overrides])
     assert stopped.value.code == 2

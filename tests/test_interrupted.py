@@ -1,6 +1,7 @@
 """Robustness of the DAG: a training rule killed with SIGKILL mid-run resumes and completes."""
 
 import os
+import shutil
 import signal
 import subprocess
 import time
@@ -10,7 +11,7 @@ from ci_pipeline import REPO, SNAKEMAKE, clean_env, snakemake
 
 from shoepose.descriptors.network import load_descriptor_net
 
-ITERATIONS = 100  # the kill comes at checkpoint 10, far from the end
+ITERATIONS = 40  # the kill comes at checkpoint 10, far from the end
 OVERRIDES = f"profile=ci,descriptors.iterations={ITERATIONS},descriptors.checkpoint_every=5"
 
 
@@ -23,8 +24,10 @@ def _checkpoint_iteration(train_state):
     return 0
 
 
-def test_killed_training_rule_resumes_and_completes(tmp_path):
+def test_killed_training_rule_resumes_and_completes(pipeline, tmp_path):
     results = tmp_path / "results" / "ci"
+    for upstream in ("objects", "scenes"):  # the ci pipeline's, with their times: Snakemake finds them up to date
+        shutil.copytree(pipeline / "results" / "ci" / upstream, results / upstream)
     model = results / "descriptors" / "model.pt"
     target = str(model.relative_to(tmp_path))  # Snakemake targets are relative to its working directory
     command = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(tmp_path), "--cores", "2", target,

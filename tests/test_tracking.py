@@ -28,8 +28,8 @@ def _runs(uri):
     return client, client.search_runs([experiment.experiment_id])
 
 
-def test_stage_run_logs_params_metrics_artifacts_and_tags(tmp_path, monkeypatch):
-    uri = f"sqlite:///{tmp_path}/mlflow.db"
+def test_stage_run_logs_params_metrics_artifacts_and_tags(tmp_path, mlflow_uri, monkeypatch):
+    uri = mlflow_uri
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
     monkeypatch.setenv(PIPELINE_RUN_ID_ENV, "pipeline42")
     artifact = tmp_path / "table.md"
@@ -49,8 +49,8 @@ def test_stage_run_logs_params_metrics_artifacts_and_tags(tmp_path, monkeypatch)
     assert [a.path for a in client.list_artifacts(found.info.run_id)] == ["table.md"]
 
 
-def test_failed_stage_is_marked_failed(tmp_path, monkeypatch):
-    uri = f"sqlite:///{tmp_path}/mlflow.db"
+def test_failed_stage_is_marked_failed(mlflow_uri, monkeypatch):
+    uri = mlflow_uri
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
     cfg = compose(["profile=ci"])
     try:

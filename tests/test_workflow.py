@@ -3,6 +3,7 @@
 import json
 import re
 import subprocess
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
 import mlflow
@@ -162,13 +163,15 @@ def test_nothing_to_do_then_only_the_changed_stage(pipeline):
         "render.rgb_noise_std=1.0": RULES - {"objects"},
         "objects.seed=5": RULES,
     }
-    for override, rules in changed.items():
-        assert planned_rules(snakemake(pipeline, "-n", overrides=f"profile=ci,{override}")) == rules | {"report"}, override
+    with ThreadPoolExecutor(max_workers=2) as pool:  # each dry run is one CPU-bound process: two at a time
+        plans = pool.map(lambda override: snakemake(pipeline, "-n", overrides=f"profile=ci,{override}"), changed)
+        for (override, rules), plan in zip(changed.items(), plans):
+            assert planned_rules(plan) == rules | {"report"}, override
 
 
-def test_cli_runs_a_stage_and_reports_bad_settings(tmp_path):
+def test_cli_runs_a_stage_and_reports_bad_settings(tmp_path, mlflow_uri):
     env = clean_env()
-    env["MLFLOW_TRACKING_URI"] = f"sqlite:///{tmp_path}/mlflow.db"
+    env["MLFLOW_TRACKING_URI"] = mlflow_uri
     ok = shoepose("objects", "profile=ci", f"results_root={tmp_path}", "objects.num_objects=1", env=env)
     assert ok.returncode == 0, ok.stderr
     assert (tmp_path / "ci" / "objects" / "models" / "obj_000001.ply").is_file()
