@@ -9,12 +9,14 @@ import pytest
 
 from shoepose.config import compose
 from shoepose.errors import DataFileError
-from shoepose.evaluation.table3 import observed_region, select_cases
+from shoepose.evaluation.table3 import observed_region, oracle_descriptor_image, run_table3, select_cases
 from shoepose.geometry.reprojection import reprojection_depth_error
 from shoepose.geometry.transforms import invert_transform, transform_points
 from shoepose.io.bop import read_bop_scene
 from shoepose.io.don import GROUND_TRUTH_DIR, read_don_scene
 from shoepose.io.images import read_mask, read_object_coords, read_yaml
+from shoepose.pose.pipeline import ORACLE_UNIT_M
+from shoepose.pose.registration import Template, subsample_template
 from shoepose.synth.objects import load_objects, make_objects
 from shoepose.synth.scenes import OBJECT_COORDS_DIR, render_clutter_scenes, render_single_scenes
 
@@ -146,3 +148,27 @@ def test_table3_views_keep_their_shoe_and_the_background_but_no_other_shoe(rende
                 assert not (region & mask).any()
         background = ~np.any(shoes, axis=0)
         assert (region & background).sum() == background[y0:y1, x0:x1].sum()
+
+
+def test_table3_repeats_each_registration_and_keeps_its_result(rendered):
+    """Repeats rerun the same registration (same hypotheses, same pose), so only its time can change."""
+    cfg, root, _, _ = rendered
+    evaluate = dataclasses.replace(cfg.evaluate_poses, table3_views=2, table3_visib_fract_range=[0.0, 1.0])
+    cases = select_cases(root / "clutter", evaluate)
+    shoe = load_objects(root / "models")[1]
+    mesh = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(shoe.vertices_m), o3d.utility.Vector3iVector(shoe.triangles)
+    )
+    mesh.compute_triangle_normals()
+    o3d.utility.random.seed(0)
+    cloud = mesh.sample_points_uniformly(1000, use_triangle_normal=True)
+    points = np.asarray(cloud.points)
+    template = subsample_template(Template(points, np.asarray(cloud.normals), points / ORACLE_UNIT_M, np.zeros(3)),
+                                  cfg.registration.template_points)
+    once, thrice = (run_table3(cases, oracle_descriptor_image, template, np.eye(4), cfg.registration, repeats=repeats)
+                    for repeats in (1, 3))
+    for method in ("feature_icp", "multilink"):
+        assert once[method]["cases"] == len(cases) == 2
+        np.testing.assert_array_equal(once[method]["errors_deg_cm"], thrice[method]["errors_deg_cm"])
+    with pytest.raises(ValueError, match="repeats: expected at least 1"):
+        run_table3(cases, oracle_descriptor_image, template, np.eye(4), cfg.registration, repeats=0)

@@ -33,6 +33,7 @@ from shoepose.evaluation.pose_evaluation import (  # noqa: E402
 )
 from shoepose.evaluation.table3 import (  # noqa: E402
     network_descriptor_images,
+    oracle_descriptor_image,
     run_table3,
     select_cases,
     table3_markdown,
@@ -45,7 +46,6 @@ from shoepose.io.bop_results import read_bop_results  # noqa: E402
 from shoepose.io.images import atomic_write_text, read_json, write_json  # noqa: E402
 from shoepose.pose.combinations import Combination, combinations  # noqa: E402
 from shoepose.pose.pipeline import (  # noqa: E402
-    oracle_descriptors,
     registration_for_source,
     registration_templates,
     template_to_model,
@@ -213,8 +213,7 @@ def evaluate_poses(
     table3 = {}
     for source in estimate.descriptor_sources:
         if source == "oracle":
-            def descriptor_image_of(scene, im_id, region):  # the object coordinates of the whole image
-                return oracle_descriptors(scene, im_id)
+            descriptor_image_of = oracle_descriptor_image
         else:
             descriptor_image_of = network_descriptor_images(load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors))
         table3[source] = run_table3(

@@ -10,7 +10,7 @@ that lands on a neighbour has found a shoe, and this benchmark asks whether the 
 found despite occlusion and outliers, not which instance a box meant (with them left in, the
 oracle's multi-link success fell from 29/30 to 14/30, nearly every failure a neighbour's pose).
 No initial pose is given. Descriptors come from each source (:func:`network_descriptor_images`,
-:func:`shoepose.pose.pipeline.oracle_descriptors`). A registration succeeds at the headline
+:func:`oracle_descriptor_image`). A registration succeeds at the headline
 threshold (10 deg, 2 cm) of the object frame.
 """
 
@@ -28,6 +28,7 @@ from shoepose.evaluation.pose_errors import rotation_error_deg, translation_erro
 from shoepose.evaluation.pose_evaluation import HEADLINE
 from shoepose.io.bop import BopScene, read_bop_scene
 from shoepose.pose.observation import observe
+from shoepose.pose.pipeline import oracle_descriptors
 from shoepose.pose.registration import METHODS, Template, register
 from shoepose.pose.turn_check import DepthView
 
@@ -79,6 +80,12 @@ def network_descriptor_images(network: DenseDescriptorNet) -> Callable[[BopScene
     return descriptor_image_of
 
 
+def oracle_descriptor_image(scene: BopScene, im_id: int, region: np.ndarray) -> np.ndarray:
+    """``descriptor_image_of`` for :func:`run_table3` with the oracle's descriptors: the object
+    coordinates of the whole image (:func:`shoepose.pose.pipeline.oracle_descriptors`; ``region`` unused)."""
+    return oracle_descriptors(scene, im_id)
+
+
 def observed_region(scene: BopScene, case: Table3Case) -> np.ndarray:
     """(H, W) bool: the case's box less the visible pixels of the image's other shoes."""
     image = scene.images[case.im_id]
@@ -97,13 +104,19 @@ def run_table3(
     template: Template,
     T_template_model: np.ndarray,
     registration: RegistrationConfig,
+    repeats: int = 1,
 ) -> dict[str, dict]:
     """Register every case with every method (and refinement as ``registration.refine`` says).
 
     ``descriptor_image_of(scene, im_id, region) -> (H, W, D)`` gives the descriptors that
-    ``template``'s are matched against, at least over ``region`` (:func:`observed_region`). Returns, per method: successes, cases, success rate, median and mean ms per
-    registration, and the per-case rotation/translation errors.
+    ``template``'s are matched against, at least over ``region`` (:func:`observed_region`). Each
+    registration runs ``repeats`` times (the same one: its hypotheses are drawn from a seed of the
+    case) and keeps its fastest time, which other jobs on the machine can only lengthen. Returns,
+    per method: successes, cases, success rate, median and mean ms per registration, and the
+    per-case rotation/translation errors.
     """
+    if repeats < 1:
+        raise ValueError(f"repeats: expected at least 1, got {repeats}")
     rows: dict[str, list[tuple[float, float, float]]] = {method: [] for method in METHODS}  # (deg, cm, seconds)
     scenes = {scene_dir: read_bop_scene(scene_dir) for scene_dir in sorted({case.scene_dir for case in cases})}
     for case in cases:
@@ -115,13 +128,17 @@ def run_table3(
                               descriptor_image_of(scene, case.im_id, region), registration)
         T_gt = image.gts[case.gt_index].T_camera_model
         for method in METHODS:
-            rng = np.random.default_rng([registration.seed, case.im_id, case.gt_index])
-            result = register(method, template, observation, registration, rng=rng, view=view)
+            results = [
+                register(method, template, observation, registration, view=view,
+                         rng=np.random.default_rng([registration.seed, case.im_id, case.gt_index]))
+                for _ in range(repeats)
+            ]  # fmt: skip
+            result, seconds = results[0], min(r.seconds for r in results)
             if result.status == "ok":
                 T_est = result.T_camera_template @ T_template_model
-                rows[method].append((rotation_error_deg(T_est, T_gt), translation_error_cm(T_est, T_gt), result.seconds))
+                rows[method].append((rotation_error_deg(T_est, T_gt), translation_error_cm(T_est, T_gt), seconds))
             else:
-                rows[method].append((float("nan"), float("nan"), result.seconds))
+                rows[method].append((float("nan"), float("nan"), seconds))
     out: dict[str, dict] = {}
     for method, method_rows in rows.items():
         success = [bool(deg < HEADLINE.deg and cm < HEADLINE.cm) for deg, cm, _ in method_rows]
