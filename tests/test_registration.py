@@ -31,7 +31,7 @@ from shoepose.geometry.transforms import (
     scale_about,
     transform_points,
 )
-from shoepose.geometry.twist import hat, transform_to_twist, twist_to_transform
+from shoepose.geometry.twist import cross, hat, transform_to_twist, twist_to_transform
 from shoepose.pose.feature_icp import feature_icp, point_to_point_cost, point_to_point_step
 from shoepose.pose.fitness import fitness
 from shoepose.pose.multilink import (
@@ -135,6 +135,13 @@ def test_twist_exp_and_log_invert_each_other(angle_rad):
         np.testing.assert_allclose(twist_to_transform(transform_to_twist(T)), T, atol=1e-12)
         if angle_rad < np.pi - 1e-6:  # at pi the axis sign is free; the transform test above covers it
             np.testing.assert_allclose(transform_to_twist(T), xi, atol=1e-9)
+
+
+def test_cross_is_numpys_and_hats():
+    rng = np.random.default_rng(2)
+    a, b = rng.normal(size=(2, 4, 50, 3))
+    np.testing.assert_array_equal(cross(a, b), np.cross(a, b))  # bit for bit
+    np.testing.assert_allclose(cross(a, b), (hat(a) @ b[..., None])[..., 0], atol=1e-12)
 
 
 def test_twist_rejects_wrong_shapes():

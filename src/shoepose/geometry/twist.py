@@ -37,6 +37,14 @@ def hat(omega: np.ndarray) -> np.ndarray:
     return W
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The cross products ``a x b`` (..., 3) of vectors (..., 3), ``hat(a) @ b``: numpy.cross's values,
+    bit for bit, at a fraction of its per-call cost on the small stacks of the registration loops."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _exp_coefficients(angle_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``sin a / a``, ``(1 - cos a) / a^2`` and ``(a - sin a) / a^3`` for each ``a`` of ``angle_rad`` (...) >= 0."""
     a = np.asarray(angle_rad, dtype=np.float64)

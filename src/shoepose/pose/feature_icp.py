@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from shoepose.geometry.transforms import make_transform, transform_points
-from shoepose.geometry.twist import hat, twist_to_transform
+from shoepose.geometry.twist import cross, hat, twist_to_transform
 
 
 def descriptor_nearest_neighbours(
@@ -61,7 +61,7 @@ def point_to_point_normal_equations(
     A[..., :3, 3:] = hat(wp.sum(axis=-2))
     A[..., 3:, :3] = -A[..., :3, 3:]
     A[..., 3:, 3:] = w.sum(axis=-1)[..., None, None] * np.eye(3)
-    return A, np.concatenate([np.cross(wp, r).sum(axis=-2), (w[..., None, :] @ r)[..., 0, :]], axis=-1)
+    return A, np.concatenate([cross(wp, r).sum(axis=-2), (w[..., None, :] @ r)[..., 0, :]], axis=-1)
 
 
 def point_to_point_step(

@@ -103,7 +103,7 @@ from scipy.spatial.transform import Rotation
 
 from shoepose.config import HYPOTHESIS_TURNS, RegistrationConfig
 from shoepose.geometry.transforms import invert_transform, make_transform, scale_about, transform_points
-from shoepose.geometry.twist import transform_to_twist, twist_to_transform
+from shoepose.geometry.twist import cross, transform_to_twist, twist_to_transform
 from shoepose.pose.feature_icp import point_to_point_normal_equations
 from shoepose.pose.fitness import fitness
 from shoepose.pose.observation import facing_camera, voxel_average
@@ -341,7 +341,7 @@ def point_to_plane_step(
     p = points_template_m @ R_transposed + t[..., None, :]
     n = normals_template @ R_transposed
     residuals = p - targets_camera_m
-    J = np.concatenate([np.cross(p, n), n], axis=-1)
+    J = np.concatenate([cross(p, n), n], axis=-1)
     r = np.einsum("...i,...i->...", n, residuals)
     A_point, b_point = point_to_point_normal_equations(p, residuals, weights)
     w = weights
@@ -349,7 +349,7 @@ def point_to_plane_step(
         # the point Jacobian [-hat(p_i), I] gains the column lever_i: border the 6 x 6 system with it
         lever = scale_lever_m
         cross_term = np.concatenate(
-            [np.cross(w[..., None] * p, lever).sum(axis=-2), (w[..., None, :] @ lever)[..., 0, :]], axis=-1
+            [cross(w[..., None] * p, lever).sum(axis=-2), (w[..., None, :] @ lever)[..., 0, :]], axis=-1
         )
         lever_term = (w * np.einsum("...ij,...ij->...i", lever, lever)).sum(axis=-1)
         A_point = np.concatenate([
