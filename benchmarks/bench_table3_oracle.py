@@ -12,7 +12,7 @@ when one is missing). ``make demo`` makes them; so does, in a few minutes,
 ``.venv/bin/snakemake --cores 2 results/demo/templates/template.ply results/demo/scenes/clutter``
 (add ``--config 'overrides=[profile=demo,descriptors.iterations=5]'`` to skip most of the
 descriptor training that ``fuse_template`` waits for).
-Run: ``.venv/bin/python benchmarks/bench_table3_oracle.py`` (or ``make bench``); about a minute.
+Run: ``.venv/bin/python benchmarks/bench_table3_oracle.py`` (or ``make bench``); about 15 seconds.
 """
 
 from __future__ import annotations
