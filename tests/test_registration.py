@@ -249,7 +249,7 @@ def test_truncated_e_step_matches_the_brute_force_sum(sigma_m, cfg):
 
 def test_truncated_e_step_with_a_kernel_per_vertex_sums_each_within_its_own():
     """Vertices of several hypotheses at once, each at its own kernel (the wide ones summed over every
-    pair, the narrow ones found by the KD-tree search): each vertex's sums are its exact joint
+    pair, the narrow ones found by the grid search): each vertex's sums are its exact joint
     kernel's over the observation points within 3 of its own sigmas."""
     rng = np.random.default_rng(4)
     u, f = rng.uniform(0, 0.2, (900, 3)), rng.uniform(0, 1, (900, 3))
@@ -264,6 +264,25 @@ def test_truncated_e_step_with_a_kernel_per_vertex_sums_each_within_its_own():
     np.testing.assert_allclose(sums.m0, K.sum(axis=1), rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(sums.m1, K @ u, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(sums.m2, K @ (u * u).sum(axis=1), rtol=1e-9, atol=1e-12)
+
+
+def test_grid_search_finds_every_link_within_each_radius_on_geometry_alone():
+    """The compiled grid search of the sparse sums: vertices inside, on the edge of and outside the
+    observation's box (cells of negative index), two radii, no descriptor factor (``sigma_descriptor``
+    inf, geometric FilterReg), and a vertex out of every point's reach; the sums are those of every
+    pair within each vertex's radius."""
+    rng = np.random.default_rng(7)
+    u = rng.uniform(0, 0.2, (700, 3))
+    p = np.vstack([rng.uniform(-0.05, 0.25, (120, 3)), [[1.0, 1.0, 1.0]]])
+    sigma_m = np.where(np.arange(len(p)) % 2 == 0, 0.01, 0.015)
+    index = index_observation(u, np.zeros((len(u), 1)))
+    sums = kernel_sums_truncated(p, np.zeros((len(p), 1)), index, sigma_m, np.inf, 3.0)
+    distance2 = ((p[:, None] - u[None]) ** 2).sum(axis=2)
+    K = np.where(distance2 <= (3 * sigma_m[:, None]) ** 2, np.exp(-0.5 * distance2 / sigma_m[:, None] ** 2), 0.0)
+    assert (K > 0).sum() > 100 and sums.m0[-1] == 0.0
+    np.testing.assert_allclose(sums.m0, K.sum(axis=1), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(sums.m1, K @ u, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(sums.m2, K @ (u * u).sum(axis=1), rtol=1e-12, atol=1e-15)
 
 
 # --------------------------------------------------------------------------- the observation

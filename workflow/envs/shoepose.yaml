@@ -19,6 +19,7 @@ dependencies:
       - scikit-image==0.26.0
       - numpy==2.4.6
       - scipy==1.17.1
+      - numba==0.68.1
       - pycocotools==2.0.11
       - matplotlib==3.11.2
       - pyyaml==6.0.4

@@ -23,9 +23,11 @@ posterior of link ij is ``K_ij / (m0_i + c)``, vertex i's target is ``m1_i / m0_
 the camera (``n_i . p_i < 0`` after rotation) have links: a single view sees no others.
 
 The fast E-step (:func:`kernel_sums_truncated`) is a truncated kernel, FilterReg's permutohedral
-lattice replaced by KD-trees built once per registration: with a pose, the links of each vertex
-are the observation points within ``k sigma`` of it in space (``k`` is ``kernel_truncation_std``),
-each with its exact joint kernel; without one, those within ``k sigma_f`` in descriptor space.
+lattice replaced by a search for each vertex's links: with a pose, the observation points within
+``k sigma`` of it in space (``k`` is ``kernel_truncation_std``), found in a hashed grid of cells as
+wide as the largest radius and summed in compiled code (:func:`_grid_sums`, numba), each with its
+exact joint kernel; without one, those within ``k sigma_f`` in descriptor space (a KD-tree built
+once per registration).
 Every dropped link weighs less than ``exp(-k^2 / 2)`` (0.011 at k = 3). Tolerance against
 :func:`kernel_sums_brute_force`, measured at k = 3 on random data where every vertex has four
 copies among the observation points (half a kernel sigma of noise) and clutter around them
@@ -97,6 +99,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
@@ -145,6 +148,8 @@ class ObservationIndex(NamedTuple):
 
 def index_observation(points_camera_m: np.ndarray, descriptors_camera: np.ndarray) -> ObservationIndex:
     """The :class:`ObservationIndex` of observation points (N, 3) metres with descriptors (N, D)."""
+    points_camera_m = np.ascontiguousarray(points_camera_m, dtype=np.float64)
+    descriptors_camera = np.ascontiguousarray(descriptors_camera, dtype=np.float64)
     extent_m = float(np.linalg.norm(np.ptp(points_camera_m, axis=0)))
     return ObservationIndex(
         points_camera_m, descriptors_camera, cKDTree(points_camera_m), cKDTree(descriptors_camera), extent_m
@@ -230,17 +235,92 @@ def _sparse_sums(
     points_m: np.ndarray, descriptors: np.ndarray, index: ObservationIndex, sigma_m: np.ndarray, radius_m: np.ndarray,
     sigma_descriptor: float,
 ) -> KernelSums:
-    """The truncated sums of vertices (G, 3), (G, D) with sigmas and radii (G,), by a KD-tree search for
-    the pairs within the largest radius, each then kept within its own."""
-    links = cKDTree(points_m).sparse_distance_matrix(index.tree_points, radius_m.max(), output_type="ndarray")
-    sigma_link_m = sigma_m[0]  # one kernel for the whole group: no pair to drop
-    if radius_m.min() < radius_m.max():
-        links = links[links["v"] <= radius_m[links["i"]]]
-        sigma_link_m = sigma_m[links["i"]]
-    i, j = links["i"], links["j"]
-    difference = descriptors[i] - index.descriptors_camera[j]
-    d2 = (links["v"] / sigma_link_m) ** 2 + np.einsum("ij,ij->i", difference, difference) / sigma_descriptor**2
-    return _sums(i, j, np.exp(-0.5 * d2), index.points_camera_m, len(points_m))
+    """The truncated sums of vertices (G, 3), (G, D) with sigmas and radii (G,): each vertex's links are
+    the observation points within its radius (:func:`_grid_sums`)."""
+    inverse_descriptor_variance = 0.0 if np.isinf(sigma_descriptor) else 1.0 / sigma_descriptor**2
+    return KernelSums(*_grid_sums(
+        np.ascontiguousarray(points_m, dtype=np.float64), np.ascontiguousarray(descriptors, dtype=np.float64),
+        np.ascontiguousarray(sigma_m, dtype=np.float64), np.ascontiguousarray(radius_m, dtype=np.float64),
+        inverse_descriptor_variance, index.points_camera_m, index.descriptors_camera,
+    ))  # fmt: skip
+
+
+@numba.njit(cache=True)
+def _cell_hash(cx: int, cy: int, cz: int, mask: int) -> int:
+    """The bucket of grid cell (cx, cy, cz) in a table of ``mask + 1`` buckets (Teschner et al.'s primes)."""
+    return ((cx * 73856093) ^ (cy * 19349663) ^ (cz * 83492791)) & mask
+
+
+@numba.njit(cache=True)
+def _grid_sums(points_m, descriptors, sigma_m, radius_m, inverse_descriptor_variance, u, f):
+    """m0 (G,), m1 (G, 3), m2 (G,) of vertices (G, 3) metres, descriptors (G, D), sigmas and truncation
+    radii (G,) metres, over the observation points u (N, 3) metres with descriptors f (N, D) within each
+    vertex's radius; ``inverse_descriptor_variance`` is 1 / sigma_descriptor^2 (0: geometry alone).
+
+    The points are binned in a grid of cubes as wide as the largest radius, hashed into a table of
+    buckets (counting sort), so a vertex's links lie in the 27 cells around its own; a bucket that two of
+    those cells share is read once, and each point's distance is tested exactly. Compiled (numba): SciPy's
+    KD-tree pair search, which this replaces, took about half of an oracle registration's E-step.
+    """
+    G, N, D = points_m.shape[0], u.shape[0], f.shape[1]
+    m0, m1, m2 = np.zeros(G), np.zeros((G, 3)), np.zeros(G)
+    if G == 0 or N == 0:
+        return m0, m1, m2
+    cell_m = radius_m.max()
+    low_x, low_y, low_z = u[:, 0].min(), u[:, 1].min(), u[:, 2].min()
+    buckets = 1
+    while buckets < 2 * N:
+        buckets *= 2
+    mask = buckets - 1
+    bucket_of = np.empty(N, np.int64)
+    start = np.zeros(buckets + 1, np.int64)  # bucket b's points: u_binned[start[b]:start[b + 1]]
+    for j in range(N):  # u - low >= 0: truncation is the floor
+        cx, cy = int((u[j, 0] - low_x) / cell_m), int((u[j, 1] - low_y) / cell_m)
+        bucket_of[j] = _cell_hash(cx, cy, int((u[j, 2] - low_z) / cell_m), mask)
+        start[bucket_of[j] + 1] += 1
+    for b in range(buckets):
+        start[b + 1] += start[b]
+    u_binned, f_binned, filled = np.empty((N, 3)), np.empty((N, D)), start[:-1].copy()  # the points bucket by bucket
+    for j in range(N):
+        k = filled[bucket_of[j]]
+        filled[bucket_of[j]] += 1
+        for c in range(3):
+            u_binned[k, c] = u[j, c]
+        for c in range(D):
+            f_binned[k, c] = f[j, c]
+    read = np.empty(27, np.int64)
+    for i in range(G):
+        radius2, inverse_variance = radius_m[i] ** 2, 1.0 / sigma_m[i] ** 2
+        px, py, pz = points_m[i, 0], points_m[i, 1], points_m[i, 2]
+        cx = int(np.floor((px - low_x) / cell_m))  # floor: a vertex may lie below the points' box
+        cy, cz = int(np.floor((py - low_y) / cell_m)), int(np.floor((pz - low_z) / cell_m))
+        n_read = 0
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                for dz in range(-1, 2):
+                    b = _cell_hash(cx + dx, cy + dy, cz + dz, mask)
+                    already = False
+                    for r in range(n_read):
+                        already |= read[r] == b
+                    if already:
+                        continue
+                    read[n_read] = b
+                    n_read += 1
+                    for k in range(start[b], start[b + 1]):
+                        ux, uy, uz = u_binned[k, 0], u_binned[k, 1], u_binned[k, 2]
+                        distance2 = (px - ux) ** 2 + (py - uy) ** 2 + (pz - uz) ** 2
+                        if distance2 > radius2:
+                            continue
+                        descriptor2 = 0.0
+                        for c in range(D):
+                            descriptor2 += (descriptors[i, c] - f_binned[k, c]) ** 2
+                        K = np.exp(-0.5 * (distance2 * inverse_variance + descriptor2 * inverse_descriptor_variance))
+                        m0[i] += K
+                        m1[i, 0] += K * ux
+                        m1[i, 1] += K * uy
+                        m1[i, 2] += K * uz
+                        m2[i] += K * (ux * ux + uy * uy + uz * uz)
+    return m0, m1, m2
 
 
 def _dense_sums(
