@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shoepose.geometry.transforms import _check_shape, make_transform
+from shoepose.geometry.transforms import _check_shape
 
 _SMALL_ANGLE_RAD = 1e-4  # below it: Taylor series (truncation error ~ a^4 / 5040, far below eps)
 

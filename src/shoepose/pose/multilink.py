@@ -353,9 +353,9 @@ def _dense_is_cheaper(radius_m: float, index: ObservationIndex) -> bool:
 
 def _radius_groups(sigma_m: np.ndarray) -> list[np.ndarray | slice]:
     """The vertex indices of ``sigma_m`` (M,) in groups whose largest sigma is at most
-    ``_RADIUS_GROUP_RATIO`` times their smallest (a slice of all of them when that holds for all): a
-    KD-tree search at a group's widest kernel then finds at most that ratio squared as many links
-    as each vertex's own would on a surface."""
+    ``_RADIUS_GROUP_RATIO`` times their smallest (a slice of all of them when that holds for all): the
+    grid search of a group, its cells as wide as the group's widest kernel reaches, then reads at most
+    that ratio squared as many points as each vertex's own kernel would need on a surface."""
     if not len(sigma_m):
         return []
     if sigma_m.max() <= _RADIUS_GROUP_RATIO * sigma_m.min():
