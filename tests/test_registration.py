@@ -221,6 +221,35 @@ def test_point_to_plane_steps_with_a_scale_reduce_the_cost():
     assert pose_errors(T, T_true)[0] < 0.05 and abs(scale - scale_true) < 1e-3, (pose_errors(T, T_true), scale)
 
 
+@pytest.mark.parametrize("with_scale", [False, True])
+def test_point_to_plane_step_is_the_least_squares_solution_of_its_stacked_jacobian(with_scale):
+    """Three problems side by side, some weights zero: each step is numpy's least-squares solution of
+    the weighted plane rows ``[p x n, n(, n . lever)]`` and point rows ``[-hat(p), I(, lever)]``."""
+    rng = np.random.default_rng(5)
+    K, M = 3, 40
+    T = np.stack([make_transform(axis_angle_to_matrix(rng.normal(size=3), 0.4 * k), [0, 0, 0.5]) for k in range(K)])
+    points, targets = rng.normal(scale=0.1, size=(K, M, 3)), rng.normal(scale=0.1, size=(K, M, 3)) + [0, 0, 0.5]
+    normals = rng.normal(size=(M, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    weights = rng.uniform(0.0, 1.0, (K, M)) * (rng.random((K, M)) > 0.2)
+    lever = rng.normal(scale=0.1, size=(K, M, 3)) if with_scale else None
+    steps = point_to_plane_step(T, points, normals, targets, weights, 0.3, lever)
+    assert steps.shape == (K, 7 if with_scale else 6)
+    for k in range(K):
+        p, n = transform_points(T[k], points[k]), normals @ T[k, :3, :3].T
+        J_plane = np.hstack([cross(p, n), n])
+        J_point = np.concatenate([-hat(p), np.broadcast_to(np.eye(3), (M, 3, 3))], axis=2)
+        if with_scale:
+            J_plane = np.hstack([J_plane, np.einsum("ij,ij->i", n, lever[k])[:, None]])
+            J_point = np.concatenate([J_point, lever[k][:, :, None]], axis=2)
+        residuals = p - targets[k]
+        plane_root, point_root = np.sqrt(weights[k]), np.sqrt(0.3 * weights[k])
+        rows = np.vstack([plane_root[:, None] * J_plane, (point_root[:, None, None] * J_point).reshape(M * 3, -1)])
+        plane_values = plane_root * np.einsum("ij,ij->i", n, residuals)
+        values = np.concatenate([plane_values, (point_root[:, None] * residuals).ravel()])
+        np.testing.assert_allclose(steps[k], -np.linalg.lstsq(rows, values, rcond=None)[0], rtol=1e-9, atol=1e-12)
+
+
 # --------------------------------------------------------------------------- the fast E-step
 
 
@@ -270,7 +299,7 @@ def test_grid_search_finds_every_link_within_each_radius_on_geometry_alone():
     """The compiled grid search of the sparse sums: vertices inside, on the edge of and outside the
     observation's box (cells of negative index), two radii, no descriptor factor (``sigma_descriptor``
     inf, geometric FilterReg), and a vertex out of every point's reach; the sums are those of every
-    pair within each vertex's radius."""
+    pair within each vertex's radius, and the observation's grids are binned once for both calls."""
     rng = np.random.default_rng(7)
     u = rng.uniform(0, 0.2, (700, 3))
     p = np.vstack([rng.uniform(-0.05, 0.25, (120, 3)), [[1.0, 1.0, 1.0]]])
@@ -283,6 +312,11 @@ def test_grid_search_finds_every_link_within_each_radius_on_geometry_alone():
     np.testing.assert_allclose(sums.m0, K.sum(axis=1), rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(sums.m1, K @ u, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(sums.m2, K @ (u * u).sum(axis=1), rtol=1e-12, atol=1e-15)
+    # one grid per radius, its cells at least as wide and less than 1.25 times wider; asked again, kept
+    cells_m = sorted(grid.cell_m for grid in index.grids.values())
+    assert len(cells_m) == 2 and 0.03 <= cells_m[0] < 0.0375 and 0.045 <= cells_m[1] < 0.05625
+    moved = kernel_sums_truncated(p + 0.002, np.zeros((len(p), 1)), index, sigma_m, np.inf, 3.0)
+    assert len(index.grids) == 2 and not np.allclose(moved.m0, sums.m0)
 
 
 # --------------------------------------------------------------------------- the observation

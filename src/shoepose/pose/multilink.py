@@ -97,6 +97,7 @@ which :mod:`shoepose.pose.refine` runs as a local refinement.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numba
@@ -106,9 +107,8 @@ from scipy.spatial.transform import Rotation
 
 from shoepose.config import HYPOTHESIS_TURNS, RegistrationConfig
 from shoepose.geometry.transforms import invert_transform, make_transform, scale_about, transform_points
-from shoepose.geometry.twist import cross, transform_to_twist, twist_to_transform
-from shoepose.pose.feature_icp import point_to_point_normal_equations
-from shoepose.pose.fitness import fitness
+from shoepose.geometry.twist import transform_to_twist, twist_to_transform
+from shoepose.pose.fitness import fitness, observation_tree
 from shoepose.pose.observation import facing_camera, voxel_average
 
 _MATCH_FRACTION = 0.25  # minimal sets are drawn from this best fraction of descriptor matches
@@ -118,6 +118,8 @@ _DRAWS_PER_HYPOTHESIS = 20  # minimal sets drawn per hypothesis wanted, before g
 _RADIUS_GROUP_RATIO = 1.25  # the truncated E-step searches vertices whose kernels differ by less at once
 _DENSE_RADIUS_FRACTION = 0.35  # kernels reaching this fraction of the observation's extent: summed over every pair
 _DENSE_ROWS = 256  # the dense sums' block of vertices
+_GRID_BASE_M = 0.001  # the grids' cells: this times a power of _GRID_CELL_RATIO, metres
+_GRID_CELL_RATIO = 1.25  # a grid serves radii down to its cell width over this
 
 
 class NoCorrespondences(Exception):
@@ -135,25 +137,64 @@ class KernelSums(NamedTuple):
     m2: np.ndarray
 
 
+class Grid(NamedTuple):
+    """The observation's points binned in a hashed grid of cubes ``cell_m`` wide from ``low_m`` (3,)
+    metres (a counting sort into a power-of-two table of B buckets, Teschner et al.'s primes): bucket
+    b's points are ``points_m[start[b]:start[b + 1]]`` (start (B + 1,)), each with its descriptor
+    (N, D) and its cell (N, 3) int64 (two cells may share a bucket)."""
+
+    cell_m: float
+    low_m: np.ndarray
+    start: np.ndarray
+    cells: np.ndarray
+    points_m: np.ndarray
+    descriptors: np.ndarray
+
+
 class ObservationIndex(NamedTuple):
-    """The observation's points (N, 3) metres and descriptors (N, D), each with its KD-tree, and the
-    diagonal of the points' bounding box (metres)."""
+    """The observation's points (N, 3) metres and descriptors (N, D), each with its KD-tree, the sides
+    of their bounding boxes (3,) metres and (D,), and the grids of :func:`observation_grid` made so
+    far, by level (filled as the E-steps ask for them)."""
 
     points_camera_m: np.ndarray
     descriptors_camera: np.ndarray
     tree_points: cKDTree
     tree_descriptors: cKDTree
-    extent_m: float
+    sides_m: np.ndarray
+    descriptor_sides: np.ndarray
+    grids: dict[int, Grid]
+
+    @property
+    def extent_m(self) -> float:
+        """The diagonal of the points' bounding box, metres."""
+        return float(np.linalg.norm(self.sides_m))
 
 
 def index_observation(points_camera_m: np.ndarray, descriptors_camera: np.ndarray) -> ObservationIndex:
     """The :class:`ObservationIndex` of observation points (N, 3) metres with descriptors (N, D)."""
     points_camera_m = np.ascontiguousarray(points_camera_m, dtype=np.float64)
     descriptors_camera = np.ascontiguousarray(descriptors_camera, dtype=np.float64)
-    extent_m = float(np.linalg.norm(np.ptp(points_camera_m, axis=0)))
+
+    def sides(values: np.ndarray) -> np.ndarray:  # numpy reduces an (N, 3) array along its rows 15x slower
+        return np.ptp(np.ascontiguousarray(values.T), axis=1)
+
     return ObservationIndex(
-        points_camera_m, descriptors_camera, cKDTree(points_camera_m), cKDTree(descriptors_camera), extent_m
-    )
+        points_camera_m, descriptors_camera, observation_tree(points_camera_m), cKDTree(descriptors_camera),
+        sides(points_camera_m), sides(descriptors_camera), {},
+    )  # fmt: skip
+
+
+def observation_grid(index: ObservationIndex, radius_m: float) -> Grid:
+    """The :class:`Grid` of the observation whose cells are at least ``radius_m`` wide, and less than
+    ``_GRID_CELL_RATIO`` times wider: ``_GRID_BASE_M`` times a power of that ratio, binned the first
+    time it is asked for and kept in ``index.grids``. An EM run's kernel shrinks by a few per cent an
+    iteration, so its E-steps mostly share a grid."""
+    level = math.ceil(math.log(radius_m / _GRID_BASE_M, _GRID_CELL_RATIO))
+    level += _GRID_BASE_M * _GRID_CELL_RATIO**level < radius_m  # rounding
+    if level not in index.grids:
+        cell_m = _GRID_BASE_M * _GRID_CELL_RATIO**level
+        index.grids[level] = Grid(cell_m, *_bin(index.points_camera_m, index.descriptors_camera, cell_m))
+    return index.grids[level]
 
 
 def _sums(i: np.ndarray, j: np.ndarray, K: np.ndarray, points_camera_m: np.ndarray, M: int) -> KernelSums:
@@ -236,12 +277,14 @@ def _sparse_sums(
     sigma_descriptor: float,
 ) -> KernelSums:
     """The truncated sums of vertices (G, 3), (G, D) with sigmas and radii (G,): each vertex's links are
-    the observation points within its radius (:func:`_grid_sums`)."""
+    the observation points within its radius, found in the grid of cells as wide as the largest
+    (:func:`observation_grid`, :func:`_grid_sums`)."""
     inverse_descriptor_variance = 0.0 if np.isinf(sigma_descriptor) else 1.0 / sigma_descriptor**2
+    grid = observation_grid(index, float(radius_m.max()))
     return KernelSums(*_grid_sums(
         np.ascontiguousarray(points_m, dtype=np.float64), np.ascontiguousarray(descriptors, dtype=np.float64),
         np.ascontiguousarray(sigma_m, dtype=np.float64), np.ascontiguousarray(radius_m, dtype=np.float64),
-        inverse_descriptor_variance, index.points_camera_m, index.descriptors_camera,
+        inverse_descriptor_variance, grid.cell_m, grid.low_m, grid.start, grid.cells, grid.points_m, grid.descriptors,
     ))  # fmt: skip
 
 
@@ -252,68 +295,71 @@ def _cell_hash(cx: int, cy: int, cz: int, mask: int) -> int:
 
 
 @numba.njit(cache=True)
-def _grid_sums(points_m, descriptors, sigma_m, radius_m, inverse_descriptor_variance, u, f):
-    """m0 (G,), m1 (G, 3), m2 (G,) of vertices (G, 3) metres, descriptors (G, D), sigmas and truncation
-    radii (G,) metres, over the observation points u (N, 3) metres with descriptors f (N, D) within each
-    vertex's radius; ``inverse_descriptor_variance`` is 1 / sigma_descriptor^2 (0: geometry alone).
-
-    The points are binned in a grid of cubes as wide as the largest radius, hashed into a table of
-    buckets (counting sort), so a vertex's links lie in the 27 cells around its own; a bucket that two of
-    those cells share is read once, and each point's distance is tested exactly. Compiled (numba): SciPy's
-    KD-tree pair search, which this replaces, took about half of an oracle registration's E-step.
-    """
-    G, N, D = points_m.shape[0], u.shape[0], f.shape[1]
-    m0, m1, m2 = np.zeros(G), np.zeros((G, 3)), np.zeros(G)
-    if G == 0 or N == 0:
-        return m0, m1, m2
-    cell_m = radius_m.max()
-    low_x, low_y, low_z = u[:, 0].min(), u[:, 1].min(), u[:, 2].min()
+def _bin(u, f, cell_m):
+    """The :class:`Grid` arrays (after ``cell_m``) of points u (N, 3) metres with descriptors f (N, D)
+    in cubes ``cell_m`` wide: low (3,), start (B + 1,), cells (N, 3), the points and descriptors bucket
+    by bucket; B, the least power of two at least 2N."""
+    N, D = u.shape[0], f.shape[1]
+    low = np.empty(3)
+    for c in range(3):
+        low[c] = u[:, c].min() if N else 0.0
     buckets = 1
     while buckets < 2 * N:
         buckets *= 2
     mask = buckets - 1
-    bucket_of = np.empty(N, np.int64)
-    start = np.zeros(buckets + 1, np.int64)  # bucket b's points: u_binned[start[b]:start[b + 1]]
-    for j in range(N):  # u - low >= 0: truncation is the floor
-        cx, cy = int((u[j, 0] - low_x) / cell_m), int((u[j, 1] - low_y) / cell_m)
-        bucket_of[j] = _cell_hash(cx, cy, int((u[j, 2] - low_z) / cell_m), mask)
+    cell_of, bucket_of = np.empty((N, 3), np.int64), np.empty(N, np.int64)
+    start = np.zeros(buckets + 1, np.int64)
+    for j in range(N):
+        for c in range(3):  # u - low >= 0: truncation is the floor
+            cell_of[j, c] = int((u[j, c] - low[c]) / cell_m)
+        bucket_of[j] = _cell_hash(cell_of[j, 0], cell_of[j, 1], cell_of[j, 2], mask)
         start[bucket_of[j] + 1] += 1
     for b in range(buckets):
         start[b + 1] += start[b]
-    u_binned, f_binned, filled = np.empty((N, 3)), np.empty((N, D)), start[:-1].copy()  # the points bucket by bucket
+    cells, u_binned, f_binned = np.empty((N, 3), np.int64), np.empty((N, 3)), np.empty((N, D))
+    filled = start[:-1].copy()
     for j in range(N):
         k = filled[bucket_of[j]]
         filled[bucket_of[j]] += 1
-        for c in range(3):
-            u_binned[k, c] = u[j, c]
-        for c in range(D):
-            f_binned[k, c] = f[j, c]
-    read = np.empty(27, np.int64)
+        cells[k], u_binned[k], f_binned[k] = cell_of[j], u[j], f[j]
+    return low, start, cells, u_binned, f_binned
+
+
+@numba.njit(cache=True)
+def _grid_sums(points_m, descriptors, sigma_m, radius_m, inverse_descriptor_variance, cell_m, low, start, cells, u, f):
+    """m0 (G,), m1 (G, 3), m2 (G,) of vertices (G, 3) metres, descriptors (G, D), sigmas and truncation
+    radii (G,) metres, at most ``cell_m``, over the observation's points within each vertex's radius,
+    binned in the :class:`Grid` ``cell_m, low, start, cells, u, f``; ``inverse_descriptor_variance`` is
+    1 / sigma_descriptor^2 (0: geometry alone).
+
+    A vertex's links lie in the 27 cells around its own; of the points in those cells' buckets, only
+    those of the cell itself are read (a bucket holds every cell hashed to it), and each one's distance
+    is tested exactly. Compiled (numba): SciPy's KD-tree pair search, which this replaced, took about
+    half of an oracle registration's E-step.
+    """
+    G, D, mask = points_m.shape[0], f.shape[1], len(start) - 2
+    m0, m1, m2 = np.zeros(G), np.zeros((G, 3)), np.zeros(G)
+    if u.shape[0] == 0:
+        return m0, m1, m2
     for i in range(G):
         radius2, inverse_variance = radius_m[i] ** 2, 1.0 / sigma_m[i] ** 2
         px, py, pz = points_m[i, 0], points_m[i, 1], points_m[i, 2]
-        cx = int(np.floor((px - low_x) / cell_m))  # floor: a vertex may lie below the points' box
-        cy, cz = int(np.floor((py - low_y) / cell_m)), int(np.floor((pz - low_z) / cell_m))
-        n_read = 0
-        for dx in range(-1, 2):
-            for dy in range(-1, 2):
-                for dz in range(-1, 2):
-                    b = _cell_hash(cx + dx, cy + dy, cz + dz, mask)
-                    already = False
-                    for r in range(n_read):
-                        already |= read[r] == b
-                    if already:
-                        continue
-                    read[n_read] = b
-                    n_read += 1
+        cx = int(np.floor((px - low[0]) / cell_m))  # floor: a vertex may lie below the points' box
+        cy, cz = int(np.floor((py - low[1]) / cell_m)), int(np.floor((pz - low[2]) / cell_m))
+        for x in range(cx - 1, cx + 2):
+            for y in range(cy - 1, cy + 2):
+                for z in range(cz - 1, cz + 2):
+                    b = _cell_hash(x, y, z, mask)
                     for k in range(start[b], start[b + 1]):
-                        ux, uy, uz = u_binned[k, 0], u_binned[k, 1], u_binned[k, 2]
+                        if cells[k, 0] != x or cells[k, 1] != y or cells[k, 2] != z:
+                            continue
+                        ux, uy, uz = u[k, 0], u[k, 1], u[k, 2]
                         distance2 = (px - ux) ** 2 + (py - uy) ** 2 + (pz - uz) ** 2
                         if distance2 > radius2:
                             continue
                         descriptor2 = 0.0
                         for c in range(D):
-                            descriptor2 += (descriptors[i, c] - f_binned[k, c]) ** 2
+                            descriptor2 += (descriptors[i, c] - f[k, c]) ** 2
                         K = np.exp(-0.5 * (distance2 * inverse_variance + descriptor2 * inverse_descriptor_variance))
                         m0[i] += K
                         m1[i, 0] += K * ux
@@ -410,43 +456,80 @@ def point_to_plane_step(
 
     Poses (..., 4, 4), template vertices (..., M, 3), their normals (M, 3) or (..., M, 3), targets
     (..., M, 3) and weights (..., M): leading dimensions are independent problems. ``n_i`` are the
-    template normals rotated by ``T``; a plane residual's Jacobian is the row ``[p_i x n_i, n_i]``.
-    The point-to-point term keeps the descriptors' pull along the surface, which the plane term
-    alone ignores (it slides on a view of few planes). ``scale_lever_m``: ``dp_i / d log s``, the
-    vertex's offset from the scaling centre rotated into the camera frame, when the template's scale
-    is a seventh unknown (module docstring). Least squares, so a degenerate set gets the
+    template normals rotated by ``T``; a plane residual's Jacobian is the row ``[p_i x n_i, n_i]``
+    and a point residual's the rows ``[-hat(p_i), I]``. The point-to-point term keeps the
+    descriptors' pull along the surface, which the plane term alone ignores (it slides on a view of
+    few planes). ``scale_lever_m``: ``dp_i / d log s``, the vertex's offset from the scaling centre
+    rotated into the camera frame, when the template's scale is a seventh unknown (module
+    docstring): a seventh column of both Jacobians. Least squares, so a degenerate set gets the
     minimum-norm step.
     """
+    leading = np.shape(weights)[:-1]
+    M = np.shape(weights)[-1]
     R_transposed, t = np.swapaxes(T_camera_template[..., :3, :3], -1, -2), T_camera_template[..., :3, 3]
-    p = points_template_m @ R_transposed + t[..., None, :]
-    n = normals_template @ R_transposed
-    residuals = p - targets_camera_m
-    J = np.concatenate([cross(p, n), n], axis=-1)
-    r = np.einsum("...i,...i->...", n, residuals)
-    A_point, b_point = point_to_point_normal_equations(p, residuals, weights)
-    w = weights
-    if scale_lever_m is not None:
-        # the point Jacobian [-hat(p_i), I] gains the column lever_i: border the 6 x 6 system with it
-        lever = scale_lever_m
-        cross_term = np.concatenate(
-            [cross(w[..., None] * p, lever).sum(axis=-2), (w[..., None, :] @ lever)[..., 0, :]], axis=-1
-        )
-        lever_term = (w * np.einsum("...ij,...ij->...i", lever, lever)).sum(axis=-1)
-        A_point = np.concatenate([
-            np.concatenate([A_point, cross_term[..., :, None]], axis=-1),
-            np.concatenate([cross_term, lever_term[..., None]], axis=-1)[..., None, :],
-        ], axis=-2)  # fmt: skip
-        lever_residual = (w * np.einsum("...ij,...ij->...i", lever, residuals)).sum(axis=-1)
-        b_point = np.concatenate([b_point, lever_residual[..., None]], axis=-1)
-        J = np.concatenate([J, np.einsum("...ij,...ij->...i", n, lever)[..., None]], axis=-1)
-    A = np.swapaxes(J * w[..., None], -1, -2) @ J + point_weight * A_point
-    b = (np.swapaxes(J, -1, -2) @ (w * r)[..., None])[..., 0] + point_weight * b_point
+
+    def stacked(array: np.ndarray) -> np.ndarray:  # (K, M, 3), K the leading dimensions' product
+        return np.ascontiguousarray(np.broadcast_to(array, (*leading, M, 3)).reshape(-1, M, 3), dtype=np.float64)
+
+    p = stacked(points_template_m @ R_transposed + t[..., None, :])
+    lever = None if scale_lever_m is None else stacked(scale_lever_m)
+    A, b = _point_to_plane_normal_equations(
+        p, stacked(normals_template @ R_transposed), stacked(targets_camera_m),
+        np.ascontiguousarray(np.reshape(weights, (-1, M)), dtype=np.float64), float(point_weight), lever,
+    )  # fmt: skip
     # A is symmetric positive semi-definite: its pseudo-inverse from the eigendecomposition, eigenvalues
     # below numpy.linalg.lstsq's cut-off (eps x unknowns x the largest) dropped
     eigenvalues, V = np.linalg.eigh(A)
     kept = eigenvalues > np.finfo(np.float64).eps * A.shape[-1] * eigenvalues[..., -1:]
     along = (np.swapaxes(V, -1, -2) @ b[..., None])[..., 0]
-    return -(V @ np.where(kept, along / np.where(kept, eigenvalues, 1.0), 0.0)[..., None])[..., 0]
+    step = -(V @ np.where(kept, along / np.where(kept, eigenvalues, 1.0), 0.0)[..., None])[..., 0]
+    return step.reshape(*leading, A.shape[-1])
+
+
+@numba.njit(cache=True)
+def _point_to_plane_normal_equations(p, n, targets, w, point_weight, lever):
+    """``A`` (K, U, U) and ``b`` (K, U) of :func:`point_to_plane_step`'s K systems ``A x = -b``: posed
+    vertices p, rotated normals n and targets (K, M, 3) metres, weights w (K, M), the point term's
+    weight, and the scale levers (K, M, 3) or None; U = 6 unknowns, 7 with the levers. Each vertex of
+    positive weight adds ``w_i (J_plane^T J_plane + point_weight J_point^T J_point)`` to ``A`` and
+    ``w_i (J_plane^T (n_i . r_i) + point_weight J_point^T r_i)`` to ``b`` (compiled: numpy's calls
+    on the small stacks of one EM iteration cost far more than the arithmetic)."""
+    K, M = w.shape
+    U = 6 if lever is None else 7
+    A, b = np.zeros((K, U, U)), np.zeros((K, U))
+    J_plane, J_point, r = np.zeros(U), np.zeros((3, U)), np.zeros(3)
+    for k in range(K):
+        for i in range(M):
+            weight = w[k, i]
+            if weight == 0.0:
+                continue
+            px, py, pz = p[k, i, 0], p[k, i, 1], p[k, i, 2]
+            nx, ny, nz = n[k, i, 0], n[k, i, 1], n[k, i, 2]
+            for c in range(3):
+                r[c] = p[k, i, c] - targets[k, i, c]
+            J_plane[0], J_plane[1], J_plane[2] = py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx
+            J_plane[3], J_plane[4], J_plane[5] = nx, ny, nz
+            # [-hat(p), I]: rows x, y, z
+            J_point[0, 0], J_point[0, 1], J_point[0, 2], J_point[0, 3] = 0.0, pz, -py, 1.0
+            J_point[1, 0], J_point[1, 1], J_point[1, 2], J_point[1, 4] = -pz, 0.0, px, 1.0
+            J_point[2, 0], J_point[2, 1], J_point[2, 2], J_point[2, 5] = py, -px, 0.0, 1.0
+            if lever is not None:
+                J_plane[6] = nx * lever[k, i, 0] + ny * lever[k, i, 1] + nz * lever[k, i, 2]
+                for c in range(3):
+                    J_point[c, 6] = lever[k, i, c]
+            r_plane = nx * r[0] + ny * r[1] + nz * r[2]
+            for a in range(U):
+                b[k, a] += weight * (J_plane[a] * r_plane + point_weight * (
+                    J_point[0, a] * r[0] + J_point[1, a] * r[1] + J_point[2, a] * r[2]
+                ))
+                for c in range(a, U):
+                    A[k, a, c] += weight * (J_plane[a] * J_plane[c] + point_weight * (
+                        J_point[0, a] * J_point[0, c] + J_point[1, a] * J_point[1, c] + J_point[2, a] * J_point[2, c]
+                    ))
+        for a in range(U):
+            for c in range(a):
+                A[k, a, c] = A[k, c, a]
+    return A, b
 
 
 class _Problem(NamedTuple):
@@ -480,11 +563,11 @@ def _problem(
 ) -> _Problem:
     """The :class:`_Problem` of a template (M, 3), (M, 3), (M, D) scaled about ``centre_template_m``
     (3,) and observation points (N, 3) metres with descriptors (N, D)."""
+    index = index_observation(points_camera_m, descriptors_camera)
     return _Problem(
         points_template_m, normals_template, descriptors_template, np.asarray(centre_template_m, dtype=np.float64),
-        index_observation(points_camera_m, descriptors_camera),
-        float(np.prod(np.maximum(np.ptp(points_camera_m, axis=0), cfg.sigma_min_m))),
-        float(np.prod(np.maximum(np.ptp(descriptors_camera, axis=0), cfg.sigma_descriptor))),
+        index, float(np.prod(np.maximum(index.sides_m, cfg.sigma_min_m))),
+        float(np.prod(np.maximum(index.descriptor_sides, cfg.sigma_descriptor))),
     )  # fmt: skip
 
 
@@ -720,7 +803,8 @@ def _minimal_set_poses(problem: _Problem, count: int, rng: np.random.Generator) 
     valid = (edges_a.min(axis=1) >= _MIN_EDGE_FRACTION * extent) & (
         np.abs(edges_a - edges_b) <= _EDGE_TOLERANCE * edges_a
     ).all(axis=1)
-    return [weighted_kabsch(a[k], b[k], np.ones(3)) for k in np.flatnonzero(valid)[:count]]
+    chosen = np.flatnonzero(valid)[:count]
+    return list(weighted_kabsch(a[chosen], b[chosen], np.ones((len(chosen), 3))))
 
 
 def multilink(

@@ -38,7 +38,7 @@ from scipy.spatial import cKDTree
 from shoepose.config import RegistrationConfig
 from shoepose.geometry.transforms import scale_about, transform_points
 from shoepose.pose.feature_icp import feature_icp
-from shoepose.pose.fitness import fitness
+from shoepose.pose.fitness import fitness, observation_tree
 from shoepose.pose.multilink import NoCorrespondences, multilink
 from shoepose.pose.observation import Observation
 from shoepose.pose.refine import refine
@@ -179,7 +179,7 @@ def register(
         ]
     if not poses:
         return _failed("no_correspondences", start)
-    tree = cKDTree(points_camera_m)
+    tree = observation_tree(points_camera_m)
 
     def fitness_of(T: np.ndarray, scale: float) -> float:
         return fitness(scale_about(template.points_m, template.centre_m, scale), T, tree, cfg.inlier_distance_m)
