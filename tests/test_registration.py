@@ -135,6 +135,8 @@ def test_twist_exp_and_log_invert_each_other(angle_rad):
         np.testing.assert_allclose(twist_to_transform(transform_to_twist(T)), T, atol=1e-12)
         if angle_rad < np.pi - 1e-6:  # at pi the axis sign is free; the transform test above covers it
             np.testing.assert_allclose(transform_to_twist(T), xi, atol=1e-9)
+    stack = np.stack([xi, -xi, np.zeros(6)])
+    np.testing.assert_array_equal(twist_to_transform(stack), [twist_to_transform(x) for x in stack])
 
 
 def test_cross_is_numpys_and_hats():

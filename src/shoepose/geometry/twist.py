@@ -19,6 +19,7 @@ part (proportional to sin a) has lost its precision.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from shoepose.geometry.transforms import _check_shape
@@ -45,35 +46,40 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
-def _exp_coefficients(angle_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``sin a / a``, ``(1 - cos a) / a^2`` and ``(a - sin a) / a^3`` for each ``a`` of ``angle_rad`` (...) >= 0."""
-    a = np.asarray(angle_rad, dtype=np.float64)
-    a2 = a * a
-    small = a < _SMALL_ANGLE_RAD
-    if not small.any():
-        sin_a, sin_half = np.sin(a), np.sin(0.5 * a)
-        return sin_a / a, 2.0 * sin_half**2 / a2, (a - sin_a) / (a2 * a)  # 1 - cos a = 2 sin^2(a / 2)
-    safe = np.where(small, 1.0, a)  # the series below the threshold; no division by a tiny angle
-    large = _exp_coefficients(safe)
-    series = (1.0 - a2 / 6.0, 0.5 - a2 / 24.0, 1.0 / 6.0 - a2 / 120.0)
-    return tuple(np.where(small, near_zero, exact) for near_zero, exact in zip(series, large))
-
-
 def twist_to_transform(xi: np.ndarray) -> np.ndarray:
     """The rigid transforms ``exp(xi)``, (4, 4) or (K, 4, 4), of the twists ``xi = (omega, v)``, (6,)
     or (K, 6), rad and metres."""
     xi = np.asarray(xi, dtype=np.float64)
     if xi.ndim not in (1, 2) or xi.shape[-1] != 6:
         raise ValueError(f"xi: expected shape (6,) or (K, 6), got {xi.shape}")
-    omega, v = xi[..., :3], xi[..., 3:]
-    W = hat(omega)
-    W2 = W @ W
-    s, c, d = (coefficient[..., None, None] for coefficient in _exp_coefficients(np.linalg.norm(omega, axis=-1)))
-    T = np.zeros((*xi.shape[:-1], 4, 4))
-    T[..., :3, :3] = s * W + c * W2
-    T[..., :3, :3] += np.eye(3)
-    T[..., :3, 3] = ((c * W + d * W2) @ v[..., None])[..., 0] + v
-    T[..., 3, 3] = 1.0
+    return _exp_stack(np.ascontiguousarray(xi.reshape(-1, 6))).reshape(*xi.shape[:-1], 4, 4)
+
+
+@numba.njit(cache=True)
+def _exp_stack(xi):
+    """``exp(xi)`` (K, 4, 4) of twists (K, 6): ``R = I + (sin a / a) W + ((1 - cos a) / a^2) W^2`` and
+    ``t = (I + ((1 - cos a) / a^2) W + ((a - sin a) / a^3) W^2) v``, ``W = hat(omega)``, ``a = |omega|``
+    (compiled: numpy's calls cost far more than the arithmetic of one EM iteration's few twists)."""
+    T = np.zeros((xi.shape[0], 4, 4))
+    W, W2 = np.zeros((3, 3)), np.zeros((3, 3))
+    for k in range(xi.shape[0]):
+        wx, wy, wz = xi[k, 0], xi[k, 1], xi[k, 2]
+        a2 = wx * wx + wy * wy + wz * wz
+        a = np.sqrt(a2)
+        if a < _SMALL_ANGLE_RAD:  # Taylor series: no division by a tiny angle
+            s, c, d = 1.0 - a2 / 6.0, 0.5 - a2 / 24.0, 1.0 / 6.0 - a2 / 120.0
+        else:
+            sin_a, sin_half = np.sin(a), np.sin(0.5 * a)
+            s, c, d = sin_a / a, 2.0 * sin_half**2 / a2, (a - sin_a) / (a2 * a)  # 1 - cos a = 2 sin^2(a / 2)
+        W[0, 1], W[0, 2], W[1, 0], W[1, 2], W[2, 0], W[2, 1] = -wz, wy, wz, -wx, -wy, wx
+        W2[:] = W @ W
+        for i in range(3):
+            for j in range(3):
+                T[k, i, j] = s * W[i, j] + c * W2[i, j] + (1.0 if i == j else 0.0)
+            T[k, i, 3] = xi[k, 3 + i]
+            for j in range(3):
+                T[k, i, 3] += (c * W[i, j] + d * W2[i, j]) * xi[k, 3 + j]
+        T[k, 3, 3] = 1.0
     return T
 
 

@@ -153,8 +153,8 @@ class Grid(NamedTuple):
 
 class ObservationIndex(NamedTuple):
     """The observation's points (N, 3) metres and descriptors (N, D), each with its KD-tree, the sides
-    of their bounding boxes (3,) metres and (D,), and the grids of :func:`observation_grid` made so
-    far, by level (filled as the E-steps ask for them)."""
+    of their bounding boxes (3,) metres and (D,), the diagonal of the first (metres), and the grids of
+    :func:`observation_grid` made so far, by level (filled as the E-steps ask for them)."""
 
     points_camera_m: np.ndarray
     descriptors_camera: np.ndarray
@@ -162,12 +162,8 @@ class ObservationIndex(NamedTuple):
     tree_descriptors: cKDTree
     sides_m: np.ndarray
     descriptor_sides: np.ndarray
+    extent_m: float
     grids: dict[int, Grid]
-
-    @property
-    def extent_m(self) -> float:
-        """The diagonal of the points' bounding box, metres."""
-        return float(np.linalg.norm(self.sides_m))
 
 
 def index_observation(points_camera_m: np.ndarray, descriptors_camera: np.ndarray) -> ObservationIndex:
@@ -178,9 +174,10 @@ def index_observation(points_camera_m: np.ndarray, descriptors_camera: np.ndarra
     def sides(values: np.ndarray) -> np.ndarray:  # numpy reduces an (N, 3) array along its rows 15x slower
         return np.ptp(np.ascontiguousarray(values.T), axis=1)
 
+    sides_m = sides(points_camera_m)
     return ObservationIndex(
-        points_camera_m, descriptors_camera, observation_tree(points_camera_m), cKDTree(descriptors_camera),
-        sides(points_camera_m), sides(descriptors_camera), {},
+        points_camera_m, descriptors_camera, observation_tree(points_camera_m), cKDTree(descriptors_camera), sides_m,
+        sides(descriptors_camera), float(np.linalg.norm(sides_m)), {},
     )  # fmt: skip
 
 
@@ -684,8 +681,8 @@ def _em(
     budget = np.broadcast_to(iterations, (len(T),))
     done, lost = np.zeros(len(T), dtype=int), np.zeros(len(T), dtype=bool)
     going = np.flatnonzero(budget > 0)
+    scaled, posed, normals = _posed(problem, T[going], scale[going])  # the runs still going, as they stand
     while len(going):
-        scaled, posed, normals = _posed(problem, T[going], scale[going])
         sums, c = _e_step(problem, posed, normals, sigma_m[going], cfg)
         targets, weights = _targets_and_weights(sums, c)
         unlinked = _unlinked(weights)
@@ -715,12 +712,13 @@ def _em(
                 np.linalg.norm(transform_to_twist(new @ invert_transform(old))) for new, old in zip(T_new, T_old)
             ])  # fmt: skip
         change = np.hypot(twist_norm, np.log(scale_new / scale_old))
-        _, posed_new, _ = _posed(problem, T_new, scale_new)
-        sigma_new = np.maximum(np.sqrt(_variance_m2(posed_new, sums, c)), cfg.sigma_min_m)
+        scaled, posed, normals = _posed(problem, T_new, scale_new)
+        sigma_new = np.maximum(np.sqrt(_variance_m2(posed, sums, c)), cfg.sigma_min_m)
         converged = (change < cfg.tolerance) & (np.abs(sigma_new - sigma_m[going]) < cfg.tolerance)
         T[going], sigma_m[going], scale[going] = T_new, sigma_new, scale_new
         done[going] += 1
-        going = going[~converged & (done[going] < budget[going])]
+        still = ~converged & (done[going] < budget[going])
+        going, scaled, posed, normals = going[still], scaled[still], posed[still], normals[still]
     return _Runs(T, sigma_m, scale, done, lost)
 
 
