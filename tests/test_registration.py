@@ -188,7 +188,9 @@ def test_point_to_plane_steps_reduce_the_cost(point_weight):
 
     T = np.eye(4)
     for _ in range(3):
-        T_next = twist_to_transform(point_to_plane_step(T, points, normals, targets, weights, point_weight)) @ T
+        posed, normals_camera = transform_points(T, points), rotate_vectors(T, normals)
+        step = point_to_plane_step(posed, normals_camera, targets, weights, point_weight)
+        T_next = twist_to_transform(step) @ T
         assert cost(T_next) < cost(T)
         T = T_next
     assert pose_errors(T, T_true)[0] < 0.05
@@ -215,7 +217,8 @@ def test_point_to_plane_steps_with_a_scale_reduce_the_cost():
     for _ in range(4):
         scaled = scale_about(points, centre, scale)
         lever = rotate_vectors(T, scaled - centre)
-        step = point_to_plane_step(T, scaled, normals, targets, weights, 0.3, lever)
+        posed, normals_camera = transform_points(T, scaled), rotate_vectors(T, normals)
+        step = point_to_plane_step(posed, normals_camera, targets, weights, 0.3, lever)
         assert step.shape == (7,)
         T_next, scale_next = twist_to_transform(step[:6]) @ T, scale * np.exp(step[6])
         assert cost(T_next, scale_next) < cost(T, scale)
@@ -226,31 +229,32 @@ def test_point_to_plane_steps_with_a_scale_reduce_the_cost():
 @pytest.mark.parametrize("with_scale", [False, True])
 def test_point_to_plane_step_is_the_least_squares_solution_of_its_stacked_jacobian(with_scale):
     """Three problems side by side, some weights zero: each step is numpy's least-squares solution of
-    the weighted plane rows ``[p x n, n(, n . lever)]`` and point rows ``[-hat(p), I(, lever)]``."""
+    the weighted plane rows ``[p x n, n(, n . lever)]`` and point rows ``[-hat(p), I(, lever)]``; a
+    shape that does not match the weights is refused."""
     rng = np.random.default_rng(5)
     K, M = 3, 40
-    T = np.stack([make_transform(axis_angle_to_matrix(rng.normal(size=3), 0.4 * k), [0, 0, 0.5]) for k in range(K)])
-    points, targets = rng.normal(scale=0.1, size=(K, M, 3)), rng.normal(scale=0.1, size=(K, M, 3)) + [0, 0, 0.5]
-    normals = rng.normal(size=(M, 3))
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    p, targets = rng.normal(scale=0.1, size=(2, K, M, 3)) + [0, 0, 0.5]
+    n = rng.normal(size=(K, M, 3))
+    n /= np.linalg.norm(n, axis=2, keepdims=True)
     weights = rng.uniform(0.0, 1.0, (K, M)) * (rng.random((K, M)) > 0.2)
     lever = rng.normal(scale=0.1, size=(K, M, 3)) if with_scale else None
-    steps = point_to_plane_step(T, points, normals, targets, weights, 0.3, lever)
+    steps = point_to_plane_step(p, n, targets, weights, 0.3, lever)
     assert steps.shape == (K, 7 if with_scale else 6)
     for k in range(K):
-        p, n = transform_points(T[k], points[k]), normals @ T[k, :3, :3].T
-        J_plane = np.hstack([cross(p, n), n])
-        J_point = np.concatenate([-hat(p), np.broadcast_to(np.eye(3), (M, 3, 3))], axis=2)
+        J_plane = np.hstack([cross(p[k], n[k]), n[k]])
+        J_point = np.concatenate([-hat(p[k]), np.broadcast_to(np.eye(3), (M, 3, 3))], axis=2)
         if with_scale:
-            J_plane = np.hstack([J_plane, np.einsum("ij,ij->i", n, lever[k])[:, None]])
+            J_plane = np.hstack([J_plane, np.einsum("ij,ij->i", n[k], lever[k])[:, None]])
             J_point = np.concatenate([J_point, lever[k][:, :, None]], axis=2)
-        residuals = p - targets[k]
+        residuals = p[k] - targets[k]
         plane_root, point_root = np.sqrt(weights[k]), np.sqrt(0.3 * weights[k])
         rows = np.vstack([plane_root[:, None] * J_plane, (point_root[:, None, None] * J_point).reshape(M * 3, -1)])
-        plane_values = plane_root * np.einsum("ij,ij->i", n, residuals)
+        plane_values = plane_root * np.einsum("ij,ij->i", n[k], residuals)
         values = np.concatenate([plane_values, (point_root[:, None] * residuals).ravel()])
         np.testing.assert_allclose(steps[k], -np.linalg.lstsq(rows, values, rcond=None)[0], rtol=1e-9, atol=1e-12)
-
+    expected = r"points_camera_m: expected shape \(3, 40, 3\) to match weights, got \(40, 3\)"
+    with pytest.raises(ValueError, match=expected):
+        point_to_plane_step(p[0], n[0], targets[0], weights, 0.3)
 
 # --------------------------------------------------------------------------- the fast E-step
 

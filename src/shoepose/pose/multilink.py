@@ -440,39 +440,38 @@ def weighted_kabsch(points_template_m: np.ndarray, targets_camera_m: np.ndarray,
 
 
 def point_to_plane_step(
-    T_camera_template: np.ndarray,
-    points_template_m: np.ndarray,
-    normals_template: np.ndarray,
+    points_camera_m: np.ndarray,
+    normals_camera: np.ndarray,
     targets_camera_m: np.ndarray,
     weights: np.ndarray,
     point_weight: float,
     scale_lever_m: np.ndarray | None = None,
 ) -> np.ndarray:
-    """The Gauss-Newton twist (..., 6) for ``sum_i w_i ((n_i . r_i)^2 + point_weight |r_i|^2)`` at ``xi = 0``,
-    ``r_i = exp(xi) T v_i - u_i``; with ``scale_lever_m`` (..., M, 3), the twist and the change of log scale (..., 7).
+    """The Gauss-Newton twist (6,) or (K, 6) for ``sum_i w_i ((n_i . r_i)^2 + point_weight |r_i|^2)`` at
+    ``xi = 0``, ``r_i = exp(xi) p_i - u_i``; with ``scale_lever_m``, the twist and the change of log scale
+    (7,) or (K, 7).
 
-    Poses (..., 4, 4), template vertices (..., M, 3), their normals (M, 3) or (..., M, 3), targets
-    (..., M, 3) and weights (..., M): leading dimensions are independent problems. ``n_i`` are the
-    template normals rotated by ``T``; a plane residual's Jacobian is the row ``[p_i x n_i, n_i]``
-    and a point residual's the rows ``[-hat(p_i), I]``. The point-to-point term keeps the
-    descriptors' pull along the surface, which the plane term alone ignores (it slides on a view of
-    few planes). ``scale_lever_m``: ``dp_i / d log s``, the vertex's offset from the scaling centre
-    rotated into the camera frame, when the template's scale is a seventh unknown (module
-    docstring): a seventh column of both Jacobians. Least squares, so a degenerate set gets the
-    minimum-norm step.
+    The template's vertices at the current pose ``p_i`` and their normals there ``n_i``, the targets
+    ``u_i`` (each (M, 3) or (K, M, 3), camera frame, metres) and the weights (M,) or (K, M): K independent
+    problems. A plane residual's Jacobian is the row ``[p_i x n_i, n_i]`` and a point residual's the
+    rows ``[-hat(p_i), I]``. The point-to-point term keeps the descriptors' pull along the surface,
+    which the plane term alone ignores (it slides on a view of few planes). ``scale_lever_m`` (as the
+    points): ``dp_i / d log s``, the vertex's offset from the scaling centre rotated into the camera
+    frame, when the template's scale is a seventh unknown (module docstring): a seventh column of
+    both Jacobians. Least squares, so a degenerate set gets the minimum-norm step.
     """
-    leading = np.shape(weights)[:-1]
-    M = np.shape(weights)[-1]
-    R_transposed, t = np.swapaxes(T_camera_template[..., :3, :3], -1, -2), T_camera_template[..., :3, 3]
+    weights = np.ascontiguousarray(weights, dtype=np.float64)
+    if weights.ndim not in (1, 2) or np.shape(points_camera_m) != (*weights.shape, 3):
+        raise ValueError(f"points_camera_m: expected shape {(*weights.shape, 3)} to match weights, "
+                         f"got {np.shape(points_camera_m)}")  # fmt: skip
+    K, M = (1, *weights.shape) if weights.ndim == 1 else weights.shape
 
-    def stacked(array: np.ndarray) -> np.ndarray:  # (K, M, 3), K the leading dimensions' product
-        return np.ascontiguousarray(np.broadcast_to(array, (*leading, M, 3)).reshape(-1, M, 3), dtype=np.float64)
+    def stacked(array: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(np.reshape(array, (K, M, 3)), dtype=np.float64)
 
-    p = stacked(points_template_m @ R_transposed + t[..., None, :])
-    lever = None if scale_lever_m is None else stacked(scale_lever_m)
     A, b = _point_to_plane_normal_equations(
-        p, stacked(normals_template @ R_transposed), stacked(targets_camera_m),
-        np.ascontiguousarray(np.reshape(weights, (-1, M)), dtype=np.float64), float(point_weight), lever,
+        stacked(points_camera_m), stacked(normals_camera), stacked(targets_camera_m), weights.reshape(K, M),
+        float(point_weight), None if scale_lever_m is None else stacked(scale_lever_m),
     )  # fmt: skip
     # A is symmetric positive semi-definite: its pseudo-inverse from the eigendecomposition, eigenvalues
     # below numpy.linalg.lstsq's cut-off (eps x unknowns x the largest) dropped
@@ -480,7 +479,7 @@ def point_to_plane_step(
     kept = eigenvalues > np.finfo(np.float64).eps * A.shape[-1] * eigenvalues[..., -1:]
     along = (np.swapaxes(V, -1, -2) @ b[..., None])[..., 0]
     step = -(V @ np.where(kept, along / np.where(kept, eigenvalues, 1.0), 0.0)[..., None])[..., 0]
-    return step.reshape(*leading, A.shape[-1])
+    return step[0] if weights.ndim == 1 else step
 
 
 @numba.njit(cache=True)
@@ -689,7 +688,8 @@ def _em(
         lost[going[unlinked]] = True
         if unlinked.any():
             keep = ~unlinked
-            going, scaled, targets, weights, c = going[keep], scaled[keep], targets[keep], weights[keep], c[keep]
+            going, scaled, posed, normals = going[keep], scaled[keep], posed[keep], normals[keep]
+            targets, weights, c = targets[keep], weights[keep], c[keep]
             sums = KernelSums(*(m[keep] for m in sums))
             if not len(going):
                 break
@@ -699,9 +699,7 @@ def _em(
             lever = None
             if estimate_scale:
                 lever = (scaled - problem.centre_template_m) @ np.swapaxes(T_old[:, :3, :3], 1, 2)
-            step = point_to_plane_step(
-                T_old, scaled, problem.normals_template, targets, weights, cfg.point_to_point_weight, lever
-            )
+            step = point_to_plane_step(posed, normals, targets, weights, cfg.point_to_point_weight, lever)
             T_new = twist_to_transform(step[:, :6]) @ T_old
             if estimate_scale:
                 scale_new = np.clip(scale_old * np.exp(step[:, 6]), cfg.scale_min, cfg.scale_max)
