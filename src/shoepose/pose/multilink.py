@@ -469,30 +469,28 @@ def point_to_plane_step(
     def stacked(array: np.ndarray) -> np.ndarray:
         return np.ascontiguousarray(np.reshape(array, (K, M, 3)), dtype=np.float64)
 
-    A, b = _point_to_plane_normal_equations(
+    steps = _point_to_plane_steps(
         stacked(points_camera_m), stacked(normals_camera), stacked(targets_camera_m), weights.reshape(K, M),
         float(point_weight), None if scale_lever_m is None else stacked(scale_lever_m),
     )  # fmt: skip
-    # A is symmetric positive semi-definite: its pseudo-inverse from the eigendecomposition, eigenvalues
-    # below numpy.linalg.lstsq's cut-off (eps x unknowns x the largest) dropped
-    eigenvalues, V = np.linalg.eigh(A)
-    kept = eigenvalues > np.finfo(np.float64).eps * A.shape[-1] * eigenvalues[..., -1:]
-    along = (np.swapaxes(V, -1, -2) @ b[..., None])[..., 0]
-    step = -(V @ np.where(kept, along / np.where(kept, eigenvalues, 1.0), 0.0)[..., None])[..., 0]
-    return step[0] if weights.ndim == 1 else step
+    return steps[0] if weights.ndim == 1 else steps
 
 
 @numba.njit(cache=True)
-def _point_to_plane_normal_equations(p, n, targets, w, point_weight, lever):
-    """``A`` (K, U, U) and ``b`` (K, U) of :func:`point_to_plane_step`'s K systems ``A x = -b``: posed
-    vertices p, rotated normals n and targets (K, M, 3) metres, weights w (K, M), the point term's
-    weight, and the scale levers (K, M, 3) or None; U = 6 unknowns, 7 with the levers. Each vertex of
-    positive weight adds ``w_i (J_plane^T J_plane + point_weight J_point^T J_point)`` to ``A`` and
-    ``w_i (J_plane^T (n_i . r_i) + point_weight J_point^T r_i)`` to ``b`` (compiled: numpy's calls
-    on the small stacks of one EM iteration cost far more than the arithmetic)."""
+def _point_to_plane_steps(p, n, targets, w, point_weight, lever):
+    """The steps (K, U) of :func:`point_to_plane_step`'s K problems: posed vertices p, rotated normals n
+    and targets (K, M, 3) metres, weights w (K, M), the point term's weight, and the scale levers
+    (K, M, 3) or None; U = 6 unknowns, 7 with the levers (compiled: numpy's calls on the small
+    stacks of one EM iteration cost far more than the arithmetic).
+
+    Each vertex of positive weight adds ``w_i (J_plane^T J_plane + point_weight J_point^T J_point)``
+    to ``A`` and ``w_i (J_plane^T (n_i . r_i) + point_weight J_point^T r_i)`` to ``b``. ``A`` is
+    symmetric positive semi-definite: the step ``-A^+ b`` takes its pseudo-inverse from the
+    eigendecomposition, eigenvalues below numpy.linalg.lstsq's cut-off (eps x U x the largest) dropped.
+    """
     K, M = w.shape
     U = 6 if lever is None else 7
-    A, b = np.zeros((K, U, U)), np.zeros((K, U))
+    A, b, steps = np.zeros((K, U, U)), np.zeros((K, U)), np.zeros((K, U))
     J_plane, J_point, r = np.zeros(U), np.zeros((3, U)), np.zeros(3)
     for k in range(K):
         for i in range(M):
@@ -525,7 +523,16 @@ def _point_to_plane_normal_equations(p, n, targets, w, point_weight, lever):
         for a in range(U):
             for c in range(a):
                 A[k, a, c] = A[k, c, a]
-    return A, b
+        eigenvalues, V = np.linalg.eigh(A[k])
+        cut = np.finfo(np.float64).eps * U * eigenvalues[U - 1]
+        for e in range(U):
+            if eigenvalues[e] > cut:
+                along = 0.0
+                for a in range(U):
+                    along += V[a, e] * b[k, a]
+                for a in range(U):
+                    steps[k, a] -= V[a, e] * along / eigenvalues[e]
+    return steps
 
 
 class _Problem(NamedTuple):
