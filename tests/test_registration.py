@@ -283,15 +283,14 @@ def test_truncated_e_step_matches_the_brute_force_sum(sigma_m, cfg):
 
 
 def test_truncated_e_step_with_a_kernel_per_vertex_sums_each_within_its_own():
-    """Vertices of several hypotheses at once, each at its own kernel (the wide ones summed over every
-    pair, the narrow ones found by the grid search): each vertex's sums are its exact joint
+    """Vertices of several hypotheses at once, each at its own kernel (the widest reaching across the
+    whole observation, the narrow ones a few of its points): each vertex's sums are its exact joint
     kernel's over the observation points within 3 of its own sigmas."""
     rng = np.random.default_rng(4)
     u, f = rng.uniform(0, 0.2, (900, 3)), rng.uniform(0, 1, (900, 3))
     p, g = rng.uniform(0, 0.2, (300, 3)), rng.uniform(0, 1, (300, 3))
     sigma_m = np.repeat([0.1, 0.005, 0.0052, 0.02], 75)
     index = index_observation(u, f)
-    assert multilink_module._dense_is_cheaper(0.3, index) and not multilink_module._dense_is_cheaper(0.06, index)
     sums = kernel_sums_truncated(p, g, index, sigma_m, 0.3, 3.0)
     distance2 = ((p[:, None] - u[None]) ** 2).sum(axis=2)
     K = np.exp(-0.5 * (distance2 / sigma_m[:, None] ** 2 + ((g[:, None] - f[None]) ** 2).sum(axis=2) / 0.3**2))

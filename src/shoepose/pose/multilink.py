@@ -33,11 +33,10 @@ Every dropped link weighs less than ``exp(-k^2 / 2)`` (0.011 at k = 3). Toleranc
 copies among the observation points (half a kernel sigma of noise) and clutter around them
 (tests/test_registration.py): with a spatial kernel, ``m0`` within 1 % and the targets
 ``m1 / m0`` within 0.03 sigma for every vertex; descriptor-only, ``m0`` within 5 % and the targets
-within 5 mm (in a 20 cm box). The truncated sums never exceed the exact ones. A kernel whose
-truncation radius reaches at least ``_DENSE_RADIUS_FRACTION`` of the diagonal of the observation's
-bounding box links each vertex to most of its points (a search from a 10 cm kernel finds nearly
-all of them); its links are then summed over every pair by matrix products, those beyond the
-radius dropped: the same sums, several times faster than listing the pairs.
+within 5 mm (in a 20 cm box). The truncated sums never exceed the exact ones. A wide kernel (the
+hypotheses' 10 cm) links each vertex to most of the observation's points, and its grid has only a
+few cells: the search then reads every pair, as fast as the matrix products that summed such
+kernels until the twenty-second session.
 
 Runs side by side. The hypotheses' short runs, the kept ones' convergence and the refinements of
 :mod:`shoepose.pose.refine` are many EM runs on one observation. :func:`_em` runs them together:
@@ -116,8 +115,6 @@ _MIN_EDGE_FRACTION = 0.2  # a minimal set's edges: at least this fraction of the
 _EDGE_TOLERANCE = 0.1  # relative disagreement allowed between template and observation edge lengths
 _DRAWS_PER_HYPOTHESIS = 20  # minimal sets drawn per hypothesis wanted, before giving up
 _RADIUS_GROUP_RATIO = 1.25  # the truncated E-step searches vertices whose kernels differ by less at once
-_DENSE_RADIUS_FRACTION = 0.35  # kernels reaching this fraction of the observation's extent: summed over every pair
-_DENSE_ROWS = 256  # the dense sums' block of vertices
 _GRID_BASE_M = 0.001  # the grids' cells: this times a power of _GRID_CELL_RATIO, metres
 _GRID_CELL_RATIO = 1.25  # a grid serves radii down to its cell width over this
 
@@ -252,11 +249,9 @@ def kernel_sums_truncated(
     sigma_m = np.broadcast_to(np.asarray(sigma_m, dtype=np.float64), (M,))
 
     def group_sums(group: np.ndarray | slice) -> KernelSums:  # vertices of similar kernels, at their widest
-        radius_m = truncation_std * sigma_m[group]
-        sum_over = _dense_sums if _dense_is_cheaper(radius_m.max(), index) else _sparse_sums
-        return sum_over(
-            points_template_camera_m[group], descriptors_template[group], index, sigma_m[group], radius_m,
-            sigma_descriptor,
+        return _sparse_sums(
+            points_template_camera_m[group], descriptors_template[group], index, sigma_m[group],
+            truncation_std * sigma_m[group], sigma_descriptor,
         )  # fmt: skip
 
     groups = _radius_groups(sigma_m)
@@ -364,34 +359,6 @@ def _grid_sums(points_m, descriptors, sigma_m, radius_m, inverse_descriptor_vari
                         m1[i, 2] += K * uz
                         m2[i] += K * (ux * ux + uy * uy + uz * uz)
     return m0, m1, m2
-
-
-def _dense_sums(
-    points_m: np.ndarray, descriptors: np.ndarray, index: ObservationIndex, sigma_m: np.ndarray, radius_m: np.ndarray,
-    sigma_descriptor: float,
-) -> KernelSums:
-    """The same sums as :func:`_sparse_sums` over every vertex-point pair, those beyond the vertex's
-    radius dropped, in blocks of ``_DENSE_ROWS`` vertices (matrix products: for kernels that reach
-    most of the observation)."""
-    u, f = index.points_camera_m, index.descriptors_camera
-    u2, f2 = np.einsum("ij,ij->i", u, u), np.einsum("ij,ij->i", f, f)
-    parts = []
-    for rows in range(0, len(points_m), _DENSE_ROWS):
-        p, g = points_m[rows : rows + _DENSE_ROWS], descriptors[rows : rows + _DENSE_ROWS]
-        distance2_m2 = np.maximum(np.einsum("ij,ij->i", p, p)[:, None] + u2 - 2.0 * p @ u.T, 0.0)
-        descriptor2 = np.maximum(np.einsum("ij,ij->i", g, g)[:, None] + f2 - 2.0 * g @ f.T, 0.0)
-        sigma, radius = sigma_m[rows : rows + _DENSE_ROWS, None], radius_m[rows : rows + _DENSE_ROWS, None]
-        exponent = -0.5 * (distance2_m2 / sigma**2 + descriptor2 / sigma_descriptor**2)
-        K = np.where(distance2_m2 <= radius**2, np.exp(exponent), 0.0)
-        parts.append((K.sum(axis=1), K @ u, K @ u2))
-    return KernelSums(*(np.concatenate(part) for part in zip(*parts)))
-
-
-def _dense_is_cheaper(radius_m: float, index: ObservationIndex) -> bool:
-    """Whether a kernel of truncation radius ``radius_m`` reaches so much of the observation that summing
-    over every pair is cheaper than searching: when it is at least ``_DENSE_RADIUS_FRACTION`` of the
-    diagonal of the observation's bounding box."""
-    return radius_m >= _DENSE_RADIUS_FRACTION * index.extent_m
 
 
 def _radius_groups(sigma_m: np.ndarray) -> list[np.ndarray | slice]:
