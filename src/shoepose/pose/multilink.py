@@ -292,9 +292,10 @@ def _bin(u, f, cell_m):
     in cubes ``cell_m`` wide: low (3,), start (B + 1,), cells (N, 3), the points and descriptors bucket
     by bucket; B, the least power of two at least 2N."""
     N, D = u.shape[0], f.shape[1]
-    low = np.empty(3)
-    for c in range(3):
-        low[c] = u[:, c].min() if N else 0.0
+    low = np.full(3, np.inf) if N else np.zeros(3)
+    for j in range(N):
+        for c in range(3):
+            low[c] = min(low[c], u[j, c])
     buckets = 1
     while buckets < 2 * N:
         buckets *= 2
@@ -310,10 +311,13 @@ def _bin(u, f, cell_m):
         start[b + 1] += start[b]
     cells, u_binned, f_binned = np.empty((N, 3), np.int64), np.empty((N, 3)), np.empty((N, D))
     filled = start[:-1].copy()
-    for j in range(N):
+    for j in range(N):  # element by element: a row slice is an array view, built anew each time
         k = filled[bucket_of[j]]
         filled[bucket_of[j]] += 1
-        cells[k], u_binned[k], f_binned[k] = cell_of[j], u[j], f[j]
+        for c in range(3):
+            cells[k, c], u_binned[k, c] = cell_of[j, c], u[j, c]
+        for c in range(D):
+            f_binned[k, c] = f[j, c]
     return low, start, cells, u_binned, f_binned
 
 
