@@ -282,45 +282,56 @@ def test_truncated_e_step_matches_the_brute_force_sum(sigma_m, cfg):
     assert np.all(fast.m0 <= exact.m0 + 1e-12)  # truncation only drops links
 
 
-def test_truncated_e_step_with_a_kernel_per_vertex_sums_each_within_its_own():
-    """Vertices of several hypotheses at once, each at its own kernel (the widest reaching across the
-    whole observation, the narrow ones a few of its points): each vertex's sums are its exact joint
-    kernel's over the observation points within 3 of its own sigmas."""
+def test_truncated_e_step_of_several_templates_sums_each_within_its_own_kernel_and_culls():
+    """Four posed templates at once (several hypotheses), each at its own kernel (the widest reaching
+    across the whole observation, the narrow ones a few of its points): each vertex's sums are its
+    exact joint kernel's over the observation points within 3 of its template's sigmas; with normals,
+    a vertex facing away from the camera has none and the others' are unchanged."""
     rng = np.random.default_rng(4)
     u, f = rng.uniform(0, 0.2, (900, 3)), rng.uniform(0, 1, (900, 3))
-    p, g = rng.uniform(0, 0.2, (300, 3)), rng.uniform(0, 1, (300, 3))
-    sigma_m = np.repeat([0.1, 0.005, 0.0052, 0.02], 75)
+    p, g = rng.uniform(0, 0.2, (4, 75, 3)), rng.uniform(0, 1, (75, 3))
+    sigma_m = np.array([0.1, 0.005, 0.0052, 0.02])
     index = index_observation(u, f)
     sums = kernel_sums_truncated(p, g, index, sigma_m, 0.3, 3.0)
-    distance2 = ((p[:, None] - u[None]) ** 2).sum(axis=2)
-    K = np.exp(-0.5 * (distance2 / sigma_m[:, None] ** 2 + ((g[:, None] - f[None]) ** 2).sum(axis=2) / 0.3**2))
-    K[distance2 > (3 * sigma_m[:, None]) ** 2] = 0.0
-    np.testing.assert_allclose(sums.m0, K.sum(axis=1), rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(sums.m1, K @ u, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(sums.m2, K @ (u * u).sum(axis=1), rtol=1e-9, atol=1e-12)
+    for r in range(4):
+        distance2 = ((p[r][:, None] - u[None]) ** 2).sum(axis=2)
+        K = np.exp(-0.5 * (distance2 / sigma_m[r] ** 2 + ((g[:, None] - f[None]) ** 2).sum(axis=2) / 0.3**2))
+        K[distance2 > (3 * sigma_m[r]) ** 2] = 0.0
+        np.testing.assert_allclose(sums.m0[r], K.sum(axis=1), rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(sums.m1[r], K @ u, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(sums.m2[r], K @ (u * u).sum(axis=1), rtol=1e-9, atol=1e-12)
+    normals = rng.normal(size=(4, 75, 3))
+    culled = kernel_sums_truncated(p, g, index, sigma_m, 0.3, 3.0, normals)
+    facing = facing_camera(p, normals)
+    assert 0 < facing.sum() < facing.size
+    for total, kept in zip(sums, culled):
+        np.testing.assert_array_equal(kept[facing], total[facing])
+        assert np.all(kept[~facing] == 0.0)
 
 
 def test_grid_search_finds_every_link_within_each_radius_on_geometry_alone():
-    """The compiled grid search of the sparse sums: vertices inside, on the edge of and outside the
-    observation's box (cells of negative index), two radii, no descriptor factor (``sigma_descriptor``
-    inf, geometric FilterReg), and a vertex out of every point's reach; the sums are those of every
-    pair within each vertex's radius, and the observation's grids are binned once for both calls."""
+    """The compiled grid search: vertices inside, on the edge of and outside the observation's box
+    (cells of negative index), two templates at two radii, no descriptor factor
+    (``sigma_descriptor`` inf, geometric FilterReg), and a vertex out of every point's reach; the
+    sums are those of every pair within each vertex's radius, and the observation's grids are
+    binned once for both calls."""
     rng = np.random.default_rng(7)
     u = rng.uniform(0, 0.2, (700, 3))
     p = np.vstack([rng.uniform(-0.05, 0.25, (120, 3)), [[1.0, 1.0, 1.0]]])
-    sigma_m = np.where(np.arange(len(p)) % 2 == 0, 0.01, 0.015)
+    sigma_m = np.array([0.01, 0.015])
     index = index_observation(u, np.zeros((len(u), 1)))
-    sums = kernel_sums_truncated(p, np.zeros((len(p), 1)), index, sigma_m, np.inf, 3.0)
+    sums = kernel_sums_truncated(np.stack([p, p]), np.zeros((len(p), 1)), index, sigma_m, np.inf, 3.0)
     distance2 = ((p[:, None] - u[None]) ** 2).sum(axis=2)
-    K = np.where(distance2 <= (3 * sigma_m[:, None]) ** 2, np.exp(-0.5 * distance2 / sigma_m[:, None] ** 2), 0.0)
-    assert (K > 0).sum() > 100 and sums.m0[-1] == 0.0
-    np.testing.assert_allclose(sums.m0, K.sum(axis=1), rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(sums.m1, K @ u, rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(sums.m2, K @ (u * u).sum(axis=1), rtol=1e-12, atol=1e-15)
+    for r, sigma in enumerate(sigma_m):
+        K = np.where(distance2 <= (3 * sigma) ** 2, np.exp(-0.5 * distance2 / sigma**2), 0.0)
+        assert (K > 0).sum() > 100 and sums.m0[r, -1] == 0.0
+        np.testing.assert_allclose(sums.m0[r], K.sum(axis=1), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(sums.m1[r], K @ u, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(sums.m2[r], K @ (u * u).sum(axis=1), rtol=1e-12, atol=1e-15)
     # one grid per radius, its cells at least as wide and less than 1.25 times wider; asked again, kept
     cells_m = sorted(grid.cell_m for grid in index.grids.values())
     assert len(cells_m) == 2 and 0.03 <= cells_m[0] < 0.0375 and 0.045 <= cells_m[1] < 0.05625
-    moved = kernel_sums_truncated(p + 0.002, np.zeros((len(p), 1)), index, sigma_m, np.inf, 3.0)
+    moved = kernel_sums_truncated(np.stack([p, p]) + 0.002, np.zeros((len(p), 1)), index, sigma_m, np.inf, 3.0)
     assert len(index.grids) == 2 and not np.allclose(moved.m0, sums.m0)
 
 

@@ -108,7 +108,7 @@ from shoepose.config import HYPOTHESIS_TURNS, RegistrationConfig
 from shoepose.geometry.transforms import invert_transform, make_transform, scale_about, transform_points
 from shoepose.geometry.twist import transform_to_twist, twist_to_transform
 from shoepose.pose.fitness import fitness, observation_tree
-from shoepose.pose.observation import facing_camera, voxel_average
+from shoepose.pose.observation import voxel_average
 
 _MATCH_FRACTION = 0.25  # minimal sets are drawn from this best fraction of descriptor matches
 _MIN_EDGE_FRACTION = 0.2  # a minimal set's edges: at least this fraction of the template's extent
@@ -229,55 +229,53 @@ def kernel_sums_truncated(
     sigma_m: float | np.ndarray,
     sigma_descriptor: float,
     truncation_std: float,
+    normals_camera: np.ndarray | None = None,
 ) -> KernelSums:
     """:class:`KernelSums` over the links within ``truncation_std`` standard deviations (module docstring).
 
-    Template vertices at the current pose (M, 3) metres with descriptors (M, D); ``index`` of the
-    observation. ``sigma_m``: the spatial kernel's sigma, one for all vertices or (M,), each
-    vertex's own (the vertices of several hypotheses at once, each at its own kernel); links within
-    ``truncation_std`` times it in space, each with its exact joint kernel. ``sigma_m = inf`` (a
-    float): the descriptor kernel alone, links within ``truncation_std * sigma_descriptor`` in
-    descriptor space.
+    Template vertices at the current pose (M, 3) metres, or K posed templates (K, M, 3) (several
+    hypotheses at once), with descriptors (M, D); ``index`` of the observation. ``sigma_m``: the
+    spatial kernel's sigma, one for all or (K,), each template's own; links within ``truncation_std``
+    times it in space, each with its exact joint kernel; sums (M, ...) or (K, M, ...).
+    ``normals_camera`` (as the vertices): their outward normals, for culling: a vertex facing away
+    from the camera (``n . p >= 0``, :func:`shoepose.pose.observation.facing_camera`) gets no links.
+    ``sigma_m = inf`` (a float): the descriptor kernel alone, vertices (M, 3), links within
+    ``truncation_std * sigma_descriptor`` in descriptor space.
     """
-    M = len(points_template_camera_m)
+    M = len(descriptors_template)
     if np.isscalar(sigma_m) and np.isinf(sigma_m):
         links = cKDTree(descriptors_template).sparse_distance_matrix(
             index.tree_descriptors, truncation_std * sigma_descriptor, output_type="ndarray"
         )
         K = np.exp(-0.5 * (links["v"] / sigma_descriptor) ** 2)
         return _sums(links["i"], links["j"], K, index.points_camera_m, M)
-    sigma_m = np.broadcast_to(np.asarray(sigma_m, dtype=np.float64), (M,))
+    stacked = np.ndim(points_template_camera_m) == 3
 
-    def group_sums(group: np.ndarray | slice) -> KernelSums:  # vertices of similar kernels, at their widest
-        return _sparse_sums(
-            points_template_camera_m[group], descriptors_template[group], index, sigma_m[group],
-            truncation_std * sigma_m[group], sigma_descriptor,
+    def runs_of(values: np.ndarray) -> np.ndarray:  # (K, M, 3) float64, contiguous for the compiled search
+        return np.ascontiguousarray(np.reshape(values, (-1, M, 3)), dtype=np.float64)
+
+    posed, normals = runs_of(points_template_camera_m), None if normals_camera is None else runs_of(normals_camera)
+    sigma_m = np.broadcast_to(np.asarray(sigma_m, dtype=np.float64), (len(posed),))
+    descriptors = np.ascontiguousarray(descriptors_template, dtype=np.float64)
+    inverse_descriptor_variance = 0.0 if np.isinf(sigma_descriptor) else 1.0 / sigma_descriptor**2
+
+    def group_sums(runs: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # in the grid of the widest
+        grid = observation_grid(index, truncation_std * float(sigma_m[runs].max()))
+        return _grid_sums(
+            posed[runs], None if normals is None else normals[runs], descriptors,
+            np.ascontiguousarray(sigma_m[runs]), truncation_std, inverse_descriptor_variance, grid.cell_m, grid.low_m,
+            grid.start, grid.cells, grid.points_m, grid.descriptors,
         )  # fmt: skip
 
     groups = _radius_groups(sigma_m)
-    if len(groups) == 1:  # every vertex in one group
-        return group_sums(groups[0])
-    sums = KernelSums(np.zeros(M), np.zeros((M, 3)), np.zeros(M))
-    for group in groups:
-        for total, values in zip(sums, group_sums(group)):
-            total[group] = values
-    return sums
-
-
-def _sparse_sums(
-    points_m: np.ndarray, descriptors: np.ndarray, index: ObservationIndex, sigma_m: np.ndarray, radius_m: np.ndarray,
-    sigma_descriptor: float,
-) -> KernelSums:
-    """The truncated sums of vertices (G, 3), (G, D) with sigmas and radii (G,): each vertex's links are
-    the observation points within its radius, found in the grid of cells as wide as the largest
-    (:func:`observation_grid`, :func:`_grid_sums`)."""
-    inverse_descriptor_variance = 0.0 if np.isinf(sigma_descriptor) else 1.0 / sigma_descriptor**2
-    grid = observation_grid(index, float(radius_m.max()))
-    return KernelSums(*_grid_sums(
-        np.ascontiguousarray(points_m, dtype=np.float64), np.ascontiguousarray(descriptors, dtype=np.float64),
-        np.ascontiguousarray(sigma_m, dtype=np.float64), np.ascontiguousarray(radius_m, dtype=np.float64),
-        inverse_descriptor_variance, grid.cell_m, grid.low_m, grid.start, grid.cells, grid.points_m, grid.descriptors,
-    ))  # fmt: skip
+    if len(groups) == 1:  # every template in one group
+        sums = KernelSums(*group_sums(groups[0]))
+    else:
+        sums = KernelSums(np.zeros((len(posed), M)), np.zeros((len(posed), M, 3)), np.zeros((len(posed), M)))
+        for runs in groups:
+            for total, values in zip(sums, group_sums(runs)):
+                total[runs] = values
+    return sums if stacked else KernelSums(*(m[0] for m in sums))
 
 
 @numba.njit(cache=True)
@@ -322,51 +320,59 @@ def _bin(u, f, cell_m):
 
 
 @numba.njit(cache=True)
-def _grid_sums(points_m, descriptors, sigma_m, radius_m, inverse_descriptor_variance, cell_m, low, start, cells, u, f):
-    """m0 (G,), m1 (G, 3), m2 (G,) of vertices (G, 3) metres, descriptors (G, D), sigmas and truncation
-    radii (G,) metres, at most ``cell_m``, over the observation's points within each vertex's radius,
-    binned in the :class:`Grid` ``cell_m, low, start, cells, u, f``; ``inverse_descriptor_variance`` is
-    1 / sigma_descriptor^2 (0: geometry alone).
+def _grid_sums(points_m, normals, descriptors, sigma_m, truncation_std, inverse_descriptor_variance, cell_m, low, start,
+               cells, u, f):  # fmt: skip
+    """m0 (K, M), m1 (K, M, 3), m2 (K, M) of K posed templates' vertices (K, M, 3) metres, with their
+    normals (K, M, 3) (None: no culling) and descriptors (M, D), each template at its sigma (K,)
+    metres, truncated at ``truncation_std`` sigmas, at most ``cell_m``; over the observation's points
+    within each vertex's radius, binned in the :class:`Grid` ``cell_m, low, start, cells, u, f``;
+    ``inverse_descriptor_variance`` is 1 / sigma_descriptor^2 (0: geometry alone). A vertex whose
+    normal faces away from the camera (``n . p >= 0``) gets no links.
 
     A vertex's links lie in the 27 cells around its own; of the points in those cells' buckets, only
     those of the cell itself are read (a bucket holds every cell hashed to it), and each one's distance
-    is tested exactly. Compiled (numba): SciPy's KD-tree pair search, which this replaced, took about
-    half of an oracle registration's E-step.
+    is tested exactly. Compiled (numba), culling included: SciPy's KD-tree pair search, which this
+    replaced, took about half of an oracle registration's E-step, and numpy's calls around it
+    (culling, gathering the vertices that face the camera, scattering their sums back) most of the rest.
     """
-    G, D, mask = points_m.shape[0], f.shape[1], len(start) - 2
-    m0, m1, m2 = np.zeros(G), np.zeros((G, 3)), np.zeros(G)
+    K, M, D, mask = points_m.shape[0], points_m.shape[1], f.shape[1], len(start) - 2
+    m0, m1, m2 = np.zeros((K, M)), np.zeros((K, M, 3)), np.zeros((K, M))
     if u.shape[0] == 0:
         return m0, m1, m2
-    for i in range(G):
-        radius2, inverse_variance = radius_m[i] ** 2, 1.0 / sigma_m[i] ** 2
-        px, py, pz = points_m[i, 0], points_m[i, 1], points_m[i, 2]
-        cx = int(np.floor((px - low[0]) / cell_m))  # floor: a vertex may lie below the points' box
-        cy, cz = int(np.floor((py - low[1]) / cell_m)), int(np.floor((pz - low[2]) / cell_m))
-        for x in range(cx - 1, cx + 2):
-            for y in range(cy - 1, cy + 2):
-                for z in range(cz - 1, cz + 2):
-                    b = _cell_hash(x, y, z, mask)
-                    for k in range(start[b], start[b + 1]):
-                        if cells[k, 0] != x or cells[k, 1] != y or cells[k, 2] != z:
-                            continue
-                        ux, uy, uz = u[k, 0], u[k, 1], u[k, 2]
-                        distance2 = (px - ux) ** 2 + (py - uy) ** 2 + (pz - uz) ** 2
-                        if distance2 > radius2:
-                            continue
-                        descriptor2 = 0.0
-                        for c in range(D):
-                            descriptor2 += (descriptors[i, c] - f[k, c]) ** 2
-                        K = np.exp(-0.5 * (distance2 * inverse_variance + descriptor2 * inverse_descriptor_variance))
-                        m0[i] += K
-                        m1[i, 0] += K * ux
-                        m1[i, 1] += K * uy
-                        m1[i, 2] += K * uz
-                        m2[i] += K * (ux * ux + uy * uy + uz * uz)
+    for r in range(K):
+        radius2, inverse_variance = (truncation_std * sigma_m[r]) ** 2, 1.0 / sigma_m[r] ** 2
+        for i in range(M):
+            px, py, pz = points_m[r, i, 0], points_m[r, i, 1], points_m[r, i, 2]
+            if normals is not None and normals[r, i, 0] * px + normals[r, i, 1] * py + normals[r, i, 2] * pz >= 0.0:
+                continue
+            cx = int(np.floor((px - low[0]) / cell_m))  # floor: a vertex may lie below the points' box
+            cy, cz = int(np.floor((py - low[1]) / cell_m)), int(np.floor((pz - low[2]) / cell_m))
+            for x in range(cx - 1, cx + 2):
+                for y in range(cy - 1, cy + 2):
+                    for z in range(cz - 1, cz + 2):
+                        b = _cell_hash(x, y, z, mask)
+                        for k in range(start[b], start[b + 1]):
+                            if cells[k, 0] != x or cells[k, 1] != y or cells[k, 2] != z:
+                                continue
+                            ux, uy, uz = u[k, 0], u[k, 1], u[k, 2]
+                            distance2 = (px - ux) ** 2 + (py - uy) ** 2 + (pz - uz) ** 2
+                            if distance2 > radius2:
+                                continue
+                            descriptor2 = 0.0
+                            for c in range(D):
+                                descriptor2 += (descriptors[i, c] - f[k, c]) ** 2
+                            exponent = distance2 * inverse_variance + descriptor2 * inverse_descriptor_variance
+                            K_ij = np.exp(-0.5 * exponent)
+                            m0[r, i] += K_ij
+                            m1[r, i, 0] += K_ij * ux
+                            m1[r, i, 1] += K_ij * uy
+                            m1[r, i, 2] += K_ij * uz
+                            m2[r, i] += K_ij * (ux * ux + uy * uy + uz * uz)
     return m0, m1, m2
 
 
 def _radius_groups(sigma_m: np.ndarray) -> list[np.ndarray | slice]:
-    """The vertex indices of ``sigma_m`` (M,) in groups whose largest sigma is at most
+    """The indices of ``sigma_m`` (K,), the templates' kernels, in groups whose largest sigma is at most
     ``_RADIUS_GROUP_RATIO`` times their smallest (a slice of all of them when that holds for all): the
     grid search of a group, its cells as wide as the group's widest kernel reaches, then reads at most
     that ratio squared as many points as each vertex's own kernel would need on a surface."""
@@ -584,17 +590,10 @@ def _e_step(
 
     With ``cfg.cull_back_faces``, vertices facing away from the camera get no links.
     """
-    K, M = posed_m.shape[:2]
-    active = facing_camera(posed_m, normals_camera) if cfg.cull_back_faces else np.ones((K, M), dtype=bool)
-    linked = np.flatnonzero(active)  # into the K x M vertices
-    run, vertex = np.divmod(linked, M)
-    partial = kernel_sums_truncated(
-        posed_m.reshape(-1, 3)[linked], problem.descriptors_template[vertex], problem.index,
-        sigma_m[run], cfg.sigma_descriptor, cfg.kernel_truncation_std,
+    sums = kernel_sums_truncated(
+        posed_m, problem.descriptors_template, problem.index, sigma_m, cfg.sigma_descriptor,
+        cfg.kernel_truncation_std, normals_camera if cfg.cull_back_faces else None,
     )  # fmt: skip
-    m0, m1, m2 = np.zeros(K * M), np.zeros((K * M, 3)), np.zeros(K * M)
-    m0[linked], m1[linked], m2[linked] = partial
-    sums = KernelSums(m0.reshape(K, M), m1.reshape(K, M, 3), m2.reshape(K, M))
     return sums, _outlier_constant(problem, sigma_m, cfg)
 
 
