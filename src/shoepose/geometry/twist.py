@@ -72,7 +72,9 @@ def _exp_stack(xi):
             sin_a, sin_half = np.sin(a), np.sin(0.5 * a)
             s, c, d = sin_a / a, 2.0 * sin_half**2 / a2, (a - sin_a) / (a2 * a)  # 1 - cos a = 2 sin^2(a / 2)
         W[0, 1], W[0, 2], W[1, 0], W[1, 2], W[2, 0], W[2, 1] = -wz, wy, wz, -wx, -wy, wx
-        W2[:] = W @ W
+        for i in range(3):  # W @ W, by hand: numba's matrix product brings BLAS and seconds of compiling
+            for j in range(3):
+                W2[i, j] = W[i, 0] * W[0, j] + W[i, 1] * W[1, j] + W[i, 2] * W[2, j]
         for i in range(3):
             for j in range(3):
                 T[k, i, j] = s * W[i, j] + c * W2[i, j] + (1.0 if i == j else 0.0)
