@@ -24,10 +24,11 @@ the camera (``n_i . p_i < 0`` after rotation) have links: a single view sees no 
 
 The fast E-step (:func:`kernel_sums_truncated`) is a truncated kernel, FilterReg's permutohedral
 lattice replaced by a search for each vertex's links: with a pose, the observation points within
-``k sigma`` of it in space (``k`` is ``kernel_truncation_std``), found in a hashed grid of cells as
-wide as the largest radius and summed in compiled code (:func:`_grid_sums`, numba), each with its
-exact joint kernel; without one, those within ``k sigma_f`` in descriptor space (a KD-tree built
-once per registration).
+``k sigma`` of it in space (``k`` is ``kernel_truncation_std``), found in a hashed grid of cells at
+least as wide as the largest radius (:func:`observation_grid`: binned once per observation and cell
+width) and summed in compiled code, back faces culled there too (:func:`_grid_sums`, numba), each
+with its exact joint kernel; without one, those within ``k sigma_f`` in descriptor space (a KD-tree
+built once per registration).
 Every dropped link weighs less than ``exp(-k^2 / 2)`` (0.011 at k = 3). Tolerance against
 :func:`kernel_sums_brute_force`, measured at k = 3 on random data where every vertex has four
 copies among the observation points (half a kernel sigma of noise) and clutter around them
