@@ -263,9 +263,9 @@ def kernel_sums_truncated(
     def group_sums(runs: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # in the grid of the widest
         grid = observation_grid(index, truncation_std * float(sigma_m[runs].max()))
         return _grid_sums(
-            posed[runs], None if normals is None else normals[runs], descriptors,
-            np.ascontiguousarray(sigma_m[runs]), truncation_std, inverse_descriptor_variance, grid.cell_m, grid.low_m,
-            grid.start, grid.cells, grid.points_m, grid.descriptors,
+            posed[runs], None if normals is None else normals[runs], descriptors, np.ascontiguousarray(sigma_m[runs]),
+            float(truncation_std), inverse_descriptor_variance, grid.cell_m, grid.low_m, grid.start, grid.cells,
+            grid.points_m, grid.descriptors,
         )  # fmt: skip
 
     groups = _radius_groups(sigma_m)
