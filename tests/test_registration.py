@@ -256,6 +256,7 @@ def test_point_to_plane_step_is_the_least_squares_solution_of_its_stacked_jacobi
     with pytest.raises(ValueError, match=expected):
         point_to_plane_step(p[0], n[0], targets[0], weights, 0.3)
 
+
 # --------------------------------------------------------------------------- the fast E-step
 
 

@@ -151,7 +151,7 @@ class Grid(NamedTuple):
 
 class ObservationIndex(NamedTuple):
     """The observation's points (N, 3) metres and descriptors (N, D), each with its KD-tree, the sides
-    of their bounding boxes (3,) metres and (D,), the diagonal of the first (metres), and the grids of
+    of their bounding boxes (3,) metres and (D,) descriptor units, and the grids of
     :func:`observation_grid` made so far, by level (filled as the E-steps ask for them)."""
 
     points_camera_m: np.ndarray
@@ -160,7 +160,6 @@ class ObservationIndex(NamedTuple):
     tree_descriptors: cKDTree
     sides_m: np.ndarray
     descriptor_sides: np.ndarray
-    extent_m: float
     grids: dict[int, Grid]
 
 
@@ -172,10 +171,9 @@ def index_observation(points_camera_m: np.ndarray, descriptors_camera: np.ndarra
     def sides(values: np.ndarray) -> np.ndarray:  # numpy reduces an (N, 3) array along its rows 15x slower
         return np.ptp(np.ascontiguousarray(values.T), axis=1)
 
-    sides_m = sides(points_camera_m)
     return ObservationIndex(
-        points_camera_m, descriptors_camera, observation_tree(points_camera_m), cKDTree(descriptors_camera), sides_m,
-        sides(descriptors_camera), float(np.linalg.norm(sides_m)), {},
+        points_camera_m, descriptors_camera, observation_tree(points_camera_m), cKDTree(descriptors_camera),
+        sides(points_camera_m), sides(descriptors_camera), {},
     )  # fmt: skip
 
 
@@ -375,8 +373,9 @@ def _grid_sums(points_m, normals, descriptors, sigma_m, truncation_std, inverse_
 def _radius_groups(sigma_m: np.ndarray) -> list[np.ndarray | slice]:
     """The indices of ``sigma_m`` (K,), the templates' kernels, in groups whose largest sigma is at most
     ``_RADIUS_GROUP_RATIO`` times their smallest (a slice of all of them when that holds for all): the
-    grid search of a group, its cells as wide as the group's widest kernel reaches, then reads at most
-    that ratio squared as many points as each vertex's own kernel would need on a surface."""
+    grid search of a group, its cells as wide as the group's widest kernel reaches (rounded up by
+    :func:`observation_grid`), then reads at most that ratio squared as many points as each vertex's
+    own kernel would need on a surface (and up to as much again for the rounding)."""
     if not len(sigma_m):
         return []
     if sigma_m.max() <= _RADIUS_GROUP_RATIO * sigma_m.min():
