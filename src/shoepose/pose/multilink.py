@@ -150,16 +150,13 @@ class Grid(NamedTuple):
 
 
 class ObservationIndex(NamedTuple):
-    """The observation's points (N, 3) metres and descriptors (N, D), each with its KD-tree, the sides
-    of their bounding boxes (3,) metres and (D,) descriptor units, and the grids of
-    :func:`observation_grid` made so far, by level (filled as the E-steps ask for them)."""
+    """The observation's points (N, 3) metres and descriptors (N, D), each with its KD-tree, and the
+    grids of :func:`observation_grid` made so far, by level (filled as the E-steps ask for them)."""
 
     points_camera_m: np.ndarray
     descriptors_camera: np.ndarray
     tree_points: cKDTree
     tree_descriptors: cKDTree
-    sides_m: np.ndarray
-    descriptor_sides: np.ndarray
     grids: dict[int, Grid]
 
 
@@ -167,14 +164,9 @@ def index_observation(points_camera_m: np.ndarray, descriptors_camera: np.ndarra
     """The :class:`ObservationIndex` of observation points (N, 3) metres with descriptors (N, D)."""
     points_camera_m = np.ascontiguousarray(points_camera_m, dtype=np.float64)
     descriptors_camera = np.ascontiguousarray(descriptors_camera, dtype=np.float64)
-
-    def sides(values: np.ndarray) -> np.ndarray:  # numpy reduces an (N, 3) array along its rows 15x slower
-        return np.ptp(np.ascontiguousarray(values.T), axis=1)
-
     return ObservationIndex(
-        points_camera_m, descriptors_camera, observation_tree(points_camera_m), cKDTree(descriptors_camera),
-        sides(points_camera_m), sides(descriptors_camera), {},
-    )  # fmt: skip
+        points_camera_m, descriptors_camera, observation_tree(points_camera_m), cKDTree(descriptors_camera), {}
+    )
 
 
 def observation_grid(index: ObservationIndex, radius_m: float) -> Grid:
@@ -546,9 +538,15 @@ def _problem(
     index = index_observation(points_camera_m, descriptors_camera)
     return _Problem(
         points_template_m, normals_template, descriptors_template, np.asarray(centre_template_m, dtype=np.float64),
-        index, float(np.prod(np.maximum(index.sides_m, cfg.sigma_min_m))),
-        float(np.prod(np.maximum(index.descriptor_sides, cfg.sigma_descriptor))),
+        index, float(np.prod(np.maximum(_box_sides(index.points_camera_m), cfg.sigma_min_m))),
+        float(np.prod(np.maximum(_box_sides(index.descriptors_camera), cfg.sigma_descriptor))),
     )  # fmt: skip
+
+
+def _box_sides(values: np.ndarray) -> np.ndarray:
+    """The sides (D,) of the bounding box of values (N, D), taken over the rows of the transpose: numpy
+    reduces an (N, 3) array along its first axis 15 times slower (259 against 15 us at 3,700 points)."""
+    return np.ptp(np.ascontiguousarray(values.T), axis=1)
 
 
 def _outlier_constant(problem: _Problem, sigma_m: float | np.ndarray, cfg: RegistrationConfig) -> float | np.ndarray:
