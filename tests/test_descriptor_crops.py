@@ -8,8 +8,14 @@ import numpy as np
 import pytest
 
 from shoepose.config import compose
-from shoepose.descriptors.crops import CROP_MARGIN, crop_image, crop_to_image, image_to_crop, mask_box
-from shoepose.descriptors.network import build_descriptor_net, compute_descriptors, load_descriptor_net, save_descriptor_net
+from shoepose.descriptors.crops import CROP_MARGIN, crop_coordinates, crop_image, crop_to_image, image_to_crop, mask_box
+from shoepose.descriptors.network import (
+    build_descriptor_net,
+    compute_descriptors,
+    descriptor_channels,
+    load_descriptor_net,
+    save_descriptor_net,
+)
 from shoepose.descriptors.training import TrainingPair, _augmented, jitter_colours
 from shoepose.errors import DataFileError
 
@@ -58,6 +64,23 @@ def test_crop_pixels_show_the_image_pixels_the_map_sends_there():
     np.testing.assert_allclose(back[v, u, 1], v, atol=0.6)
 
 
+def test_cropped_coordinates_are_image_pixels_never_blends():
+    pixel_uv = np.stack(np.meshgrid(np.arange(160), np.arange(120)), axis=-1).astype(np.float32)
+    values = np.concatenate([pixel_uv, np.zeros((120, 160, 1), np.float32)], axis=2)  # (u, v, 0) per pixel
+    values[:, :50] = np.nan  # off the object
+    box = mask_box(_mask(120, 160, 30, 5, 100, 25))  # its square reaches above the image's top row
+    crop = crop_coordinates(values, box, 64)
+    assert crop.shape == (64, 64, 3) and crop.dtype == np.float32
+    finite = np.isfinite(crop).all(axis=2)
+    assert finite.any() and (~finite).any()
+    np.testing.assert_array_equal(crop[finite], np.rint(crop[finite]))  # whole pixels: nearest, not bilinear
+    assert (crop[finite][:, 0] >= 50).all()
+    # each crop pixel takes the image pixel the map sends it to
+    crop_uv = np.rint(image_to_crop(np.array([[60, 15], [99, 24]]), box, 64)).astype(int)
+    assert np.abs(crop[crop_uv[:, 1], crop_uv[:, 0], :2] - [[60, 15], [99, 24]]).max() <= 1.0
+    assert np.isnan(crop[0]).all()  # above the image
+
+
 @pytest.mark.parametrize("rotate", [0.0, 1.0])
 def test_cropped_pair_indices_follow_their_pixels(rotate):
     """Matches of each pixel with itself, cropped around two different masks: in both crops the kept
@@ -104,7 +127,7 @@ def test_crop_network_describes_the_mask_box_only(tmp_path):
     mask = _mask(60, 80, 20, 10, 40, 30)
     descriptors = compute_descriptors(model, rgb, mask)
     described = np.isfinite(descriptors).all(axis=2)
-    assert descriptors.shape == (60, 80, cfg.descriptor_dim)
+    assert descriptors.shape == (60, 80, descriptor_channels(cfg.descriptor_dim, cfg.object_coordinates))
     assert described[mask].all() and not described[:, 60:].any()
     assert np.isnan(compute_descriptors(model, rgb, np.zeros((60, 80), bool))).all()
     with pytest.raises(ValueError, match="needs the object's mask"):

@@ -29,8 +29,19 @@ from shoepose.descriptors.correspondences import (
     sample_cross_object_pairs,
     sample_non_matches,
 )
+from shoepose.descriptors.coordinate_loss import (
+    BACKGROUND_COORDINATES_M,
+    BACKGROUND_WEIGHT,
+    SMOOTH_L1_BETA_M,
+    object_coordinate_loss,
+)
 from shoepose.descriptors.loss import pixelwise_contrastive_loss
-from shoepose.descriptors.network import build_descriptor_net, load_descriptor_net, save_descriptor_net
+from shoepose.descriptors.network import (
+    build_descriptor_net,
+    descriptor_channels,
+    load_descriptor_net,
+    save_descriptor_net,
+)
 from shoepose.descriptors.scenes import split_scenes
 from shoepose.descriptors.training import (
     PAIR_KINDS,
@@ -279,6 +290,25 @@ def test_loss_rejects_flat_descriptors_and_bad_indices():
         pixelwise_contrastive_loss(torch.zeros(3, 4, 5), torch.zeros(3, 4, 5), (_index([0]), _index([20])), {}, 0.5)
 
 
+def test_object_coordinate_loss_on_a_hand_computed_case():
+    unit_m = 0.5
+    target_m = torch.full((1, 2, 3), float("nan"))
+    target_m[0, 0] = torch.tensor([0.1, 0.0, 0.02])  # pixel (0, 0) on a shoe, pixel (0, 1) background
+    exact = torch.stack([target_m[0, 0], torch.tensor(BACKGROUND_COORDINATES_M)]).T.reshape(3, 1, 2) / unit_m
+    assert object_coordinate_loss(exact, target_m, unit_m).item() == pytest.approx(0.0, abs=1e-9)
+    off = exact.clone()
+    off[0, 0, 0] += 0.01 / unit_m  # 1 cm in x on the shoe: linear part, 0.01 - beta / 2
+    off[2, 0, 1] += 0.001 / unit_m  # 1 mm in z on the background: quadratic part, 0.5 * 0.001^2 / beta
+    expected = (0.01 - SMOOTH_L1_BETA_M / 2) + BACKGROUND_WEIGHT * 0.5 * 0.001**2 / SMOOTH_L1_BETA_M
+    assert object_coordinate_loss(off, target_m, unit_m).item() == pytest.approx(expected, rel=1e-4)
+    all_background = torch.full((1, 2, 3), float("nan"))
+    assert object_coordinate_loss(exact, all_background, unit_m).item() > 0  # no object pixels: the background term
+    with pytest.raises(ValueError, match=r"\(3, H, W\) tensor, got shape \(4, 1, 2\)"):
+        object_coordinate_loss(torch.zeros(4, 1, 2), target_m, unit_m)
+    with pytest.raises(ValueError, match=r"target_m: expected shape \(1, 2, 3\)"):
+        object_coordinate_loss(exact, target_m[..., :2], unit_m)
+
+
 # --------------------------------------------------------------------------- the network
 
 
@@ -291,7 +321,19 @@ def test_network_gives_a_descriptor_per_pixel_and_takes_a_local_backbone(decoder
     assert torch.equal(model.body[0].weight, resnet.conv1.weight)  # the local backbone, not a random one
     with torch.no_grad():
         descriptors = model(torch.rand(2, 3, 61, 83))  # not a multiple of any stride
-    assert descriptors.shape == (2, cfg.descriptor_dim, 61, 83) and torch.isfinite(descriptors).all()
+    channels = descriptor_channels(cfg.descriptor_dim, cfg.object_coordinates)
+    assert descriptors.shape == (2, channels, 61, 83) and torch.isfinite(descriptors).all()
+
+
+def test_a_model_file_from_before_object_coordinates_is_a_network_without_them(tmp_path):
+    cfg = _descriptors("descriptors.object_coordinates=false")
+    save_descriptor_net(tmp_path / "model.pt", build_descriptor_net(cfg), cfg)
+    stored = torch.load(tmp_path / "model.pt", weights_only=True)
+    del stored["config"]["object_coordinates"]
+    torch.save(stored, tmp_path / "old.pt")
+    assert load_descriptor_net(tmp_path / "old.pt", expected_cfg=cfg).head.out_channels == cfg.descriptor_dim
+    with pytest.raises(DataFileError, match=r"object_coordinates \(file False, config True\)"):
+        load_descriptor_net(tmp_path / "old.pt", expected_cfg=_descriptors())
 
 
 def test_a_model_of_the_other_decoder_is_refused(tmp_path):
@@ -332,6 +374,42 @@ def test_pairs_of_every_kind_index_their_images(ci_scenes):
     assert seen == set(PAIR_KINDS)
 
 
+def test_object_coordinates_follow_their_pixels_through_every_augmentation(ci_scenes):
+    # crops, 180-degree turns, pasted shoes and replaced backgrounds all on: a match must still pair
+    # two images' coordinates of one surface point, and a cross-object pair two object pixels
+    cfg = _descriptors("descriptors.rotate_180_prob=0.5", "descriptors.background_replace_prob=0.5")
+    scenes = TrainingScenes(split_scenes(ci_scenes, cfg.val_scenes)[0], object_coordinates=True)
+    seen, match_differences, cross_coords = set(), [], []
+    for iteration in range(12):
+        pair = sample_pair(scenes, cfg, iteration, 0)
+        seen.add(pair.kind)
+        assert pair.coords_a.shape == pair.coords_b.shape == (cfg.crop_size, cfg.crop_size, 3)
+        coords_a, coords_b = pair.coords_a.reshape(-1, 3), pair.coords_b.reshape(-1, 3)
+        match_differences.append(coords_a[pair.matches[0]] - coords_b[pair.matches[1]])
+        if "cross_object" in pair.non_matches:
+            cross_a, cross_b = pair.non_matches["cross_object"]
+            cross_coords += [coords_a[cross_a], coords_b[cross_b]]
+    assert seen == set(PAIR_KINDS)
+    # A shrunk crop's pixel takes one of the image pixels it covers, and a pixel index the nearest crop
+    # pixel: on a silhouette the two may differ, a neighbour on the background or on the far side of the
+    # shoe (measured: 5 % of matches; the median match 3-7 mm apart, as without crops).
+    differences = np.concatenate(match_differences)
+    on_object = np.isfinite(differences).all(axis=1)
+    errors_m = np.linalg.norm(differences[on_object], axis=1)
+    assert len(differences) > 200 and on_object.mean() > 0.9
+    assert np.median(errors_m) < MATCH_TOLERANCE_M and np.mean(errors_m < 2 * MATCH_TOLERANCE_M) > 0.9
+    assert np.isfinite(np.concatenate(cross_coords)).all(axis=1).mean() > 0.95
+
+
+def test_scenes_without_object_coordinates_name_the_setting(small_scenes, tmp_path):
+    don_scenes = tmp_path / "don_scenes"
+    shutil.copytree(small_scenes, don_scenes, ignore=shutil.ignore_patterns(GROUND_TRUTH_DIR.name))
+    scenes = TrainingScenes(sorted(don_scenes.iterdir()), object_coordinates=True)
+    with pytest.raises(DataFileError, match="descriptors.object_coordinates = true") as error:
+        scenes.frame(0, 0)
+    assert error.value.path.name == "000000_object_coords.png"
+
+
 def test_background_replacement_keeps_the_object():
     rng = np.random.default_rng(0)
     rgb = np.full((30, 40, 3), 77, np.uint8)
@@ -368,6 +446,7 @@ def test_training_lowers_the_loss_and_logs_every_step(small_scenes, tmp_path):
         "descriptors.pair_mix.different_object=0", "descriptors.pair_mix.synthetic_multi_object=0",
         "descriptors.background_replace_prob=0", "descriptors.rotate_180_prob=0", "descriptors.colour_jitter_prob=0",
         "descriptors.crop_size=0",  # whole images: a jittered crop would differ at every step
+        "descriptors.object_coordinates=false",
     )
     # the DON layout alone trains: the renderer's ground truth is left behind
     don_scenes = tmp_path / "don_scenes"
@@ -381,6 +460,24 @@ def test_training_lowers_the_loss_and_logs_every_step(small_scenes, tmp_path):
             "hard_negative_fraction", "lr"} <= set(run.metrics[0][1])
     assert metrics["loss"] == pytest.approx(np.mean(losses))
     assert metrics["iterations"] == 12 and metrics["pairs_per_second"] > 0 and metrics["matches_per_pair"] > 20
+    assert "coordinate_loss" not in run.metrics[0][1]
+
+
+def test_object_coordinate_channels_train_beside_the_descriptors(small_scenes, tmp_path):
+    cfg = _descriptors("descriptors.iterations=2")
+    assert cfg.object_coordinates  # the default
+    run = RecordingRun()
+    metrics = train_descriptors(cfg, small_scenes, tmp_path, run=run)
+    for _, values in run.metrics:
+        assert np.isfinite(values["coordinate_loss"]) and values["coordinate_loss"] > 0
+        contrastive = values["match_loss"] + values["non_match_loss"]
+        assert values["loss"] == pytest.approx(contrastive + cfg.coordinate_loss_weight * values["coordinate_loss"], rel=1e-5)
+    model = load_descriptor_net(tmp_path / "model.pt", expected_cfg=cfg)
+    with torch.no_grad():
+        out = model(torch.rand(1, 3, cfg.crop_size, cfg.crop_size))
+    assert out.shape[1] == cfg.descriptor_dim + 3 and metrics["coordinate_loss"] > 0
+    with pytest.raises(DataFileError, match=r"object_coordinates \(file True, config False\)"):
+        load_descriptor_net(tmp_path / "model.pt", expected_cfg=_descriptors("descriptors.object_coordinates=false"))
 
 
 @pytest.fixture(scope="module")

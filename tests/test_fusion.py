@@ -14,7 +14,7 @@ import open3d as o3d
 import pytest
 
 from shoepose.config import compose
-from shoepose.descriptors.network import build_descriptor_net, save_descriptor_net
+from shoepose.descriptors.network import build_descriptor_net, descriptor_channels, save_descriptor_net
 from shoepose.errors import ConfigError, DataFileError
 from shoepose.fusion.colouring import colour_vertices
 from shoepose.visualization import descriptors_to_colour
@@ -405,7 +405,8 @@ def test_read_template_round_trip_and_frame(ci_template):
     template = read_template(root / "template")
     n = metrics["points"]
     assert template.points_m.shape == template.normals.shape == (n, 3)
-    assert template.descriptors.shape == (n, cfg.descriptors.descriptor_dim)
+    channels = descriptor_channels(cfg.descriptors.descriptor_dim, cfg.descriptors.object_coordinates)
+    assert template.descriptors.shape == (n, channels)
     assert template.descriptors.dtype == np.float32 and np.isfinite(template.descriptors).all()
     np.testing.assert_allclose(np.linalg.norm(template.normals, axis=1), 1.0, atol=1e-6)
     np.testing.assert_allclose(template.points_m.min(axis=0) + template.points_m.max(axis=0), 0.0, atol=1e-9)

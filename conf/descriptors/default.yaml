@@ -47,6 +47,9 @@ non_matches_per_match: 150
 background_non_match_fraction: 0.5
 occlusion_margin_m: 0.005
 non_match_margin: 0.5
+object_coordinates: true
+coordinate_unit_m: 1.2
+coordinate_loss_weight: 1.0
 pair_mix:
   within_scene: 1.0
   different_object: 0.0

@@ -45,6 +45,7 @@ descriptors:
   decoder: dilated
   crop_size: 0  # DON's: whole images, no colour augmentation
   colour_jitter_prob: 0.0
+  object_coordinates: false  # DON's descriptors alone, learnt without the renderer's ground truth
   val_scenes: 10
   iterations: 3500
   base_lr: 0.0001

@@ -280,6 +280,10 @@ class DescriptorsConfig:
     by more than ``occlusion_margin_m`` (occluded, or a silhouette pixel rounded onto the background); ``non_matches_per_match`` non-matches per match, the fraction
     ``background_non_match_fraction`` of them on the background. Loss: DON's pixelwise
     contrastive loss with hinge ``non_match_margin``, scaled by the number of hard negatives.
+    ``object_coordinates``: three more output channels regress the class frame's object coordinates
+    of each object pixel in units of ``coordinate_unit_m`` (background pixels a point far from every
+    shoe), their loss weighted by ``coordinate_loss_weight`` beside the contrastive one; it needs the
+    renderer's per-frame object coordinates (:mod:`shoepose.descriptors.coordinate_loss`).
     Augmentation: background replaced by a random other image with ``background_replace_prob``,
     the hue of each image turned at random (and its saturation and brightness scaled) with
     ``colour_jitter_prob``, each image rotated by 180 degrees with ``rotate_180_prob``; with
@@ -304,6 +308,9 @@ class DescriptorsConfig:
     background_non_match_fraction: float = _bounded(ge=0, le=1)
     occlusion_margin_m: float = _bounded(gt=0)
     non_match_margin: float = _bounded(gt=0)
+    object_coordinates: bool = MISSING
+    coordinate_unit_m: float = _bounded(gt=0)
+    coordinate_loss_weight: float = _bounded(ge=0)
     pair_mix: PairMixConfig = field(default_factory=PairMixConfig)
     background_replace_prob: float = _bounded(ge=0, le=1)
     colour_jitter_prob: float = _bounded(ge=0, le=1)

@@ -66,6 +66,15 @@ def crop_image(rgb: np.ndarray, box: tuple[float, float, float], size: int) -> n
     )
 
 
+def crop_coordinates(values: np.ndarray, box: tuple[float, float, float], size: int) -> np.ndarray:
+    """The (size, size, C) float32 crop of the (H, W, C) float32 ``values`` in ``box``, each crop pixel
+    the value of its nearest image pixel (never a blend across a silhouette), NaN outside the image."""
+    return cv2.warpAffine(
+        values, _image_to_crop_affine(box, size), (size, size), flags=cv2.INTER_NEAREST,
+        borderMode=cv2.BORDER_CONSTANT, borderValue=(np.nan,) * 4,
+    )
+
+
 def crop_to_image(
     crop_values: np.ndarray, box: tuple[float, float, float], image_shape: tuple[int, int]
 ) -> np.ndarray:

@@ -3,8 +3,10 @@
 Conventions, stated once:
 
 - Images in code are (H, W, 3) uint8 RGB; descriptor images are (H, W, D) float32, one D-vector
-  per pixel, at the input's resolution. A network trained on object crops (``crop_size`` > 0)
-  describes the pixels of one object's crop box and is NaN elsewhere (:func:`compute_descriptors`).
+  per pixel, at the input's resolution. D is ``descriptor_dim``, plus 3 with ``object_coordinates``:
+  the last three channels then estimate the class frame's object coordinates of the pixel's surface
+  point in units of ``coordinate_unit_m`` (:mod:`shoepose.descriptors.coordinate_loss`). A network
+  trained on object crops (``crop_size`` > 0) describes the pixels of one object's crop box and is NaN elsewhere (:func:`compute_descriptors`).
   Batched tensors are (B, 3, H, W) in, (B, D, H, W) out.
 - The network normalises its input itself, with DON's image statistics (``DON_IMAGE_MEAN``,
   ``DON_IMAGE_STD``, per channel, of RGB in [0, 1]), so callers pass raw [0, 1] RGB.
@@ -34,11 +36,19 @@ DON_IMAGE_MEAN = (0.5573105812072754, 0.37420374155044556, 0.37020164728164673)
 DON_IMAGE_STD = (0.24336038529872894, 0.2987397611141205, 0.31875079870224)
 FPN_CHANNELS = 128
 # settings that change the network or what it computes: a model file must agree on all of them
-ARCHITECTURE_KEYS = ("backbone", "decoder", "descriptor_dim", "crop_size")
+ARCHITECTURE_KEYS = ("backbone", "decoder", "descriptor_dim", "crop_size", "object_coordinates")
+COORDINATE_CHANNELS = 3  # the object-coordinate channels after the descriptor_dim contrastive ones
+
+
+def descriptor_channels(descriptor_dim: int, object_coordinates: bool) -> int:
+    """D, the channels of a descriptor image: ``descriptor_dim``, plus the coordinate channels."""
+    return descriptor_dim + (COORDINATE_CHANNELS if object_coordinates else 0)
 
 
 class DenseDescriptorNet(nn.Module):
-    """A ResNet to stride-8 features, a 1x1 head to D, bilinear upsampling to the input size.
+    """A ResNet to stride-8 features, a 1x1 head to D channels, bilinear upsampling to the input size.
+
+    D = ``descriptor_dim``, plus :data:`COORDINATE_CHANNELS` with ``object_coordinates``.
 
     ``decoder="dilated"`` (DON's): layers 3 and 4 dilated, so every layer after layer 2 runs at
     stride 8. ``decoder="fpn"``: the layers keep their strides (8, 16, 32 for layers 2-4); 1x1
@@ -47,9 +57,13 @@ class DenseDescriptorNet(nn.Module):
     ``forward`` takes (B, 3, H, W) float RGB in [0, 1] and returns (B, D, H, W) descriptors.
     """
 
-    def __init__(self, backbone: str, descriptor_dim: int, decoder: str = "dilated", crop_size: int = 0) -> None:
+    def __init__(
+        self, backbone: str, descriptor_dim: int, decoder: str = "dilated", crop_size: int = 0,
+        object_coordinates: bool = False,
+    ) -> None:
         super().__init__()
         self.crop_size = crop_size
+        channels = descriptor_channels(descriptor_dim, object_coordinates)
         if decoder not in ("dilated", "fpn"):
             raise ValueError(f"decoder: expected 'dilated' or 'fpn', got {decoder!r}")
         resnet = _dilated_resnet(backbone) if decoder == "dilated" else getattr(torchvision.models, backbone)(weights=None)
@@ -58,7 +72,7 @@ class DenseDescriptorNet(nn.Module):
             resnet.conv1, resnet.bn1, resnet.relu, resnet.maxpool, resnet.layer1, resnet.layer2, resnet.layer3, resnet.layer4
         )
         if decoder == "dilated":
-            self.head = nn.Conv2d(resnet.fc.in_features, descriptor_dim, kernel_size=1)
+            self.head = nn.Conv2d(resnet.fc.in_features, channels, kernel_size=1)
         else:
             widths = [planes * resnet.layer1[0].expansion for planes in (128, 256, 512)]  # layers 2-4
             self.lateral = nn.ModuleList(nn.Conv2d(width, FPN_CHANNELS, kernel_size=1) for width in widths)
@@ -67,7 +81,7 @@ class DenseDescriptorNet(nn.Module):
                 nn.BatchNorm2d(FPN_CHANNELS),
                 nn.ReLU(inplace=True),
             )
-            self.head = nn.Conv2d(FPN_CHANNELS, descriptor_dim, kernel_size=1)
+            self.head = nn.Conv2d(FPN_CHANNELS, channels, kernel_size=1)
         self.register_buffer("mean", torch.tensor(DON_IMAGE_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(DON_IMAGE_STD).view(1, 3, 1, 1), persistent=False)
 
@@ -115,7 +129,7 @@ def _dilated_resnet(backbone: str) -> torchvision.models.ResNet:
 def build_descriptor_net(cfg: DescriptorsConfig) -> DenseDescriptorNet:
     """The network of ``cfg``; ``cfg.weights`` (a local torchvision ImageNet ResNet file) initialises
     the backbone when given. Nothing is ever downloaded."""
-    model = DenseDescriptorNet(cfg.backbone, cfg.descriptor_dim, cfg.decoder, cfg.crop_size)
+    model = DenseDescriptorNet(cfg.backbone, cfg.descriptor_dim, cfg.decoder, cfg.crop_size, cfg.object_coordinates)
     if cfg.weights is not None:
         _load_backbone(model, Path(cfg.weights))
     return model
@@ -144,11 +158,14 @@ def save_descriptor_net(path: Path, model: DenseDescriptorNet, cfg: DescriptorsC
 def load_descriptor_net(path: Path, expected_cfg: DescriptorsConfig | None = None) -> DenseDescriptorNet:
     """The network stored in ``path`` (CPU, eval mode).
 
-    DataFileError when the file is missing or corrupt, or was trained with another
-    ``backbone``/``descriptor_dim`` than ``expected_cfg`` (the message names them).
+    DataFileError when the file is missing or corrupt, or was trained with another architecture
+    (:data:`ARCHITECTURE_KEYS`) than ``expected_cfg`` (the message names them). A file written
+    before ``object_coordinates`` existed is a network without them.
     """
     stored = load_torch_file(path)
     config, state = stored.get("config"), stored.get("state_dict")
+    if isinstance(config, dict):
+        config = {"object_coordinates": False} | config
     if not isinstance(config, dict) or not isinstance(state, dict) or not all(k in config for k in ARCHITECTURE_KEYS):
         raise DataFileError(path, f"expected {{'config': dict with {list(ARCHITECTURE_KEYS)}, 'state_dict': dict}}")
     if expected_cfg is not None:
@@ -158,7 +175,10 @@ def load_descriptor_net(path: Path, expected_cfg: DescriptorsConfig | None = Non
         ]
         if differing:
             raise DataFileError(path, f"descriptor network was trained with another architecture: {', '.join(differing)}")
-    model = DenseDescriptorNet(config["backbone"], config["descriptor_dim"], config["decoder"], config["crop_size"])
+    model = DenseDescriptorNet(
+        config["backbone"], config["descriptor_dim"], config["decoder"], config["crop_size"],
+        config["object_coordinates"],
+    )
     try:
         model.load_state_dict(state)
     except RuntimeError as error:

@@ -5,7 +5,8 @@ Conventions, stated once:
 - Data: the scene folders of ``single_scenes_dir`` in name order, the last ``val_scenes`` held out
   (:func:`~shoepose.descriptors.scenes.split_scenes`). Only the DON layout is read
   (:mod:`shoepose.io.don`: RGB, depth, masks, camera poses; the rendered depth where a scene has
-  one, as DON trained), never our renderer's ground truth, so DON's own logs train too. Which object
+  one, as DON trained), so DON's own logs train too; our renderer's ground truth only with
+  ``object_coordinates`` (below). Which object
   a scene shows comes from its name (:func:`~shoepose.descriptors.scenes.object_id_of`). All
   scenes must share one image size. Frames are read when a pair needs them, not kept: a 320x240
   frame (RGB, depth and mask PNGs) reads in 3-5 ms, so the 2-4 frames of a pair cost under 2% of a
@@ -49,7 +50,14 @@ Conventions, stated once:
   (no dropout), so with the model, optimizer and scheduler states of a checkpoint a resumed run
   repeats an uninterrupted one exactly on the CPU with the same number of threads (on CUDA up to
   the non-deterministic atomic adds of cuDNN's and ``index_select``'s backward). The loss of an
-  iteration is the mean over its pairs of :func:`~shoepose.descriptors.loss.pixelwise_contrastive_loss`.
+  iteration is the mean over its pairs of :func:`~shoepose.descriptors.loss.pixelwise_contrastive_loss`
+  on the first ``descriptor_dim`` channels.
+- ``object_coordinates``: each frame also reads the renderer's object coordinates
+  (``processed/ground_truth/NNNNNN_object_coords.png``; a missing one is a DataFileError naming the
+  setting), which follow their pixels through the paste, the crop (nearest pixel) and the rotation;
+  ``coordinate_loss_weight`` times the mean over a pair's two images of
+  :func:`~shoepose.descriptors.coordinate_loss.object_coordinate_loss` on the last three channels
+  is added to the pair's loss (logged as ``coordinate_loss``).
   Adam, lr x ``lr_decay`` every ``lr_decay_every`` iterations. ``step`` in logged metrics is the
   number of completed iterations.
 - Files: ``out_dir/checkpoint.pt`` (model, optimizer, scheduler, iteration, RNG states, config) and
@@ -84,12 +92,14 @@ from shoepose.descriptors.correspondences import (
     sample_cross_object_pairs,
     sample_non_matches,
 )
-from shoepose.descriptors.crops import crop_image, image_to_crop, jittered_box, mask_box
+from shoepose.descriptors.coordinate_loss import object_coordinate_loss
+from shoepose.descriptors.crops import crop_coordinates, crop_image, image_to_crop, jittered_box, mask_box
 from shoepose.descriptors.loss import LOSS_NAMES, pixelwise_contrastive_loss
 from shoepose.descriptors.network import build_descriptor_net, save_descriptor_net
 from shoepose.descriptors.scenes import object_id_of, split_scenes
 from shoepose.errors import ConfigError, DataFileError
-from shoepose.io.don import DonScene, read_don_scene
+from shoepose.io.don import GROUND_TRUTH_DIR, DonScene, read_don_scene
+from shoepose.io.images import read_object_coords
 
 log = logging.getLogger(__name__)
 
@@ -109,6 +119,7 @@ SATURATION_JITTER = 0.5
 VALUE_JITTER = 0.3
 RECENT_ITERATIONS = 20  # returned losses are means over this many last iterations
 LOGGED = LOSS_NAMES + ("hard_negative_fraction",)
+COORDINATE_LOSS = "coordinate_loss"  # logged beside LOGGED with descriptors.object_coordinates
 
 
 # --------------------------------------------------------------------------- the data
@@ -116,18 +127,23 @@ LOGGED = LOSS_NAMES + ("hard_negative_fraction",)
 
 @dataclass
 class Frame:
-    """One view: rgb (H, W, 3) uint8, depth_m (H, W) float32 metres, mask (H, W) bool, T_world_camera (4, 4)."""
+    """One view: rgb (H, W, 3) uint8, depth_m (H, W) float32 metres, mask (H, W) bool, T_world_camera
+    (4, 4), object_coords_m (H, W, 3) float32 class-frame metres, NaN off the object (None unless
+    the scenes were read with object coordinates)."""
 
     rgb: np.ndarray
     depth_m: np.ndarray
     mask: np.ndarray
     T_world_camera: np.ndarray
+    object_coords_m: np.ndarray | None = None
 
 
 class TrainingScenes:
-    """The training scenes: cameras, poses and object names read up front, frames on demand."""
+    """The training scenes: cameras, poses and object names read up front, frames on demand (with
+    their object coordinates when ``object_coordinates``)."""
 
-    def __init__(self, scene_dirs: list[Path]) -> None:
+    def __init__(self, scene_dirs: list[Path], object_coordinates: bool = False) -> None:
+        self.object_coordinates = object_coordinates
         self.scenes: list[DonScene] = [read_don_scene(d) for d in scene_dirs]
         self.object_ids = [object_id_of(d) for d in scene_dirs]
         self.frame_indices = [sorted(scene.frames) for scene in self.scenes]
@@ -151,7 +167,16 @@ class TrainingScenes:
     def frame(self, scene: int, row: int) -> Frame:
         """Frame number ``row`` (in index order) of scene number ``scene``."""
         don, index = self.scenes[scene], self.frame_indices[scene][row]
-        return Frame(don.rgb(index), don.depth_m(index), don.mask(index), don.frames[index].T_world_camera)
+        coords = None
+        if self.object_coordinates:
+            path = don.scene_dir / GROUND_TRUTH_DIR / f"{index:06d}_object_coords.png"
+            if not path.is_file():
+                raise DataFileError(
+                    path, "missing: descriptors.object_coordinates = true trains on the renderer's object "
+                    "coordinates of every frame; set it to false for scenes without them",
+                )
+            coords = read_object_coords(path)
+        return Frame(don.rgb(index), don.depth_m(index), don.mask(index), don.frames[index].T_world_camera, coords)
 
     def other_objects(self, scene: int) -> np.ndarray:
         """The scene numbers showing another object than scene number ``scene``."""
@@ -163,7 +188,9 @@ class TrainingPair:
     """An image pair and its pixel pairs (flat indices ``v * W + u``, (N,) int64 each).
 
     rgb_a, rgb_b: (H, W, 3) uint8 as the network sees them (augmented); matches: (index_a, index_b);
-    non_matches: kind -> (index_a, index_b), kinds of :data:`~shoepose.descriptors.loss.NON_MATCH_KINDS`.
+    non_matches: kind -> (index_a, index_b), kinds of :data:`~shoepose.descriptors.loss.NON_MATCH_KINDS`;
+    coords_a, coords_b: (H, W, 3) float32 object coordinates of those pixels (metres, NaN off the
+    objects), or None without object coordinates.
     """
 
     kind: str
@@ -171,6 +198,8 @@ class TrainingPair:
     rgb_b: np.ndarray
     matches: tuple[np.ndarray, np.ndarray]
     non_matches: dict[str, tuple[np.ndarray, np.ndarray]]
+    coords_a: np.ndarray | None = None
+    coords_b: np.ndarray | None = None
 
 
 def pair_kind_probabilities(mix: PairMixConfig) -> np.ndarray:
@@ -224,8 +253,9 @@ def paste_object(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Paste the ``mask_top`` pixels of ``rgb_top`` over ``rgb`` shifted by ``offset_uv`` (du, dv).
 
-    rgb, rgb_top: (H, W, 3) uint8; mask_top: (H, W) bool whose shifted pixels stay inside the image
-    (:func:`random_offset`). Returns the composite (H, W, 3) uint8 and the pasted pixels (H, W) bool.
+    rgb, rgb_top: (H, W, C) images of one dtype (uint8 RGB, or float32 object coordinates); mask_top:
+    (H, W) bool whose shifted pixels stay inside the image (:func:`random_offset`). Returns the
+    composite (H, W, C) and the pasted pixels (H, W) bool.
     """
     v, u = np.nonzero(mask_top)
     pasted_v, pasted_u = v + offset_uv[1], u + offset_uv[0]
@@ -281,6 +311,7 @@ def _augmented(
     """Background replacement, colour jitter, the object crop and 180-degree rotation of each image
     (module docstring), the pixel indices following."""
     rgbs, rotated, boxes = [pair.rgb_a, pair.rgb_b], [False, False], [None, None]
+    coords = [pair.coords_a, pair.coords_b]
     for side, mask in enumerate((mask_a, mask_b)):
         replace, rotated[side] = rng.random() < cfg.background_replace_prob, rng.random() < cfg.rotate_180_prob
         if replace:
@@ -290,8 +321,12 @@ def _augmented(
         if cfg.crop_size:
             boxes[side] = jittered_box(mask_box(mask), CROP_SCALE_JITTER, CROP_SHIFT_JITTER, rng)
             rgbs[side] = crop_image(rgbs[side], boxes[side], cfg.crop_size)
+            if coords[side] is not None:
+                coords[side] = crop_coordinates(coords[side], boxes[side], cfg.crop_size)
         if rotated[side]:
             rgbs[side] = np.ascontiguousarray(rgbs[side][::-1, ::-1])
+            if coords[side] is not None:
+                coords[side] = np.ascontiguousarray(coords[side][::-1, ::-1])
 
     def moved(index_a: np.ndarray, index_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         indices, keep = [index_a, index_b], np.ones(len(index_a), dtype=bool)
@@ -306,7 +341,7 @@ def _augmented(
         return moved_indices[0], moved_indices[1]
 
     non_matches = {kind: moved(*indices) for kind, indices in pair.non_matches.items()}
-    return TrainingPair(pair.kind, rgbs[0], rgbs[1], moved(*pair.matches), non_matches)
+    return TrainingPair(pair.kind, rgbs[0], rgbs[1], moved(*pair.matches), non_matches, coords[0], coords[1])
 
 
 def _index_in_crop(
@@ -330,7 +365,7 @@ def within_scene_pair(scenes: TrainingScenes, cfg: DescriptorsConfig, rng: np.ra
     width = scenes.width
     pair = TrainingPair(
         "within_scene", a.rgb, b.rgb, (flat_index(uv_a, width), flat_index(uv_b, width)),
-        _non_matches(uv_a, uv_b, b.mask, width, cfg, rng),
+        _non_matches(uv_a, uv_b, b.mask, width, cfg, rng), a.object_coords_m, b.object_coords_m,
     )
     return _augmented(pair, a.mask, b.mask, cfg, rng)
 
@@ -342,7 +377,9 @@ def different_object_pair(scenes: TrainingScenes, cfg: DescriptorsConfig, rng: n
     scene_b = int(others[rng.integers(len(others))])
     a, b = _view_with_object(scenes, scene_a, rng), _view_with_object(scenes, scene_b, rng)
     cross = sample_cross_object_pairs(a.mask, b.mask, CROSS_OBJECT_SAMPLES_PER_MATCH * cfg.matches_per_pair, rng)
-    pair = TrainingPair("different_object", a.rgb, b.rgb, _no_pixels(), {"cross_object": cross})
+    pair = TrainingPair(
+        "different_object", a.rgb, b.rgb, _no_pixels(), {"cross_object": cross}, a.object_coords_m, b.object_coords_m
+    )
     return _augmented(pair, a.mask, b.mask, cfg, rng)
 
 
@@ -359,6 +396,10 @@ def synthetic_multi_object_pair(
     offset_1, offset_2 = random_offset(b1.mask, rng), random_offset(b2.mask, rng)
     rgb_1, pasted_1 = paste_object(a1.rgb, b1.rgb, b1.mask, offset_1)
     rgb_2, pasted_2 = paste_object(a2.rgb, b2.rgb, b2.mask, offset_2)
+    coords_1 = coords_2 = None
+    if a1.object_coords_m is not None:
+        coords_1 = paste_object(a1.object_coords_m, b1.object_coords_m, b1.mask, offset_1)[0]
+        coords_2 = paste_object(a2.object_coords_m, b2.object_coords_m, b2.mask, offset_2)[0]
     uncovered = ~pasted_1[base_1[:, 1], base_1[:, 0]] & ~pasted_2[base_2[:, 1], base_2[:, 0]]
     uv_1 = np.concatenate([base_1[uncovered], top_1 + offset_1])
     uv_2 = np.concatenate([base_2[uncovered], top_2 + offset_2])
@@ -370,7 +411,8 @@ def synthetic_multi_object_pair(
     top_to_base = sample_cross_object_pairs(pasted_1, a2.mask & ~pasted_2, num_cross - num_cross // 2, rng)
     non_matches["cross_object"] = tuple(np.concatenate(side) for side in zip(base_to_top, top_to_base))
     pair = TrainingPair(
-        "synthetic_multi_object", rgb_1, rgb_2, (flat_index(uv_1, width), flat_index(uv_2, width)), non_matches
+        "synthetic_multi_object", rgb_1, rgb_2, (flat_index(uv_1, width), flat_index(uv_2, width)), non_matches,
+        coords_1, coords_2,
     )
     return _augmented(pair, union_1, union_2, cfg, rng)
 
@@ -443,7 +485,8 @@ def train_descriptors(
     DistributedDataParallel, each rank taking ``batch_size / world`` pairs of every iteration (the
     values logged are means over ranks); only rank 0 writes files and logs.
 
-    Returns the mean of each loss term and ``hard_negative_fraction`` over the last (up to) 20
+    Returns the mean of each loss term (``coordinate_loss`` too with ``object_coordinates``) and
+    ``hard_negative_fraction`` over the last (up to) 20
     iterations of this call, ``iterations`` (the final count), ``seconds`` (wall time of this
     call's iterations), ``pairs_per_second`` (over all ranks) and ``matches_per_pair`` (the mean
     number of matches of this call's within-scene and synthetic pairs; 0 without any).
@@ -461,15 +504,29 @@ def train_descriptors(
 
 
 def _pair_loss(
-    descriptors_a: torch.Tensor, descriptors_b: torch.Tensor, pair: TrainingPair, margin: float, device: torch.device
+    descriptors_a: torch.Tensor, descriptors_b: torch.Tensor, pair: TrainingPair, cfg: DescriptorsConfig,
+    device: torch.device,
 ) -> dict[str, torch.Tensor]:
-    """:func:`pixelwise_contrastive_loss` of one pair, its index arrays moved to ``device``."""
+    """The loss terms of one pair (module docstring), its arrays moved to ``device``: those of
+    :func:`pixelwise_contrastive_loss` on the first ``descriptor_dim`` channels, and with
+    ``object_coordinates`` the coordinate term on the others (its weighted value in ``loss``)."""
     def tensor(index: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(index).to(device)
 
     matches = (tensor(pair.matches[0]), tensor(pair.matches[1]))
     non_matches = {kind: (tensor(a), tensor(b)) for kind, (a, b) in pair.non_matches.items()}
-    return pixelwise_contrastive_loss(descriptors_a, descriptors_b, matches, non_matches, margin)
+    dim = cfg.descriptor_dim
+    terms = pixelwise_contrastive_loss(
+        descriptors_a[:dim], descriptors_b[:dim], matches, non_matches, cfg.non_match_margin
+    )
+    if cfg.object_coordinates:
+        coordinate = torch.stack([
+            object_coordinate_loss(descriptors[dim:], tensor(coords), cfg.coordinate_unit_m)
+            for descriptors, coords in ((descriptors_a, pair.coords_a), (descriptors_b, pair.coords_b))
+        ]).mean()  # fmt: skip
+        terms[COORDINATE_LOSS] = coordinate
+        terms["loss"] = terms["loss"] + cfg.coordinate_loss_weight * coordinate
+    return terms
 
 
 def _mean_over_ranks(values: dict[str, float], world: int, device: torch.device) -> dict[str, float]:
@@ -490,8 +547,9 @@ def _train(
     device: torch.device,
 ) -> dict[str, float]:
     train_dirs, _ = split_scenes(single_scenes_dir, cfg.val_scenes)
-    scenes = TrainingScenes(train_dirs)
+    scenes = TrainingScenes(train_dirs, cfg.object_coordinates)
     check_pairs_possible(scenes, cfg)
+    logged = LOGGED + ((COORDINATE_LOSS,) if cfg.object_coordinates else ())
     torch.manual_seed(cfg.seed)  # the same initial weights on every rank
     model = build_descriptor_net(cfg).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.base_lr, weight_decay=cfg.weight_decay)
@@ -522,7 +580,7 @@ def _train(
         images = torch.from_numpy(np.stack([rgb for pair in pairs for rgb in (pair.rgb_a, pair.rgb_b)])).to(device)
         descriptors = trained(images.permute(0, 3, 1, 2).float().div_(255))
         losses = [
-            _pair_loss(descriptors[2 * k], descriptors[2 * k + 1], pair, cfg.non_match_margin, device)
+            _pair_loss(descriptors[2 * k], descriptors[2 * k + 1], pair, cfg, device)
             for k, pair in enumerate(pairs)
         ]
         loss = torch.stack([terms["loss"] for terms in losses]).mean()
@@ -534,7 +592,7 @@ def _train(
         lr = optimizer.param_groups[0]["lr"]
         optimizer.step()
         scheduler.step()
-        values = {name: torch.stack([terms[name].detach() for terms in losses]).mean().item() for name in LOGGED}
+        values = {name: torch.stack([terms[name].detach() for terms in losses]).mean().item() for name in logged}
         values = _mean_over_ranks(values, world, device)
         for pair, terms in zip(pairs, losses):
             if pair.kind != "different_object":
@@ -555,7 +613,7 @@ def _train(
         save_descriptor_net(out_dir / MODEL_NAME, model, cfg)
     if world > 1:
         dist.barrier()
-    metrics = {name: float(np.mean([r[name] for r in recent])) for name in LOGGED} if recent else {}
+    metrics = {name: float(np.mean([r[name] for r in recent])) for name in logged} if recent else {}
     matches, with_matches = match_counts.tolist()
     return metrics | {
         "iterations": float(cfg.iterations),
