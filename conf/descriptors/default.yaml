@@ -47,6 +47,15 @@ non_matches_per_match: 150
 background_non_match_fraction: 0.5
 occlusion_margin_m: 0.005
 non_match_margin: 0.5
+# object_coordinates (session 23): three more channels regress the class frame's object coordinates
+# (units of coordinate_unit_m) beside DON's loss, from the renderer's ground truth; false for data
+# without it (DON's own logs). benchmarks/bench_object_coordinates.py, seeds 0 / 1, 2,000 iterations,
+# Table III multi-link and true-mask validation (10 deg / 2 cm, visible >= 0.3):
+#   DON alone:                 7 / 8 of 30, 0.855 / 0.786
+#   with the coordinates:      14 / 13 of 30, 0.812 / 0.795
+#   3 iterations (the floor):  4 / 2 of 30, 0.726 / 0.752
+# coordinate_unit_m 1.2 from a two-network prototype (0.3 / 0.6 / 1.2 m: Table III 13 / 15 / 14,
+# validation 0.778 / 0.829 / 0.863); coordinate_loss_weight 0.3: 12/30, 0.821 (seed 0).
 object_coordinates: true
 coordinate_unit_m: 1.2
 coordinate_loss_weight: 1.0

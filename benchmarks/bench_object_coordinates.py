@@ -1,0 +1,113 @@
+"""DON's descriptors with and without the object-coordinate channels (``descriptors.object_coordinates``).
+
+For each setting of ``VARIANTS`` and each seed of ``SEEDS``: the demo's descriptor network trained
+from scratch (``profile=demo``, 2,000 iterations), the demo's template coloured with it
+(``fuse_template``), then multi-link and feature ICP scored as ``bench_don_registration`` scores
+them: the report's Table III (``evaluate_poses``' 30 views of the demo's clutter scenes) and the
+first 30 images of its validation scenes with the true visible masks (success at 10 deg, 2 cm over
+the shoes at least 30 % visible, and over every shoe). Two seeds per setting, because one
+training's luck moves these numbers: the spread between seeds is the yardstick for a difference
+between settings. A network of 3 iterations, nearly its random initial weights, shows how much of
+each number the geometry (the turn check, the refinement, the template's size) gives without
+descriptors worth the name.
+
+It reads from ``results/demo/`` the shoes, the single-shoe scenes and the clutter scenes (say so and
+write nothing when one is missing); ``make demo`` makes them, and so does, in a few minutes,
+``.venv/bin/snakemake --cores 2 results/demo/templates/template.ply results/demo/scenes/clutter
+--config 'overrides=[profile=demo,descriptors.iterations=5]'``. Everything it trains goes into a
+temporary folder. Run: ``.venv/bin/python benchmarks/bench_object_coordinates.py`` (or ``make bench``);
+about 55 minutes on the 2-core VM (four trainings of 10-12 minutes).
+"""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+from pathlib import Path
+
+from bench_don_registration import predict_and_evaluate, validation_set
+from common import DEMO_RESULTS, write_result
+from shoepose.config import compose, to_yaml
+from shoepose.descriptors.network import load_descriptor_net
+from shoepose.descriptors.training import train_descriptors
+from shoepose.evaluation.pose_evaluation import success_rates
+from shoepose.evaluation.table3 import network_descriptor_images, run_table3, select_cases
+from shoepose.fusion.fuse_template import fuse_template, read_template
+from shoepose.paths import ResultPaths
+from shoepose.pose.pipeline import registration_for_source, registration_templates, template_to_model
+from shoepose.predict import Predictor
+
+VARIANTS = {
+    "don": ["descriptors.object_coordinates=false"],
+    "don + object coordinates": [],
+    "untrained (3 iterations), for the floor": ["descriptors.object_coordinates=false", "descriptors.iterations=3"],
+}
+SEEDS = (0, 1)
+MIN_VISIB_FRACT = 0.3
+NEEDED = (
+    DEMO_RESULTS.models_dir, DEMO_RESULTS.single_scenes_dir, DEMO_RESULTS.clutter_scenes_dir, DEMO_RESULTS.config_yaml
+)
+
+
+def trained_results(overrides: list[str], root: Path) -> ResultPaths:
+    """A results folder in ``root`` with the demo's shoes and scenes (linked), and the descriptor
+    network and template of ``profile=demo`` with ``overrides``, made here."""
+    cfg = compose(["profile=demo", *overrides])
+    paths = ResultPaths(root)
+    root.mkdir(parents=True)
+    paths.config_yaml.write_text(to_yaml(cfg))
+    for name in ("objects", "scenes"):
+        (root / name).symlink_to(DEMO_RESULTS.results_dir / name)
+    train_descriptors(cfg.descriptors, paths.single_scenes_dir, paths.descriptors_model.parent)
+    fuse_template(cfg.fuse_template, cfg.descriptors, paths.single_scenes_dir, paths.descriptors_model,
+                  paths.models_dir, paths.templates_dir)
+    return paths
+
+
+def table3_row(paths: ResultPaths) -> dict:
+    """Table III of the descriptors of ``paths``: successes and median ms of each method."""
+    predictor = Predictor(paths.results_dir, mask_source="none")
+    cfg = predictor.config
+    fused = read_template(paths.templates_dir)
+    T_template_model = template_to_model(fused, paths.single_scenes_dir)
+    network = load_descriptor_net(paths.descriptors_model, expected_cfg=cfg.descriptors)
+    cases = select_cases(paths.clutter_scenes_dir, cfg.evaluate_poses)
+    template = registration_templates(fused, T_template_model, cfg.registration)["don"]
+    table = run_table3(cases, network_descriptor_images(network), template, T_template_model,
+                       registration_for_source(cfg.registration, "don"))
+    return {f"table3_{method}_{key}": (round(row[key], 1) if key == "median_ms" else row[key])
+            for method, row in table.items() for key in ("successes", "cases", "median_ms")}
+
+
+def validation_row(paths: ResultPaths, scenes_dir: Path, images: list, model_points: tuple) -> dict:
+    """Multi-link with the true masks on the validation ``images``: success rates and median ms."""
+    predictor = Predictor(paths.results_dir, mask_source="none")
+    results, milliseconds = predict_and_evaluate(predictor, scenes_dir, images, "gt", model_points)
+    visible, every = success_rates(results, MIN_VISIB_FRACT), success_rates(results)
+    return {
+        "validation_instances_visible_0.3": int(visible["instances"]),
+        "validation_success_10deg_2cm_visible_0.3": round(visible["success_10deg_2cm"], 3),
+        "validation_instances": int(every["instances"]),
+        "validation_success_10deg_2cm": round(every["success_10deg_2cm"], 3),
+        "validation_ms_per_registration": round(statistics.median(milliseconds), 1),
+    }
+
+
+def main() -> None:
+    missing = [str(path) for path in NEEDED if not path.exists()]
+    if missing:
+        print(f"bench_object_coordinates: skipped: missing {', '.join(missing)} (see this script's docstring)")
+        return
+    rows = []
+    with validation_set() as (scenes_dir, images, model_points), tempfile.TemporaryDirectory() as tmp:
+        for name, overrides in VARIANTS.items():
+            for seed in SEEDS:
+                paths = trained_results([*overrides, f"descriptors.seed={seed}"], Path(tmp) / f"{len(rows)}")
+                rows.append({"descriptors": name, "seed": seed, **table3_row(paths),
+                             **validation_row(paths, scenes_dir, images, model_points)})
+                print(rows[-1], flush=True)
+    print(write_result("object_coordinates", {"method": "multilink", "images": len(images), "rows": rows}))
+
+
+if __name__ == "__main__":
+    main()
