@@ -54,7 +54,7 @@ non_match_margin: 0.5
 #   DON alone:                 7 / 8 of 30, 0.855 / 0.786
 #   with the coordinates:      14 / 13 of 30, 0.812 / 0.795
 #   3 iterations (the floor):  4 / 2 of 30, 0.726 / 0.752
-# coordinate_unit_m 1.2 from a two-network prototype (0.3 / 0.6 / 1.2 m: Table III 13 / 15 / 14,
+# coordinate_unit_m 1.2 from a two-network prototype (units 0.3 / 0.6 / 1.2 m: Table III 13 / 15 / 14,
 # validation 0.778 / 0.829 / 0.863); coordinate_loss_weight 0.3: 12/30, 0.821 (seed 0).
 object_coordinates: true
 coordinate_unit_m: 1.2
