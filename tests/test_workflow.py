@@ -11,6 +11,7 @@ import numpy as np
 import open3d as o3d
 import pytest
 from shoepose.config import read_config
+from shoepose.descriptors.network import descriptor_channels
 from shoepose.io.bop_results import read_bop_results, scales_path
 from shoepose.pose.pipeline import estimate_poses
 
@@ -68,7 +69,9 @@ def test_pipeline_writes_every_output(pipeline):
     assert descriptors["within_scene"]["matches"] > 0 and descriptors["across_instances"]["matches"] > 0
     template_points = np.asarray(o3d.io.read_point_cloud(str(results / "templates" / "template.ply")).points)
     assert len(template_points) > 0
-    assert np.load(results / "templates" / "descriptors.npy").shape == (len(template_points), 3)
+    descriptors_cfg = read_config(results / "config.yaml").descriptors
+    channels = descriptor_channels(descriptors_cfg.descriptor_dim, descriptors_cfg.object_coordinates)
+    assert np.load(results / "templates" / "descriptors.npy").shape == (len(template_points), channels)
     poses = json.loads((results / "poses" / "summary.json").read_text())["combinations"]
     assert len(poses) == 16 and all((results / "poses" / f"{name}.csv").is_file() for name in poses)
     assert poses["multilink-gt-oracle"]["registrations"] > 0
