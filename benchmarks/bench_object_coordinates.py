@@ -27,7 +27,7 @@ from pathlib import Path
 
 from bench_don_registration import predict_and_evaluate, validation_set
 from common import DEMO_RESULTS, write_result
-from shoepose.config import compose, to_yaml
+from shoepose.config import compose, read_config, to_yaml
 from shoepose.descriptors.network import load_descriptor_net
 from shoepose.descriptors.training import train_descriptors
 from shoepose.evaluation.pose_evaluation import success_rates
@@ -66,8 +66,7 @@ def trained_results(overrides: list[str], root: Path) -> ResultPaths:
 
 def table3_row(paths: ResultPaths) -> dict:
     """Table III of the descriptors of ``paths``: successes and median ms of each method."""
-    predictor = Predictor(paths.results_dir, mask_source="none")
-    cfg = predictor.config
+    cfg = read_config(paths.config_yaml)
     fused = read_template(paths.templates_dir)
     T_template_model = template_to_model(fused, paths.single_scenes_dir)
     network = load_descriptor_net(paths.descriptors_model, expected_cfg=cfg.descriptors)

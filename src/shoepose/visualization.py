@@ -19,7 +19,7 @@ from shoepose.geometry.camera import PinholeCamera  # noqa: E402
 from shoepose.geometry.mesh import ObjectMesh  # noqa: E402
 from shoepose.geometry.transforms import look_at, make_transform  # noqa: E402
 from shoepose.io.bop import read_bop_scene  # noqa: E402
-from shoepose.io.don import GROUND_TRUTH_DIR, read_don_scene  # noqa: E402
+from shoepose.io.don import GROUND_TRUTH_DIR, object_coords_name, read_don_scene  # noqa: E402
 from shoepose.io.images import atomic_write_bytes, read_object_coords  # noqa: E402
 
 MAX_ROWS = 4
@@ -98,7 +98,7 @@ def single_scenes_sheet(scenes_dir: Path, path: Path) -> None:
     for scene_dir in sorted(p for p in Path(scenes_dir).iterdir() if p.is_dir())[:MAX_ROWS]:
         scene = read_don_scene(scene_dir)
         index = next(iter(scene.frames))
-        coords = read_object_coords(scene_dir / GROUND_TRUTH_DIR / f"{index:06d}_object_coords.png")
+        coords = read_object_coords(scene_dir / GROUND_TRUTH_DIR / object_coords_name(index))
         rows.append(
             [
                 (f"{scene_dir.name} rgb", scene.rgb(index)),

@@ -46,7 +46,7 @@ from shoepose.descriptors.network import compute_descriptors, load_descriptor_ne
 from shoepose.descriptors.scenes import object_id_of, split_scenes  # noqa: E402
 from shoepose.errors import ConfigError  # noqa: E402
 from shoepose.geometry.camera import backproject  # noqa: E402
-from shoepose.io.don import GROUND_TRUTH_DIR, DonScene, read_don_scene  # noqa: E402
+from shoepose.io.don import GROUND_TRUTH_DIR, DonScene, object_coords_name, read_don_scene  # noqa: E402
 from shoepose.io.images import read_mask, read_object_coords, write_json  # noqa: E402
 from shoepose.visualization import descriptors_to_colour, save_figure  # noqa: E402
 
@@ -90,7 +90,7 @@ class _Views:
         return read_mask(scene_dir / GROUND_TRUTH_DIR / f"{index:06d}_exact_mask.png")
 
     def object_coords_m(self, scene_dir: Path, index: int) -> np.ndarray:
-        return read_object_coords(scene_dir / GROUND_TRUTH_DIR / f"{index:06d}_object_coords.png")
+        return read_object_coords(scene_dir / GROUND_TRUTH_DIR / object_coords_name(index))
 
 
 def best_match_errors(

@@ -6,7 +6,8 @@ Conventions, stated once:
   per pixel, at the input's resolution. D is ``descriptor_dim``, plus 3 with ``object_coordinates``:
   the last three channels then estimate the class frame's object coordinates of the pixel's surface
   point in units of ``coordinate_unit_m`` (:mod:`shoepose.descriptors.coordinate_loss`). A network
-  trained on object crops (``crop_size`` > 0) describes the pixels of one object's crop box and is NaN elsewhere (:func:`compute_descriptors`).
+  trained on object crops (``crop_size`` > 0) describes the pixels of one object's crop box and is
+  NaN elsewhere (:func:`compute_descriptors`).
   Batched tensors are (B, 3, H, W) in, (B, D, H, W) out.
 - The network normalises its input itself, with DON's image statistics (``DON_IMAGE_MEAN``,
   ``DON_IMAGE_STD``, per channel, of RGB in [0, 1]), so callers pass raw [0, 1] RGB.

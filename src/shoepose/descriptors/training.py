@@ -98,7 +98,7 @@ from shoepose.descriptors.loss import LOSS_NAMES, pixelwise_contrastive_loss
 from shoepose.descriptors.network import build_descriptor_net, save_descriptor_net
 from shoepose.descriptors.scenes import object_id_of, split_scenes
 from shoepose.errors import ConfigError, DataFileError
-from shoepose.io.don import GROUND_TRUTH_DIR, DonScene, read_don_scene
+from shoepose.io.don import GROUND_TRUTH_DIR, DonScene, object_coords_name, read_don_scene
 from shoepose.io.images import read_object_coords
 
 log = logging.getLogger(__name__)
@@ -169,7 +169,7 @@ class TrainingScenes:
         don, index = self.scenes[scene], self.frame_indices[scene][row]
         coords = None
         if self.object_coordinates:
-            path = don.scene_dir / GROUND_TRUTH_DIR / f"{index:06d}_object_coords.png"
+            path = don.scene_dir / GROUND_TRUTH_DIR / object_coords_name(index)
             if not path.is_file():
                 raise DataFileError(
                     path, "missing: descriptors.object_coordinates = true trains on the renderer's object "

@@ -64,6 +64,11 @@ def _rgb_name(index: int) -> str:
     return f"{index:06d}_rgb.png"
 
 
+def object_coords_name(index: int) -> str:
+    """The file of frame ``index``'s object coordinates under ``GROUND_TRUTH_DIR`` (our renderer's)."""
+    return f"{index:06d}_object_coords.png"
+
+
 @dataclass
 class DonFrame:
     """One frame of a DON scene.

@@ -37,7 +37,7 @@ from shoepose.geometry.camera import PinholeCamera, depth_to_points
 from shoepose.geometry.mesh import ObjectMesh
 from shoepose.geometry.transforms import axis_angle_to_matrix, invert_transform, look_at, make_transform, transform_points
 from shoepose.io.bop import BopGt, BopSceneWriter
-from shoepose.io.don import GROUND_TRUTH_DIR, DonSceneWriter
+from shoepose.io.don import GROUND_TRUTH_DIR, DonSceneWriter, object_coords_name
 from shoepose.io.images import PartialFolder, write_depth_m, write_mask, write_object_coords, write_yaml
 from shoepose.synth.objects import load_objects
 from shoepose.synth.renderer import PlacedObject, SceneRenderer, random_light, random_table
@@ -205,7 +205,7 @@ def _render_single_scene(
                 timestamp=index,
             )
             write_mask(truth / f"{index:06d}_exact_mask.png", exact)
-            write_object_coords(truth / f"{index:06d}_object_coords.png", out.object_coords_m)
+            write_object_coords(truth / object_coords_name(index), out.object_coords_m)
             counts.frames += 1
             counts.object_pixels += int(exact.sum())
             counts.valid_object_pixels += int((exact & (depth > 0)).sum())
