@@ -129,6 +129,13 @@ def run_setting(
     return {"masks": mask_source, **setting, **rates_row(results, milliseconds)}
 
 
+def table3_counts(table: dict[str, dict], prefix: str = "") -> dict:
+    """``run_table3``'s ``table`` flattened for a result row: each method's successes, cases and
+    median ms (to 0.1 ms), keyed ``<prefix><method>_<key>``."""
+    return {f"{prefix}{method}_{key}": (round(row[key], 1) if key == "median_ms" else row[key])
+            for method, row in table.items() for key in ("successes", "cases", "median_ms")}
+
+
 def table3_rows(scenes_dir: Path) -> list[dict]:
     cfg = read_config(DEMO_RESULTS.config_yaml)
     fused = read_template(DEMO_RESULTS.templates_dir)
@@ -141,8 +148,7 @@ def table3_rows(scenes_dir: Path) -> list[dict]:
         registration = with_setting(cfg.registration, setting)
         template = registration_templates(fused, T_template_model, registration)["don"]
         table = run_table3(cases, descriptor_image_of, template, T_template_model, registration_for_source(registration, "don"))
-        rows.append({**setting, **{f"{method}_{key}": (round(row[key], 1) if key == "median_ms" else row[key])
-                                   for method, row in table.items() for key in ("successes", "cases", "median_ms")}})
+        rows.append({**setting, **table3_counts(table)})
         print(rows[-1], flush=True)
     return rows
 

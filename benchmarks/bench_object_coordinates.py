@@ -25,7 +25,7 @@ import statistics
 import tempfile
 from pathlib import Path
 
-from bench_don_registration import predict_and_evaluate, validation_set
+from bench_don_registration import predict_and_evaluate, table3_counts, validation_set
 from common import DEMO_RESULTS, write_result
 from shoepose.config import compose, read_config, to_yaml
 from shoepose.descriptors.network import load_descriptor_net
@@ -74,8 +74,7 @@ def table3_row(paths: ResultPaths) -> dict:
     template = registration_templates(fused, T_template_model, cfg.registration)["don"]
     table = run_table3(cases, network_descriptor_images(network), template, T_template_model,
                        registration_for_source(cfg.registration, "don"))
-    return {f"table3_{method}_{key}": (round(row[key], 1) if key == "median_ms" else row[key])
-            for method, row in table.items() for key in ("successes", "cases", "median_ms")}
+    return table3_counts(table, prefix="table3_")
 
 
 def validation_row(paths: ResultPaths, scenes_dir: Path, images: list, model_points: tuple) -> dict:
