@@ -6,7 +6,7 @@ heel with its toe and its top with its side, so ``registration.don`` gives them 
 width, hypothesis search and refinement. This measures, with the demo's trained models from
 ``results/demo/`` (it says so and writes nothing when absent), success at (10 deg, 2 cm) and
 (15 deg, 5 cm), ADD-S < 0.1 d and ms per registration for each setting of ``SETTINGS`` (keys of
-``registration.don``), on the first ``IMAGES`` images of ``VALIDATION_SCENES`` clutter scenes
+``registration.don``, and the turn check's screening of ``registration``), on the first ``IMAGES`` images of ``VALIDATION_SCENES`` clutter scenes
 rendered here with ``render_clutter``'s settings and seed ``VALIDATION_SEED`` (into a temporary
 folder: neither the test scenes that ``estimate_poses`` scores nor Mask R-CNN's training scenes), with
 the true visible masks and with Mask R-CNN + SLIC masks (every shoe in those images counts: a
@@ -54,6 +54,7 @@ SETTINGS = (
     {**_CHOSEN, "hypothesis_turns": "half_turns"},
     {**_CHOSEN, "refine": False},
     {**_CHOSEN, "refine_method": "icp"},
+    {**_CHOSEN, "turn_check_screen_iterations": 0},
 )
 MASK_SOURCES = ("gt", "maskrcnn_slic")
 
@@ -82,8 +83,12 @@ def clutter_images(scenes_dir: Path) -> list:
 
 
 def with_setting(registration: RegistrationConfig, setting: dict) -> RegistrationConfig:
-    """``registration`` with ``setting`` in ``registration.don``."""
-    return dataclasses.replace(registration, don=dataclasses.replace(registration.don, **setting))
+    """``registration`` with ``setting``: its keys of ``registration.don`` there, the others (the turn
+    check's screening, which only DON's check uses) in ``registration`` itself."""
+    don_keys = {f.name for f in dataclasses.fields(registration.don)}
+    don = {key: value for key, value in setting.items() if key in don_keys}
+    rest = {key: value for key, value in setting.items() if key not in don_keys}
+    return dataclasses.replace(registration, don=dataclasses.replace(registration.don, **don), **rest)
 
 
 def predict_and_evaluate(

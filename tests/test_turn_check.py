@@ -21,6 +21,7 @@ from shoepose.pose.multilink import principal_turns
 from shoepose.pose.observation import observe
 from shoepose.pose.pipeline import registration_for_source
 from shoepose.pose.registration import Template, register, subsample_template
+from shoepose.pose import turn_check
 from shoepose.pose.turn_check import DepthView, check_turns, coverage, free_space_fraction
 from shoepose.synth.renderer import Light, PlacedObject, SceneRenderer, Table
 from shoepose.synth.shoes import generate_shoe
@@ -96,21 +97,45 @@ def _errors(T: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
     return rotation_angle_deg(T[:3, :3], T_true[:3, :3]), float(np.linalg.norm(T[:3, 3] - T_true[:3, 3]))
 
 
+@pytest.mark.parametrize("screen_iterations", [0, 3])
 @pytest.mark.parametrize("turns", ["rotation_group", "length_axis"])
 @pytest.mark.parametrize("turn", range(1, 8))
-def test_a_shoe_rolled_or_turned_end_for_end_is_turned_back(standing_shoe, turn, turns):
+def test_a_shoe_rolled_or_turned_end_for_end_is_turned_back(standing_shoe, turn, turns, screen_iterations):
     """Each of the 7 turns that keep the shoe's length on its line (quarter and half turns about it,
-    half-turns end for end), by either turn set that holds them."""
+    half-turns end for end), by either turn set that holds them, every turn refined in full or the
+    rotation group's screened first (the length axis's 7 are fewer than the 8 kept)."""
     template, T_true, observation, view, settings = standing_shoe
-    assert settings.turn_check == "rotation_group" and settings.refine
+    assert settings.turn_check == "rotation_group" and settings.refine and settings.turn_check_kept == 8
     T_turned = T_true @ principal_turns(template.points_m, "length_axis")[turn]
     assert _errors(T_turned, T_true)[0] > 85
-    settings = dataclasses.replace(settings, turn_check=turns)
+    settings = dataclasses.replace(settings, turn_check=turns, turn_check_screen_iterations=screen_iterations)
     T, _ = check_turns(
         template.points_m, template.normals, template.centre_m, observation, view, T_turned, 1.0, settings
     )
     degrees, metres = _errors(T, T_true)
     assert degrees < 5.0 and metres < 0.01, (degrees, metres)
+
+
+def test_screening_refines_every_turn_briefly_and_the_best_in_full(standing_shoe, monkeypatch):
+    template, T_true, observation, view, settings = standing_shoe
+    calls, original = [], turn_check.refine
+
+    def counted(*args):
+        poses, cfg = args[-2], args[-1]
+        calls.append((len(poses), cfg.refine_iterations))
+        return original(*args)
+
+    monkeypatch.setattr(turn_check, "refine", counted)
+    T_turned = T_true @ principal_turns(template.points_m, "length_axis")[4]
+    screened = dataclasses.replace(settings, turn_check_screen_iterations=3, turn_check_kept=5)
+    T, _ = check_turns(template.points_m, template.normals, template.centre_m, observation, view, T_turned, 1.0, screened)
+    assert calls == [(23, 3), (5, settings.refine_iterations)]
+    degrees, metres = _errors(T, T_true)
+    assert degrees < 5.0 and metres < 0.01, (degrees, metres)
+    calls.clear()
+    full = dataclasses.replace(settings, turn_check_screen_iterations=0)
+    check_turns(template.points_m, template.normals, template.centre_m, observation, view, T_turned, 1.0, full)
+    assert calls == [(23, settings.refine_iterations)]
 
 
 def test_register_with_the_frame_turns_back_what_the_descriptors_turned_round(standing_shoe):

@@ -174,6 +174,18 @@ refine_iterations: 30
 # front of the depth reading at their pixel). The oracle's descriptors know which end is which:
 # none. For DON's, see don.
 turn_check: none
+# Screening the turns (twenty-fifth session; DON's check, the oracle's has none): with more turns
+# than turn_check_kept, each is refined for turn_check_screen_iterations (0: none screened) and only
+# the turn_check_kept of best view score in full. A wrong turn drifts on through its whole budget:
+# on Table III's views the rotation group's 23 refinements ran 29 of their 30 iterations on
+# average, 137 of a DON registration's 346 ms. Measured
+# (the demo's models, first 30 validation images, shoes at least 30 % visible, 117; success at
+# 10 deg / 2 cm, median ms per registration; every turn refined in full -> screened 3 / kept 8):
+# true masks 0.812 -> 0.812 (277 -> 183 ms), Mask R-CNN + SLIC 0.632 -> 0.650 (236 -> 199 ms), the
+# whole image 0.385 -> 0.393 (477 -> 313 ms); Table III 14/30 -> 16/30 (334 -> 329 ms). Kept 5:
+# true masks 0.803 (191 ms), Table III 15/30 (291 ms).
+turn_check_screen_iterations: 3
+turn_check_kept: 8
 free_space_margin_m: 0.01
 free_space_weight: 2.0
 # The rest of a mask (pose/mask_rest.py): the demo's Mask R-CNN gives touching shoes one mask (74

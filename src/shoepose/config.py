@@ -551,7 +551,9 @@ class RegistrationConfig:
     global registrations given the frame's depth): the kept pose of best fitness also turned by
     ``turn_check`` (``none``: no check), refined, and the one of best coverage - ``free_space_weight`` x its
     fraction of template points more than ``free_space_margin_m`` in front of the depth reading at
-    their pixel returned. ``seed``: the hypotheses' draws. The rest of a
+    their pixel returned; with more turns than ``turn_check_kept``, each turn is first refined for
+    ``turn_check_screen_iterations`` (0: no screening) and only the ``turn_check_kept`` of best score
+    in full. ``seed``: the hypotheses' draws. The rest of a
     mask (:mod:`shoepose.pose.mask_rest`): after a registration, the mask's pixels farther than
     ``mask_rest_distance_m`` from the posed template, registered again when their observation keeps
     ``mask_rest_min_fraction`` of the first's points, for at most ``mask_rest_rounds`` rounds.
@@ -594,6 +596,8 @@ class RegistrationConfig:
     refine_sigma_init_m: float = _bounded(gt=0, le=1)
     refine_iterations: int = _bounded(ge=1, le=10_000)
     turn_check: str = _choice(*HYPOTHESIS_TURNS)
+    turn_check_screen_iterations: int = _bounded(ge=0, le=10_000)
+    turn_check_kept: int = _bounded(ge=1, le=10_000)
     free_space_margin_m: float = _bounded(gt=0, le=1)
     free_space_weight: float = _bounded(ge=0)
     mask_rest_rounds: int = _bounded(ge=0, le=100)

@@ -17,6 +17,12 @@ wins:
 
     view score = coverage - free_space_weight * free-space fraction
 
+With more turns than ``cfg.turn_check_kept`` and ``cfg.turn_check_screen_iterations`` > 0, the
+turns are screened first: each refined for that many iterations only, and the ``turn_check_kept``
+of best view score then refined in full from where that left them. A wrong turn does not converge:
+it drifts on for every iteration of its budget (the 23 of the rotation group ran 29 of 30 on
+average on Table III's views), so refining every turn in full cost two fifths of a DON registration.
+
 - coverage: the fraction of observation points within ``inlier_distance_m`` of a posed template
   point (how much of what was seen the pose explains);
 - free-space fraction: the fraction of posed template points that project into the image at a
@@ -28,7 +34,7 @@ Conventions: the OpenCV camera frame and metres (:mod:`shoepose.geometry.camera`
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -98,7 +104,7 @@ def check_turns(
 ) -> tuple[np.ndarray, float]:
     """(T_camera_template (4, 4), scale): of the pose ``T_camera_template`` with the template's
     ``scale`` and of each of its turns by ``cfg.turn_check``'s rotations (refined when
-    ``cfg.refine``), the one of best :func:`view_score`.
+    ``cfg.refine``, after screening as the module docstring says), the one of best :func:`view_score`.
 
     Template vertices (M, 3) metres with outward unit normals (M, 3), scaled about
     ``centre_template_m`` (3,). A turned pose whose refinement reaches no observation point is
@@ -107,14 +113,22 @@ def check_turns(
     turns = principal_turns(points_template_m, cfg.turn_check)[1:]  # the first is the identity: the pose itself
     T_camera_template = np.asarray(T_camera_template, dtype=np.float64)
     turned = [(T_camera_template @ turn, scale) for turn in turns]
-    if cfg.refine:
-        turned = refine(
+
+    def score(pose: tuple[np.ndarray, float]) -> float:
+        T, s = pose
+        return view_score(transform_points(T, scale_about(points_template_m, centre_template_m, s)), observation, view, cfg)
+
+    def refined(poses: list[tuple[np.ndarray, float]], settings: RegistrationConfig) -> list[tuple[np.ndarray, float]]:
+        return [pose for pose in refine(
             points_template_m, normals_template, centre_template_m, observation.points_camera_m,
-            observation.normals_camera, turned, cfg,
-        )  # fmt: skip
-    candidates = [(T_camera_template, scale)] + [pose for pose in turned if pose is not None]
-    scores = [
-        view_score(transform_points(T, scale_about(points_template_m, centre_template_m, s)), observation, view, cfg)
-        for T, s in candidates
-    ]
-    return candidates[int(np.argmax(scores))]
+            observation.normals_camera, poses, settings,
+        ) if pose is not None]  # fmt: skip
+
+    if cfg.refine:
+        if cfg.turn_check_screen_iterations and len(turned) > cfg.turn_check_kept:
+            screened = refined(turned, replace(cfg, refine_iterations=cfg.turn_check_screen_iterations))
+            order = np.argsort([-score(pose) for pose in screened], kind="stable")
+            turned = [screened[i] for i in order[: cfg.turn_check_kept]]
+        turned = refined(turned, cfg)
+    candidates = [(T_camera_template, scale)] + turned
+    return candidates[int(np.argmax([score(pose) for pose in candidates]))]
