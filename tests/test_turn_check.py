@@ -128,7 +128,9 @@ def test_screening_refines_every_turn_briefly_and_the_best_in_full(standing_shoe
     monkeypatch.setattr(turn_check, "refine", counted)
     T_turned = T_true @ principal_turns(template.points_m, "length_axis")[4]
     screened = dataclasses.replace(settings, turn_check_screen_iterations=3, turn_check_kept=5)
-    T, _ = check_turns(template.points_m, template.normals, template.centre_m, observation, view, T_turned, 1.0, screened)
+    T, _ = check_turns(
+        template.points_m, template.normals, template.centre_m, observation, view, T_turned, 1.0, screened
+    )
     assert calls == [(23, 3), (5, settings.refine_iterations)]
     degrees, metres = _errors(T, T_true)
     assert degrees < 5.0 and metres < 0.01, (degrees, metres)

@@ -116,7 +116,8 @@ def check_turns(
 
     def score(pose: tuple[np.ndarray, float]) -> float:
         T, s = pose
-        return view_score(transform_points(T, scale_about(points_template_m, centre_template_m, s)), observation, view, cfg)
+        posed = transform_points(T, scale_about(points_template_m, centre_template_m, s))
+        return view_score(posed, observation, view, cfg)
 
     def refined(poses: list[tuple[np.ndarray, float]], settings: RegistrationConfig) -> list[tuple[np.ndarray, float]]:
         return [pose for pose in refine(
