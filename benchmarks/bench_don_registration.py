@@ -8,8 +8,8 @@ width, hypothesis search and refinement. This measures, with the demo's trained 
 (15 deg, 5 cm), ADD-S < 0.1 d and ms per registration for each setting of ``SETTINGS`` (keys of
 ``registration.don``, and the turn check's screening of ``registration``), on the first ``IMAGES``
 images of ``VALIDATION_SCENES`` clutter scenes rendered here with ``render_clutter``'s settings and
-seed ``VALIDATION_SEED`` (into a temporary folder: neither the test scenes that ``estimate_poses`` scores nor Mask R-CNN's training scenes), with
-the true visible masks and with Mask R-CNN + SLIC masks (every shoe in those images counts: a
+seed ``VALIDATION_SEED`` (into a temporary folder: neither the test scenes that ``estimate_poses``
+scores nor Mask R-CNN's training scenes), with the true visible masks and with Mask R-CNN + SLIC masks (every shoe in those images counts: a
 missed one is a failure), and the report's Table III on those scenes (``evaluate_poses``' selection:
 heavily occluded views, background left in, other shoes taken out, no initial pose): successes and
 median ms of multi-link and feature ICP.
