@@ -1,18 +1,19 @@
 """Multi-link with the demo's DON descriptors: the search and refinement of ``registration.don``, on validation scenes.
 
-``registration`` was tuned on descriptors with the oracle's scale and noise (``bench_registration``);
-DON's descriptors have another scale (its hinge margin is 0.5), far more noise, and confuse a shoe's
-heel with its toe and its top with its side, so ``registration.don`` gives them their own kernel
-width, hypothesis search and refinement. This measures, with the demo's trained models from
-``results/demo/`` (it says so and writes nothing when absent), success at (10 deg, 2 cm) and
-(15 deg, 5 cm), ADD-S < 0.1 d and ms per registration for each setting of ``SETTINGS`` (keys of
-``registration.don``, and the turn check's screening of ``registration``), on the first ``IMAGES``
-images of ``VALIDATION_SCENES`` clutter scenes rendered here with ``render_clutter``'s settings and
-seed ``VALIDATION_SEED`` (into a temporary folder: neither the test scenes that ``estimate_poses``
-scores nor Mask R-CNN's training scenes), with the true visible masks and with Mask R-CNN + SLIC masks (every shoe in those images counts: a
-missed one is a failure), and the report's Table III on those scenes (``evaluate_poses``' selection:
-heavily occluded views, background left in, other shoes taken out, no initial pose): successes and
-median ms of multi-link and feature ICP.
+``registration`` was tuned on descriptors with the oracle's scale and noise
+(``bench_registration``); DON's descriptors have another scale (its hinge margin is 0.5), far more
+noise, and confuse a shoe's heel with its toe and its top with its side, so ``registration.don``
+gives them their own kernel width, hypothesis search and refinement. This measures, with the demo's
+trained models from ``results/demo/`` (it says so and writes nothing when absent), success at (10
+deg, 2 cm) and (15 deg, 5 cm), ADD-S < 0.1 d and ms per registration for each setting of
+``SETTINGS`` (keys of ``registration.don``, and the turn check's screening of ``registration``), on
+the first ``IMAGES`` images of ``VALIDATION_SCENES`` clutter scenes rendered here with
+``render_clutter``'s settings and seed ``VALIDATION_SEED`` (into a temporary folder: neither the
+test scenes that ``estimate_poses`` scores nor Mask R-CNN's training scenes), with the true visible
+masks and with Mask R-CNN + SLIC masks (every shoe in those images counts: a missed one is a
+failure), and the report's Table III on those scenes (``evaluate_poses``' selection: heavily
+occluded views, background left in, other shoes taken out, no initial pose): successes and median ms
+of multi-link and feature ICP.
 Run: ``.venv/bin/python benchmarks/bench_don_registration.py`` (or ``make bench``); about 30 minutes.
 """
 
