@@ -14,7 +14,7 @@ masks and with Mask R-CNN + SLIC masks (every shoe in those images counts: a mis
 failure), and the report's Table III on those scenes (``evaluate_poses``' selection: heavily
 occluded views, background left in, other shoes taken out, no initial pose): successes and median ms
 of multi-link and feature ICP.
-Run: ``.venv/bin/python benchmarks/bench_don_registration.py`` (or ``make bench``); about 30 minutes.
+Run: ``.venv/bin/python benchmarks/bench_don_registration.py`` (or ``make bench``); about 40 minutes.
 """
 
 from __future__ import annotations
@@ -32,10 +32,9 @@ from shoepose.descriptors.network import load_descriptor_net
 from shoepose.evaluation.evaluate_poses import model_points_and_diameters
 from shoepose.evaluation.pose_evaluation import InstanceResult, evaluate_estimates, success_rates
 from shoepose.evaluation.table3 import network_descriptor_images, run_table3, select_cases
-from shoepose.fusion.fuse_template import read_template
 from shoepose.io.bop import read_bop_scene
 from shoepose.io.bop_results import PoseEstimate
-from shoepose.pose.pipeline import CLASS_OBJ_ID, registration_for_source, registration_templates, template_to_model
+from shoepose.pose.pipeline import CLASS_OBJ_ID, class_templates, registration_for_source
 from shoepose.predict import Predictor
 from shoepose.synth.scenes import render_clutter_scenes
 
@@ -43,19 +42,22 @@ IMAGES = 30
 VALIDATION_SCENES = 30
 VALIDATION_SEED = 5  # render_clutter's own seed is 2 (the test scenes), render_clutter_train's 4
 # The seventh session's search, the chosen one (conf/registration/default.yaml, registration.don),
-# and some of its choices undone in turn.
+# the chosen one with the class template alone, and some of its choices undone in turn (each with
+# the one template: the extra templates triple a registration's time).
 _SEVENTH = {"hypotheses": 8, "hypothesis_turns": "half_turns", "hypothesis_iterations": 30, "hypotheses_kept": 1,
-            "hypothesis_voxel_size_m": 0.0, "refine": False}
+            "hypothesis_voxel_size_m": 0.0, "refine": False, "extra_templates": False}
 _CHOSEN = {"hypotheses": 0, "hypothesis_turns": "rotation_group", "hypothesis_iterations": 10, "hypotheses_kept": 3,
-           "hypothesis_voxel_size_m": 0.015, "refine": True, "refine_method": "filterreg"}
+           "hypothesis_voxel_size_m": 0.015, "refine": True, "refine_method": "filterreg", "extra_templates": True}
+_ONE_TEMPLATE = {**_CHOSEN, "extra_templates": False}
 SETTINGS = (
     _SEVENTH,
     _CHOSEN,
-    {**_CHOSEN, "hypothesis_voxel_size_m": 0.0},
-    {**_CHOSEN, "hypothesis_turns": "half_turns"},
-    {**_CHOSEN, "refine": False},
-    {**_CHOSEN, "refine_method": "icp"},
-    {**_CHOSEN, "turn_check_screen_iterations": 0},
+    _ONE_TEMPLATE,
+    {**_ONE_TEMPLATE, "hypothesis_voxel_size_m": 0.0},
+    {**_ONE_TEMPLATE, "hypothesis_turns": "half_turns"},
+    {**_ONE_TEMPLATE, "refine": False},
+    {**_ONE_TEMPLATE, "refine_method": "icp"},
+    {**_ONE_TEMPLATE, "turn_check_screen_iterations": 0},
 )
 MASK_SOURCES = ("gt", "maskrcnn_slic")
 
@@ -144,16 +146,15 @@ def table3_counts(table: dict[str, dict], prefix: str = "") -> dict:
 
 def table3_rows(scenes_dir: Path) -> list[dict]:
     cfg = read_config(DEMO_RESULTS.config_yaml)
-    fused = read_template(DEMO_RESULTS.templates_dir)
-    T_template_model = template_to_model(fused, DEMO_RESULTS.single_scenes_dir)
     network = load_descriptor_net(DEMO_RESULTS.descriptors_model, expected_cfg=cfg.descriptors)
     descriptor_image_of = network_descriptor_images(network)  # the same 30 views for every setting
     cases = select_cases(scenes_dir, cfg.evaluate_poses)
     rows = []
     for setting in SETTINGS:
         registration = with_setting(cfg.registration, setting)
-        template = registration_templates(fused, T_template_model, registration)["don"]
-        table = run_table3(cases, descriptor_image_of, template, T_template_model, registration_for_source(registration, "don"))
+        templates = class_templates(DEMO_RESULTS.templates_dir, DEMO_RESULTS.single_scenes_dir, registration)
+        table = run_table3(cases, descriptor_image_of, templates.registration["don"], templates.T_template_model,
+                           registration_for_source(registration, "don"))
         rows.append({**setting, **table3_counts(table)})
         print(rows[-1], flush=True)
     return rows

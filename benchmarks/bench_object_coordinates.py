@@ -32,9 +32,9 @@ from shoepose.descriptors.network import load_descriptor_net
 from shoepose.descriptors.training import train_descriptors
 from shoepose.evaluation.pose_evaluation import success_rates
 from shoepose.evaluation.table3 import network_descriptor_images, run_table3, select_cases
-from shoepose.fusion.fuse_template import fuse_template, read_template
+from shoepose.fusion.fuse_template import fuse_template
 from shoepose.paths import ResultPaths
-from shoepose.pose.pipeline import registration_for_source, registration_templates, template_to_model
+from shoepose.pose.pipeline import class_templates, registration_for_source
 from shoepose.predict import Predictor
 
 VARIANTS = {
@@ -67,12 +67,11 @@ def trained_results(overrides: list[str], root: Path) -> ResultPaths:
 def table3_row(paths: ResultPaths) -> dict:
     """Table III of the descriptors of ``paths``: successes and median ms of each method."""
     cfg = read_config(paths.config_yaml)
-    fused = read_template(paths.templates_dir)
-    T_template_model = template_to_model(fused, paths.single_scenes_dir)
     network = load_descriptor_net(paths.descriptors_model, expected_cfg=cfg.descriptors)
     cases = select_cases(paths.clutter_scenes_dir, cfg.evaluate_poses)
-    template = registration_templates(fused, T_template_model, cfg.registration)["don"]
-    table = run_table3(cases, network_descriptor_images(network), template, T_template_model,
+    templates = class_templates(paths.templates_dir, paths.single_scenes_dir, cfg.registration)
+    table = run_table3(cases, network_descriptor_images(network), templates.registration["don"],
+                       templates.T_template_model,
                        registration_for_source(cfg.registration, "don"))
     return table3_counts(table, prefix="table3_")
 

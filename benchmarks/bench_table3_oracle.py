@@ -41,7 +41,7 @@ def main() -> None:
     T_template_model = template_to_model(fused, DEMO_RESULTS.single_scenes_dir)
     template = registration_templates(fused, T_template_model, registration)["oracle"]
     cases = select_cases(DEMO_RESULTS.clutter_scenes_dir, cfg.evaluate_poses)
-    table = run_table3(cases, oracle_descriptor_image, template, T_template_model, registration, repeats=REPEATS)
+    table = run_table3(cases, oracle_descriptor_image, [template], T_template_model, registration, repeats=REPEATS)
     rows = []
     for method, row in table.items():
         report_successes, report_ms = REPORT_TABLE3[method]

@@ -6,6 +6,7 @@ centres (integer (u, v)), so the expected surfaces are known exactly.
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 from pathlib import Path
 
@@ -24,6 +25,7 @@ from shoepose.fusion.fuse_template import (
     evenly_spaced,
     fuse_template,
     read_template,
+    read_templates,
     write_template,
 )
 from shoepose.fusion.template import (
@@ -37,11 +39,18 @@ from shoepose.fusion.template import (
 )
 from shoepose.fusion.tsdf import fuse_depth_frames, in_canonical_order
 from shoepose.geometry.camera import PinholeCamera, camera_rays
-from shoepose.geometry.transforms import invert_transform, look_at, make_transform, transform_points
+from shoepose.geometry.transforms import (
+    axis_angle_to_matrix,
+    invert_transform,
+    look_at,
+    make_transform,
+    transform_points,
+)
 from shoepose.io.don import GROUND_TRUTH_DIR
-from shoepose.io.images import read_depth_m, read_rgb, read_yaml
+from shoepose.io.images import read_depth_m, read_json, read_rgb, read_yaml, write_json
 from shoepose.io.models import read_model_ply
 from shoepose.io.redwood import read_open3d_intrinsics, read_trajectory_log
+from shoepose.pose.pipeline import class_templates
 from shoepose.synth.objects import make_objects, model_path
 from shoepose.synth.scenes import render_single_scenes
 
@@ -472,3 +481,66 @@ def test_bad_template_folders_and_settings(ci_template, tmp_path):
     with pytest.raises(ConfigError, match=r"fuse_template.scene = 3: expected an index below the 1 scenes"):
         fuse_template(bad_scene, cfg.descriptors, root / "single", root / "model.pt", root / "models", tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+def test_extra_templates_are_fused_listed_and_read_back(ci_template, tmp_path):
+    """``extra_scenes``: each fused into ``extra/<scene>``, listed in the first's template.json and read
+    after it; a stale ``extra`` folder goes when the stage runs without them."""
+    cfg, root, _ = ci_template
+    single = tmp_path / "single"
+    single.mkdir()
+    scene_dir = sorted((root / "single").iterdir())[0]
+    for name in ("a_scene", "b_scene"):  # one scene under two names: two single-shoe scenes
+        (single / name).symlink_to(scene_dir, target_is_directory=True)
+    settings = dataclasses.replace(cfg.fuse_template, scene=0, extra_scenes=[1])
+    fuse_template(settings, cfg.descriptors, single, root / "model.pt", None, tmp_path / "template")
+    first, extra = read_templates(tmp_path / "template")
+    assert first.metadata["extra_templates"] == ["extra/b_scene"] and extra.metadata["scene"] == "b_scene"
+    np.testing.assert_allclose(extra.points_m, first.points_m, atol=1e-9)  # the same scene, the same seed
+    assert sorted(p.name for p in (tmp_path / "template" / "extra").iterdir()) == ["b_scene"]
+    fuse_template(dataclasses.replace(settings, extra_scenes=[]), cfg.descriptors, single, root / "model.pt", None,
+                  tmp_path / "template")
+    assert len(read_templates(tmp_path / "template")) == 1 and not (tmp_path / "template" / "extra").exists()
+    with pytest.raises(ConfigError, match=r"fuse_template.extra_scenes = 2: expected an index below the 2 scenes"):
+        fuse_template(dataclasses.replace(settings, extra_scenes=[2]), cfg.descriptors, single, root / "model.pt",
+                      None, tmp_path / "other")
+    with pytest.raises(ConfigError, match=r"fuse_template.extra_scenes = \[0\]: expected scene indices >= 0"):
+        compose(["profile=ci", "fuse_template.extra_scenes=[0]"])
+
+
+def test_bad_extra_template_lists(ci_template, tmp_path):
+    _, root, _ = ci_template
+    folder = tmp_path / "template"
+    shutil.copytree(root / "template", folder)
+    metadata = read_json(folder / "template.json")
+    write_json(folder / "template.json", {**metadata, "extra_templates": ["extra/gone"]})
+    with pytest.raises(DataFileError, match="extra/gone: expected a template folder"):
+        read_templates(folder)
+    write_json(folder / "template.json", {**metadata, "extra_templates": "extra/gone"})
+    with pytest.raises(DataFileError, match="template.json: extra_templates: expected a list of folder names"):
+        read_templates(folder)
+
+
+def test_class_templates_move_each_extra_template_into_the_first_ones_frame(ci_template, tmp_path):
+    """An extra template in a template frame of its own (the same shoe, its points moved by D and its
+    T_world_template by D^-1, so the same world points) comes back on the first template's points."""
+    cfg, root, _ = ci_template
+    folder = tmp_path / "template"
+    shutil.copytree(root / "template", folder)
+    first = read_template(folder)
+    D = make_transform(axis_angle_to_matrix(np.array([0.3, -1.0, 0.5]), 2.0), np.array([0.05, -0.1, 0.02]))
+    T_world_moved = first.T_world_template @ invert_transform(D)
+    metadata = {**first.metadata, "T_world_template": T_world_moved.tolist()}
+    moved = FusedTemplate(transform_points(D, first.points_m), first.normals @ D[:3, :3].T, first.colours,
+                          first.descriptors, T_world_moved, metadata)
+    write_template(moved, np.zeros((12, 16, 3), dtype=np.uint8), folder / "extra" / "moved")
+    write_json(folder / "template.json", {**first.metadata, "extra_templates": ["extra/moved"]})
+    templates = class_templates(folder, root / "single", cfg.registration)
+    assert len(templates.points_m) == 2 and all(len(t) == 2 for t in templates.registration.values())
+    np.testing.assert_allclose(templates.points_m[1], templates.points_m[0], atol=1e-9)
+    don, don_moved = templates.registration["don"]
+    np.testing.assert_allclose(don_moved.points_m, don.points_m, atol=1e-9)
+    np.testing.assert_allclose(don_moved.normals, don.normals, atol=1e-9)
+    np.testing.assert_allclose(don_moved.centre_m, don.centre_m, atol=1e-12)
+    oracle, oracle_moved = templates.registration["oracle"]  # the object coordinates, whichever frame
+    np.testing.assert_allclose(oracle_moved.descriptors, oracle.descriptors, atol=1e-9)

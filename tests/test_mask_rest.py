@@ -73,16 +73,16 @@ def test_a_mask_over_two_shoes_gives_both_poses(pipeline):
 
     def registrations(mask, cfg):
         rng = np.random.default_rng(0)
-        template = predictor.templates["oracle"]
-        return register_mask("multilink", template, predictor.template_points_m, mask, observe_mask(mask), observe_mask,
-                             camera, depth_m, cfg, rng)
+        templates = predictor.templates.registration["oracle"]
+        return register_mask("multilink", templates, predictor.templates.points_m, mask, observe_mask(mask),
+                             observe_mask, camera, depth_m, cfg, rng)
 
     both = scene.mask_visib(im_id, pair[0]) | scene.mask_visib(im_id, pair[1])
     merged = registrations(both, cfg)
     assert [d.round for d in merged] == [0, 1]
-    assert sorted(_hits(merged, truths, predictor.T_template_model)) == [0, 1]
+    assert sorted(_hits(merged, truths, predictor.templates.T_template_model)) == [0, 1]
     assert not (merged[1].mask & ~both).any() and merged[1].mask.sum() < both.sum()
 
     own = registrations(scene.mask_visib(im_id, pair[0]), cfg)
-    assert len(own) == 1 and _hits(own, truths, predictor.T_template_model) == [0]
+    assert len(own) == 1 and _hits(own, truths, predictor.templates.T_template_model) == [0]
     assert len(registrations(both, dataclasses.replace(cfg, mask_rest_rounds=0))) == 1

@@ -102,7 +102,7 @@ def test_predict_with_a_template_of_its_own(results, predictor, tmp_path):
     fuse_template(dataclasses.replace(cfg.fuse_template, seed=cfg.fuse_template.seed + 1), cfg.descriptors,
                   results / "scenes" / "single", results / "descriptors" / "model.pt", None, tmp_path / "template")
     other = Predictor(results, mask_source="none", template_dir=tmp_path / "template")
-    assert not np.allclose(other.template_points_m[:10], predictor.template_points_m[:10])
+    assert not np.allclose(other.templates.points_m[0][:10], predictor.templates.points_m[0][:10])
     hits = _oracle_hits(results, other)
     assert len(hits) >= 2 and np.mean(hits) >= 0.75, hits
     with pytest.raises(DataFileError, match="missing"):

@@ -22,7 +22,7 @@ import shoepose.pose.multilink as multilink_module
 import shoepose.pose.registration as registration_module
 from shoepose.config import compose
 from shoepose.errors import ConfigError
-from shoepose.geometry.camera import PinholeCamera
+from shoepose.geometry.camera import PinholeCamera, project_to_pixels
 from shoepose.geometry.transforms import (
     axis_angle_to_matrix,
     make_transform,
@@ -47,7 +47,8 @@ from shoepose.pose.multilink import (
 from shoepose.pose.observation import build_observation, facing_camera, observation_from_points, voxel_average
 from shoepose.pose.pipeline import registration_for_source
 from shoepose.pose.refine import geometric_filterreg, refine
-from shoepose.pose.registration import Template, register, subsample_template
+from shoepose.pose.registration import Template, register, register_templates, subsample_template
+from shoepose.pose.turn_check import DepthView
 from shoepose.synth.shoes import generate_shoe
 
 SCAN = Path(__file__).resolve().parents[1].parent / "shared" / "realdata" / "Feature" / "cloud_bin_0.pcd"
@@ -724,6 +725,41 @@ def test_em_runs_side_by_side_go_as_each_alone(template, don_view):
         assert together.iterations[k] == alone.iterations[0] and not alone.lost[0]
         np.testing.assert_allclose(together.sigma_m[one], alone.sigma_m, rtol=1e-9)
         np.testing.assert_allclose(together.scale[one], alone.scale, rtol=1e-9)
+
+
+def z_buffer_view(points_camera_m: np.ndarray) -> DepthView:
+    """The depth image of ``points_camera_m`` (N, 3) seen by ``CAMERA``: the nearest point's z per
+    pixel, 0 where none projects."""
+    pixels, z_m, inside = project_to_pixels(CAMERA, points_camera_m)
+    depth_m = np.full((CAMERA.height, CAMERA.width), np.inf)
+    np.minimum.at(depth_m, (pixels[inside, 1], pixels[inside, 0]), z_m[inside])
+    depth_m[np.isinf(depth_m)] = 0.0
+    return DepthView(CAMERA, depth_m)
+
+
+@pytest.mark.parametrize("with_view", [False, True])
+def test_register_templates_keeps_the_template_that_fits(shoe, template, cfg, with_view):
+    """Of a decoy (a 4 cm ball with random descriptors) and the shoe's template, the shoe's pose is
+    kept, by view score with the frame's depth and by fitness without; without
+    ``extra_templates`` only the first template is registered, as :func:`register` registers it."""
+    rng = np.random.default_rng(6)
+    T_true = known_pose(rng)
+    points, descriptors = instance(shoe, T_true, rng, True, crop_fraction=0.3, outlier_fraction=0.3)
+    observation = observe(points, descriptors, cfg)
+    view = z_buffer_view(points) if with_view else None
+    ball = rng.normal(size=(300, 3))
+    ball /= np.linalg.norm(ball, axis=1, keepdims=True)
+    decoy = Template(0.04 * ball, ball, rng.random((300, 3)), np.zeros(3))
+    result, index = register_templates("multilink", [decoy, template], observation,
+                                       dataclasses.replace(cfg, extra_templates=True), view=view)
+    degrees, metres = pose_errors(result.T_camera_template, T_true)
+    assert index == 1 and result.status == "ok" and degrees < 5.0 and metres < 0.01, (index, degrees, metres)
+    alone, first = register_templates("multilink", [decoy, template], observation, cfg, view=view)
+    assert not cfg.extra_templates and first == 0
+    decoy_alone = register("multilink", decoy, observation, cfg, view=view)
+    np.testing.assert_array_equal(alone.T_camera_template, decoy_alone.T_camera_template)
+    with pytest.raises(ValueError, match="templates: expected at least one template"):
+        register_templates("multilink", [], observation, cfg)
 
 
 def test_facing_camera_culls_the_far_side(template):

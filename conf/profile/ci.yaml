@@ -55,3 +55,4 @@ fuse_template:
   voxel_size_m: 0.004
   sdf_trunc_m: 0.016
   num_points: 300
+  extra_scenes: []  # one single-shoe scene

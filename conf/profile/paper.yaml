@@ -56,3 +56,4 @@ eval_descriptors:
   pairs: 200
 fuse_template:
   frames: 60
+  extra_scenes: []  # the report's one template

@@ -156,6 +156,13 @@ don:
   # Kept: the rotation group, best on the whole image, where several shoes share the observation.
   # registration.don.turn_check=length_axis takes a third of the time.
   turn_check: rotation_group
+  # The extra templates (fuse_template.extra_scenes) tried too, for DON's descriptors (twenty-sixth
+  # session; a /tmp prototype, the demo's models, first 30 validation images, 117 shoes at least
+  # 30 % visible, success at 10 deg / 2 cm, median ms per registration; one template -> with shoes
+  # 2 and 11 as well): true masks 0.812 -> 0.838 (183 -> 577 ms), Mask R-CNN + SLIC 0.650 -> 0.718
+  # (199 -> 619 ms); with shoe 2 alone 0.829 and 0.701. Any of the three right (an upper bound):
+  # 0.872 with true masks.
+  extra_templates: true
 # The report's final local refinement, off for the oracle's descriptors: it uses geometry alone and
 # the clutter pulls it. Measured (point-to-plane ICP) with / without: 30/30 both, 1.77 / 0.69 deg
 # median error; harder 27/30 / 29/30; other shoes of the class 17/30 / 23/30; feature ICP 3/30 /
@@ -219,4 +226,7 @@ mask_rest_min_fraction: 0.3
 # closer than 7.1 cm (5th percentile 8.7 cm), while half of Mask R-CNN + SLIC's estimates (oracle
 # descriptors) lie within 3 cm of a better one and 0.6 % at 3-5 cm.
 duplicate_distance_m: 0.04
+# The extra templates of fuse_template.extra_scenes registered too, the pose of best view score kept
+# (the turn check's score): off for the oracle's descriptors, which fit every shoe (see don).
+extra_templates: false
 seed: 0

@@ -357,7 +357,9 @@ class FuseTemplateConfig:
     ``table_distance_m`` of the known plane z = 0 (world) or below it are removed; the largest
     connected component is the shoe. Resampled to ``num_points`` points with normals. Colouring: a
     vertex is visible in a view when its depth agrees with that view's depth within
-    ``visibility_margin_m``.
+    ``visibility_margin_m``. ``extra_scenes``: more single-shoe scenes (indices as ``scene``) fused
+    the same way into extra templates, other shoes of the class that registration may also try
+    (``registration.extra_templates``).
     """
 
     scene: int = _bounded(ge=0)
@@ -370,11 +372,15 @@ class FuseTemplateConfig:
     num_points: int = _bounded(ge=10, le=1_000_000)
     visibility_margin_m: float = _bounded(gt=0)
     seed: int = MISSING
+    extra_scenes: list[int] = MISSING
 
     def cross_checks(self) -> list[tuple[str, str]]:
         """(field, expectation) for each setting that does not fit the others."""
         if self.sdf_trunc_m < self.voxel_size_m:
             return [("sdf_trunc_m", f"at least voxel_size_m = {self.voxel_size_m} (a truncation under one voxel leaves holes)")]
+        distinct = len(set(self.extra_scenes) | {self.scene}) == len(self.extra_scenes) + 1
+        if any(s < 0 for s in self.extra_scenes) or not distinct:
+            return [("extra_scenes", f"scene indices >= 0, each once, without scene = {self.scene}")]
         return []
 
 
@@ -512,6 +518,7 @@ class DonRegistrationConfig:
     refine: bool = MISSING
     refine_method: str = _choice(*REFINE_METHODS)
     turn_check: str = _choice(*HYPOTHESIS_TURNS)
+    extra_templates: bool = MISSING
 
 
 @dataclass
@@ -553,7 +560,10 @@ class RegistrationConfig:
     fraction of template points more than ``free_space_margin_m`` in front of the depth reading at
     their pixel returned; with more turns than ``turn_check_kept``, each turn is first refined for
     ``turn_check_screen_iterations`` (0: no screening) and only the ``turn_check_kept`` of best score
-    in full. ``seed``: the hypotheses' draws. The rest of a
+    in full. ``extra_templates``: the extra templates of ``fuse_template.extra_scenes`` are
+    registered too, each as the first is, and the pose of best view score (the turn check's score;
+    fitness without the frame's depth) kept (:func:`shoepose.pose.registration.register_templates`).
+    ``seed``: the hypotheses' draws. The rest of a
     mask (:mod:`shoepose.pose.mask_rest`): after a registration, the mask's pixels farther than
     ``mask_rest_distance_m`` from the posed template, registered again when their observation keeps
     ``mask_rest_min_fraction`` of the first's points, for at most ``mask_rest_rounds`` rounds.
@@ -604,6 +614,7 @@ class RegistrationConfig:
     mask_rest_distance_m: float = _bounded(gt=0, le=1)
     mask_rest_min_fraction: float = _bounded(gt=0, le=1)
     duplicate_distance_m: float = _bounded(ge=0, le=1)
+    extra_templates: bool = MISSING
     seed: int = MISSING
 
     def cross_checks(self) -> list[tuple[str, str]]:

@@ -28,9 +28,10 @@ Conventions, stated once:
 
 Outputs (:func:`predict_frame_files`, :func:`predict_scene`): per frame ``<name>.json`` (timings and
 every instance: status, detection score, fitness, box, mask as COCO RLE, ``T_camera_model``, the
-template's fitted scale, rest round) and ``<name>_overlay.png`` (masks tinted, the template drawn at
-each pose and size with its axes); per call ``poses.csv`` in the BOP results format. Everything is written into ``<out>.partial`` and renamed to
-``<out>`` when complete; an existing ``<out>`` is never replaced.
+template's fitted scale and which template it is, rest round) and ``<name>_overlay.png`` (masks
+tinted, the template drawn at each pose and size with its axes); per call ``poses.csv`` in the BOP
+results format. Everything is written into ``<out>.partial`` and renamed to ``<out>`` when
+complete; an existing ``<out>`` is never replaced.
 """
 
 from __future__ import annotations
@@ -46,7 +47,6 @@ from tqdm import tqdm
 from shoepose.config import Config, read_config
 from shoepose.descriptors.network import compute_descriptors, load_descriptor_net
 from shoepose.errors import DataFileError
-from shoepose.fusion.fuse_template import read_template
 from shoepose.geometry.camera import PinholeCamera, project
 from shoepose.geometry.transforms import invert_transform, transform_points
 from shoepose.io.bop_results import PoseEstimate, write_bop_results
@@ -60,11 +60,10 @@ from shoepose.pose.mask_rest import register_mask
 from shoepose.pose.observation import without_support_plane
 from shoepose.pose.pipeline import (
     CLASS_OBJ_ID,
+    class_templates,
     observer,
     registration_for_source,
-    registration_templates,
     slic_with_k_star,
-    template_to_model,
 )
 from shoepose.pose.registration import METHODS
 from shoepose.pose.turn_check import DepthView
@@ -89,6 +88,8 @@ class InstancePose:
     fitness: the registration fitness in [0, 1] (0 unless the status is "ok" or "duplicate").
     T_camera_model: (4, 4) float64 pose of the object frame in the camera frame, metres; NaN unless
     the status is "ok" or "duplicate".
+    template: the index of the template registered (0: the class template, k: its k-th extra
+    template, :func:`~shoepose.pose.registration.register_templates`).
     scale: the template's fitted size, relative to its own, about the object frame's origin (within
     the descriptor source's ``scale_min`` to ``scale_max``; 1 when held rigid; NaN as the pose).
     observed_points: points of the observation after down-sampling. rest_round: 0 for a detection's
@@ -103,6 +104,7 @@ class InstancePose:
     fitness: float
     T_camera_model: np.ndarray
     scale: float
+    template: int
     observed_points: int
     rest_round: int
     seconds: float
@@ -175,10 +177,8 @@ class Predictor:
         self.maskrcnn = load_maskrcnn(paths.maskrcnn_model, expected_cfg=cfg.maskrcnn)[0] if mask_source != "none" else None
         self.slic = slic_with_k_star(cfg.slic, paths.slic_search) if mask_source == "maskrcnn_slic" else cfg.slic
         self.network = load_descriptor_net(paths.descriptors_model, expected_cfg=cfg.descriptors)
-        fused = read_template(paths.templates_dir if template_dir is None else Path(template_dir))
-        self.T_template_model = template_to_model(fused, paths.single_scenes_dir)
-        self.templates = registration_templates(fused, self.T_template_model, cfg.registration)
-        self.template_points_m = fused.points_m
+        self.templates = class_templates(paths.templates_dir if template_dir is None else Path(template_dir),
+                                         paths.single_scenes_dir, cfg.registration)
 
     def network_size(self, width: int, height: int) -> tuple[int, int]:
         """(width, height) the networks see a ``width`` x ``height`` frame at (the training width, aspect kept)."""
@@ -205,8 +205,9 @@ class Predictor:
         coordinates that the synthetic scenes carry). ``seed`` draws the registration's hypotheses.
         """
         _check_frame(rgb, depth_m, camera)
-        if descriptor_source not in self.templates:
-            raise ValueError(f"descriptor_source: expected one of {', '.join(self.templates)}, got {descriptor_source!r}")
+        if descriptor_source not in self.templates.registration:
+            sources = ", ".join(self.templates.registration)
+            raise ValueError(f"descriptor_source: expected one of {sources}, got {descriptor_source!r}")
         start = time.perf_counter()
         height, width = rgb.shape[:2]
         net_size = self.network_size(width, height)
@@ -232,7 +233,7 @@ class Predictor:
             raise ValueError(f"descriptor_image: expected shape ({height}, {width}, D), got {np.shape(descriptor_image)}")
         descriptor_seconds = time.perf_counter() - start - mask_seconds
 
-        template = self.templates[descriptor_source]
+        templates = self.templates.registration[descriptor_source]
         registration = registration_for_source(self.config.registration, descriptor_source)
         rng = np.random.default_rng([self.config.registration.seed, seed])
         view = DepthView(camera, depth_m)  # the whole frame, for the turn check
@@ -244,14 +245,15 @@ class Predictor:
             observation = observe_mask(mask)
             observation_seconds = time.perf_counter() - t0
             for done in register_mask(
-                self.method, template, self.template_points_m, mask, observation, observe_mask, camera, depth_m,
+                self.method, templates, self.templates.points_m, mask, observation, observe_mask, camera, depth_m,
                 registration, rng, view,
             ):  # fmt: skip
                 instances.append(InstancePose(
                     detection_score=score, box_xyxy=box if done.round == 0 else _box_of(done.mask), mask=done.mask,
                     status=done.result.status, fitness=done.result.fitness,
-                    T_camera_model=done.result.T_camera_template @ self.T_template_model, scale=done.result.scale,
-                    observed_points=done.observed_points, rest_round=done.round,
+                    T_camera_model=done.result.T_camera_template @ self.templates.T_template_model,
+                    scale=done.result.scale, template=done.template, observed_points=done.observed_points,
+                    rest_round=done.round,
                     seconds=done.seconds + (observation_seconds if done.round == 0 else 0.0),
                 ))
         instances.sort(key=lambda i: -i.fitness)
@@ -311,6 +313,7 @@ def prediction_record(prediction: FramePrediction, camera: PinholeCamera) -> dic
                 "rest_round": i.rest_round,
                 "T_camera_model": i.T_camera_model.tolist() if i.status in POSED_STATUSES else None,
                 "scale": i.scale if i.status in POSED_STATUSES else None,
+                "template": i.template,
             }
             for i in prediction.instances
         ],
@@ -326,12 +329,13 @@ def overlay_image(rgb: np.ndarray, camera: PinholeCamera, prediction: FramePredi
         colour = np.array(palette[k % len(palette)] if instance.status == "ok" else (128, 128, 128), np.float32)
         image[instance.mask] = 0.6 * image[instance.mask] + 0.4 * colour
     out = np.ascontiguousarray(image.round().clip(0, 255).astype(np.uint8))
-    T_model_template = invert_transform(predictor.T_template_model)
+    T_model_template = invert_transform(predictor.templates.T_template_model)
     for k, instance in enumerate(prediction.instances):
         if instance.status != "ok":
             continue
         colour = palette[k % len(palette)]
-        points_model_m = instance.scale * transform_points(T_model_template, predictor.template_points_m)
+        points_m = predictor.templates.points_m[instance.template]
+        points_model_m = instance.scale * transform_points(T_model_template, points_m)
         uv, z = project(camera, transform_points(instance.T_camera_model, points_model_m))
         for u, v in uv[z > 0].round().astype(int):
             if 0 <= u < camera.width and 0 <= v < camera.height:

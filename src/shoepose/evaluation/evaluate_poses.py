@@ -38,18 +38,13 @@ from shoepose.evaluation.table3 import (  # noqa: E402
     select_cases,
     table3_markdown,
 )
-from shoepose.fusion.fuse_template import read_template  # noqa: E402
 from shoepose.geometry.camera import project  # noqa: E402
 from shoepose.geometry.transforms import invert_transform, transform_points  # noqa: E402
 from shoepose.io.bop import read_bop_scene  # noqa: E402
 from shoepose.io.bop_results import read_bop_results  # noqa: E402
 from shoepose.io.images import atomic_write_text, read_json, write_json  # noqa: E402
 from shoepose.pose.combinations import Combination, combinations  # noqa: E402
-from shoepose.pose.pipeline import (  # noqa: E402
-    registration_for_source,
-    registration_templates,
-    template_to_model,
-)
+from shoepose.pose.pipeline import class_templates, registration_for_source  # noqa: E402
 from shoepose.synth.objects import load_objects  # noqa: E402
 from shoepose.visualization import save_figure  # noqa: E402
 
@@ -206,10 +201,8 @@ def evaluate_poses(
             "ms_per_registration": summary[combo.name]["ms_per_registration"],
         }
 
-    fused = read_template(Path(template_dir))
-    T_template_model = template_to_model(fused, Path(single_scenes_dir))
+    templates = class_templates(Path(template_dir), Path(single_scenes_dir), registration)
     cases = select_cases(Path(clutter_dir), cfg)
-    templates = registration_templates(fused, T_template_model, registration)
     table3 = {}
     for source in estimate.descriptor_sources:
         if source == "oracle":
@@ -217,7 +210,8 @@ def evaluate_poses(
         else:
             descriptor_image_of = network_descriptor_images(load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors))
         table3[source] = run_table3(
-            cases, descriptor_image_of, templates[source], T_template_model, registration_for_source(registration, source)
+            cases, descriptor_image_of, templates.registration[source], templates.T_template_model,
+            registration_for_source(registration, source),
         )
 
     paired = paired_rows(all_results, estimate)
@@ -232,7 +226,8 @@ def evaluate_poses(
     atomic_write_text(out_dir / "tables.md", "# Pose evaluation\n\n" + "\n".join(tables))
     error_curves_figure(all_results, out_dir / "error_curves.png")
     shown = next((c.name for c in combinations(estimate) if c.name == "multilink-maskrcnn_slic-don"), combinations(estimate)[0].name)
-    overlays_figure(shown, Path(poses_dir) / f"{shown}.csv", Path(clutter_dir), fused.points_m, T_template_model,
+    overlays_figure(shown, Path(poses_dir) / f"{shown}.csv", Path(clutter_dir), templates.points_m[0],
+                    templates.T_template_model,
                     model_points, cfg.overlay_images, out_dir / "overlays.png")
 
     metrics = {}

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -29,7 +29,7 @@ from shoepose.evaluation.pose_evaluation import HEADLINE
 from shoepose.io.bop import BopScene, read_bop_scene
 from shoepose.pose.observation import observe
 from shoepose.pose.pipeline import oracle_descriptors
-from shoepose.pose.registration import METHODS, Template, register
+from shoepose.pose.registration import METHODS, Template, register_templates
 from shoepose.pose.turn_check import DepthView
 
 # the report's Table III: successes of 30 and milliseconds per registration
@@ -101,7 +101,7 @@ def observed_region(scene: BopScene, case: Table3Case) -> np.ndarray:
 def run_table3(
     cases: list[Table3Case],
     descriptor_image_of,
-    template: Template,
+    templates: Sequence[Template],
     T_template_model: np.ndarray,
     registration: RegistrationConfig,
     repeats: int = 1,
@@ -109,7 +109,9 @@ def run_table3(
     """Register every case with every method (and refinement as ``registration.refine`` says).
 
     ``descriptor_image_of(scene, im_id, region) -> (H, W, D)`` gives the descriptors that
-    ``template``'s are matched against, at least over ``region`` (:func:`observed_region`). Each
+    ``templates``' are matched against, at least over ``region`` (:func:`observed_region`);
+    ``templates`` are registered by :func:`~shoepose.pose.registration.register_templates`, all in
+    one template frame, whose object frame ``T_template_model`` places. Each
     registration runs ``repeats`` times (the same one: its hypotheses are drawn from a seed of the
     case) and keeps its fastest time, which other jobs on the machine can only lengthen. Returns,
     per method: successes, cases, success rate, median and mean ms per registration, and the
@@ -129,8 +131,8 @@ def run_table3(
         T_gt = image.gts[case.gt_index].T_camera_model
         for method in METHODS:
             results = [
-                register(method, template, observation, registration, view=view,
-                         rng=np.random.default_rng([registration.seed, case.im_id, case.gt_index]))
+                register_templates(method, templates, observation, registration, view=view,
+                                   rng=np.random.default_rng([registration.seed, case.im_id, case.gt_index]))[0]
                 for _ in range(repeats)
             ]  # fmt: skip
             result, seconds = results[0], min(r.seconds for r in results)

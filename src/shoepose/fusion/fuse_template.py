@@ -1,7 +1,8 @@
 """The fuse_template stage: the class template from one single-shoe scene; its files and their reader.
 
 :func:`build_template` makes it, :func:`write_template` writes it, :func:`read_template` reads it
-back and :func:`fuse_template` is the stage. The template is built from the scene alone: TSDF fusion
+back (:func:`read_templates` with its extra templates, other shoes fused alike) and
+:func:`fuse_template` is the stage. The template is built from the scene alone: TSDF fusion
 of evenly spaced frames (:mod:`shoepose.fusion.tsdf`), the table plane and what is not the largest
 connected component removed, Poisson-disk resampling, then DON descriptors averaged over the views
 that see each point (:mod:`shoepose.fusion.colouring`). Points no view sees are dropped. Ground
@@ -17,6 +18,9 @@ removed first and written last, so a folder holding template.json holds the file
                      ground truth), frames (indices fused), points (N), dropped_unseen, the fusion
                      settings, descriptor_dim and metrics (the stage's metrics, below)
     template.png     an RGB view of the scene, the template's geometry and its descriptors as colour
+    extra/<scene>/   the same four files for each of ``fuse_template.extra_scenes`` (folder names
+                     listed in template.json's ``extra_templates``, in that order): further shoes
+                     of the class, each in its own template frame
 
 The template frame (:mod:`shoepose.fusion.template`): the world axes of the scene, origin at the
 centre of the template points' bounding box.
@@ -37,6 +41,7 @@ from __future__ import annotations
 
 import io
 import os
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -104,14 +109,12 @@ class FusedTemplate:
 # --------------------------------------------------------------------------- choosing the input
 
 
-def select_scene(single_scenes_dir: Path, scene: int) -> Path:
-    """The ``scene``-th folder (name order) of ``single_scenes_dir``; ConfigError naming
-    ``fuse_template.scene`` when there are not that many."""
+def select_scene(single_scenes_dir: Path, scene: int, key: str = "fuse_template.scene") -> Path:
+    """The ``scene``-th folder (name order) of ``single_scenes_dir``; ConfigError naming the setting
+    ``key`` when there are not that many."""
     scenes = scene_dirs(Path(single_scenes_dir))
     if not 0 <= scene < len(scenes):
-        raise ConfigError(
-            f"fuse_template.scene = {scene}: expected an index below the {len(scenes)} scenes in {single_scenes_dir}"
-        )
+        raise ConfigError(f"{key} = {scene}: expected an index below the {len(scenes)} scenes in {single_scenes_dir}")
     return scenes[scene]
 
 
@@ -317,6 +320,9 @@ def write_template(template: FusedTemplate, rgb: np.ndarray, out_dir: Path) -> N
     write_json(out_dir / "template.json", template.metadata)
 
 
+EXTRA_DIR = "extra"  # the subfolder of a template folder holding the extra templates
+
+
 def fuse_template(
     cfg: FuseTemplateConfig,
     descriptors_cfg: DescriptorsConfig,
@@ -326,10 +332,32 @@ def fuse_template(
     out_dir: Path,
 ) -> dict[str, float]:
     """The stage: the template of scene ``cfg.scene`` of ``single_scenes_dir`` written to ``out_dir``
-    (:func:`write_template`). Returns the metrics of :func:`build_template`."""
-    scene = read_don_scene(select_scene(Path(single_scenes_dir), cfg.scene))
+    (:func:`write_template`), and that of each of ``cfg.extra_scenes`` to ``out_dir/extra/<scene>``.
+    Returns the metrics of :func:`build_template` for ``cfg.scene``.
+
+    The extra templates are written first, into ``extra.partial`` renamed to ``extra`` when all are
+    there (an earlier ``extra`` is removed, also without extra scenes); the first's template.json,
+    which lists them, last."""
+    out_dir = Path(out_dir)
+    scenes = [select_scene(Path(single_scenes_dir), cfg.scene)]
+    scenes += [select_scene(Path(single_scenes_dir), i, "fuse_template.extra_scenes") for i in cfg.extra_scenes]
+    (out_dir / "template.json").unlink(missing_ok=True)
+    shutil.rmtree(out_dir / EXTRA_DIR, ignore_errors=True)
+    names = []
+    if cfg.extra_scenes:
+        partial = out_dir / f"{EXTRA_DIR}.partial"
+        shutil.rmtree(partial, ignore_errors=True)
+        partial.mkdir(parents=True)
+        for scene_dir in scenes[1:]:
+            scene = read_don_scene(scene_dir)
+            extra, _ = build_template(cfg, descriptors_cfg, scene, Path(descriptor_model_path), models_dir)
+            write_template(extra, scene.rgb(extra.metadata["frames"][0]), partial / scene_dir.name)
+            names.append(f"{EXTRA_DIR}/{scene_dir.name}")
+        os.replace(partial, out_dir / EXTRA_DIR)
+    scene = read_don_scene(scenes[0])
     template, metrics = build_template(cfg, descriptors_cfg, scene, Path(descriptor_model_path), models_dir)
-    write_template(template, scene.rgb(template.metadata["frames"][0]), Path(out_dir))
+    template.metadata["extra_templates"] = names
+    write_template(template, scene.rgb(template.metadata["frames"][0]), out_dir)
     return metrics
 
 
@@ -384,3 +412,15 @@ def read_template(template_dir: Path) -> FusedTemplate:
     if not np.isfinite(descriptors).all():
         raise DataFileError(npy_path, "holds non-finite values")
     return FusedTemplate(points, normals, colours, descriptors.astype(np.float32), T_world_template, metadata)
+
+
+def read_templates(template_dir: Path) -> list[FusedTemplate]:
+    """The template of ``template_dir`` (:func:`read_template`) followed by the extra templates its
+    template.json lists (``extra_templates``, each read the same way); DataFileError naming
+    template.json when that list is not a list of folder names."""
+    template = read_template(template_dir)
+    names = template.metadata.get("extra_templates", [])
+    if not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
+        expected = f"extra_templates: expected a list of folder names, got {names!r}"
+        raise DataFileError(Path(template_dir) / "template.json", expected)
+    return [template] + [read_template(Path(template_dir) / name) for name in names]

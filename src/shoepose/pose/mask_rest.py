@@ -15,6 +15,7 @@ in metres, 0 or NaN where the sensor gave none; masks are (H, W) bool.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Callable
 
@@ -24,7 +25,7 @@ from scipy.spatial import cKDTree
 from shoepose.config import RegistrationConfig
 from shoepose.geometry.camera import PinholeCamera, depth_to_points
 from shoepose.pose.observation import Observation
-from shoepose.pose.registration import RegistrationResult, Template, register
+from shoepose.pose.registration import RegistrationResult, Template, register_templates
 from shoepose.pose.turn_check import DepthView
 
 
@@ -34,7 +35,8 @@ class MaskRegistration:
 
     mask: (H, W) bool, the pixels observed. result: the registration (pose ``T_camera_template``).
     observed_points: points of the observation. seconds: the observation (for the rest) and the
-    registration. round: 0 for the mask itself, k for its k-th rest.
+    registration. round: 0 for the mask itself, k for its k-th rest. template: the index of the
+    template the pose is of (:func:`~shoepose.pose.registration.register_templates`).
     """
 
     mask: np.ndarray
@@ -42,6 +44,7 @@ class MaskRegistration:
     observed_points: int
     seconds: float
     round: int
+    template: int
 
 
 def unexplained_mask(
@@ -68,8 +71,8 @@ def unexplained_mask(
 
 def register_mask(
     method: str,
-    template: Template,
-    template_points_m: np.ndarray,
+    templates: Sequence[Template],
+    templates_points_m: Sequence[np.ndarray],
     mask: np.ndarray,
     observation: Observation,
     observe_mask: Callable[[np.ndarray], Observation],
@@ -81,26 +84,29 @@ def register_mask(
 ) -> list[MaskRegistration]:
     """The registration of ``observation`` (of ``mask``) and of its rests (module docstring).
 
-    ``template`` is what is registered; ``template_points_m`` (M, 3), the template frame's points
-    (the whole template, denser than the registered subsample) that decide which pixels a pose
-    explains. ``observe_mask(mask)`` gives the observation of a rest (its descriptors too). ``depth_m``
-    is the depth the masks are observed in; ``view``, the frame's own depth for the turn check of
-    every registration (:func:`~shoepose.pose.registration.register`). The first entry is always
-    the mask's own registration, whatever its status; a rest is registered only after an "ok" pose.
+    ``templates`` are what is registered (:func:`~shoepose.pose.registration.register_templates`);
+    ``templates_points_m``, each one's points (M_k, 3) in the template frame (the whole template,
+    denser than the registered subsample), decide which pixels a pose of that template explains.
+    ``observe_mask(mask)`` gives the observation of a rest (its descriptors too). ``depth_m`` is the
+    depth the masks are observed in; ``view``, the frame's own depth for the turn check of every
+    registration (:func:`~shoepose.pose.registration.register`). The first entry is always the
+    mask's own registration, whatever its status; a rest is registered only after an "ok" pose.
     """
     start = time.perf_counter()
-    result = register(method, template, observation, cfg, rng=rng, view=view)
-    out = [MaskRegistration(mask, result, len(observation.points_camera_m), time.perf_counter() - start, 0)]
+    result, index = register_templates(method, templates, observation, cfg, rng=rng, view=view)
+    out = [MaskRegistration(mask, result, len(observation.points_camera_m), time.perf_counter() - start, 0, index)]
     first_points = len(observation.points_camera_m)
     for round_ in range(1, cfg.mask_rest_rounds + 1):
         if out[-1].result.status != "ok":
             break
         start = time.perf_counter()
-        posed = out[-1].result.posed_points_camera_m(template_points_m, template.centre_m)
+        last = out[-1]
+        posed = last.result.posed_points_camera_m(templates_points_m[last.template], templates[last.template].centre_m)
         mask = unexplained_mask(camera, depth_m, mask, posed, cfg.mask_rest_distance_m)
         rest = observe_mask(mask)
         if rest.status != "ok" or len(rest.points_camera_m) < cfg.mask_rest_min_fraction * first_points:
             break
-        result = register(method, template, rest, cfg, rng=rng, view=view)
-        out.append(MaskRegistration(mask, result, len(rest.points_camera_m), time.perf_counter() - start, round_))
+        result, index = register_templates(method, templates, rest, cfg, rng=rng, view=view)
+        seconds = time.perf_counter() - start
+        out.append(MaskRegistration(mask, result, len(rest.points_camera_m), seconds, round_, index))
     return out

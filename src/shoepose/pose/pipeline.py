@@ -34,7 +34,7 @@ import logging
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -51,7 +51,7 @@ from shoepose.config import (
 )
 from shoepose.descriptors.network import DenseDescriptorNet, compute_descriptors, load_descriptor_net
 from shoepose.errors import DataFileError
-from shoepose.fusion.fuse_template import FusedTemplate, read_template
+from shoepose.fusion.fuse_template import FusedTemplate, read_templates
 from shoepose.geometry.camera import PinholeCamera
 from shoepose.geometry.transforms import invert_transform, transform_points
 from shoepose.io.bop import BopScene, read_bop_scene
@@ -97,6 +97,38 @@ def registration_templates(template: FusedTemplate, T_template_model: np.ndarray
         "oracle": Template(template.points_m, template.normals, oracle, origin),
     }
     return {name: subsample_template(t, cfg.template_points) for name, t in full.items()}
+
+
+@dataclass(frozen=True)
+class ClassTemplates:
+    """The templates of a template folder (:func:`~shoepose.fusion.fuse_template.read_templates`: the
+    first, then the extra ones), each moved into the first one's template frame by its scene's ground
+    truth, so that one pose ``T_camera_template`` places any of them.
+
+    T_template_model: (4, 4), the class's object frame in that frame. points_m: each template's
+    points (M_k, 3), metres, in that frame. registration: per descriptor source, each template as
+    :func:`registration_templates` gives it, in the same order.
+    """
+
+    T_template_model: np.ndarray
+    points_m: list[np.ndarray]
+    registration: dict[str, list[Template]]
+
+
+def class_templates(template_dir: Path, single_scenes_dir: Path, cfg: RegistrationConfig) -> ClassTemplates:
+    """The :class:`ClassTemplates` of ``template_dir``; each template's object frame from its scene's
+    ``object.yaml`` in ``single_scenes_dir`` (:func:`template_to_model`)."""
+    fused = read_templates(Path(template_dir))
+    T_template_model = template_to_model(fused[0], Path(single_scenes_dir))
+    points_m, registration = [], {}
+    for template in fused:
+        T_first_this = T_template_model @ invert_transform(template_to_model(template, Path(single_scenes_dir)))
+        moved = replace(template, points_m=transform_points(T_first_this, template.points_m),
+                        normals=template.normals @ T_first_this[:3, :3].T)
+        points_m.append(moved.points_m)
+        for source, registered in registration_templates(moved, T_template_model, cfg).items():
+            registration.setdefault(source, []).append(registered)
+    return ClassTemplates(T_template_model, points_m, registration)
 
 
 def registration_for_source(cfg: RegistrationConfig, descriptor_source: str) -> RegistrationConfig:
@@ -183,9 +215,7 @@ class _ImageEstimator:
         uses_maskrcnn = bool({"maskrcnn", "maskrcnn_slic"} & set(self.sources))
         self.segmenter = _Segmenter(Path(maskrcnn_model_path) if uses_maskrcnn else None, maskrcnn, detection, slic)
         self.network = load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors)
-        self.fused = read_template(Path(template_dir))
-        self.T_template_model = template_to_model(self.fused, Path(single_scenes_dir))
-        self.templates = registration_templates(self.fused, self.T_template_model, registration)
+        self.templates = class_templates(Path(template_dir), Path(single_scenes_dir), registration)
         self.scenes: dict[Path, BopScene] = {}
 
     def __call__(self, scene_dir: Path, im_id: int) -> dict[str, tuple[list[PoseEstimate], dict[str, float]]]:
@@ -224,8 +254,8 @@ class _ImageEstimator:
                 for mask, observation, observation_seconds in observations:
                     seconds += observation_seconds
                     for done in register_mask(
-                        combo.method, self.templates[descriptor_source], self.fused.points_m, mask, observation,
-                        observe_mask, camera, depth_m, source_registration, rng, view,
+                        combo.method, self.templates.registration[descriptor_source], self.templates.points_m, mask,
+                        observation, observe_mask, camera, depth_m, source_registration, rng, view,
                     ):  # fmt: skip
                         seconds += done.seconds
                         stats["registrations"] += 1
@@ -233,8 +263,8 @@ class _ImageEstimator:
                         stats["registration_seconds"] += done.result.seconds
                         if done.result.status == "ok":
                             stats["ok"] += 1
-                            image_estimates.append((done.result.fitness, done.result.T_camera_template @ self.T_template_model,
-                                                    done.result.scale))
+                            T_camera_model = done.result.T_camera_template @ self.templates.T_template_model
+                            image_estimates.append((done.result.fitness, T_camera_model, done.result.scale))
                 stats["image_seconds"] = seconds
                 scores = np.array([score for score, _, _ in image_estimates])
                 poses = np.array([T for _, T, _ in image_estimates]).reshape(-1, 4, 4)

@@ -17,6 +17,10 @@ point is dropped; with none left the status is ``"no_correspondences"``. Given t
 global registration then returns that pose or one of its turns, the one of best view score
 (:mod:`shoepose.pose.turn_check`).
 
+Several templates of the class (the extra templates of ``fuse_template.extra_scenes``, each given
+in the first one's template frame): :func:`register_templates` registers each as :func:`register`
+does when ``cfg.extra_templates`` and keeps the pose of best view score.
+
 Fitness, the same for every method and usable as the BOP score (:mod:`shoepose.pose.fitness`): the
 fraction of the (subsampled) template's vertices within ``cfg.inlier_distance_m`` of an observation
 point at the returned pose.
@@ -29,7 +33,8 @@ observation). A result that is not "ok" has a NaN pose and fitness 0.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 import open3d as o3d
@@ -42,7 +47,7 @@ from shoepose.pose.fitness import fitness, observation_tree
 from shoepose.pose.multilink import NoCorrespondences, multilink
 from shoepose.pose.observation import Observation
 from shoepose.pose.refine import refine
-from shoepose.pose.turn_check import DepthView, check_turns
+from shoepose.pose.turn_check import DepthView, check_turns, view_score
 
 METHODS = ("feature_icp", "multilink")
 STATUSES = ("ok", "too_few_points", "no_correspondences")
@@ -192,3 +197,37 @@ def register(
         T, scale = check_turns(template.points_m, template.normals, template.centre_m, observation, view, T, scale, cfg)
         score = fitness_of(T, scale)
     return RegistrationResult(T, score, iterations, time.perf_counter() - start, "ok", scale)
+
+
+def register_templates(
+    method: str,
+    templates: Sequence[Template],
+    observation: Observation,
+    cfg: RegistrationConfig,
+    T_init: np.ndarray | None = None,
+    rng: np.random.Generator | None = None,
+    view: DepthView | None = None,
+) -> tuple[RegistrationResult, int]:
+    """(result, index): :func:`register` of ``templates[0]``, or with ``cfg.extra_templates`` of each
+    of ``templates`` (all in one template frame, as a pose of one applies to all), the one of best
+    :func:`~shoepose.pose.turn_check.view_score` given ``view`` (best fitness without it) and its
+    index. A failed registration is never picked over an "ok" one; with every one failed, the
+    first's. ``seconds`` is the whole call's."""
+    start = time.perf_counter()
+    if not len(templates):
+        raise ValueError("templates: expected at least one template, got none")
+    tried = templates if cfg.extra_templates else templates[:1]
+    results = [register(method, t, observation, cfg, T_init, rng, view) for t in tried]
+
+    def score(result: RegistrationResult, template: Template) -> float:
+        if result.status != "ok":
+            return -np.inf
+        if view is None:
+            return result.fitness
+        registered = subsample_template(template, cfg.template_points)  # the points register() posed
+        posed = result.posed_points_camera_m(registered.points_m, template.centre_m)
+        return view_score(posed, observation, view, cfg)
+
+    scores = [score(r, t) for r, t in zip(results, tried)]
+    best = int(np.argmax(scores)) if np.isfinite(max(scores)) else 0
+    return replace(results[best], seconds=time.perf_counter() - start), best
