@@ -1,8 +1,9 @@
 """``shoepose predict`` with the ci pipeline's trained artifacts: rendered frames, another frame size,
-a frame without shoes, another template, the real PrimeSense frame, the DON scene folder, and bad input."""
+a frame without shoes, another template, an extra template, the real PrimeSense frame, the DON scene folder, and bad input."""
 
 import dataclasses
 import json
+import shutil
 
 import cv2
 import numpy as np
@@ -11,13 +12,14 @@ from ci_pipeline import REALDATA, shoepose
 
 from shoepose.config import read_config
 from shoepose.errors import DataFileError
-from shoepose.fusion.fuse_template import fuse_template
+from shoepose.fusion.fuse_template import FusedTemplate, fuse_template, read_template, write_template
 from shoepose.evaluation.pose_errors import rotation_error_deg, translation_error_cm
 from shoepose.io.bop import read_bop_scene
 from shoepose.io.bop_results import read_bop_results
-from shoepose.io.images import read_rgb
+from shoepose.geometry.transforms import axis_angle_to_matrix, make_transform, transform_points
+from shoepose.io.images import read_rgb, write_json
 from shoepose.pose.pipeline import oracle_descriptors
-from shoepose.predict import POSED_STATUSES, Predictor, predict_frame_files, read_camera
+from shoepose.predict import POSED_STATUSES, Predictor, predict_frame_files, prediction_record, read_camera
 
 
 @pytest.fixture(scope="module")
@@ -93,6 +95,37 @@ def test_a_shoe_estimated_twice_is_one_pose(results, predictor):
     assert all(kept.fitness >= i.fitness for i in others)
     distance = predictor.config.registration.duplicate_distance_m
     assert all(np.linalg.norm(i.T_camera_model[:3, 3] - kept.T_camera_model[:3, 3]) < distance for i in others)
+
+
+def test_an_extra_template_in_a_frame_of_its_own_gives_the_same_poses(results, predictor, tmp_path):
+    """An extra template that is the class template itself in another template frame (its points moved
+    by D, its T_world_template by D^-1) is registered beside it with DON's descriptors: moved back
+    into the first one's frame it is the same template, so every instance keeps its pose, whichever
+    of the two the view score picks, and says which it was."""
+    folder = tmp_path / "template"
+    shutil.copytree(results / "templates", folder)
+    first = read_template(folder)
+    D = make_transform(axis_angle_to_matrix(np.array([1.0, 0.2, -0.4]), 2.5), np.array([-0.03, 0.08, 0.1]))
+    T_world_moved = first.T_world_template @ np.linalg.inv(D)
+    metadata = {**first.metadata, "T_world_template": T_world_moved.tolist()}
+    write_template(FusedTemplate(transform_points(D, first.points_m), first.normals @ D[:3, :3].T, first.colours,
+                                 first.descriptors, T_world_moved, metadata), np.zeros((12, 16, 3), np.uint8),
+                   folder / "extra" / "moved")
+    write_json(folder / "template.json", {**first.metadata, "extra_templates": ["extra/moved"]})
+    both = Predictor(results, mask_source="none", template_dir=folder)
+    assert both.config.registration.don.extra_templates and len(both.templates.registration["don"]) == 2
+    scene = _scene(results)
+    im_id = next(iter(scene.images))
+    masks, _ = _well_visible(scene, im_id)
+    frame = (scene.rgb(im_id), scene.depth_m(im_id), scene.images[im_id].camera)
+    one, two = (p.predict_frame(*frame, masks=masks) for p in (predictor, both))
+    statuses = [i.status for i in one.instances]
+    assert [i.status for i in two.instances] == statuses and "ok" in statuses
+    for a, b in zip(one.instances, two.instances):
+        assert a.template == 0 and b.template in (0, 1)
+        if a.status in POSED_STATUSES:
+            np.testing.assert_allclose(b.T_camera_model, a.T_camera_model, atol=1e-6)
+    assert [i["template"] for i in prediction_record(two, frame[2])["instances"]] == [i.template for i in two.instances]
 
 
 def test_predict_with_a_template_of_its_own(results, predictor, tmp_path):
