@@ -1,5 +1,6 @@
 """``shoepose predict`` with the ci pipeline's trained artifacts: rendered frames, another frame size,
-a frame without shoes, another template, an extra template, the real PrimeSense frame, the DON scene folder, and bad input."""
+a frame without shoes, another template, an extra template, the real PrimeSense frame, the DON scene
+folder, and bad input."""
 
 import dataclasses
 import json
