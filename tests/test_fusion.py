@@ -44,6 +44,7 @@ from shoepose.geometry.transforms import (
     invert_transform,
     look_at,
     make_transform,
+    rotate_vectors,
     transform_points,
 )
 from shoepose.io.don import GROUND_TRUTH_DIR
@@ -531,7 +532,7 @@ def test_class_templates_move_each_extra_template_into_the_first_ones_frame(ci_t
     D = make_transform(axis_angle_to_matrix(np.array([0.3, -1.0, 0.5]), 2.0), np.array([0.05, -0.1, 0.02]))
     T_world_moved = first.T_world_template @ invert_transform(D)
     metadata = {**first.metadata, "T_world_template": T_world_moved.tolist()}
-    moved = FusedTemplate(transform_points(D, first.points_m), first.normals @ D[:3, :3].T, first.colours,
+    moved = FusedTemplate(transform_points(D, first.points_m), rotate_vectors(D, first.normals), first.colours,
                           first.descriptors, T_world_moved, metadata)
     write_template(moved, np.zeros((12, 16, 3), dtype=np.uint8), folder / "extra" / "moved")
     write_json(folder / "template.json", {**first.metadata, "extra_templates": ["extra/moved"]})

@@ -17,7 +17,7 @@ from shoepose.fusion.fuse_template import FusedTemplate, fuse_template, read_tem
 from shoepose.evaluation.pose_errors import rotation_error_deg, translation_error_cm
 from shoepose.io.bop import read_bop_scene
 from shoepose.io.bop_results import read_bop_results
-from shoepose.geometry.transforms import axis_angle_to_matrix, make_transform, transform_points
+from shoepose.geometry.transforms import axis_angle_to_matrix, make_transform, rotate_vectors, transform_points
 from shoepose.io.images import read_rgb, write_json
 from shoepose.pose.pipeline import oracle_descriptors
 from shoepose.predict import POSED_STATUSES, Predictor, predict_frame_files, prediction_record, read_camera
@@ -109,7 +109,7 @@ def test_an_extra_template_in_a_frame_of_its_own_gives_the_same_poses(results, p
     D = make_transform(axis_angle_to_matrix(np.array([1.0, 0.2, -0.4]), 2.5), np.array([-0.03, 0.08, 0.1]))
     T_world_moved = first.T_world_template @ np.linalg.inv(D)
     metadata = {**first.metadata, "T_world_template": T_world_moved.tolist()}
-    write_template(FusedTemplate(transform_points(D, first.points_m), first.normals @ D[:3, :3].T, first.colours,
+    write_template(FusedTemplate(transform_points(D, first.points_m), rotate_vectors(D, first.normals), first.colours,
                                  first.descriptors, T_world_moved, metadata), np.zeros((12, 16, 3), np.uint8),
                    folder / "extra" / "moved")
     write_json(folder / "template.json", {**first.metadata, "extra_templates": ["extra/moved"]})

@@ -53,7 +53,7 @@ from shoepose.descriptors.network import DenseDescriptorNet, compute_descriptors
 from shoepose.errors import DataFileError
 from shoepose.fusion.fuse_template import FusedTemplate, read_templates
 from shoepose.geometry.camera import PinholeCamera
-from shoepose.geometry.transforms import invert_transform, transform_points
+from shoepose.geometry.transforms import invert_transform, rotate_vectors, transform_points
 from shoepose.io.bop import BopScene, read_bop_scene
 from shoepose.io.bop_results import PoseEstimate, write_bop_results
 from shoepose.io.don import GROUND_TRUTH_DIR
@@ -119,12 +119,13 @@ def class_templates(template_dir: Path, single_scenes_dir: Path, cfg: Registrati
     """The :class:`ClassTemplates` of ``template_dir``; each template's object frame from its scene's
     ``object.yaml`` in ``single_scenes_dir`` (:func:`template_to_model`)."""
     fused = read_templates(Path(template_dir))
-    T_template_model = template_to_model(fused[0], Path(single_scenes_dir))
+    T_templates_model = [template_to_model(template, Path(single_scenes_dir)) for template in fused]
+    T_template_model = T_templates_model[0]
     points_m, registration = [], {}
-    for template in fused:
-        T_first_this = T_template_model @ invert_transform(template_to_model(template, Path(single_scenes_dir)))
+    for template, T_this_model in zip(fused, T_templates_model):
+        T_first_this = T_template_model @ invert_transform(T_this_model)
         moved = replace(template, points_m=transform_points(T_first_this, template.points_m),
-                        normals=template.normals @ T_first_this[:3, :3].T)
+                        normals=rotate_vectors(T_first_this, template.normals))
         points_m.append(moved.points_m)
         for source, registered in registration_templates(moved, T_template_model, cfg).items():
             registration.setdefault(source, []).append(registered)

@@ -216,7 +216,7 @@ def register_templates(
     start = time.perf_counter()
     if not len(templates):
         raise ValueError("templates: expected at least one template, got none")
-    tried = templates if cfg.extra_templates else templates[:1]
+    tried = [subsample_template(t, cfg.template_points) for t in (templates if cfg.extra_templates else templates[:1])]
     results = [register(method, t, observation, cfg, T_init, rng, view) for t in tried]
 
     def score(result: RegistrationResult, template: Template) -> float:
@@ -224,8 +224,7 @@ def register_templates(
             return -np.inf
         if view is None:
             return result.fitness
-        registered = subsample_template(template, cfg.template_points)  # the points register() posed
-        posed = result.posed_points_camera_m(registered.points_m, template.centre_m)
+        posed = result.posed_points_camera_m(template.points_m, template.centre_m)
         return view_score(posed, observation, view, cfg)
 
     scores = [score(r, t) for r, t in zip(results, tried)]
