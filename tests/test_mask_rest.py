@@ -1,4 +1,5 @@
-"""The rest of a mask: which pixels a pose leaves unexplained, and two shoes in one mask."""
+"""The rest of a mask: which pixels a pose leaves unexplained, two shoes in one mask, and each
+registration's score."""
 
 import dataclasses
 
@@ -10,6 +11,7 @@ from shoepose.geometry.camera import PinholeCamera, depth_to_points
 from shoepose.io.bop import read_bop_scene
 from shoepose.pose.mask_rest import register_mask, unexplained_mask
 from shoepose.pose.pipeline import observer, oracle_descriptors, registration_for_source
+from shoepose.pose.turn_check import DepthView, free_space_fraction
 from shoepose.predict import Predictor
 
 CAMERA = PinholeCamera(64, 48, 60.0, 60.0, 31.5, 23.5)
@@ -71,11 +73,12 @@ def test_a_mask_over_two_shoes_gives_both_poses(pipeline):
     cfg = registration_for_source(predictor.config.registration, "oracle")
     observe_mask = observer(camera, depth_m, scene.rgb(im_id), oracle_descriptors(scene, im_id), predictor.network, cfg)
 
-    def registrations(mask, cfg):
+    templates = predictor.templates.registration["oracle"]
+
+    def registrations(mask, cfg, view=None):
         rng = np.random.default_rng(0)
-        templates = predictor.templates.registration["oracle"]
         return register_mask("multilink", templates, predictor.templates.points_m, mask, observe_mask(mask),
-                             observe_mask, camera, depth_m, cfg, rng)
+                             observe_mask, camera, depth_m, cfg, rng, view)
 
     both = scene.mask_visib(im_id, pair[0]) | scene.mask_visib(im_id, pair[1])
     merged = registrations(both, cfg)
@@ -86,3 +89,13 @@ def test_a_mask_over_two_shoes_gives_both_poses(pipeline):
     own = registrations(scene.mask_visib(im_id, pair[0]), cfg)
     assert len(own) == 1 and _hits(own, truths, predictor.templates.T_template_model) == [0]
     assert len(registrations(both, dataclasses.replace(cfg, mask_rest_rounds=0))) == 1
+
+    # without the frame's depth the score is the fitness; with it, less the weighted free space
+    assert [d.score for d in merged] == [d.result.fitness for d in merged]
+    view = DepthView(camera, depth_m)
+    seen = registrations(both, cfg, view)
+    assert [d.round for d in seen] == [0, 1]
+    for done in seen:
+        posed = done.result.posed_points_camera_m(templates[done.template].points_m, templates[done.template].centre_m)
+        free = free_space_fraction(posed, view, cfg.free_space_margin_m)
+        assert done.score == pytest.approx(done.result.fitness - cfg.score_free_space_weight * free)

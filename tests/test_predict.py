@@ -93,7 +93,7 @@ def test_a_shoe_estimated_twice_is_one_pose(results, predictor):
     assert statuses[0] == "ok" and len(statuses) >= 2 and set(statuses[1:]) == {"duplicate"}, statuses
     assert len(prediction.poses) == 1 and np.isfinite(prediction.instances[1].T_camera_model).all()
     kept, others = prediction.instances[0], prediction.instances[1:]
-    assert all(kept.fitness >= i.fitness for i in others)
+    assert all(kept.score >= i.score for i in others)
     distance = predictor.config.registration.duplicate_distance_m
     assert all(np.linalg.norm(i.T_camera_model[:3, 3] - kept.T_camera_model[:3, 3]) < distance for i in others)
 

@@ -22,7 +22,7 @@ from shoepose.pose.observation import observe
 from shoepose.pose.pipeline import registration_for_source
 from shoepose.pose.registration import Template, register, subsample_template
 from shoepose.pose import turn_check
-from shoepose.pose.turn_check import DepthView, check_turns, coverage, free_space_fraction
+from shoepose.pose.turn_check import DepthView, check_turns, coverage, estimate_score, free_space_fraction
 from shoepose.synth.renderer import Light, PlacedObject, SceneRenderer, Table
 from shoepose.synth.shoes import generate_shoe
 
@@ -53,6 +53,18 @@ def test_free_space_counts_the_points_in_front_of_the_reading():
         DepthView(CAMERA, np.ones((10, 10)))
     with pytest.raises(ValueError, match=r"points_camera_m: expected shape \(M, 3\) with M >= 1, got \(0, 3\)"):
         free_space_fraction(np.zeros((0, 3)), view, 0.01)
+
+
+def test_the_score_is_the_fitness_less_the_weighted_free_space_fraction():
+    """A pose with one of its four points in front of the reading scores its fitness less the weight
+    x 1/4; without the frame's depth, or at weight 0, the fitness itself."""
+    depth_m = np.ones((CAMERA.height, CAMERA.width))
+    points = np.array([_point_at_pixel(80, 60, 0.5)] + [_point_at_pixel(u, 60, 1.0) for u in (40, 60, 100)])
+    view = DepthView(CAMERA, depth_m)
+    cfg = dataclasses.replace(compose(["profile=ci"]).registration, score_free_space_weight=2.0)
+    assert estimate_score(points, 0.7, view, cfg) == pytest.approx(0.7 - 2.0 / 4)
+    assert estimate_score(points, 0.7, None, cfg) == 0.7
+    assert estimate_score(points, 0.7, view, dataclasses.replace(cfg, score_free_space_weight=0.0)) == 0.7
 
 
 def test_coverage_is_the_fraction_of_observation_points_near_the_template():

@@ -198,6 +198,16 @@ turn_check_screen_iterations: 3
 turn_check_kept: 8
 free_space_margin_m: 0.01
 free_space_weight: 2.0
+# The score an image's estimates are ranked by (the BOP score, pose/turn_check.py estimate_score):
+# the fitness less score_free_space_weight x the free-space fraction above (0: the fitness alone).
+# BOP counts an image's n best-scoring estimates, n its shoes, and with Mask R-CNN's masks many are
+# registrations of a mask over two shoes, or of a fragment, at a pose that sticks out of its shoe:
+# their fitness can pass a right pose's. Chosen in the twenty-seventh session (a /tmp prototype,
+# the demo's models, first 30 validation images, 117 shoes at least 30 % visible, success at 10 deg
+# / 2 cm; weight 0 -> 1 / 2 / 3): DON with Mask R-CNN + SLIC 0.718 -> 0.752 / 0.769 / 0.769; at
+# weight 2, DON with true masks 0.838 -> 0.838 and the whole image 0.556 -> 0.556, the oracle with
+# Mask R-CNN + SLIC 0.906 -> 0.915. Kept: 2, the turn check's own weight.
+score_free_space_weight: 2.0
 # The rest of a mask (pose/mask_rest.py): the demo's Mask R-CNN gives touching shoes one mask (74
 # of its 257 detections on the validation clutter scenes cover more than half of two shoes), and
 # one registration finds one of them. After each registration, the mask's pixels farther than

@@ -553,8 +553,10 @@ class RegistrationConfig:
     after either method, by ``refine_method``: ``icp`` (point-to-plane ICP, links up to
     ``refine_max_distance_m``) or ``filterreg`` (multi-link EM on geometry alone from
     ``refine_sigma_init_m``), at most ``refine_iterations``; the kept pose of best fitness is
-    returned. Fitness (every method, the BOP score): the fraction of template vertices within
-    ``inlier_distance_m`` of an observation point. The turn check (:mod:`shoepose.pose.turn_check`,
+    returned. Fitness (every method): the fraction of template vertices within
+    ``inlier_distance_m`` of an observation point. Score (what an image's estimates are ranked by,
+    the BOP score; :func:`shoepose.pose.turn_check.estimate_score`): the fitness less
+    ``score_free_space_weight`` x the free-space fraction of the posed template in the frame's depth. The turn check (:mod:`shoepose.pose.turn_check`,
     global registrations given the frame's depth): the kept pose of best fitness also turned by
     ``turn_check`` (``none``: no check), refined, and the one of best coverage - ``free_space_weight`` x its
     fraction of template points more than ``free_space_margin_m`` in front of the depth reading at
@@ -610,6 +612,7 @@ class RegistrationConfig:
     turn_check_kept: int = _bounded(ge=1, le=10_000)
     free_space_margin_m: float = _bounded(gt=0, le=1)
     free_space_weight: float = _bounded(ge=0)
+    score_free_space_weight: float = _bounded(ge=0)
     mask_rest_rounds: int = _bounded(ge=0, le=100)
     mask_rest_distance_m: float = _bounded(gt=0, le=1)
     mask_rest_min_fraction: float = _bounded(gt=0, le=1)

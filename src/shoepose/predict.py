@@ -27,7 +27,7 @@ Conventions, stated once:
   and a NaN pose; only instances with status ``"ok"`` are written to the BOP CSV and drawn.
 
 Outputs (:func:`predict_frame_files`, :func:`predict_scene`): per frame ``<name>.json`` (timings and
-every instance: status, detection score, fitness, box, mask as COCO RLE, ``T_camera_model``, the
+every instance: status, detection score, fitness, score, box, mask as COCO RLE, ``T_camera_model``, the
 template's fitted scale and which template it is, rest round) and ``<name>_overlay.png`` (masks
 tinted, the template drawn at each pose and size with its axes); per call ``poses.csv`` in the BOP
 results format. Everything is written into ``<out>.partial`` and renamed to ``<out>`` when
@@ -86,6 +86,9 @@ class InstancePose:
     registered, but a second estimate of a shoe that a better-scoring instance holds
     (:mod:`shoepose.pose.duplicates`, ``registration.duplicate_distance_m``).
     fitness: the registration fitness in [0, 1] (0 unless the status is "ok" or "duplicate").
+    score: what the instances are ranked by (the BOP score): the fitness less
+    ``registration.score_free_space_weight`` x the posed template's free-space fraction in the
+    frame's depth (:func:`~shoepose.pose.turn_check.estimate_score`).
     T_camera_model: (4, 4) float64 pose of the object frame in the camera frame, metres; NaN unless
     the status is "ok" or "duplicate".
     template: the index of the template registered (0: the class template, k: its k-th extra
@@ -102,6 +105,7 @@ class InstancePose:
     mask: np.ndarray
     status: str
     fitness: float
+    score: float
     T_camera_model: np.ndarray
     scale: float
     template: int
@@ -112,7 +116,7 @@ class InstancePose:
 
 @dataclass(frozen=True)
 class FramePrediction:
-    """Every instance of one frame (best fitness first) and the seconds each step took
+    """Every instance of one frame (best score first) and the seconds each step took
     (``masks``, ``descriptors``, ``registration``, ``total``; a crop network's descriptors are made
     per instance and counted in ``registration``)."""
 
@@ -250,13 +254,13 @@ class Predictor:
             ):  # fmt: skip
                 instances.append(InstancePose(
                     detection_score=score, box_xyxy=box if done.round == 0 else _box_of(done.mask), mask=done.mask,
-                    status=done.result.status, fitness=done.result.fitness,
+                    status=done.result.status, fitness=done.result.fitness, score=done.score,
                     T_camera_model=done.result.T_camera_template @ self.templates.T_template_model,
                     scale=done.result.scale, template=done.template, observed_points=done.observed_points,
                     rest_round=done.round,
                     seconds=done.seconds + (observation_seconds if done.round == 0 else 0.0),
                 ))
-        instances.sort(key=lambda i: -i.fitness)
+        instances.sort(key=lambda i: -i.score)
         instances = _mark_duplicates(instances, self.config.registration.duplicate_distance_m)
         total = time.perf_counter() - start
         seconds = {"masks": mask_seconds, "descriptors": descriptor_seconds,
@@ -288,7 +292,7 @@ def _mark_duplicates(instances: list[InstancePose], min_distance_m: float) -> li
     second estimate of a shoe that a better-scoring instance holds."""
     ok = [k for k, i in enumerate(instances) if i.status == "ok"]
     poses = np.array([instances[k].T_camera_model for k in ok]).reshape(-1, 4, 4)
-    duplicate = duplicate_poses(np.array([instances[k].fitness for k in ok]), poses, min_distance_m)
+    duplicate = duplicate_poses(np.array([instances[k].score for k in ok]), poses, min_distance_m)
     out = list(instances)
     for k in np.asarray(ok)[duplicate]:
         out[k] = replace(out[k], status="duplicate")
@@ -306,6 +310,7 @@ def prediction_record(prediction: FramePrediction, camera: PinholeCamera) -> dic
                 "status": i.status,
                 "detection_score": i.detection_score,
                 "fitness": i.fitness,
+                "score": i.score,
                 "box_xyxy": [float(v) for v in i.box_xyxy],
                 "mask_area_px": int(i.mask.sum()),
                 "mask_rle": mask_to_rle(i.mask),
@@ -322,7 +327,7 @@ def prediction_record(prediction: FramePrediction, camera: PinholeCamera) -> dic
 
 def overlay_image(rgb: np.ndarray, camera: PinholeCamera, prediction: FramePrediction, predictor: Predictor) -> np.ndarray:
     """(H, W, 3) uint8: each instance's mask tinted; for each pose the template's points and the object
-    frame's axes (x red, y green, z blue, 5 cm) projected, with the fitness written beside it."""
+    frame's axes (x red, y green, z blue, 5 cm) projected, with the score written beside it."""
     image = rgb.astype(np.float32)
     palette = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75), (227, 119, 194)]
     for k, instance in enumerate(prediction.instances):
@@ -346,7 +351,7 @@ def overlay_image(rgb: np.ndarray, camera: PinholeCamera, prediction: FramePredi
             origin = tuple(int(c) for c in uv_axes[0].round())
             for end, axis_colour in zip(uv_axes[1:], ((255, 0, 0), (0, 255, 0), (0, 0, 255))):
                 cv2.line(out, origin, tuple(int(c) for c in end.round()), axis_colour, 2)
-            cv2.putText(out, f"{instance.fitness:.2f}", origin, cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1)
+            cv2.putText(out, f"{instance.score:.2f}", origin, cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1)
     return out
 
 
@@ -359,7 +364,7 @@ def _write_frame(out_dir: Path, name: str, rgb: np.ndarray, camera: PinholeCamer
 
 
 def _estimates(prediction: FramePrediction, im_id: int) -> list[PoseEstimate]:
-    return [PoseEstimate(0, im_id, CLASS_OBJ_ID, i.fitness, i.T_camera_model, prediction.seconds["total"], i.scale)
+    return [PoseEstimate(0, im_id, CLASS_OBJ_ID, i.score, i.T_camera_model, prediction.seconds["total"], i.scale)
             for i in prediction.poses]
 
 

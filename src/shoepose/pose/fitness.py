@@ -1,4 +1,5 @@
-"""The registration fitness, shared by every method and used as the BOP score.
+"""The registration fitness, shared by every method; the BOP score starts from it
+(:func:`shoepose.pose.turn_check.estimate_score`).
 
 The fraction of template vertices whose nearest observation point, at a pose ``T_camera_template``,
 lies within ``inlier_distance_m``. A single view sees at most about half of a closed template, so a

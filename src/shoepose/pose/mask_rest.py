@@ -26,7 +26,7 @@ from shoepose.config import RegistrationConfig
 from shoepose.geometry.camera import PinholeCamera, depth_to_points
 from shoepose.pose.observation import Observation
 from shoepose.pose.registration import RegistrationResult, Template, register_templates
-from shoepose.pose.turn_check import DepthView
+from shoepose.pose.turn_check import DepthView, estimate_score
 
 
 @dataclass(frozen=True)
@@ -34,13 +34,16 @@ class MaskRegistration:
     """One registration of a mask or of its rest.
 
     mask: (H, W) bool, the pixels observed. result: the registration (pose ``T_camera_template``).
-    observed_points: points of the observation. seconds: the observation (for the rest) and the
-    registration. round: 0 for the mask itself, k for its k-th rest. template: the index of the
-    template the pose is of (:func:`~shoepose.pose.registration.register_templates`).
+    score: what the estimate is ranked by (:func:`~shoepose.pose.turn_check.estimate_score`; the
+    result's fitness when it is not "ok"). observed_points: points of the observation. seconds: the
+    observation (for the rest) and the registration. round: 0 for the mask itself, k for its k-th
+    rest. template: the index of the template the pose is of
+    (:func:`~shoepose.pose.registration.register_templates`).
     """
 
     mask: np.ndarray
     result: RegistrationResult
+    score: float
     observed_points: int
     seconds: float
     round: int
@@ -89,12 +92,20 @@ def register_mask(
     denser than the registered subsample), decide which pixels a pose of that template explains.
     ``observe_mask(mask)`` gives the observation of a rest (its descriptors too). ``depth_m`` is the
     depth the masks are observed in; ``view``, the frame's own depth for the turn check of every
-    registration (:func:`~shoepose.pose.registration.register`). The first entry is always the
+    registration (:func:`~shoepose.pose.registration.register`) and each one's score. The first entry is always the
     mask's own registration, whatever its status; a rest is registered only after an "ok" pose.
     """
+
+    def score(result: RegistrationResult, index: int) -> float:
+        if result.status != "ok":
+            return result.fitness
+        posed = result.posed_points_camera_m(templates[index].points_m, templates[index].centre_m)
+        return estimate_score(posed, result.fitness, view, cfg)
+
     start = time.perf_counter()
     result, index = register_templates(method, templates, observation, cfg, rng=rng, view=view)
-    out = [MaskRegistration(mask, result, len(observation.points_camera_m), time.perf_counter() - start, 0, index)]
+    out = [MaskRegistration(mask, result, score(result, index), len(observation.points_camera_m),
+                            time.perf_counter() - start, 0, index)]
     first_points = len(observation.points_camera_m)
     for round_ in range(1, cfg.mask_rest_rounds + 1):
         if out[-1].result.status != "ok":
@@ -107,6 +118,6 @@ def register_mask(
         if rest.status != "ok" or len(rest.points_camera_m) < cfg.mask_rest_min_fraction * first_points:
             break
         result, index = register_templates(method, templates, rest, cfg, rng=rng, view=view)
-        seconds = time.perf_counter() - start
-        out.append(MaskRegistration(mask, result, len(rest.points_camera_m), seconds, round_, index))
+        out.append(MaskRegistration(mask, result, score(result, index), len(rest.points_camera_m),
+                                    time.perf_counter() - start, round_, index))
     return out

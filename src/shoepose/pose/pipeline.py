@@ -21,6 +21,9 @@ Conventions, stated once:
   enough (:mod:`shoepose.pose.mask_rest`, ``registration.mask_rest_*``): one mask can give more
   than one estimate. Of an image's estimates of one shoe only the best-scoring is written
   (:mod:`shoepose.pose.duplicates`, ``registration.duplicate_distance_m``).
+- Score (the CSV's ``score``, what BOP ranks an image's estimates by): the registration's fitness
+  less ``registration.score_free_space_weight`` x the free-space fraction of the posed template in
+  the frame's depth (:func:`~shoepose.pose.turn_check.estimate_score`).
 - Time per image (the CSV's ``time``): what producing that combination's estimates cost: the masks
   (Mask R-CNN, SLIC), the descriptors (network inference), the support plane and, per instance,
   the observation and the registration.
@@ -265,7 +268,7 @@ class _ImageEstimator:
                         if done.result.status == "ok":
                             stats["ok"] += 1
                             T_camera_model = done.result.T_camera_template @ self.templates.T_template_model
-                            image_estimates.append((done.result.fitness, T_camera_model, done.result.scale))
+                            image_estimates.append((done.score, T_camera_model, done.result.scale))
                 stats["image_seconds"] = seconds
                 scores = np.array([score for score, _, _ in image_estimates])
                 poses = np.array([T for _, T, _ in image_estimates]).reshape(-1, 4, 4)

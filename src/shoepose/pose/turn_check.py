@@ -92,6 +92,19 @@ def view_score(
     return explained - cfg.free_space_weight * free_space_fraction(points_camera_m, view, cfg.free_space_margin_m)
 
 
+def estimate_score(
+    points_camera_m: np.ndarray, fitness: float, view: DepthView | None, cfg: RegistrationConfig
+) -> float:
+    """The score an estimate is ranked by (the BOP score): the registration's ``fitness`` less
+    ``cfg.score_free_space_weight`` x the free-space fraction of the posed template (M, 3) in ``view``;
+    ``fitness`` itself without the frame's depth (``view`` None) or at weight 0. Fitness alone
+    cannot tell a pose that sticks out of the shoe over the table from one that does not, and the
+    image's n best-scoring estimates are the ones BOP counts."""
+    if view is None or cfg.score_free_space_weight == 0:
+        return float(fitness)
+    return float(fitness) - cfg.score_free_space_weight * free_space_fraction(points_camera_m, view, cfg.free_space_margin_m)
+
+
 def check_turns(
     points_template_m: np.ndarray,
     normals_template: np.ndarray,
