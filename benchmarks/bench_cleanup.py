@@ -65,8 +65,8 @@ def score(frames: list, scenes_dir, model_points: tuple, duplicate_distance_m: f
     for scene, im_id, prediction in frames:
         poses = prediction.poses
         T = np.array([i.T_camera_model for i in poses]).reshape(-1, 4, 4)
-        dropped = duplicate_poses(np.array([i.fitness for i in poses]), T, duplicate_distance_m)
-        estimates += [PoseEstimate(int(scene.scene_dir.name), im_id, CLASS_OBJ_ID, i.fitness, i.T_camera_model, 0.0)
+        dropped = duplicate_poses(np.array([i.score for i in poses]), T, duplicate_distance_m)
+        estimates += [PoseEstimate(int(scene.scene_dir.name), im_id, CLASS_OBJ_ID, i.score, i.T_camera_model, 0.0)
                       for i, d in zip(poses, dropped) if not d]  # fmt: skip
     results = evaluate_estimates(estimates, scenes_dir, *model_points)
     visible = success_rates(results, MIN_VISIBLE)

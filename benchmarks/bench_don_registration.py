@@ -109,7 +109,7 @@ def predict_and_evaluate(
         prediction = predictor.predict_frame(scene.rgb(im_id), scene.depth_m(im_id), scene.images[im_id].camera, masks=masks)
         milliseconds += [1000 * instance.seconds for instance in prediction.instances]
         estimates += [
-            PoseEstimate(int(scene.scene_dir.name), im_id, CLASS_OBJ_ID, instance.fitness, instance.T_camera_model, 0.0)
+            PoseEstimate(int(scene.scene_dir.name), im_id, CLASS_OBJ_ID, instance.score, instance.T_camera_model, 0.0)
             for instance in prediction.poses
         ]
     seen = {(int(scene.scene_dir.name), im_id) for scene, im_id in images}
