@@ -556,11 +556,12 @@ class RegistrationConfig:
     returned. Fitness (every method): the fraction of template vertices within
     ``inlier_distance_m`` of an observation point. Score (what an image's estimates are ranked by,
     the BOP score; :func:`shoepose.pose.turn_check.estimate_score`): the fitness less
-    ``score_free_space_weight`` x the free-space fraction of the posed template in the frame's depth. The turn check (:mod:`shoepose.pose.turn_check`,
-    global registrations given the frame's depth): the kept pose of best fitness also turned by
-    ``turn_check`` (``none``: no check), refined, and the one of best coverage - ``free_space_weight`` x its
-    fraction of template points more than ``free_space_margin_m`` in front of the depth reading at
-    their pixel returned; with more turns than ``turn_check_kept``, each turn is first refined for
+    ``score_free_space_weight`` x the free-space fraction of the posed template in the frame's
+    depth. The turn check (:mod:`shoepose.pose.turn_check`, global registrations given the frame's
+    depth): the kept pose of best fitness also turned by ``turn_check`` (``none``: no check),
+    refined, and the one of best coverage - ``free_space_weight`` x its fraction of template points
+    more than ``free_space_margin_m`` in front of the depth reading at their pixel returned; with
+    more turns than ``turn_check_kept``, each turn is first refined for
     ``turn_check_screen_iterations`` (0: no screening) and only the ``turn_check_kept`` of best score
     in full. ``extra_templates``: the extra templates of ``fuse_template.extra_scenes`` are
     registered too, each as the first is, and the pose of best view score (the turn check's score;

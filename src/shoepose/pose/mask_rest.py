@@ -25,7 +25,7 @@ from scipy.spatial import cKDTree
 from shoepose.config import RegistrationConfig
 from shoepose.geometry.camera import PinholeCamera, depth_to_points
 from shoepose.pose.observation import Observation
-from shoepose.pose.registration import RegistrationResult, Template, register_templates
+from shoepose.pose.registration import RegistrationResult, Template, register_templates, subsample_template
 from shoepose.pose.turn_check import DepthView, estimate_score
 
 
@@ -92,14 +92,16 @@ def register_mask(
     denser than the registered subsample), decide which pixels a pose of that template explains.
     ``observe_mask(mask)`` gives the observation of a rest (its descriptors too). ``depth_m`` is the
     depth the masks are observed in; ``view``, the frame's own depth for the turn check of every
-    registration (:func:`~shoepose.pose.registration.register`) and each one's score. The first entry is always the
-    mask's own registration, whatever its status; a rest is registered only after an "ok" pose.
+    registration (:func:`~shoepose.pose.registration.register`) and for each one's score, taken over
+    the registered (subsampled) template's vertices. The first entry is always the mask's own
+    registration, whatever its status; a rest is registered only after an "ok" pose.
     """
 
     def score(result: RegistrationResult, index: int) -> float:
         if result.status != "ok":
             return result.fitness
-        posed = result.posed_points_camera_m(templates[index].points_m, templates[index].centre_m)
+        registered = subsample_template(templates[index], cfg.template_points)
+        posed = result.posed_points_camera_m(registered.points_m, registered.centre_m)
         return estimate_score(posed, result.fitness, view, cfg)
 
     start = time.perf_counter()

@@ -21,9 +21,9 @@ Several templates of the class (the extra templates of ``fuse_template.extra_sce
 in the first one's template frame): :func:`register_templates` registers each as :func:`register`
 does when ``cfg.extra_templates`` and keeps the pose of best view score.
 
-Fitness, the same for every method and usable as the BOP score (:mod:`shoepose.pose.fitness`): the
-fraction of the (subsampled) template's vertices within ``cfg.inlier_distance_m`` of an observation
-point at the returned pose.
+Fitness, the same for every method (:mod:`shoepose.pose.fitness`): the fraction of the
+(subsampled) template's vertices within ``cfg.inlier_distance_m`` of an observation point at the
+returned pose. The BOP score starts from it (:func:`shoepose.pose.turn_check.estimate_score`).
 
 Statuses (``STATUSES``): ``"ok"``; ``"too_few_points"`` (the observation's own status, or fewer
 than 3 points); ``"no_correspondences"`` (multi-link found no template vertex linked to the

@@ -102,7 +102,8 @@ def estimate_score(
     image's n best-scoring estimates are the ones BOP counts."""
     if view is None or cfg.score_free_space_weight == 0:
         return float(fitness)
-    return float(fitness) - cfg.score_free_space_weight * free_space_fraction(points_camera_m, view, cfg.free_space_margin_m)
+    free = free_space_fraction(points_camera_m, view, cfg.free_space_margin_m)
+    return float(fitness) - cfg.score_free_space_weight * free
 
 
 def check_turns(
