@@ -14,7 +14,8 @@ masks and with Mask R-CNN + SLIC masks (every shoe in those images counts: a mis
 failure), and the report's Table III on those scenes (``evaluate_poses``' selection: heavily
 occluded views, background left in, other shoes taken out, no initial pose): successes and median ms
 of multi-link and feature ICP.
-Run: ``.venv/bin/python benchmarks/bench_don_registration.py`` (or ``make bench``); about 40 minutes.
+Run: ``.venv/bin/python benchmarks/bench_don_registration.py`` (or ``make bench``); 11 minutes on the
+2-core VM in a fast hour (the twenty-eighth session's run).
 """
 
 from __future__ import annotations
