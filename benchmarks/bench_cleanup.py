@@ -16,8 +16,8 @@ estimates the score counts from, and the median ms per registration. The duplica
 from the same registrations by :func:`~shoepose.pose.duplicates.duplicate_poses`, the rule
 ``Predictor`` applies.
 Needs ``results/demo/`` (it says so and writes nothing when absent).
-Run: ``.venv/bin/python benchmarks/bench_cleanup.py`` (or ``make bench``); 28 minutes in the
-fourteenth session, partly beside a CI run.
+Run: ``.venv/bin/python benchmarks/bench_cleanup.py`` (or ``make bench``); 18 minutes alone on the
+2-core VM in the twenty-eighth session's run (a fast hour).
 """
 
 from __future__ import annotations
