@@ -7,10 +7,10 @@ to ``fuse_template.num_points`` points with the seed ``fuse_template.seed``; reg
 descriptors, success at (10 deg, 2 cm); each template is fused into a temporary folder with the
 demo's descriptor network:
 
-- ``scenes``: a template from the first single-shoe scene of each shoe (seed 0), scored with the
-  true visible masks, overall, for shoes at least 30 % visible, and for those among them seen from
-  their sole's side (the camera below the shoe's mid-height plane, in the shoe's own frame: shoes on
-  their side with the sole towards the camera) and the rest.
+- ``scenes``: a template from the first single-shoe scene of each shoe (seed 0), alone (no extra
+  templates), scored with the true visible masks, overall, for shoes at least 30 % visible, and
+  for those among them seen from their sole's side (the camera below the shoe's mid-height plane,
+  in the shoe's own frame: shoes on their side with the sole towards the camera) and the rest.
 - ``seeds``: the demo's own scene fused with each of ``SEEDS``, scored with the true masks,
   Mask R-CNN's and Mask R-CNN + SLIC's; per seed the paired comparison of SLIC against Mask R-CNN
   alone (shoes only one of them gets right, McNemar's p), and over the seeds the mean, standard
@@ -18,7 +18,8 @@ demo's descriptor network:
 
 Needs ``results/demo/`` (it says so and writes nothing when absent).
 Run: ``.venv/bin/python benchmarks/bench_template.py [scenes|seeds]`` (both by default, or ``make
-bench``); about 15 minutes for the scenes, 25 for the seeds.
+bench``); the scenes 6 minutes alone on the 2-core VM (the twenty-eighth session's run), the seeds
+about 25 (the twelfth session's, with one template).
 """
 
 from __future__ import annotations
@@ -44,10 +45,12 @@ MIN_VISIBLE = 0.3
 SUCCESS = f"success_{HEADLINE.name}"
 
 
-def fuse(scene: int, seed: int, out_dir: Path) -> Path:
-    """The demo's single-shoe scene ``scene`` fused with sampling seed ``seed`` into ``out_dir``."""
+def fuse(scene: int, seed: int, out_dir: Path, extra_scenes: list[int] | None = None) -> Path:
+    """The demo's single-shoe scene ``scene`` fused with sampling seed ``seed`` into ``out_dir``, with
+    ``extra_scenes`` as its extra templates (None: the demo's ``fuse_template.extra_scenes``)."""
     cfg = read_config(DEMO_RESULTS.config_yaml)
-    fuse_template(dataclasses.replace(cfg.fuse_template, scene=scene, seed=seed), cfg.descriptors,
+    extra = cfg.fuse_template.extra_scenes if extra_scenes is None else extra_scenes
+    fuse_template(dataclasses.replace(cfg.fuse_template, scene=scene, seed=seed, extra_scenes=extra), cfg.descriptors,
                   DEMO_RESULTS.single_scenes_dir, DEMO_RESULTS.descriptors_model, None, out_dir)
     return out_dir
 
@@ -81,7 +84,7 @@ def scenes_rows(scenes_dir: Path, images: list, model_points: tuple, tmp: Path) 
     sole_side = seen_from_the_sole(images)
     rows = []
     for obj_id, scene in first_scene_of_each_shoe().items():
-        template_dir = fuse(scene, 0, tmp / f"scene_{scene}")
+        template_dir = fuse(scene, 0, tmp / f"scene_{scene}", extra_scenes=[])  # this shoe's template alone
         predictor = Predictor(DEMO_RESULTS.results_dir, mask_source="none", template_dir=template_dir)
         results, milliseconds = predict_and_evaluate(predictor, scenes_dir, images, "gt", model_points)
         visible = [r for r in results if r.visib_fract >= MIN_VISIBLE]
