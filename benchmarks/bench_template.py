@@ -18,8 +18,8 @@ demo's descriptor network:
 
 Needs ``results/demo/`` (it says so and writes nothing when absent).
 Run: ``.venv/bin/python benchmarks/bench_template.py [scenes|seeds]`` (both by default, or ``make
-bench``); the scenes 6 minutes alone on the 2-core VM (the twenty-eighth session's run), the seeds
-about 25 (the twelfth session's, with one template).
+bench``); on the 2-core VM, the scenes 6 minutes alone and the seeds 24 (a CI run beside them for
+9), the twenty-eighth session's runs.
 """
 
 from __future__ import annotations
