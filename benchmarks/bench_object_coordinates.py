@@ -4,19 +4,18 @@ For each setting of ``VARIANTS`` and each seed of ``SEEDS``: the demo's descript
 from scratch (``profile=demo``, 2,000 iterations), the demo's template coloured with it
 (``fuse_template``), then multi-link and feature ICP scored as ``bench_don_registration`` scores
 them: the report's Table III (``evaluate_poses``' 30 views of the demo's clutter scenes) and the
-first 30 images of its validation scenes with the true visible masks (success at 10 deg, 2 cm over
-the shoes at least 30 % visible, and over every shoe). Two seeds per setting, because one
-training's luck moves these numbers: the spread between seeds is the yardstick for a difference
-between settings. A network of 3 iterations, nearly its random initial weights, shows how much of
-each number the geometry (the turn check, the refinement, the template's size) gives without
-descriptors worth the name.
+first 30 images of its validation scenes, with the true visible masks and with the demo's Mask
+R-CNN + SLIC masks (success at 10 deg, 2 cm over the shoes at least 30 % visible, and over every
+shoe). Two seeds per setting, because one training's luck moves these numbers: the spread between
+seeds is the yardstick for a difference between settings. A network of 3 iterations, nearly its
+random initial weights, shows how much of each number the geometry (the turn check, the
+refinement, the template's size) gives without descriptors worth the name.
 
-It reads from ``results/demo/`` the shoes, the single-shoe scenes and the clutter scenes (say so and
-write nothing when one is missing); ``make demo`` makes them, and so does, in a few minutes,
-``.venv/bin/snakemake --cores 2 results/demo/templates/template.ply results/demo/scenes/clutter
---config 'overrides=[profile=demo,descriptors.iterations=5]'``. Everything it trains goes into a
-temporary folder. Run: ``.venv/bin/python benchmarks/bench_object_coordinates.py`` (or ``make bench``);
-about 55 minutes on the 2-core VM (four trainings of 10-12 minutes).
+It reads from ``results/demo/`` the shoes, the single-shoe scenes, the clutter scenes, Mask R-CNN
+and the SLIC search (say so and write nothing when one is missing); ``make demo`` makes them.
+Everything it trains goes into a temporary folder. Run: ``.venv/bin/python
+benchmarks/bench_object_coordinates.py`` (or ``make bench``); 1 h 7 min on the 2-core VM in the
+thirtieth session (six trainings, four of them of 9 minutes).
 """
 
 from __future__ import annotations
@@ -45,18 +44,20 @@ VARIANTS = {
 SEEDS = (0, 1)
 MIN_VISIB_FRACT = 0.3
 NEEDED = (
-    DEMO_RESULTS.models_dir, DEMO_RESULTS.single_scenes_dir, DEMO_RESULTS.clutter_scenes_dir, DEMO_RESULTS.config_yaml
+    DEMO_RESULTS.models_dir, DEMO_RESULTS.single_scenes_dir, DEMO_RESULTS.clutter_scenes_dir, DEMO_RESULTS.config_yaml,
+    DEMO_RESULTS.maskrcnn_model, DEMO_RESULTS.slic_search,
 )
+MASK_SOURCES = {"validation": "gt", "validation_maskrcnn_slic": "maskrcnn_slic"}  # JSON key prefix: masks
 
 
 def trained_results(overrides: list[str], root: Path) -> ResultPaths:
-    """A results folder in ``root`` with the demo's shoes and scenes (linked), and the descriptor
-    network and template of ``profile=demo`` with ``overrides``, made here."""
+    """A results folder in ``root`` with the demo's shoes, scenes, Mask R-CNN and SLIC search (linked),
+    and the descriptor network and template of ``profile=demo`` with ``overrides``, made here."""
     cfg = compose(["profile=demo", *overrides])
     paths = ResultPaths(root)
     root.mkdir(parents=True)
     paths.config_yaml.write_text(to_yaml(cfg))
-    for name in ("objects", "scenes"):
+    for name in ("objects", "scenes", "maskrcnn", "slic"):
         (root / name).symlink_to(DEMO_RESULTS.results_dir / name)
     train_descriptors(cfg.descriptors, paths.single_scenes_dir, paths.descriptors_model.parent)
     fuse_template(cfg.fuse_template, cfg.descriptors, paths.single_scenes_dir, paths.descriptors_model,
@@ -77,17 +78,21 @@ def table3_row(paths: ResultPaths) -> dict:
 
 
 def validation_row(paths: ResultPaths, scenes_dir: Path, images: list, model_points: tuple) -> dict:
-    """Multi-link with the true masks on the validation ``images``: success rates and median ms."""
-    predictor = Predictor(paths.results_dir, mask_source="none")
-    results, milliseconds = predict_and_evaluate(predictor, scenes_dir, images, "gt", model_points)
-    visible, every = success_rates(results, MIN_VISIB_FRACT), success_rates(results)
-    return {
-        "validation_instances_visible_0.3": int(visible["instances"]),
-        "validation_success_10deg_2cm_visible_0.3": round(visible["success_10deg_2cm"], 3),
-        "validation_instances": int(every["instances"]),
-        "validation_success_10deg_2cm": round(every["success_10deg_2cm"], 3),
-        "validation_ms_per_registration": round(statistics.median(milliseconds), 1),
-    }
+    """Multi-link on the validation ``images``, with the true masks and with Mask R-CNN + SLIC
+    (:data:`MASK_SOURCES`): success rates and median ms of each."""
+    row = {}
+    for prefix, mask_source in MASK_SOURCES.items():
+        predictor = Predictor(paths.results_dir, mask_source="none" if mask_source == "gt" else mask_source)
+        results, milliseconds = predict_and_evaluate(predictor, scenes_dir, images, mask_source, model_points)
+        visible, every = success_rates(results, MIN_VISIB_FRACT), success_rates(results)
+        row |= {
+            f"{prefix}_instances_visible_0.3": int(visible["instances"]),
+            f"{prefix}_success_10deg_2cm_visible_0.3": round(visible["success_10deg_2cm"], 3),
+            f"{prefix}_instances": int(every["instances"]),
+            f"{prefix}_success_10deg_2cm": round(every["success_10deg_2cm"], 3),
+            f"{prefix}_ms_per_registration": round(statistics.median(milliseconds), 1),
+        }
+    return row
 
 
 def main() -> None:

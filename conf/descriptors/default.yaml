@@ -50,10 +50,11 @@ non_match_margin: 0.5
 # object_coordinates (session 23): three more channels regress the class frame's object coordinates
 # (units of coordinate_unit_m) beside DON's loss, from the renderer's ground truth; false for data
 # without it (DON's own logs). benchmarks/bench_object_coordinates.py, seeds 0 / 1, 2,000 iterations,
-# Table III multi-link and true-mask validation (10 deg / 2 cm, visible >= 0.3):
-#   DON alone:                 7 / 8 of 30, 0.855 / 0.786
-#   with the coordinates:      14 / 13 of 30, 0.812 / 0.795
-#   3 iterations (the floor):  4 / 2 of 30, 0.726 / 0.752
+# Table III multi-link, first 30 validation images with true masks / Mask R-CNN + SLIC (10 deg / 2 cm,
+# visible >= 0.3; session 30, three templates and the score):
+#   DON alone:                 12 / 13 of 30, 0.880 / 0.863, 0.709 / 0.701
+#   with the coordinates:      16 / 14 of 30, 0.855 / 0.795, 0.709 / 0.726
+#   3 iterations (the floor):  4 / 3 of 30, 0.812 / 0.812, 0.641 / 0.667
 # coordinate_unit_m 1.2 from a two-network prototype (units 0.3 / 0.6 / 1.2 m: Table III 13 / 15 / 14,
 # validation 0.778 / 0.829 / 0.863); coordinate_loss_weight 0.3: 12/30, 0.821 (seed 0).
 object_coordinates: true
