@@ -1,9 +1,11 @@
-"""The turn check: free space and coverage on hand-made points, and a shoe registered turned round
-put back by what the camera sees.
+"""The turn check: free space, coverage and the descriptors' agreement on hand-made points, a box
+that only its descriptors can turn back, and a shoe registered turned round put back by what the
+camera sees.
 
 The shoe: procedural shoe 0 of the ci profile standing on a table, its depth rendered exactly
 (``SceneRenderer``) at 160x120 from about 0.6 m above and beside it. The template is that shoe's own
-surface, sampled with Open3D, in its object frame.
+surface, sampled with Open3D, in its object frame, with descriptors that lie (heel for toe), so its
+tests weigh the geometry alone (``agreement_weight`` 0).
 """
 
 from __future__ import annotations
@@ -22,7 +24,15 @@ from shoepose.pose.observation import observe
 from shoepose.pose.pipeline import registration_for_source
 from shoepose.pose.registration import Template, register, subsample_template
 from shoepose.pose import turn_check
-from shoepose.pose.turn_check import DepthView, check_turns, coverage, estimate_score, free_space_fraction
+from shoepose.pose.observation import Observation
+from shoepose.pose.turn_check import (
+    DepthView,
+    check_turns,
+    coverage,
+    descriptor_agreement,
+    estimate_score,
+    free_space_fraction,
+)
 from shoepose.synth.renderer import Light, PlacedObject, SceneRenderer, Table
 from shoepose.synth.shoes import generate_shoe
 
@@ -74,6 +84,61 @@ def test_coverage_is_the_fraction_of_observation_points_near_the_template():
     assert coverage(template, np.zeros((0, 3)), 0.01) == 0.0
 
 
+def _observation(points_m, descriptors) -> Observation:
+    normals = np.tile([0.0, 0.0, -1.0], (len(points_m), 1))
+    return Observation(np.asarray(points_m, dtype=float), np.asarray(descriptors, dtype=float), normals, "ok")
+
+
+def test_agreement_weights_each_covered_point_by_its_descriptor_distance():
+    """Three observation points: on vertex 0 with its descriptor (1), 5 mm from vertex 1 with a
+    descriptor one sigma off (exp(-1/2)), 5 cm from both (0)."""
+    template = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]])
+    descriptors_template = np.array([[0.0, 0.0], [1.0, 1.0]])
+    points = [[0.0, 0.0, 0.0], [0.105, 0.0, 0.0], [0.05, 0.05, 0.0]]
+    observed = _observation(points, [[0.0, 0.0], [1.0, 1.1], [0.0, 0.0]])
+    agreement = descriptor_agreement(template, descriptors_template, observed, 0.01, 0.1)
+    assert agreement == pytest.approx((1.0 + np.exp(-0.5)) / 3)
+    nothing_seen = _observation(np.zeros((0, 3)), np.zeros((0, 2)))
+    assert descriptor_agreement(template, descriptors_template, nothing_seen, 0.01, 0.1) == 0.0
+    with pytest.raises(ValueError, match=r"descriptors_template: expected shape \(2, 2\) .* got \(2, 3\)"):
+        descriptor_agreement(template, np.zeros((2, 3)), observed, 0.01, 0.1)
+
+
+def _box_surface_m(size_m: tuple[float, float, float], step_m: float = 0.005) -> np.ndarray:
+    """Points on a regular grid over the six faces of a box centred on the origin, symmetric about it."""
+    half = np.asarray(size_m) / 2
+    faces = []
+    for axis in range(3):
+        others = [a for a in range(3) if a != axis]
+        u, v = (np.linspace(-half[a], half[a], int(round(2 * half[a] / step_m)) + 1) for a in others)
+        grid = np.stack(np.meshgrid(u, v, indexing="ij"), axis=-1).reshape(-1, 2)
+        for sign in (-1.0, 1.0):
+            face = np.zeros((len(grid), 3))
+            face[:, others], face[:, axis] = grid, sign * half[axis]
+            faces.append(face)
+    return np.unique(np.concatenate(faces).round(9), axis=0)
+
+
+def test_the_descriptors_turn_back_what_the_geometry_cannot_tell():
+    """A 30 x 12 x 8 cm box is its own shape turned end for end, so coverage and free space (no depth
+    readings here) tie and the pose itself is kept, turned; the descriptors' agreement turns it back."""
+    points = _box_surface_m((0.30, 0.12, 0.08))
+    descriptors = (points - points.min(axis=0)) / np.ptp(points, axis=0)
+    normals = np.zeros_like(points)  # unused: no refinement here
+    T_true = make_transform(np.eye(3), [0.0, 0.0, 0.8])
+    observation = _observation(points + T_true[:3, 3], descriptors)
+    view = DepthView(CAMERA, np.zeros((CAMERA.height, CAMERA.width)))
+    T_turned = T_true @ make_transform(np.diag([-1.0, -1.0, 1.0]), [0.0, 0.0, 0.0])  # 180 deg about z
+    base = dataclasses.replace(
+        registration_for_source(compose(["profile=ci"]).registration, "don"),
+        refine=False, turn_check="half_turns", sigma_descriptor=0.1,
+    )
+    for weight, expected in ((0.0, T_turned), (1.0, T_true)):
+        settings = dataclasses.replace(base, agreement_weight=weight)
+        T, _ = check_turns(points, normals, descriptors, np.zeros(3), observation, view, T_turned, 1.0, settings)
+        np.testing.assert_allclose(T, expected, atol=1e-9, err_msg=f"agreement_weight {weight}")
+
+
 @pytest.fixture(scope="module")
 def standing_shoe():
     """(template, T_true (camera from template), observation, view, settings) of the rendered shoe."""
@@ -96,7 +161,9 @@ def standing_shoe():
     low, high = points.min(axis=0), points.max(axis=0)
     descriptors = (points - low) / (high - low)
     descriptors[:, :2] = 1.0 - descriptors[:, :2]
-    settings = dataclasses.replace(registration_for_source(cfg.registration, "don"), sigma_descriptor=0.05)
+    settings = dataclasses.replace(
+        registration_for_source(cfg.registration, "don"), sigma_descriptor=0.05, agreement_weight=0.0
+    )
     template = subsample_template(Template(points, np.asarray(samples.normals), descriptors), settings.template_points)
     observed_descriptors = np.zeros((CAMERA.height, CAMERA.width, 3))
     observed_descriptors[out.instance_id == 1] = (out.object_coords_m[out.instance_id == 1] - low) / (high - low)
@@ -122,7 +189,8 @@ def test_a_shoe_rolled_or_turned_end_for_end_is_turned_back(standing_shoe, turn,
     assert _errors(T_turned, T_true)[0] > 85
     settings = dataclasses.replace(settings, turn_check=turns, turn_check_screen_iterations=screen_iterations)
     T, _ = check_turns(
-        template.points_m, template.normals, template.centre_m, observation, view, T_turned, 1.0, settings
+        template.points_m, template.normals, template.descriptors, template.centre_m, observation, view, T_turned, 1.0,
+        settings,
     )
     degrees, metres = _errors(T, T_true)
     assert degrees < 5.0 and metres < 0.01, (degrees, metres)
@@ -141,14 +209,18 @@ def test_screening_refines_every_turn_briefly_and_the_best_in_full(standing_shoe
     T_turned = T_true @ principal_turns(template.points_m, "length_axis")[4]
     screened = dataclasses.replace(settings, turn_check_screen_iterations=3, turn_check_kept=5)
     T, _ = check_turns(
-        template.points_m, template.normals, template.centre_m, observation, view, T_turned, 1.0, screened
+        template.points_m, template.normals, template.descriptors, template.centre_m, observation, view, T_turned, 1.0,
+        screened,
     )
     assert calls == [(23, 3), (5, settings.refine_iterations)]
     degrees, metres = _errors(T, T_true)
     assert degrees < 5.0 and metres < 0.01, (degrees, metres)
     calls.clear()
     full = dataclasses.replace(settings, turn_check_screen_iterations=0)
-    check_turns(template.points_m, template.normals, template.centre_m, observation, view, T_turned, 1.0, full)
+    check_turns(
+        template.points_m, template.normals, template.descriptors, template.centre_m, observation, view, T_turned, 1.0,
+        full,
+    )
     assert calls == [(23, settings.refine_iterations)]
 
 

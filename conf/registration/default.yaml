@@ -178,8 +178,8 @@ refine_iterations: 30
 # template's principal axes (none: no check), each refined, and returns the one of best coverage
 # (the fraction of observation points within inlier_distance_m of the posed template) -
 # free_space_weight x free-space fraction (the template points more than free_space_margin_m in
-# front of the depth reading at their pixel). The oracle's descriptors know which end is which:
-# none. For DON's, see don.
+# front of the depth reading at their pixel) + agreement_weight x the descriptors' agreement
+# (below). The oracle's descriptors know which end is which: none. For DON's, see don.
 turn_check: none
 # Screening the turns (twenty-fifth session; DON's check, the oracle's has none): with more turns
 # than turn_check_kept, each is refined for turn_check_screen_iterations (0: none screened) and only
@@ -198,6 +198,18 @@ turn_check_screen_iterations: 3
 turn_check_kept: 8
 free_space_margin_m: 0.01
 free_space_weight: 2.0
+# The descriptors' agreement in the view score (thirtieth session; pose/turn_check.py): coverage
+# with each observation point weighted by exp(-|d - d_v|^2 / (2 sigma_descriptor^2)), d its
+# descriptor, d_v that of the posed template vertex nearest it. Many of DON's failures are poses
+# turned round by more than 120 deg (on the test scenes, of the shoes at least 30 % visible, 22 of
+# the 63 failures with Mask R-CNN + SLIC, 16 of them with the shoe's length reversed, which the
+# coordinate channels can tell; 21 of the 34 with true masks). Chosen on the validation scenes (a
+# /tmp prototype, the twenty-ninth session's models, all 59 images, 203 shoes at least 30 % visible,
+# 10 deg / 2 cm; weight 0 -> 1 / 2 / 3): true masks 0.872 -> 0.892 / 0.872 / 0.842, Mask R-CNN +
+# SLIC 0.749 -> 0.754 / 0.764 / 0.759, Table III 12/30 -> 13 / 13 / 15 (feature ICP 6 -> 7 / 7 / 8).
+# Weight 1: the best mean of the two masked rows, and with true masks 4 shoes gained, none lost.
+# Only DON's registrations run the check or pick among templates; the oracle's use neither.
+agreement_weight: 1.0
 # The score an image's estimates are ranked by (the BOP score, pose/turn_check.py estimate_score):
 # the fitness less score_free_space_weight x the free-space fraction above (0: the fitness alone).
 # BOP counts an image's n best-scoring estimates, n its shoes, and with Mask R-CNN's masks many are

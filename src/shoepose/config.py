@@ -559,8 +559,11 @@ class RegistrationConfig:
     ``score_free_space_weight`` x the free-space fraction of the posed template in the frame's
     depth. The turn check (:mod:`shoepose.pose.turn_check`, global registrations given the frame's
     depth): the kept pose of best fitness also turned by ``turn_check`` (``none``: no check),
-    refined, and the one of best coverage - ``free_space_weight`` x its fraction of template points
-    more than ``free_space_margin_m`` in front of the depth reading at their pixel returned; with
+    refined, and the one of best view score returned: coverage - ``free_space_weight`` x its fraction
+    of template points more than ``free_space_margin_m`` in front of the depth reading at their pixel
+    + ``agreement_weight`` x the descriptors' agreement (coverage with each observation point
+    weighted by the ``sigma_descriptor`` Gaussian of its descriptor's distance to that of the
+    template vertex nearest it); with
     more turns than ``turn_check_kept``, each turn is first refined for
     ``turn_check_screen_iterations`` (0: no screening) and only the ``turn_check_kept`` of best score
     in full. ``extra_templates``: the extra templates of ``fuse_template.extra_scenes`` are
@@ -613,6 +616,7 @@ class RegistrationConfig:
     turn_check_kept: int = _bounded(ge=1, le=10_000)
     free_space_margin_m: float = _bounded(gt=0, le=1)
     free_space_weight: float = _bounded(ge=0)
+    agreement_weight: float = _bounded(ge=0)
     score_free_space_weight: float = _bounded(ge=0)
     mask_rest_rounds: int = _bounded(ge=0, le=100)
     mask_rest_distance_m: float = _bounded(gt=0, le=1)

@@ -194,7 +194,10 @@ def register(
     T, iterations, scale = poses[best]
     score = scores[best]
     if view is not None and T_init is None and cfg.turn_check != "none":
-        T, scale = check_turns(template.points_m, template.normals, template.centre_m, observation, view, T, scale, cfg)
+        T, scale = check_turns(
+            template.points_m, template.normals, template.descriptors, template.centre_m, observation, view, T, scale,
+            cfg,
+        )
         score = fitness_of(T, scale)
     return RegistrationResult(T, score, iterations, time.perf_counter() - start, "ok", scale)
 
@@ -225,7 +228,7 @@ def register_templates(
         if view is None:
             return result.fitness
         posed = result.posed_points_camera_m(template.points_m, template.centre_m)
-        return view_score(posed, observation, view, cfg)
+        return view_score(posed, template.descriptors, observation, view, cfg)
 
     scores = [score(r, t) for r, t in zip(results, tried)]
     best = int(np.argmax(scores)) if np.isfinite(max(scores)) else 0

@@ -15,7 +15,7 @@ about the template's principal axes (:func:`shoepose.pose.multilink.principal_tu
 pose refined as the registration's own are (``cfg.refine``), and the one with the best view score
 wins:
 
-    view score = coverage - free_space_weight * free-space fraction
+    view score = coverage - free_space_weight * free-space fraction + agreement_weight * agreement
 
 With more turns than ``cfg.turn_check_kept`` and ``cfg.turn_check_screen_iterations`` > 0, the
 turns are screened first: each refined for that many iterations only, and the ``turn_check_kept``
@@ -26,7 +26,12 @@ average on Table III's views), so refining every turn in full cost two fifths of
 - coverage: the fraction of observation points within ``inlier_distance_m`` of a posed template
   point (how much of what was seen the pose explains);
 - free-space fraction: the fraction of posed template points that project into the image at a
-  depth reading farther than theirs by more than ``free_space_margin_m``.
+  depth reading farther than theirs by more than ``free_space_margin_m``;
+- agreement: coverage weighted by the descriptors, each covered observation point counting
+  exp(-|d - d_v|^2 / (2 sigma_descriptor^2)) instead of 1, d its descriptor and d_v that of the
+  posed template vertex nearest it. Geometry cannot tell a shoe from itself turned where the turned
+  shape fits the outline as well; the descriptors, whose object-coordinate channels follow the
+  shoe's length, can say which end is which.
 
 Conventions: the OpenCV camera frame and metres (:mod:`shoepose.geometry.camera`), poses
 ``T_camera_template`` (4, 4); depth is z-depth in metres, 0 or NaN where the sensor gave none.
@@ -75,21 +80,60 @@ def free_space_fraction(points_camera_m: np.ndarray, view: DepthView, margin_m: 
     return float(violations.sum() / len(points_camera_m))
 
 
+def _nearest_vertex(
+    points_camera_m: np.ndarray, observation_points_camera_m: np.ndarray, distance_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(near (N,) bool, index (N,) int): for each observation point (N, 3), whether a posed template
+    point (M, 3) lies within ``distance_m`` of it, and which one is nearest (meaningful where near)."""
+    distances, index = cKDTree(points_camera_m).query(observation_points_camera_m, distance_upper_bound=distance_m)
+    return np.isfinite(distances), index
+
+
 def coverage(points_camera_m: np.ndarray, observation_points_camera_m: np.ndarray, distance_m: float) -> float:
     """The fraction of ``observation_points_camera_m`` (N, 3) within ``distance_m`` of one of the
     posed template's ``points_camera_m`` (M, 3); 0 without observation points."""
     if not len(observation_points_camera_m):
         return 0.0
-    distances, _ = cKDTree(points_camera_m).query(observation_points_camera_m, distance_upper_bound=distance_m)
-    return float(np.mean(np.isfinite(distances)))
+    return float(np.mean(_nearest_vertex(points_camera_m, observation_points_camera_m, distance_m)[0]))
+
+
+def descriptor_agreement(
+    points_camera_m: np.ndarray, descriptors_template: np.ndarray, observation: Observation,
+    distance_m: float, sigma_descriptor: float,
+) -> float:
+    """The agreement (module docstring) of the posed template's vertices (M, 3) metres, with their
+    descriptors (M, D), and ``observation``: the mean over its N points of exp(-|d - d_v|^2 /
+    (2 ``sigma_descriptor``^2)) for a point within ``distance_m`` of its nearest vertex v, 0 for the
+    others and for a point whose descriptor is NaN; 0 without observation points."""
+    expected = (len(points_camera_m), observation.descriptors.shape[1])
+    if np.shape(descriptors_template) != expected:
+        raise ValueError(
+            f"descriptors_template: expected shape {expected} to match the template points and the "
+            f"observation's descriptors, got {np.shape(descriptors_template)}"
+        )
+    if not len(observation.points_camera_m):
+        return 0.0
+    near, index = _nearest_vertex(points_camera_m, observation.points_camera_m, distance_m)
+    difference = observation.descriptors[near] - descriptors_template[index[near]]
+    weights = np.exp(-np.sum(difference * difference, axis=1) / (2.0 * sigma_descriptor**2))
+    return float(np.nansum(weights) / len(observation.points_camera_m))
 
 
 def view_score(
-    points_camera_m: np.ndarray, observation: Observation, view: DepthView, cfg: RegistrationConfig
+    points_camera_m: np.ndarray, descriptors_template: np.ndarray, observation: Observation, view: DepthView,
+    cfg: RegistrationConfig,
 ) -> float:
-    """coverage - ``cfg.free_space_weight`` x free-space fraction of the posed template (M, 3) (module docstring)."""
+    """coverage - ``cfg.free_space_weight`` x free-space fraction + ``cfg.agreement_weight`` x agreement
+    (with ``cfg.sigma_descriptor``) of the posed template (M, 3) and its descriptors (M, D)
+    (module docstring)."""
     explained = coverage(points_camera_m, observation.points_camera_m, cfg.inlier_distance_m)
-    return explained - cfg.free_space_weight * free_space_fraction(points_camera_m, view, cfg.free_space_margin_m)
+    score = explained - cfg.free_space_weight * free_space_fraction(points_camera_m, view, cfg.free_space_margin_m)
+    if cfg.agreement_weight:
+        agreement = descriptor_agreement(
+            points_camera_m, descriptors_template, observation, cfg.inlier_distance_m, cfg.sigma_descriptor
+        )
+        score += cfg.agreement_weight * agreement
+    return score
 
 
 def estimate_score(
@@ -109,6 +153,7 @@ def estimate_score(
 def check_turns(
     points_template_m: np.ndarray,
     normals_template: np.ndarray,
+    descriptors_template: np.ndarray,
     centre_template_m: np.ndarray,
     observation: Observation,
     view: DepthView,
@@ -120,8 +165,8 @@ def check_turns(
     ``scale`` and of each of its turns by ``cfg.turn_check``'s rotations (refined when
     ``cfg.refine``, after screening as the module docstring says), the one of best :func:`view_score`.
 
-    Template vertices (M, 3) metres with outward unit normals (M, 3), scaled about
-    ``centre_template_m`` (3,). A turned pose whose refinement reaches no observation point is
+    Template vertices (M, 3) metres with outward unit normals (M, 3) and descriptors (M, D), scaled
+    about ``centre_template_m`` (3,). A turned pose whose refinement reaches no observation point is
     skipped; a tie goes to the pose itself.
     """
     turns = principal_turns(points_template_m, cfg.turn_check)[1:]  # the first is the identity: the pose itself
@@ -131,7 +176,7 @@ def check_turns(
     def score(pose: tuple[np.ndarray, float]) -> float:
         T, s = pose
         posed = transform_points(T, scale_about(points_template_m, centre_template_m, s))
-        return view_score(posed, observation, view, cfg)
+        return view_score(posed, descriptors_template, observation, view, cfg)
 
     def refined(poses: list[tuple[np.ndarray, float]], settings: RegistrationConfig) -> list[tuple[np.ndarray, float]]:
         return [pose for pose in refine(
