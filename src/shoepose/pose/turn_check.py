@@ -105,15 +105,29 @@ def descriptor_agreement(
     descriptors (M, D), and ``observation``: the mean over its N points of exp(-|d - d_v|^2 /
     (2 ``sigma_descriptor``^2)) for a point within ``distance_m`` of its nearest vertex v, 0 for the
     others and for a point whose descriptor is NaN; 0 without observation points."""
+    _check_template_descriptors(points_camera_m, descriptors_template, observation)
+    if not len(observation.points_camera_m):
+        return 0.0
+    near, index = _nearest_vertex(points_camera_m, observation.points_camera_m, distance_m)
+    return _agreement(near, index, descriptors_template, observation, sigma_descriptor)
+
+
+def _check_template_descriptors(
+    points_camera_m: np.ndarray, descriptors_template: np.ndarray, observation: Observation
+) -> None:
     expected = (len(points_camera_m), observation.descriptors.shape[1])
     if np.shape(descriptors_template) != expected:
         raise ValueError(
             f"descriptors_template: expected shape {expected} to match the template points and the "
             f"observation's descriptors, got {np.shape(descriptors_template)}"
         )
-    if not len(observation.points_camera_m):
-        return 0.0
-    near, index = _nearest_vertex(points_camera_m, observation.points_camera_m, distance_m)
+
+
+def _agreement(
+    near: np.ndarray, index: np.ndarray, descriptors_template: np.ndarray, observation: Observation,
+    sigma_descriptor: float,
+) -> float:
+    """:func:`descriptor_agreement` from :func:`_nearest_vertex`'s ``near`` and ``index`` (N,)."""
     difference = observation.descriptors[near] - descriptors_template[index[near]]
     weights = np.exp(-np.sum(difference * difference, axis=1) / (2.0 * sigma_descriptor**2))
     return float(np.nansum(weights) / len(observation.points_camera_m))
@@ -125,13 +139,17 @@ def view_score(
 ) -> float:
     """coverage - ``cfg.free_space_weight`` x free-space fraction + ``cfg.agreement_weight`` x agreement
     (with ``cfg.sigma_descriptor``) of the posed template (M, 3) and its descriptors (M, D)
-    (module docstring)."""
-    explained = coverage(points_camera_m, observation.points_camera_m, cfg.inlier_distance_m)
+    (module docstring). Coverage and agreement share one nearest-vertex search."""
+    if cfg.agreement_weight:
+        _check_template_descriptors(points_camera_m, descriptors_template, observation)
+    explained = agreement = 0.0
+    if len(observation.points_camera_m):
+        near, index = _nearest_vertex(points_camera_m, observation.points_camera_m, cfg.inlier_distance_m)
+        explained = float(np.mean(near))
+        if cfg.agreement_weight:
+            agreement = _agreement(near, index, descriptors_template, observation, cfg.sigma_descriptor)
     score = explained - cfg.free_space_weight * free_space_fraction(points_camera_m, view, cfg.free_space_margin_m)
     if cfg.agreement_weight:
-        agreement = descriptor_agreement(
-            points_camera_m, descriptors_template, observation, cfg.inlier_distance_m, cfg.sigma_descriptor
-        )
         score += cfg.agreement_weight * agreement
     return score
 
