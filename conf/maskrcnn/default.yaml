@@ -10,7 +10,7 @@
 # 256-channel mask convs and 1024-d box head cost about 8x the FLOPs of the 2 x 128 and 256-d heads
 # used here; with them a step is 2-3x faster and 300 iterations (lr 0.02, x0.1 at 240) reach the
 # same val AP as 640 did with the big heads (bbox AP50 0.14, segm AP50 0.01 on 100 composites).
-# From scratch the mask branch still barely learns in this budget: see the README.
+# From scratch the mask branch still barely learns in this budget: see docs/measurements.md.
 # The AP values above were scored before annotation ids were made unique (COCOeval then saw one
 # instance per composite), so they are low and only their order means something.
 # Runs on the mask branch, scored correctly (300 iterations, lr x0.1 at 225 and 275, 100 val
