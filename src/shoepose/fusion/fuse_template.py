@@ -53,7 +53,6 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import open3d as o3d  # noqa: E402
-import torch  # noqa: E402
 
 from shoepose.config import DescriptorsConfig, FuseTemplateConfig  # noqa: E402
 from shoepose.descriptors.network import compute_descriptors, load_descriptor_net  # noqa: E402

@@ -235,8 +235,10 @@ def composite_coco(
                 partial_dir / "train", Path(clutter_train_dir), cfg.min_visible_fraction, train_images, train_annotations
             )
         val_images, val_annotations, val_dropped = _write_split(partial_dir / "val", val_frames, cfg.num_val, cfg, val_rng, load)
-        for split, images, annotations in (("train", train_images, train_annotations), ("val", val_images, val_annotations)):
-            write_coco(partial_dir / split / "annotations.json", images, annotations)
+        for split, split_images, split_annotations in (
+            ("train", train_images, train_annotations), ("val", val_images, val_annotations)
+        ):  # fmt: skip
+            write_coco(partial_dir / split / "annotations.json", split_images, split_annotations)
         seconds = time.perf_counter() - start
     num_images = len(train_images) + len(val_images)
     return {
