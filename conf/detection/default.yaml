@@ -15,5 +15,6 @@ mask_threshold: 0.3
 # oracle descriptors, multi-link, Mask R-CNN masks, success at (10 deg, 2 cm):
 #   1 (off) 0.491, 0.5 0.562, 0.4 0.642, 0.3 0.637, 0.2 0.602 (over the smaller mask: 0.5 0.602)
 # Rechecked with DON, Mask R-CNN + SLIC and the ranking score (twenty-eighth session, first 30 of
-# those images, shoes at least 30 % visible): 0.4 0.769, 0.6 / 0.8 / 1 0.752 each (docs/measurements.md).
+# those images, shoes at least 30 % visible): 0.4 0.769, 0.6 / 0.8 / 1 0.752 each
+# (docs/measurements.md).
 duplicate_mask_iou: 0.4

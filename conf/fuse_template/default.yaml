@@ -13,6 +13,7 @@ visibility_margin_m: 0.005
 seed: 0
 # Extra templates, other shoes of the class fused the same way (registration.extra_templates): the
 # single-shoe scenes of shoes 2 and 11, the best of bench_template's "Which shoe" after the first
-# (docs/measurements.md, Benchmarks). Any of three templates right would take the first 30 validation images with
-# true masks from 0.812 to 0.872 (shoes at least 30 % visible); the view score's pick gets 0.838.
+# (docs/measurements.md, Benchmarks). Any of three templates right would take the first 30
+# validation images with true masks from 0.812 to 0.872 (shoes at least 30 % visible); the view
+# score's pick gets 0.838.
 extra_scenes: [2, 20]

@@ -191,9 +191,10 @@ turn_check: none
 # true masks 0.812 -> 0.812 (277 -> 183 ms), Mask R-CNN + SLIC 0.632 -> 0.650 (236 -> 199 ms), the
 # whole image 0.385 -> 0.393 (477 -> 313 ms); Table III 14/30 -> 16/30 (334 -> 329 ms); all 59
 # validation images (203 shoes): the whole image 0.414 -> 0.414, Mask R-CNN + SLIC 0.660 -> 0.670.
-# Kept 5: true masks 0.803 (191 ms), Table III 15/30 (291 ms). On the test scenes (the DAG, docs/measurements.md):
-# estimate_poses 10 min 16 s -> 5 min 32 s, the whole image with DON 0.407 -> 0.367 (p = 0.064),
-# Mask R-CNN + SLIC 0.629 -> 0.617, true masks 0.798 -> 0.802, Table III 14/30 -> 16/30.
+# Kept 5: true masks 0.803 (191 ms), Table III 15/30 (291 ms). On the test scenes (the DAG,
+# docs/measurements.md): estimate_poses 10 min 16 s -> 5 min 32 s, the whole image with DON 0.407 ->
+# 0.367 (p = 0.064), Mask R-CNN + SLIC 0.629 -> 0.617, true masks 0.798 -> 0.802, Table III 14/30
+# -> 16/30.
 turn_check_screen_iterations: 3
 turn_check_kept: 8
 free_space_margin_m: 0.01
