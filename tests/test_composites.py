@@ -13,7 +13,7 @@ from shoepose.io.coco import read_coco, rle_to_mask
 from shoepose.io.don import MASKS_DIR, read_don_scene
 from shoepose.io.images import read_rgb, write_mask
 from shoepose.segmentation.coco_eval import coco_evaluate, detection_results
-from shoepose.segmentation.composites import composite_coco, paste_composite, train_object_ids
+from shoepose.segmentation.composites import composite_coco, paste_composite, random_shift, shifted, train_object_ids
 from shoepose.synth.objects import make_objects
 from shoepose.synth.scenes import render_clutter_scenes, render_single_scenes
 
@@ -101,7 +101,8 @@ def rendered(tmp_path_factory):
     root = tmp_path_factory.mktemp("composites")
     cfg = compose(["profile=ci", "render.camera.width=320", "render.camera.height=240", "render.camera.fx=262.5",
                    "render.camera.fy=262.5", "render.camera.cx=159.5", "render.camera.cy=119.5",
-                   "render_single.num_scenes=3", "composite_coco.num_train=24", "composite_coco.num_val=8"])
+                   "render_single.num_scenes=3", "composite_coco.num_train=24", "composite_coco.num_val=8",
+                   "composite_coco.photo_backgrounds=0", "composite_coco.photo_negatives=0"])
     make_objects(cfg.objects, root / "models", root / "models_info.json")
     render_single_scenes(cfg.render, cfg.render_single, root / "models", root / "single")
     (root / "single" / ".snakemake_timestamp").touch()  # as Snakemake leaves it
@@ -125,9 +126,10 @@ def test_annotations_are_the_pasted_masks_of_the_sources(rendered):
             assert image["file_name"] == f"images/{image['id']:06d}.png"
             sources = [(s["scene"], s["frame"]) for s in image["sources"]]
             assert len(set(sources)) == len(sources)
+            shifts = [s.get("shift", [0, 0]) for s in image["sources"]]
             composite, final, kept = paste_composite(
-                [scenes[s].rgb(i) for s, i in sources],
-                [scenes[s].mask(i) for s, i in sources],
+                [shifted(scenes[s].rgb(i), *shift) for (s, i), shift in zip(sources, shifts)],
+                [shifted(scenes[s].mask(i), *shift) for (s, i), shift in zip(sources, shifts)],
                 cfg.min_visible_fraction,
             )
             np.testing.assert_array_equal(read_rgb(root / "coco" / split / image["file_name"]), composite)
@@ -267,3 +269,45 @@ def test_a_missing_clutter_folder_is_named(rendered, tmp_path):
     with pytest.raises(DataFileError, match="nowhere.*render_clutter_train"):
         composite_coco(root / "single", cfg, tmp_path / "coco", tmp_path / "nowhere")
     assert not (tmp_path / "coco").exists() and not (tmp_path / "coco.partial").exists()
+
+
+def test_photo_backgrounds_and_negatives_join_the_train_split_only(rendered, tmp_path):
+    cfg, root, _ = rendered
+    photos_cfg = dataclasses.replace(cfg, photo_backgrounds=0.5, photo_negatives=3)
+    metrics = composite_coco(root / "single", photos_cfg, tmp_path / "coco")
+    train = read_coco(tmp_path / "coco" / "train" / "annotations.json")
+    val = read_coco(tmp_path / "coco" / "val" / "annotations.json")
+    assert val == _splits(root)["val"]  # val stays the report's composites
+    assert metrics["train_images"] == cfg.num_train + 3 and metrics["train_photo_negatives"] == 3
+    annotated = {a["image_id"] for a in train["annotations"]}
+    negatives = train["images"][cfg.num_train:]
+    assert all(image["sources"] == [{"photo": True}] and image["id"] not in annotated for image in negatives)
+    on_photo = [image for image in train["images"][: cfg.num_train] if image["sources"][0] == {"photo": True}]
+    assert 0 < len(on_photo) < cfg.num_train
+    scenes = {d.name: read_don_scene(d) for d in (root / "single").iterdir() if d.is_dir()}
+    for image in on_photo:
+        sources = [(s["scene"], s["frame"], s.get("shift", [0, 0])) for s in image["sources"][1:]]
+        rgb = read_rgb(tmp_path / "coco" / "train" / image["file_name"])
+        shoes = [shifted(scenes[name].mask(i), *shift) for name, i, shift in sources]
+        background = ~np.any(shoes, axis=0)
+        first_frame = scenes[sources[0][0]].rgb(sources[0][1])
+        assert np.mean(rgb[background] != first_frame[background]) > 0.5  # not the first frame's table
+        masks = [rle_to_mask(a["segmentation"]) for a in train["annotations"] if a["image_id"] == image["id"]]
+        assert 1 <= len(masks) <= len(sources) and not np.any(np.sum(masks, axis=0) > 1)
+        assert all(np.all(mask <= ~background) for mask in masks)  # every annotation lies on a pasted shoe
+
+
+def test_shifts_keep_the_shoe_in_the_image_and_spread_it():
+    mask = _box(8, 10, 6, 8)  # rows 8-13, columns 10-17 of 24 x 32
+    rng = np.random.default_rng(0)
+    moves = [random_shift(mask, 1.0, rng) for _ in range(200)]
+    for dx, dy in moves:
+        moved = shifted(mask, dx, dy)
+        assert moved.sum() == mask.sum()  # nothing leaves the image
+    dxs, dys = np.array(moves).T
+    assert dxs.min() <= -8 and dxs.max() >= 12 and dys.min() <= -6 and dys.max() >= 8
+    assert all(abs(dx) <= 7 and abs(dy) <= 5 for dx, dy in (random_shift(mask, 0.5, rng) for _ in range(50)))
+    assert random_shift(mask, 0.0, rng) == (0, 0) and random_shift(np.zeros((H, W), bool), 1.0, rng) == (0, 0)
+    rgb = np.arange(H * W * 3, dtype=np.uint8).reshape(H, W, 3)
+    np.testing.assert_array_equal(shifted(rgb, 3, -2)[:-2, 3:], rgb[2:, :-3])
+    assert not shifted(rgb, 3, -2)[-2:].any() and not shifted(rgb, 3, -2)[:, :3].any()

@@ -25,6 +25,7 @@ from shoepose.segmentation.maskrcnn import (
     predict,
     train_maskrcnn,
 )
+from shoepose.segmentation.maskrcnn_eval import shoe_free_detections
 from recording_run import RecordingRun
 
 WIDTH, HEIGHT = 128, 96
@@ -103,6 +104,14 @@ def test_files_load_with_weights_only(trained):
     assert stored == cfg and not model.training
 
 
+def test_the_imagenet_checkpoint_is_recorded_in_the_model_file_and_the_run(trained):
+    cfg, out_dir, run, _ = trained
+    assert cfg.weights == "imagenet"
+    record = torch.load(out_dir / "model.pt", weights_only=True)["imagenet_weights"]
+    assert record == run.params["imagenet_weights"]
+    assert record["file"] == "efficientnet-lite0-57934424.pth" and len(record["sha256"]) == 64
+
+
 def _final_state(out_dir: Path) -> tuple[dict, dict]:
     checkpoint = torch.load(out_dir / "checkpoint.pt", weights_only=True)
     return checkpoint, torch.load(out_dir / "model.pt", weights_only=True)["state_dict"]
@@ -145,6 +154,7 @@ def test_predict_finds_nothing_on_an_empty_table(ci_cfg):
 def test_predict_gives_full_resolution_detections_best_first(trained, coco_dir):
     _, out_dir, _, _ = trained
     model, _ = load_maskrcnn(out_dir / "model.pt")
+    model.roi_heads.score_thresh = 0.0  # 20 iterations leave every class score below torchvision's 0.05
     rgb = cv2.imread(str(coco_dir / "images" / "000001.png"))[:, :, ::-1].copy()
     detections = predict(model, rgb, score_threshold=0.0, mask_threshold=0.5)
     assert detections, "a threshold of 0 keeps every detection"
@@ -208,7 +218,7 @@ def test_backbone_weights_load_and_heads_keep_their_init(ci_cfg, tmp_path):
 
 def test_model_file_of_another_architecture_is_refused(trained, tmp_path):
     cfg, out_dir, _, _ = trained
-    backbone = "resnet18_fpn" if cfg.backbone != "resnet18_fpn" else "mobilenet_v3_fpn"
+    backbone = "efficientnet_lite1" if cfg.backbone != "efficientnet_lite1" else "efficientnet_lite0"
     other = dataclasses.replace(cfg, backbone=backbone, mask_resolution=14)
     with pytest.raises(DataFileError, match="backbone") as error:
         load_maskrcnn(out_dir / "model.pt", expected_cfg=other)
@@ -221,3 +231,27 @@ def test_missing_or_corrupt_model_file_is_a_data_file_error(tmp_path):
     (tmp_path / "model.pt").write_bytes(b"not a torch file")
     with pytest.raises(DataFileError, match="corrupt"):
         load_maskrcnn(tmp_path / "model.pt")
+
+
+def test_shoe_free_images_count_the_detections_the_pose_stages_would_take(trained, tmp_path):
+    _, out_dir, _, _ = trained
+    model, _ = load_maskrcnn(out_dir / "model.pt")
+    model.roi_heads.score_thresh = 0.0
+    folder = tmp_path / "rooms"
+    folder.mkdir()
+    rng = np.random.default_rng(3)
+    for name in ("a.png", "b.jpg"):
+        cv2.imwrite(str(folder / name), cv2.resize(_texture(rng), (2 * WIDTH, 2 * HEIGHT)))
+    (folder / "notes.txt").write_text("not an image")
+    detection = dataclasses.replace(compose(["profile=ci"]).detection, score_threshold=0.0, duplicate_mask_iou=1.0)
+    counted, examples = shoe_free_detections(model, folder, WIDTH, detection)
+    assert sorted(counted["images"]) == ["a.png", "b.jpg"]
+    assert [rgb.shape for rgb, _ in examples] == [(HEIGHT, WIDTH, 3)] * 2
+    half = cv2.resize(cv2.imread(str(folder / "a.png"))[:, :, ::-1], (WIDTH, HEIGHT), interpolation=cv2.INTER_AREA)
+    expected = predict(model, half, 0.0, detection.mask_threshold)
+    assert counted["images"]["a.png"] == [round(d.score, 4) for d in expected]
+    assert counted["detections"] == sum(len(v) for v in counted["images"].values()) > 0
+    strict = dataclasses.replace(detection, score_threshold=1.0)
+    assert shoe_free_detections(model, folder, WIDTH, strict)[0]["detections"] == 0
+    with pytest.raises(DataFileError, match="shoe_free_dir"):
+        shoe_free_detections(model, tmp_path / "absent", WIDTH, detection)

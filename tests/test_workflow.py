@@ -56,7 +56,9 @@ def test_pipeline_writes_every_output(pipeline):
     clutter_train = sorted(p for p in (results / "scenes" / "clutter_train").iterdir() if p.is_dir())
     assert len(clutter_train) == 2
     rendered_train_images = sum(len(list((p / "rgb").glob("*.png"))) for p in clutter_train)
-    assert len(list((results / "coco" / "train" / "images").glob("*.png"))) == 8 + rendered_train_images
+    composites = read_config(results / "config.yaml").composite_coco
+    train_images = composites.num_train + composites.photo_negatives + rendered_train_images
+    assert len(list((results / "coco" / "train" / "images").glob("*.png"))) == train_images
     assert (results / "maskrcnn" / "model.pt").is_file()
     for split in ("val", "clutter"):
         evaluation = json.loads((results / "maskrcnn" / f"coco_eval_{split}.json").read_text())

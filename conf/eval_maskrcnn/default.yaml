@@ -4,3 +4,4 @@ score_threshold: 0.05
 max_val_images: 300
 min_visible_pixels: 20
 overlay_images: 4
+shoe_free_dir: null  # a folder of images without a shoe, each detection there counted as false

@@ -1,35 +1,16 @@
-# torchvision Mask R-CNN, one class (shoe). weights: null trains from scratch; a path to a local
-# torchvision COCO/ImageNet checkpoint fine-tunes from it (nothing is ever downloaded).
-# Demo settings, measured on the 2-core CPU (320x240 composites of 1-7 shoes, batch 4, from scratch,
-# 160 iterations, warm-up 40, lr 0.02 dropped x0.1 at 130; AP on 100 held-out composites):
-#   resnet18_fpn + group_norm:      3.52 s/it, bbox AP50 0.40, segm AP50 0.00
-#   mobilenet_v3_fpn + group_norm:  2.29 s/it, bbox AP50 0.55, segm AP50 0.01   <- chosen
-#   mobilenet_v3_fpn + batch_norm:  2.34 s/it, bbox AP50 0.33, segm AP50 0.01
-# Heads: on a CPU the mask head dominates a training step (it runs on every positive RoI at 14x14,
-# whatever the image size; convolution backward was 52 % of a profiled step). torchvision's four
-# 256-channel mask convs and 1024-d box head cost about 8x the FLOPs of the 2 x 128 and 256-d heads
-# used here; with them a step is 2-3x faster and 300 iterations (lr 0.02, x0.1 at 240) reach the
-# same val AP as 640 did with the big heads (bbox AP50 0.14, segm AP50 0.01 on 100 composites).
-# From scratch the mask branch still barely learns in this budget: see docs/measurements.md.
-# The AP values above were scored before annotation ids were made unique (COCOeval then saw one
-# instance per composite), so they are low and only their order means something.
-# Runs on the mask branch, scored correctly (300 iterations, lr x0.1 at 225 and 275, 100 val
-# composites, segm AP50 at mask threshold 0.5 / 0.3, and the mask loss at the end):
-#   these settings:                 0.012 / 0.064, 0.524
-#   mask loss weighted x4:          0.015 / 0.096, 0.528
-#   AdamW, lr 1e-3:                 0.024 / 0.096, 0.516
-# No change lowers the mask loss: none was adopted (one seed each; the gaps are within what a
-# second seed might move).
-backbone: mobilenet_v3_fpn
-norm: group_norm
-weights: null
-iterations: 1200
+# torchvision Mask R-CNN, one class; the alternatives measured are in docs/experiments.md, Instance segmentation.
+backbone: efficientnet_lite0  # efficientnet_lite0/1/2 (ImageNet weights ship for these) or resnet50_fpn
+norm: frozen_batch_norm  # the backbone's batch norms: frozen_batch_norm, batch_norm or group_norm
+weights: imagenet  # imagenet (from the backbone's package), a local checkpoint path, or null (random)
+trainable_layers: 3  # backbone stages trained (of 5, from the deepest)
+fpn_channels: 128  # channels of the FPN and the heads' input
+iterations: 1000
 batch_size: 4
 optimizer: sgd
 base_lr: 0.02
 momentum: 0.9
 weight_decay: 0.0001
-lr_steps: [900, 1100]
+lr_steps: [750, 900]
 gamma: 0.1
 warmup_iterations: 50
 warmup_factor: 0.001

@@ -19,6 +19,7 @@ render_clutter_train:
 composite_coco:
   num_train: 8
   num_val: 4
+  photo_negatives: 2
 maskrcnn:
   iterations: 4
   batch_size: 2

@@ -18,7 +18,8 @@ composite_coco:
 maskrcnn:
   # the report's Detectron schedule: lr 0.0025, weight decay 1e-4, gamma 0.1 at 30k and 40k,
   # 60k iterations, mask resolution 28, RoIAlign sampling ratio 2, RPN batch 256, 2000 proposals
-  backbone: resnet50_fpn
+  backbone: efficientnet_lite2  # ImageNet weights (the report's start); resnet50_fpn takes a local COCO checkpoint
+  fpn_channels: 256
   mask_head_channels: [256, 256, 256, 256]  # torchvision's (and Detectron's) heads
   box_head_dim: 1024
   rpn_post_nms_top_n_test: 1000
@@ -35,7 +36,6 @@ maskrcnn:
   checkpoint_every: 2000
   log_every: 20
 detection:
-  mask_threshold: 0.5  # Detectron's; the demo's from-scratch model uses 0.3 (conf/detection/default.yaml)
   duplicate_mask_iou: 1.0  # Detectron's box NMS alone; the demo's is 0.4
 eval_maskrcnn:
   max_val_images: 2000

@@ -220,7 +220,7 @@ def eval_maskrcnn_stage(
             Path(model_path), maskrcnn, detection, cfg, Path(coco_dir) / "val", Path(clutter_dir), Path(out_dir)
         )
         run.log_metrics(metrics)
-        for name in ("coco_eval_val.json", "coco_eval_clutter.json", "tables.md", "overlays.png"):
+        for name in ("coco_eval_val.json", "coco_eval_clutter.json", "shoe_free.json", "tables.md", "overlays.png"):
             run.log_artifact(Path(out_dir) / name)
 
 

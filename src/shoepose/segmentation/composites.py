@@ -15,14 +15,22 @@ held-out shoes. Frames with an empty DON mask are not used.
 The train split may also take rendered clutter scenes (BOP layout, ``render_clutter_train``): each
 of their images follows the composites, with one annotation per instance whose visible fraction
 (``visib_fract``) is at least ``min_visible_fraction`` and whose visible mask is not empty.
-:func:`train_object_ids` names the shoes those scenes may show (the train split's). Output::
+:func:`train_object_ids` names the shoes those scenes may show (the train split's). With
+``max_shift`` > 0 each pasted frame (not the background's) moves by a random shift first
+(:func:`random_shift`): the single-shoe scenes centre their shoe, so without it every composite piles
+its shoes up in the middle of the image. A share of the
+train composites (``photo_backgrounds``) paste all their frames' shoes over a view of a real photo
+instead of the first frame, and ``photo_negatives`` shoe-free photo views (no annotation) end the
+train split (:mod:`shoepose.segmentation.photos`). Output::
 
     out_dir/{train,val}/images/NNNNNN.png      RGB, NNNNNN = COCO image id (from 1)
     out_dir/{train,val}/annotations.json       COCO (shoepose.io.coco); file_name relative to the
                                                split folder (images/NNNNNN.png); each composite has
                                                "sources": [{"scene": name, "frame": index}, ...] in
-                                               paste order, the background first; each rendered
-                                               clutter image [{"bop_scene": name, "im_id": id}]
+                                               paste order, the background first ({"photo": true}
+                                               for a photo), each pasted one with its "shift"
+                                               [dx, dy] in pixels when max_shift > 0; each rendered clutter image
+                                               [{"bop_scene": name, "im_id": id}]
 """
 
 from __future__ import annotations
@@ -43,6 +51,7 @@ from shoepose.io.bop import read_bop_scene
 from shoepose.io.coco import annotation, write_coco
 from shoepose.io.don import GROUND_TRUTH_DIR, DonScene, read_don_scene
 from shoepose.io.images import PartialFolder, read_yaml, write_rgb
+from shoepose.segmentation.photos import bundled_photos, photo_crop
 
 CACHE_FRAMES = 64  # frames (RGB and mask) kept in memory, about 1.2 MB each at 640x480
 
@@ -82,6 +91,27 @@ def paste_composite(
     pasted_count = np.array([np.count_nonzero(mask) for mask in pasted])
     keep = np.flatnonzero((visible > 0) & (visible >= min_visible_fraction * pasted_count))
     return composite, [owner == k for k in keep], [int(k) for k in keep]
+
+
+def random_shift(mask: np.ndarray, max_shift: float, rng: np.random.Generator) -> tuple[int, int]:
+    """(dx, dy) pixels, uniform over ``max_shift`` of the moves that keep ``mask``'s box (H, W bool)
+    inside the image; (0, 0) for an empty mask or ``max_shift`` 0."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if max_shift == 0 or not rows.size:
+        return 0, 0
+    height, width = mask.shape
+    dx = rng.uniform(-cols[0], width - 1 - cols[-1]) * max_shift
+    dy = rng.uniform(-rows[0], height - 1 - rows[-1]) * max_shift
+    return round(float(dx)), round(float(dy))
+
+
+def shifted(image: np.ndarray, dx: int, dy: int) -> np.ndarray:
+    """``image`` (H, W, ...) moved by ``dx`` columns and ``dy`` rows, zero where it leaves nothing."""
+    out = np.zeros_like(image)
+    height, width = image.shape[:2]
+    out[max(dy, 0) : height + min(dy, 0), max(dx, 0) : width + min(dx, 0)] = \
+        image[max(-dy, 0) : height + min(-dy, 0), max(-dx, 0) : width + min(-dx, 0)]
+    return out
 
 
 def _split_scenes(single_scenes_dir: Path, val_scene_fraction: float) -> tuple[list[DonScene], list[DonScene]]:
@@ -132,9 +162,11 @@ def _write_split(
     cfg: CompositeCocoConfig,
     rng: np.random.Generator,
     load: Callable[[FrameKey], tuple[np.ndarray, np.ndarray]],
+    photos: tuple[np.ndarray, ...] = (),
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], int]:
     """Write ``count`` composites (image ids from 1); returns their COCO images, annotations and the
-    number of dropped instances."""
+    number of dropped instances. With ``photos``, a ``cfg.photo_backgrounds`` share of them paste
+    all their frames' shoes over a view of a photo."""
     lo, hi = cfg.instances_range[0], min(cfg.instances_range[1], len(frames))
     images: list[dict[str, Any]] = []
     annotations: list[dict[str, Any]] = []
@@ -142,21 +174,38 @@ def _write_split(
     for image_id in tqdm(range(1, count + 1), desc=f"composite_coco {split_dir.name}", unit="image"):
         n = int(rng.integers(lo, hi + 1))
         chosen = [frames[i] for i in rng.choice(len(frames), size=n, replace=False)]
-        loaded = [load(key) for key in chosen]
-        rgb, masks, kept = paste_composite([f[0] for f in loaded], [f[1] for f in loaded], cfg.min_visible_fraction)
+        rgbs, masks = (list(arrays) for arrays in zip(*(load(key) for key in chosen)))
+        sources: list[dict[str, Any]] = [{"scene": scene, "frame": index} for scene, index in chosen]
+        for i in range(1, n) if cfg.max_shift > 0 else ():  # the first frame's shoe stays in its background
+            dx, dy = random_shift(masks[i], cfg.max_shift, rng)
+            rgbs[i], masks[i] = shifted(rgbs[i], dx, dy), shifted(masks[i], dx, dy)
+            sources[i]["shift"] = [dx, dy]
+        if photos and rng.random() < cfg.photo_backgrounds:  # every frame's shoe pasted over the photo
+            height, width = rgbs[0].shape[:2]
+            rgbs, masks = [photo_crop(photos, width, height, rng), *rgbs], [np.zeros((height, width), bool), *masks]
+            sources.insert(0, {"photo": True})
+        rgb, kept_masks, kept = paste_composite(rgbs, masks, cfg.min_visible_fraction)
         file_name = f"images/{image_id:06d}.png"
         write_rgb(split_dir / file_name, rgb)
-        images.append({
-            "id": image_id,
-            "file_name": file_name,
-            "width": rgb.shape[1],
-            "height": rgb.shape[0],
-            "sources": [{"scene": scene, "frame": index} for scene, index in chosen],
-        })
-        for mask in masks:  # ids from 1, one per instance of the whole split
+        images.append({"id": image_id, "file_name": file_name, "width": rgb.shape[1], "height": rgb.shape[0],
+                       "sources": sources})
+        for mask in kept_masks:  # ids from 1, one per instance of the whole split
             annotations.append(annotation(len(annotations) + 1, image_id, mask))
         dropped += n - len(kept)
     return images, annotations, dropped
+
+
+def _add_photo_negatives(
+    split_dir: Path, count: int, width: int, height: int, rng: np.random.Generator, images: list[dict]
+) -> None:
+    """Write ``count`` shoe-free photo views into ``split_dir/images/`` after ``images`` (no annotations)."""
+    photos = bundled_photos()
+    for _ in tqdm(range(count), desc=f"composite_coco {split_dir.name} (photo negatives)", unit="image"):
+        image_id = len(images) + 1
+        file_name = f"images/{image_id:06d}.png"
+        write_rgb(split_dir / file_name, photo_crop(photos, width, height, rng))
+        images.append({"id": image_id, "file_name": file_name, "width": width, "height": height,
+                       "sources": [{"photo": True}]})
 
 
 def _add_clutter_images(
@@ -227,13 +276,16 @@ def composite_coco(
     train_rng, val_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(cfg.seed).spawn(2))
     with PartialFolder(out_dir) as partial_dir:
         start = time.perf_counter()
+        photos = bundled_photos() if cfg.photo_backgrounds > 0 else ()
         train_images, train_annotations, train_dropped = _write_split(
-            partial_dir / "train", train_frames, cfg.num_train, cfg, train_rng, load
+            partial_dir / "train", train_frames, cfg.num_train, cfg, train_rng, load, photos
         )
         if clutter_train_dir is not None:
             train_dropped += _add_clutter_images(
                 partial_dir / "train", Path(clutter_train_dir), cfg.min_visible_fraction, train_images, train_annotations
             )
+        size = (train_scenes[0].camera.width, train_scenes[0].camera.height)
+        _add_photo_negatives(partial_dir / "train", cfg.photo_negatives, *size, train_rng, train_images)
         val_images, val_annotations, val_dropped = _write_split(partial_dir / "val", val_frames, cfg.num_val, cfg, val_rng, load)
         for split, split_images, split_annotations in (
             ("train", train_images, train_annotations), ("val", val_images, val_annotations)
@@ -244,7 +296,8 @@ def composite_coco(
     return {
         "train_images": len(train_images),
         "val_images": len(val_images),
-        "train_clutter_images": len(train_images) - cfg.num_train,
+        "train_clutter_images": len(train_images) - cfg.num_train - cfg.photo_negatives,
+        "train_photo_negatives": cfg.photo_negatives,
         "train_scenes": len(train_scenes),
         "val_scenes": len(val_scenes),
         "empty_mask_frames": train_empty + val_empty,

@@ -4,9 +4,15 @@
 (b) the rendered clutter scenes (real occlusion, shoes on their side, stacking: what the report
 could not measure), with ground truth from their visible masks.
 
+(c) optionally, images with no shoe in them (``eval_maskrcnn.shoe_free_dir``): every detection
+the pose stages would take there (score at least ``detection.score_threshold``, duplicates
+dropped) is a false one.
+
 Writes ``coco_eval_val.json`` and ``coco_eval_clutter.json`` (the twelve numbers for bbox and segm,
-the inference time, the image and instance counts), ``tables.md`` (the four tables, the report's
-numbers beside the composite ones) and ``overlays.png`` (predicted masks on a few images of each).
+the inference time, the image and instance counts), ``shoe_free.json`` (the detections per
+shoe-free image; none without a folder), ``tables.md`` (the four tables, the report's numbers beside
+the composite ones, and the shoe-free count) and ``overlays.png`` (predicted masks on a few images
+of each).
 """
 
 from __future__ import annotations
@@ -18,15 +24,17 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
+import cv2  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from shoepose.config import DetectionConfig, EvalMaskRCNNConfig, MaskRCNNConfig  # noqa: E402
+from shoepose.errors import DataFileError  # noqa: E402
 from shoepose.io.coco import bop_scenes_to_coco, read_coco  # noqa: E402
 from shoepose.io.images import atomic_write_text, read_rgb, write_json  # noqa: E402
 from shoepose.segmentation.coco_eval import REPORT_TABLES, coco_evaluate, detection_results, format_table  # noqa: E402
-from shoepose.segmentation.maskrcnn import Detection, load_maskrcnn, predict  # noqa: E402
+from shoepose.segmentation.maskrcnn import Detection, drop_duplicates, load_maskrcnn, predict  # noqa: E402
 from shoepose.visualization import save_figure  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -74,6 +82,33 @@ def overlay(rgb: np.ndarray, detections: list[Detection], threshold: float) -> n
     return image
 
 
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+def shoe_free_detections(
+    model, image_dir: Path, width: int, detection: DetectionConfig
+) -> tuple[dict, list[tuple[np.ndarray, list[Detection]]]]:
+    """The detections the pose stages would take on each image of ``image_dir`` (none shows a shoe),
+    each image first resized to ``width`` pixels wide as ``shoepose predict`` does.
+
+    Returns {"images": {file name: [score, ...]}, "detections": total} and each image's (resized
+    rgb, detections). DataFileError when the folder is missing or holds no PNG or JPEG image.
+    """
+    paths = sorted(p for p in Path(image_dir).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES) if Path(image_dir).is_dir() else []
+    if not paths:
+        raise DataFileError(image_dir, "eval_maskrcnn.shoe_free_dir: expected a folder of PNG or JPEG images, found none")
+    scores, examples = {}, []
+    for path in tqdm(paths, desc="eval_maskrcnn shoe-free", unit="image"):
+        rgb = read_rgb(path)
+        height = max(1, round(rgb.shape[0] * width / rgb.shape[1]))
+        rgb = cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA)
+        kept = drop_duplicates(predict(model, rgb, detection.score_threshold, detection.mask_threshold),
+                               detection.duplicate_mask_iou)
+        scores[path.name] = [round(d.score, 4) for d in kept]
+        examples.append((rgb, kept))
+    return {"images": scores, "detections": sum(len(s) for s in scores.values())}, examples
+
+
 def evaluate_maskrcnn(
     model_path: Path,
     maskrcnn: MaskRCNNConfig,
@@ -96,11 +131,22 @@ def evaluate_maskrcnn(
         write_json(Path(out_dir) / f"coco_eval_{name}.json", summary)
         figure_rows.append((name, examples[: cfg.overlay_images]))
 
+    shoe_free = {"images": {}, "detections": 0}
+    if cfg.shoe_free_dir is not None:
+        shoe_free, examples = shoe_free_detections(model, Path(cfg.shoe_free_dir), val["images"][0]["width"], detection)
+        figure_rows.append(("shoe-free", examples[: cfg.overlay_images]))
+    write_json(Path(out_dir) / "shoe_free.json", shoe_free)
+
     tables = ["# Mask R-CNN: COCO evaluation", ""]
     for name, title in (("val", "composite val set"), ("clutter", "rendered clutter scenes")):
         for iou_type, label in (("bbox", "Bounding box"), ("segm", "Segmentation")):
             report = REPORT_TABLES[iou_type] if name == "val" else None
             tables.append(format_table(summaries[name][iou_type], f"{label} metric on the {title}", report))
+    if cfg.shoe_free_dir is not None:
+        tables.append(
+            f"Shoe-free images (`{cfg.shoe_free_dir}`): {shoe_free['detections']} detections at score >= "
+            f"{detection.score_threshold} in {len(shoe_free['images'])} images (every one is false).\n"
+        )
     atomic_write_text(Path(out_dir) / "tables.md", "\n".join(tables))
 
     columns = max(len(examples) for _, examples in figure_rows)
@@ -114,7 +160,7 @@ def evaluate_maskrcnn(
             ax.set_title(f"{name}: {shown} shoes at score >= {detection.score_threshold}", fontsize=8)
     save_figure(fig, Path(out_dir) / "overlays.png")
 
-    metrics = {}
+    metrics = {"shoe_free_images": float(len(shoe_free["images"])), "shoe_free_detections": float(shoe_free["detections"])}
     for name, summary in summaries.items():
         metrics[f"{name}_inference_ms_per_image"] = summary["inference_ms_per_image"]
         for iou_type in ("bbox", "segm"):
