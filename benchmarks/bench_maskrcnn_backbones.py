@@ -38,6 +38,7 @@ REPORT_COMPOSITES = [
 SETTINGS = {
     "lite0_frozen3_600": [*SHORT, *REPORT_COMPOSITES],
     "lite0_frozen3_600_photos": [*SHORT, "composite_coco.photo_negatives=600"],
+    "lite0_frozen3_600_negatives3000": [*SHORT, "composite_coco.photo_negatives=3000"],
     "demo": [],
 }
 KEPT = ("AP", "AP50", "AP75")
