@@ -209,7 +209,7 @@ class EfficientNetLiteTrunk(nn.Module):
         for block in self.blocks:
             stride *= block._depthwise_conv.stride[0]
             self._block_strides.append(stride)
-        self._taps = {max(i for i, s in enumerate(self._block_strides) if s == r): r for r in self.return_strides}
+        self._taps = {max(i for i, s in enumerate(self._block_strides) if s == r) for r in self.return_strides}
         self.channels = [self.blocks[i]._block_args.output_filters for i in sorted(self._taps)]
         _replace_batch_norms(self, norm)
         trained_groups = set(STRIDE_GROUPS[len(STRIDE_GROUPS) - trainable_layers :])

@@ -52,7 +52,7 @@ from shoepose.geometry.transforms import invert_transform, transform_points
 from shoepose.io.bop_results import PoseEstimate, write_bop_results
 from shoepose.io.coco import mask_to_rle
 from shoepose.io.don import read_camera_info, read_don_scene
-from shoepose.io.images import PartialFolder, read_depth_m, read_rgb, write_json, write_rgb
+from shoepose.io.images import PartialFolder, read_depth_m, read_rgb, resize_to_width, width_size, write_json, write_rgb
 from shoepose.io.redwood import read_open3d_intrinsics
 from shoepose.paths import ResultPaths
 from shoepose.pose.duplicates import duplicate_poses
@@ -186,8 +186,7 @@ class Predictor:
 
     def network_size(self, width: int, height: int) -> tuple[int, int]:
         """(width, height) the networks see a ``width`` x ``height`` frame at (the training width, aspect kept)."""
-        scale = self.config.render.camera.width / width
-        return self.config.render.camera.width, max(1, round(height * scale))
+        return width_size(width, height, self.config.render.camera.width)
 
     def predict_frame(
         self,
@@ -215,8 +214,7 @@ class Predictor:
         start = time.perf_counter()
         height, width = rgb.shape[:2]
         net_size = self.network_size(width, height)
-        shrink = net_size[0] < width
-        rgb_net = rgb if net_size == (width, height) else cv2.resize(rgb, net_size, interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+        rgb_net = resize_to_width(rgb, net_size[0])
 
         if masks is not None:
             for k, mask in enumerate(masks):

@@ -210,6 +210,21 @@ def read_rgb(path: str | Path) -> np.ndarray:
     return cv2.cvtColor(_imread(path, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 
+def width_size(width: int, height: int, net_width: int) -> tuple[int, int]:
+    """(width, height) of a ``width`` x ``height`` image resized to ``net_width`` pixels wide, aspect kept."""
+    return net_width, max(1, round(height * (net_width / width)))
+
+
+def resize_to_width(rgb: np.ndarray, net_width: int) -> np.ndarray:
+    """``rgb`` (H, W, 3) resized to ``net_width`` pixels wide (:func:`width_size`): area averaging
+    when it shrinks, bilinear when it grows, the image itself when its width is ``net_width``."""
+    height, width = rgb.shape[:2]
+    size = width_size(width, height, net_width)
+    if size == (width, height):
+        return rgb
+    return cv2.resize(rgb, size, interpolation=cv2.INTER_AREA if net_width < width else cv2.INTER_LINEAR)
+
+
 def write_rgb(path: str | Path, rgb: np.ndarray) -> None:
     """Write an (H, W, 3) uint8 RGB image; the format follows the suffix (.png, .jpg)."""
     rgb = np.asarray(rgb)

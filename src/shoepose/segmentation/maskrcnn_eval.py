@@ -24,7 +24,6 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import cv2  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
@@ -32,7 +31,7 @@ from tqdm import tqdm  # noqa: E402
 from shoepose.config import DetectionConfig, EvalMaskRCNNConfig, MaskRCNNConfig  # noqa: E402
 from shoepose.errors import DataFileError  # noqa: E402
 from shoepose.io.coco import bop_scenes_to_coco, read_coco  # noqa: E402
-from shoepose.io.images import atomic_write_text, read_rgb, write_json  # noqa: E402
+from shoepose.io.images import atomic_write_text, read_rgb, resize_to_width, write_json  # noqa: E402
 from shoepose.segmentation.coco_eval import REPORT_TABLES, coco_evaluate, detection_results, format_table  # noqa: E402
 from shoepose.segmentation.maskrcnn import Detection, drop_duplicates, load_maskrcnn, predict  # noqa: E402
 from shoepose.visualization import save_figure  # noqa: E402
@@ -99,9 +98,7 @@ def shoe_free_detections(
         raise DataFileError(image_dir, "eval_maskrcnn.shoe_free_dir: expected a folder of PNG or JPEG images, found none")
     scores, examples = {}, []
     for path in tqdm(paths, desc="eval_maskrcnn shoe-free", unit="image"):
-        rgb = read_rgb(path)
-        height = max(1, round(rgb.shape[0] * width / rgb.shape[1]))
-        rgb = cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA)
+        rgb = resize_to_width(read_rgb(path), width)
         kept = drop_duplicates(predict(model, rgb, detection.score_threshold, detection.mask_threshold),
                                detection.duplicate_mask_iou)
         scores[path.name] = [round(d.score, 4) for d in kept]
