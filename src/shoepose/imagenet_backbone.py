@@ -151,8 +151,13 @@ def efficientnet_lite_classifier(variant: str, pretrained: bool) -> tuple[nn.Mod
     return model, checkpoint
 
 
+def group_norm(channels: int, eps: float = 1e-5) -> nn.GroupNorm:
+    """GroupNorm with 32 groups, or the largest divisor of 32 that divides ``channels``."""
+    return nn.GroupNorm(math.gcd(32, channels), channels, eps=eps)
+
+
 def _group_norm_like(bn: nn.BatchNorm2d) -> nn.GroupNorm:
-    norm = nn.GroupNorm(math.gcd(32, bn.num_features), bn.num_features, eps=bn.eps)
+    norm = group_norm(bn.num_features, eps=bn.eps)
     with torch.no_grad():
         norm.weight.copy_(bn.weight)
         norm.bias.copy_(bn.bias)

@@ -26,7 +26,6 @@ import bisect
 import dataclasses
 import json
 import logging
-import math
 import time
 from dataclasses import dataclass
 from functools import partial
@@ -52,7 +51,7 @@ from shoepose.config import MaskRCNNConfig
 from shoepose.checkpoints import resume_checkpoint, save_checkpoint
 from shoepose.devices import start_distributed, torch_device
 from shoepose.errors import DataFileError
-from shoepose.imagenet_backbone import INPUT_MEAN, INPUT_STD, VARIANTS, EfficientNetLiteTrunk
+from shoepose.imagenet_backbone import INPUT_MEAN, INPUT_STD, VARIANTS, EfficientNetLiteTrunk, group_norm
 from shoepose.io.images import read_rgb
 from shoepose.io.torch_files import load_torch_file, save_torch_file
 
@@ -83,20 +82,15 @@ IMAGENET_MEAN, IMAGENET_STD = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)  # to
 # --------------------------------------------------------------------------- the network
 
 
-def _group_norm(channels: int) -> nn.GroupNorm:
-    """GroupNorm with 32 groups, or the largest divisor of 32 that divides ``channels``."""
-    return nn.GroupNorm(math.gcd(32, channels), channels)
-
-
 def _norm_layer(norm: str) -> Callable[[int], nn.Module]:
-    return {"group_norm": _group_norm, "batch_norm": nn.BatchNorm2d, "frozen_batch_norm": FrozenBatchNorm2d}[norm]
+    return {"group_norm": group_norm, "batch_norm": nn.BatchNorm2d, "frozen_batch_norm": FrozenBatchNorm2d}[norm]
 
 
 def _head_norm(norm: str) -> Callable[[int], nn.Module]:
     """The norm of the FPN and the mask head: batch norm with a trained trunk's batch norm, else group
     norm (a frozen trunk's statistics do not fit new layers; without a norm the pretrained maps'
     scale gives a mask loss of about 20 at the start)."""
-    return nn.BatchNorm2d if norm == "batch_norm" else _group_norm
+    return nn.BatchNorm2d if norm == "batch_norm" else group_norm
 
 
 class TrunkWithFPN(nn.Module):
