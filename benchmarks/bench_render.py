@@ -14,7 +14,7 @@ import numpy as np
 from common import write_result
 from shoepose.config import compose
 from shoepose.geometry.transforms import look_at
-from shoepose.synth.renderer import PlacedObject, SceneRenderer, random_light, random_table
+from shoepose.synth.renderer import MeshCasters, PlacedObject, SceneRenderer, random_light, random_table
 from shoepose.synth.scenes import camera_of, place_clutter
 from shoepose.synth.sensor import apply_depth_sensor
 from shoepose.synth.shoes import generate_shoe
@@ -36,7 +36,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     demo = compose(["profile=demo"])
     meshes = {i: generate_shoe(i, demo.objects.procedural) for i in range(1, 8)}
-    clutter = place_clutter(meshes, list(meshes), rng, demo.render_clutter)
+    clutter = place_clutter(meshes, list(meshes), rng, demo.render_clutter, MeshCasters())
     single = [PlacedObject(1, meshes[1], clutter[0].T_world_object)]
     rows = []
     for profile in ("paper", "demo"):

@@ -97,6 +97,32 @@ def test_clutter_visible_fractions_match_masks(rendered):
             np.testing.assert_array_equal(~np.isnan(coords[..., 0]), union)
 
 
+def test_distractors_hide_shoes_but_change_nothing_else_of_the_scene(rendered, tmp_path):
+    cfg, root, _, _ = rendered
+    busy_cfg = dataclasses.replace(cfg.render_clutter, distractors_range=[3, 3])
+    render_clutter_scenes(cfg.render, busy_cfg, root / "models", tmp_path / "clutter")
+    hidden_px = changed_px = 0
+    for plain_dir, busy_dir in zip(sorted((root / "clutter").iterdir()), sorted((tmp_path / "clutter").iterdir()), strict=True):
+        plain, busy = read_bop_scene(plain_dir), read_bop_scene(busy_dir)
+        assert plain.images.keys() == busy.images.keys()
+        for im_id, image in plain.images.items():
+            other = busy.images[im_id]
+            np.testing.assert_array_equal(image.T_camera_world, other.T_camera_world)
+            assert [gt.obj_id for gt in image.gts] == [gt.obj_id for gt in other.gts], "distractors are not annotated"
+            shoes = np.zeros(plain.mask(im_id, 0).shape, dtype=bool)
+            for g, (gt, gt_busy) in enumerate(zip(image.gts, other.gts)):
+                np.testing.assert_array_equal(gt.T_camera_model, gt_busy.T_camera_model)
+                np.testing.assert_array_equal(plain.mask(im_id, g), busy.mask(im_id, g))
+                visib, visib_busy = plain.mask_visib(im_id, g), busy.mask_visib(im_id, g)
+                assert not (visib_busy & ~visib).any()
+                hidden_px += int((visib & ~visib_busy).sum())
+                shoes |= visib
+            coords = read_object_coords(busy_dir / OBJECT_COORDS_DIR / f"{im_id:06d}.png")
+            assert not (~np.isnan(coords[..., 0]) & ~shoes).any(), "object coordinates only on the shoes"
+            changed_px += int((np.abs(plain.rgb(im_id).astype(int) - busy.rgb(im_id)).sum(axis=2) > 60)[~shoes].sum())
+    assert hidden_px > 0 and changed_px > 500
+
+
 def test_clutter_of_unknown_shoes_is_refused(rendered, tmp_path):
     cfg, root, _, _ = rendered
     with pytest.raises(DataFileError, match=r"models.*shoes \[1, 99\].*\[99\]"):

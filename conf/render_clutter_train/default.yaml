@@ -18,6 +18,7 @@ objects_range: ${render_clutter.objects_range}
 views_range: ${render_clutter.views_range}
 on_side_prob: ${render_clutter.on_side_prob}
 spread_m: ${render_clutter.spread_m}
+distractors_range: [1, 5]  # non-shoe objects per scene, never annotated
 orbit:
   distance_m_range: ${render_clutter.orbit.distance_m_range}
   elevation_deg_range: ${render_clutter.orbit.elevation_deg_range}

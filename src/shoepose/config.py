@@ -153,6 +153,7 @@ class RenderClutterConfig:
     stacked (BOP layout). ``render_clutter`` makes the test scenes; ``render_clutter_train`` makes
     Mask R-CNN training scenes of the same kind (its placement keys follow ``render_clutter``'s
     unless overridden), from other random draws and of the composite train split's shoes only.
+    Each scene also holds ``distractors_range`` unannotated non-shoe objects (drawn uniformly).
     """
 
     num_scenes: int = _bounded(ge=0, le=100000)
@@ -161,6 +162,7 @@ class RenderClutterConfig:
     seed: int = MISSING
     on_side_prob: float = _bounded(ge=0, le=1)
     spread_m: float = _bounded(gt=0, le=5)
+    distractors_range: list[int] = _range(ge=0, le=50)
     orbit: OrbitConfig = field(default_factory=OrbitConfig)
 
 

@@ -24,7 +24,7 @@ import numpy as np
 import open3d as o3d
 
 from shoepose.config import LightingConfig
-from shoepose.geometry.camera import PinholeCamera, camera_rays
+from shoepose.geometry.camera import PinholeCamera, camera_rays, project
 from shoepose.geometry.mesh import ObjectMesh
 from shoepose.geometry.transforms import invert_transform, rotate_vectors, transform_points
 from shoepose.synth.textures import TEXTURES
@@ -224,6 +224,29 @@ def _raycasting_scene(vertices_world: list[np.ndarray], triangles: list[np.ndarr
     return scene, ids
 
 
+class MeshCasters:
+    """Rays cast against one mesh at any pose, each mesh's scene built once in its object frame.
+
+    A world ray mapped into the object frame (its origin by ``T_object_world``, its direction
+    rotated) keeps its parameter t, so one bounding-volume hierarchy serves every pose of a mesh
+    and every scene that shows it: building one costs far more than casting a view's rays.
+    """
+
+    def __init__(self) -> None:
+        self._scenes: dict[int, tuple[ObjectMesh, o3d.t.geometry.RaycastingScene]] = {}  # the mesh keeps its id
+
+    def t_hit(self, mesh: ObjectMesh, T_world_object: np.ndarray, rays_world: np.ndarray) -> np.ndarray:
+        """(N,) float32 ray parameters of the first hits on ``mesh`` at ``T_world_object`` (4, 4) of
+        (N, 6) world rays (origin, direction); inf where a ray misses."""
+        if id(mesh) not in self._scenes:
+            self._scenes[id(mesh)] = (mesh, _raycasting_scene([mesh.vertices_m], [mesh.triangles])[0])
+        T_object_world = invert_transform(_check_transform("T_world_object", T_world_object))
+        rays = np.concatenate(
+            [transform_points(T_object_world, rays_world[:, :3]), rotate_vectors(T_object_world, rays_world[:, 3:])], axis=1
+        )
+        return self._scenes[id(mesh)][1].cast_rays(o3d.core.Tensor(rays.astype(np.float32)))["t_hit"].numpy()
+
+
 # --------------------------------------------------------------------------- the renderer
 
 
@@ -233,12 +256,20 @@ class SceneRenderer:
     objects: the placed objects, with distinct instance ids >= 1.
     table: the table top, or None for objects floating before the background.
     background_rgb: (3,) sRGB uint8 colour of pixels where nothing is hit.
+    casters: the silhouettes' ray casting, shared with other scenes of the same meshes (default:
+        this renderer's own).
 
     The scene is built once: every mesh in the world frame, and the objects' per-vertex world
     normals, linear-light albedo and object-frame positions for barycentric interpolation.
     """
 
-    def __init__(self, objects: list[PlacedObject], table: Table | None, background_rgb: tuple[int, int, int]) -> None:
+    def __init__(
+        self,
+        objects: list[PlacedObject],
+        table: Table | None,
+        background_rgb: tuple[int, int, int],
+        casters: MeshCasters | None = None,
+    ) -> None:
         ids = [o.instance_id for o in objects]
         if len(set(ids)) != len(ids):
             raise ValueError(f"objects: expected distinct instance ids, got {ids}")
@@ -276,7 +307,7 @@ class SceneRenderer:
         self._triangle_offset = np.zeros(len(self._instance_of_geometry), dtype=np.int64)
         self._instance_of_geometry[geometry_ids] = instances
         self._triangle_offset[geometry_ids[int(table is not None) :]] = triangle_offsets[:-1]
-        self._silhouette_scenes: dict[int, o3d.t.geometry.RaycastingScene] = {}
+        self._casters = casters if casters is not None else MeshCasters()
 
     def render(
         self,
@@ -378,14 +409,28 @@ class SceneRenderer:
     def silhouette(self, camera: PinholeCamera, T_world_camera: np.ndarray, instance_id: int) -> np.ndarray:
         """(H, W) bool: where object ``instance_id`` would be seen if nothing occluded it.
 
-        Ray casts a scene holding that object alone (built on first use and cached).
+        Ray casts that object alone (:class:`MeshCasters`), through the pixels of the box that its
+        projected vertices span (all of them when part of the object is behind the camera): a
+        triangle in front of the camera projects inside its corners' hull.
         """
         T_world_camera = _check_transform("T_world_camera", T_world_camera)
         if instance_id not in self._objects:
             raise ValueError(f"instance_id: expected one of {sorted(self._objects)}, got {instance_id}")
-        if instance_id not in self._silhouette_scenes:
-            placed = self._objects[instance_id]
-            vertices_world = transform_points(placed.T_world_object, placed.mesh.vertices_m)
-            self._silhouette_scenes[instance_id], _ = _raycasting_scene([vertices_world], [placed.mesh.triangles])
-        hits = self._silhouette_scenes[instance_id].cast_rays(o3d.core.Tensor(_world_rays(camera, T_world_camera)))
-        return np.isfinite(hits["t_hit"].numpy()).reshape(camera.height, camera.width)
+        placed = self._objects[instance_id]
+        silhouette = np.zeros((camera.height, camera.width), dtype=bool)
+        T_camera_object = invert_transform(T_world_camera) @ placed.T_world_object
+        uv, _ = project(camera, transform_points(T_camera_object, placed.mesh.vertices_m))
+        u0, v0, u1, v1 = 0, 0, camera.width - 1, camera.height - 1
+        if not np.isnan(uv).any():
+            u0, v0 = np.maximum(np.floor(uv.min(axis=0)).astype(int), 0)
+            u1, v1 = np.minimum(np.ceil(uv.max(axis=0)).astype(int), [camera.width - 1, camera.height - 1])
+            if u0 > u1 or v0 > v1:
+                return silhouette
+        rays = _world_rays(camera, T_world_camera).reshape(camera.height, camera.width, 6)[v0 : v1 + 1, u0 : u1 + 1]
+        t_hit = self._casters.t_hit(placed.mesh, placed.T_world_object, rays.reshape(-1, 6))
+        silhouette[v0 : v1 + 1, u0 : u1 + 1] = np.isfinite(t_hit).reshape(rays.shape[:2])
+        return silhouette
+        rays = _world_rays(camera, T_world_camera).reshape(camera.height, camera.width, 6)[v0 : v1 + 1, u0 : u1 + 1]
+        hits = self._silhouette_scenes[instance_id].cast_rays(o3d.core.Tensor(np.ascontiguousarray(rays).reshape(-1, 6)))
+        silhouette[v0 : v1 + 1, u0 : u1 + 1] = np.isfinite(hits["t_hit"].numpy()).reshape(rays.shape[:2])
+        return silhouette

@@ -28,7 +28,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import open3d as o3d
 from tqdm import tqdm
 
 from shoepose.config import OrbitConfig, RenderClutterConfig, RenderConfig, RenderSingleConfig
@@ -39,8 +38,9 @@ from shoepose.geometry.transforms import axis_angle_to_matrix, invert_transform,
 from shoepose.io.bop import BopGt, BopSceneWriter
 from shoepose.io.don import GROUND_TRUTH_DIR, DonSceneWriter, object_coords_name
 from shoepose.io.images import PartialFolder, write_depth_m, write_mask, write_object_coords, write_yaml
+from shoepose.synth.distractors import random_distractor
 from shoepose.synth.objects import load_objects
-from shoepose.synth.renderer import PlacedObject, SceneRenderer, random_light, random_table
+from shoepose.synth.renderer import MeshCasters, PlacedObject, SceneRenderer, random_light, random_table
 from shoepose.synth.sensor import apply_depth_sensor
 
 log = logging.getLogger(__name__)
@@ -66,54 +66,54 @@ def resting_rotation(rng: np.random.Generator, on_side_prob: float) -> np.ndarra
     return yaw
 
 
-def _support_scene(meshes_world: list[tuple[np.ndarray, np.ndarray]]) -> o3d.t.geometry.RaycastingScene:
-    scene = o3d.t.geometry.RaycastingScene()
-    for vertices, triangles in meshes_world:
-        scene.add_triangles(
-            o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(triangles.astype(np.uint32))
-        )
-    return scene
-
-
-def _vertical_gaps_m(
-    from_vertices: np.ndarray, scene: o3d.t.geometry.RaycastingScene, direction_z: float
-) -> np.ndarray:
-    rays = np.zeros((len(from_vertices), 6), dtype=np.float32)
-    rays[:, :3] = from_vertices
+def _vertical_rays(from_points_m: np.ndarray, direction_z: float) -> np.ndarray:
+    rays = np.zeros((len(from_points_m), 6))
+    rays[:, :3] = from_points_m
     rays[:, 5] = direction_z
-    return scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+    return rays
 
 
-def drop_height_m(
-    vertices_m: np.ndarray, triangles: np.ndarray, supports: list[tuple[np.ndarray, np.ndarray]]
-) -> float:
-    """How far (m) the shoe with world-frame ``vertices_m`` (V, 3) can fall straight down.
+def _inside_xy_box(points_m: np.ndarray, box_points_m: np.ndarray) -> np.ndarray:
+    """(N,) bool: which of ``points_m`` (N, 3) lie within the (x, y) bounding box of ``box_points_m``."""
+    low, high = box_points_m[:, :2].min(axis=0), box_points_m[:, :2].max(axis=0)
+    return np.all((points_m[:, :2] >= low) & (points_m[:, :2] <= high), axis=1)
 
-    It falls until it touches the table (z = 0) or one of the ``supports`` (world-frame
-    ``(vertices, triangles)`` of the shoes already placed). Contact is found both ways: rays down
-    from the falling shoe's vertices onto the supports, and rays up from the supports' vertices
-    onto the falling shoe, so neither a vertex nor a face of either passes through the other;
-    the error is bounded by the meshes' vertex spacing.
+
+def drop_height_m(mesh: ObjectMesh, T_world_object: np.ndarray, supports: list[PlacedObject], casters: MeshCasters) -> float:
+    """How far (m) ``mesh`` at ``T_world_object`` (4, 4) can fall straight down.
+
+    It falls until it touches the table (z = 0) or one of the ``supports`` (the objects already
+    placed). Contact is found both ways: rays down from the falling mesh's vertices onto each
+    support, and rays up from each support's vertices onto the falling mesh, so neither a vertex
+    nor a face of either passes through the other; the error is bounded by the meshes' vertex
+    spacing. Only the vertices inside the other's (x, y) bounding box cast rays: the others cannot
+    hit it.
     """
-    gap = float(vertices_m[:, 2].min())
-    if supports:
-        down = _vertical_gaps_m(vertices_m, _support_scene(supports), -1.0)
-        support_vertices = np.concatenate([v for v, _ in supports])
-        up = _vertical_gaps_m(support_vertices, _support_scene([(vertices_m, triangles)]), 1.0)
-        gap = min(gap, float(np.min(down, initial=np.inf)), float(np.min(up, initial=np.inf)))
+    vertices = transform_points(T_world_object, mesh.vertices_m)
+    gap = float(vertices[:, 2].min())
+    for support in supports:
+        support_vertices = transform_points(support.T_world_object, support.mesh.vertices_m)
+        falling = vertices[_inside_xy_box(vertices, support_vertices)]
+        rising = support_vertices[_inside_xy_box(support_vertices, vertices)]
+        if len(falling):
+            down = casters.t_hit(support.mesh, support.T_world_object, _vertical_rays(falling, -1.0))
+            gap = min(gap, float(down.min()))
+        if len(rising):
+            gap = min(gap, float(casters.t_hit(mesh, T_world_object, _vertical_rays(rising, 1.0)).min()))
     return gap
 
 
 def drop_onto(
-    mesh: ObjectMesh, R_world_object: np.ndarray, xy_m: np.ndarray, supports: list[tuple[np.ndarray, np.ndarray]]
+    mesh: ObjectMesh, R_world_object: np.ndarray, xy_m: np.ndarray, supports: list[PlacedObject], casters: MeshCasters
 ) -> np.ndarray:
     """``T_world_object`` of ``mesh`` turned by ``R_world_object``, dropped at ``xy_m`` onto the supports."""
     rotated = mesh.vertices_m @ R_world_object.T
-    top_of_supports = max([float(v[:, 2].max()) for v, _ in supports], default=0.0)
+    top_of_supports = max(
+        [float(transform_points(p.T_world_object, p.mesh.vertices_m)[:, 2].max()) for p in supports], default=0.0
+    )
     start_z = top_of_supports + 0.01 - rotated[:, 2].min()
     T = make_transform(R_world_object, [xy_m[0], xy_m[1], start_z])
-    fall = drop_height_m(transform_points(T, mesh.vertices_m), mesh.triangles, supports)
-    T[2, 3] -= fall
+    T[2, 3] -= drop_height_m(mesh, T, supports, casters)
     return T
 
 
@@ -181,7 +181,7 @@ def _render_single_scene(
 ) -> None:
     camera = camera_of(render)
     xy = rng.uniform(-0.1, 0.1, 2)
-    T_world_object = drop_onto(mesh, resting_rotation(rng, cfg.on_side_prob), xy, [])
+    T_world_object = drop_onto(mesh, resting_rotation(rng, cfg.on_side_prob), xy, [], MeshCasters())
     centre = transform_points(T_world_object, np.zeros((1, 3)))[0]
     renderer = SceneRenderer(
         [PlacedObject(1, mesh, T_world_object)], random_table(render.table_size_m, rng), tuple(render.background_rgb)
@@ -246,18 +246,34 @@ def _metrics(counts: _Counts) -> dict[str, float]:
 
 
 def place_clutter(
-    meshes: dict[int, ObjectMesh], obj_ids: list[int], rng: np.random.Generator, cfg: RenderClutterConfig
+    meshes: dict[int, ObjectMesh], obj_ids: list[int], rng: np.random.Generator, cfg: RenderClutterConfig,
+    casters: MeshCasters,
 ) -> list[PlacedObject]:
     """Drop the shoes ``obj_ids`` one by one around the origin; instance k is ``obj_ids[k - 1]``."""
     placed: list[PlacedObject] = []
-    supports: list[tuple[np.ndarray, np.ndarray]] = []
     for k, obj_id in enumerate(obj_ids, start=1):
         mesh = meshes[obj_id]
         xy = rng.normal(0.0, cfg.spread_m, 2)
-        T_world_object = drop_onto(mesh, resting_rotation(rng, cfg.on_side_prob), xy, supports)
-        placed.append(PlacedObject(k, mesh, T_world_object))
-        supports.append((transform_points(T_world_object, mesh.vertices_m), mesh.triangles))
+        placed.append(PlacedObject(k, mesh, drop_onto(mesh, resting_rotation(rng, cfg.on_side_prob), xy, placed, casters)))
     return placed
+
+
+def place_distractors(
+    shoes: list[PlacedObject], rng: np.random.Generator, cfg: RenderClutterConfig, casters: MeshCasters
+) -> list[PlacedObject]:
+    """Drop ``cfg.distractors_range`` distractors (:mod:`shoepose.synth.distractors`) after the shoes.
+
+    They fall onto the table and the shoes at points spread twice as wide as the shoes', with
+    instance ids after the shoes'. ``rng`` is a stream of its own, so the shoes, the cameras and the
+    lights of a scene are the same with distractors or without.
+    """
+    low, high = cfg.distractors_range
+    placed = list(shoes)
+    for _ in range(int(rng.integers(low, high + 1))):
+        mesh = random_distractor(rng)
+        xy = rng.normal(0.0, 2 * cfg.spread_m, 2)
+        placed.append(PlacedObject(len(placed) + 1, mesh, drop_onto(mesh, np.eye(3), xy, placed, casters)))
+    return placed[len(shoes) :]
 
 
 def _render_clutter_scene(
@@ -267,14 +283,18 @@ def _render_clutter_scene(
     render: RenderConfig,
     cfg: RenderClutterConfig,
     rng: np.random.Generator,
+    distractor_rng: np.random.Generator,
+    casters: MeshCasters,
     counts: _Counts,
 ) -> list[float]:
     camera = camera_of(render)
     n = int(rng.integers(cfg.objects_range[0], cfg.objects_range[1] + 1))
     obj_ids = [int(i) for i in rng.choice(ids, size=n, replace=n > len(ids))]
-    placed = place_clutter(meshes, obj_ids, rng, cfg)
+    placed = place_clutter(meshes, obj_ids, rng, cfg, casters)
     centre = np.mean([p.T_world_object[:3, 3] for p in placed], axis=0)
-    renderer = SceneRenderer(placed, random_table(render.table_size_m, rng), tuple(render.background_rgb))
+    distractors = place_distractors(placed, distractor_rng, cfg, casters)
+    table = random_table(render.table_size_m, rng)
+    renderer = SceneRenderer(placed + distractors, table, tuple(render.background_rgb), casters)
     num_views = int(rng.integers(cfg.views_range[0], cfg.views_range[1] + 1))
     visible_fractions = []
     with BopSceneWriter(scene_dir) as writer:
@@ -297,6 +317,7 @@ def _render_clutter_scene(
                 visible,
             )
             write_depth_m(writer.partial_dir / CLEAN_DEPTH_DIR / f"{im_id:06d}.png", out.depth_m)
+            out.object_coords_m[out.instance_id > len(placed)] = np.nan  # the shoes' coordinates only
             write_object_coords(writer.partial_dir / OBJECT_COORDS_DIR / f"{im_id:06d}.png", out.object_coords_m)
             visible_fractions += [entry["visib_fract"] for entry in info]
             counts.frames += 1
@@ -321,11 +342,13 @@ def render_clutter_scenes(
         raise DataFileError(models_dir, f"expected models for the shoes {ids}, found none for {unknown or ids}")
     seeds = np.random.SeedSequence(cfg.seed).spawn(cfg.num_scenes)
     counts = _Counts()
+    casters = MeshCasters()
     visible_fractions: list[float] = []
     with PartialFolder(out_dir) as partial_dir:
         for s in tqdm(range(cfg.num_scenes), desc=f"render {Path(out_dir).name}", unit="scene"):
+            scene_rng, distractor_rng = np.random.default_rng(seeds[s]), np.random.default_rng(seeds[s].spawn(1)[0])
             visible_fractions += _render_clutter_scene(
-                partial_dir / f"{s:06d}", meshes, ids, render, cfg, np.random.default_rng(seeds[s]), counts
+                partial_dir / f"{s:06d}", meshes, ids, render, cfg, scene_rng, distractor_rng, casters, counts
             )
     metrics = _metrics(counts)
     metrics["mean_visible_fraction"] = float(np.mean(visible_fractions)) if visible_fractions else 0.0
