@@ -1,7 +1,10 @@
 """Which Mask R-CNN backbone and schedule: each setting of ``SETTINGS`` trained on the demo's data, scored.
 
-Each setting is a list of Hydra overrides on top of the ``demo`` profile. It trains on the demo's composite train split (a setting that changes ``composite_coco`` first writes
-its own composites from the demo's rendered scenes), then is scored as ``eval_maskrcnn`` scores: COCO
+Each setting is a list of Hydra overrides on top of the ``demo`` profile. It trains on the demo's
+composite train split; a setting whose ``render_clutter_train`` differs from the one the demo's
+scenes were rendered with (``results/demo/config.yaml``) first renders its own training clutter, and
+one that changes either that or ``composite_coco`` writes its own composites from the demo's
+single-shoe scenes. Then it is scored as ``eval_maskrcnn`` scores: COCO
 AP on the composite val set and on the rendered clutter scenes, inference time, and the detections
 on the shoe-free frames of ``../shared/realdata/RGBD/color`` when that folder is there. Reports
 seconds per training iteration and the whole training's wall time.
@@ -23,8 +26,11 @@ import time
 from pathlib import Path
 
 from common import DEMO_RESULTS, RESULTS_DIR, write_result
-from shoepose.config import compose
-from shoepose.segmentation.composites import composite_coco
+from omegaconf import OmegaConf
+
+from shoepose.config import as_dict, compose
+from shoepose.segmentation.composites import composite_coco, train_object_ids
+from shoepose.synth.scenes import render_clutter_scenes
 from shoepose.segmentation.maskrcnn import train_maskrcnn
 from shoepose.segmentation.maskrcnn_eval import evaluate_maskrcnn
 
@@ -40,18 +46,26 @@ SETTINGS = {
     "lite0_frozen3_600_photos": [*SHORT, "composite_coco.photo_negatives=600"],
     "lite0_frozen3_600_negatives3000": [*SHORT, "composite_coco.photo_negatives=3000"],
     "demo": [],
+    "demo_no_distractors": ["render_clutter_train.distractors_range=[0,0]"],
 }
 KEPT = ("AP", "AP50", "AP75")
 
 
+def _demo_section(name: str) -> dict:
+    """The config section ``name`` that the demo's results were made with."""
+    return OmegaConf.to_container(OmegaConf.load(DEMO_RESULTS.results_dir / "config.yaml")[name], resolve=True)
+
+
 def run_setting(overrides: list[str], tmp: Path) -> dict:
     cfg = compose(["profile=demo", *overrides])
-    coco_dir = DEMO_RESULTS.coco_dir
-    if cfg.composite_coco != compose(["profile=demo"]).composite_coco:
+    clutter_dir, coco_dir = DEMO_RESULTS.clutter_train_scenes_dir, DEMO_RESULTS.coco_dir
+    if as_dict(cfg.render_clutter_train) != _demo_section("render_clutter_train"):
+        clutter_dir = tmp / "clutter_train"
+        obj_ids = train_object_ids(DEMO_RESULTS.single_scenes_dir, cfg.composite_coco.val_scene_fraction)
+        render_clutter_scenes(cfg.render, cfg.render_clutter_train, DEMO_RESULTS.models_dir, clutter_dir, obj_ids)
+    if clutter_dir != DEMO_RESULTS.clutter_train_scenes_dir or as_dict(cfg.composite_coco) != _demo_section("composite_coco"):
         coco_dir = tmp / "coco"
-        composite_coco(
-            DEMO_RESULTS.single_scenes_dir, cfg.composite_coco, coco_dir, DEMO_RESULTS.clutter_train_scenes_dir
-        )
+        composite_coco(DEMO_RESULTS.single_scenes_dir, cfg.composite_coco, coco_dir, clutter_dir)
     eval_cfg = cfg.eval_maskrcnn
     if SHOE_FREE_DIR.is_dir():
         eval_cfg = dataclasses.replace(eval_cfg, shoe_free_dir=str(SHOE_FREE_DIR))

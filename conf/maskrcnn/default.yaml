@@ -22,7 +22,7 @@ mask_head_channels: [128, 128]
 box_head_dim: 256
 roi_sampling_ratio: 2
 rpn_batch_size_per_image: 256
-rpn_post_nms_top_n_train: 2000
+rpn_post_nms_top_n_train: 1000  # proposals kept per training image after NMS
 rpn_post_nms_top_n_test: 100
 checkpoint_every: 100
 log_every: 10
