@@ -54,6 +54,7 @@ from shoepose.descriptors.training import (
 )
 from shoepose.errors import ConfigError, DataFileError
 from shoepose.geometry.transforms import make_transform
+from shoepose.imagenet_backbone import imagenet_checkpoint
 from shoepose.io.don import GROUND_TRUTH_DIR, read_don_scene
 from shoepose.io.images import read_object_coords
 from shoepose.synth.objects import make_objects
@@ -323,6 +324,39 @@ def test_network_gives_a_descriptor_per_pixel_and_takes_a_local_backbone(decoder
         descriptors = model(torch.rand(2, 3, 61, 83))  # not a multiple of any stride
     channels = descriptor_channels(cfg.descriptor_dim, cfg.object_coordinates)
     assert descriptors.shape == (2, channels, 61, 83) and torch.isfinite(descriptors).all()
+
+
+LITE0_IMAGENET = ("descriptors.backbone=efficientnet_lite0", "descriptors.weights=imagenet")
+
+
+def test_an_imagenet_lite_network_starts_from_the_checkpoint_and_its_file_rebuilds_it(tmp_path):
+    cfg = _descriptors(*LITE0_IMAGENET, "descriptors.trainable_layers=2")
+    state = torch.load(imagenet_checkpoint("efficientnet_lite0").path, weights_only=True)
+    model = build_descriptor_net(cfg)
+    body = model.body.state_dict()
+    torch.testing.assert_close(body["blocks.3._expand_conv.weight"], state["_blocks.3._expand_conv.weight"])
+    torch.testing.assert_close(body["blocks.3._bn0.running_var"], state["_blocks.3._bn0.running_var"])
+    trained = {name for name, p in model.body.named_parameters() if p.requires_grad}
+    assert trained and all(not name.startswith("stem") for name in trained)  # only the stride-16 and -32 groups
+    assert all(p.requires_grad for p in model.lateral.parameters())
+    save_descriptor_net(tmp_path / "model.pt", model, cfg)
+    loaded = load_descriptor_net(tmp_path / "model.pt", expected_cfg=cfg)
+    rgb = torch.rand(1, 3, 64, 80)
+    with torch.no_grad():
+        expected = model.eval()(rgb)
+        assert expected.shape == (1, descriptor_channels(cfg.descriptor_dim, cfg.object_coordinates), 64, 80)
+        torch.testing.assert_close(loaded(rgb), expected)
+    scratch = build_descriptor_net(dataclasses.replace(cfg, weights=None))
+    assert not torch.allclose(scratch.body.state_dict()["stem.0.weight"], state["_conv_stem.weight"])
+
+
+def test_imagenet_descriptor_settings_that_cannot_be_built_are_named():
+    with pytest.raises(ValueError, match="descriptors.weights = imagenet.*resnet18"):
+        build_descriptor_net(_descriptors("descriptors.backbone=resnet18", "descriptors.weights=imagenet"))
+    with pytest.raises(ValueError, match="decoder: efficientnet_lite0 has no dilated form"):
+        build_descriptor_net(_descriptors(*LITE0_IMAGENET, "descriptors.decoder=dilated"))
+    with pytest.raises(ValueError, match="descriptors.weights: efficientnet_lite0 starts from imagenet or null"):
+        build_descriptor_net(_descriptors("descriptors.backbone=efficientnet_lite0", "descriptors.weights=/some/resnet.pt"))
 
 
 def test_a_model_file_from_before_object_coordinates_is_a_network_without_them(tmp_path):

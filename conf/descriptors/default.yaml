@@ -34,6 +34,7 @@ decoder: fpn
 descriptor_dim: 3
 crop_size: 160
 weights: null
+trainable_layers: 5  # EfficientNet-Lite stride groups trained (of 5, from the deepest)
 val_scenes: 4
 iterations: 2000
 batch_size: 1

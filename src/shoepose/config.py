@@ -282,14 +282,16 @@ class PairMixConfig:
 class DescriptorsConfig:
     """Group ``descriptors``: the Dense Object Net and its training (train_descriptors).
 
-    The network: a ResNet (``backbone``) run fully convolutionally to output stride 8, a 1x1 head to
-    ``descriptor_dim`` channels, bilinearly upsampled to the input size. ``crop_size`` > 0: the
+    The network: a ResNet or an EfficientNet-Lite (``backbone``) run fully convolutionally to output
+    stride 8, a 1x1 head to ``descriptor_dim`` channels, bilinearly upsampled to the input size. ``crop_size`` > 0: the
     network sees each object as the square crop of its mask's box resampled to ``crop_size`` pixels
     (:mod:`shoepose.descriptors.crops`), in training and at inference; 0: whole images (DON's).
     ``decoder``: ``dilated``
     (DON's: layers 3 and 4 dilated, stride 8 throughout) or ``fpn`` (layers at their own strides,
-    a top-down sum of strides 32, 16 and 8). ``weights``: null trains
-    from scratch; a path to a local torchvision ImageNet ResNet state dict initialises the backbone.
+    a top-down sum of strides 32, 16 and 8; the only one of EfficientNet-Lite). ``weights``: null
+    trains from scratch; ``imagenet`` starts an EfficientNet-Lite from the ImageNet checkpoint its
+    package ships (batch norms frozen, the last ``trainable_layers`` of its five stride groups
+    trained); a path to a local torchvision ImageNet ResNet state dict initialises a ResNet.
     Training: Adam (``base_lr``, ``weight_decay``), lr x ``lr_decay`` every ``lr_decay_every``
     iterations, ``batch_size`` image pairs per iteration. The last ``val_scenes`` single-shoe scenes
     (held-out shoes) are never trained on. Pairs: two views of one scene whose cameras are at least
@@ -308,11 +310,12 @@ class DescriptorsConfig:
     ``crop_size`` > 0 the crop box is jittered in size and position.
     """
 
-    backbone: str = _choice("resnet18", "resnet34", "resnet50")
+    backbone: str = _choice("resnet18", "resnet34", "resnet50", "efficientnet_lite0", "efficientnet_lite1", "efficientnet_lite2")
     decoder: str = _choice("dilated", "fpn")
     descriptor_dim: int = _bounded(ge=1, le=512)
     crop_size: int = _bounded(ge=0, le=4096)
     weights: Optional[str] = MISSING
+    trainable_layers: int = _bounded(ge=0, le=5)
     val_scenes: int = _bounded(ge=1)
     iterations: int = _bounded(ge=1, le=10_000_000)
     batch_size: int = _bounded(ge=1, le=256)

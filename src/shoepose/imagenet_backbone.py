@@ -34,6 +34,7 @@ from torchvision.ops.misc import FrozenBatchNorm2d
 
 from shoepose.errors import DataFileError
 
+IMAGENET = "imagenet"  # the weights setting of both networks that names a variant's ImageNet checkpoint
 INPUT_MEAN = (127 / 255,) * 3
 INPUT_STD = (128 / 255,) * 3
 STRIDE_GROUPS = (2, 4, 8, 16, 32)

@@ -9,8 +9,9 @@ Conventions, stated once:
   trained on object crops (``crop_size`` > 0) describes the pixels of one object's crop box and is
   NaN elsewhere (:func:`compute_descriptors`).
   Batched tensors are (B, 3, H, W) in, (B, D, H, W) out.
-- The network normalises its input itself, with DON's image statistics (``DON_IMAGE_MEAN``,
-  ``DON_IMAGE_STD``, per channel, of RGB in [0, 1]), so callers pass raw [0, 1] RGB.
+- The network normalises its input itself, so callers pass raw [0, 1] RGB: a ResNet with DON's
+  image statistics (``DON_IMAGE_MEAN``, ``DON_IMAGE_STD``, per channel, of RGB in [0, 1]), an
+  EfficientNet-Lite with those its ImageNet weights expect (:mod:`shoepose.imagenet_backbone`).
 - Files: ``model.pt`` is ``{"config": dict, "state_dict": ...}``, loadable with
   ``torch.load(..., weights_only=True)``.
 """
@@ -30,6 +31,7 @@ from torch.nn import functional as F
 from shoepose.config import DescriptorsConfig
 from shoepose.descriptors.crops import crop_image, crop_to_image, mask_box
 from shoepose.errors import DataFileError
+from shoepose.imagenet_backbone import IMAGENET, INPUT_MEAN, INPUT_STD, VARIANTS, EfficientNetLiteTrunk
 from shoepose.io.torch_files import load_torch_file, save_torch_file
 
 # the mean and standard deviation of RGB in [0, 1] over DON's training images (its constants.py)
@@ -38,6 +40,7 @@ DON_IMAGE_STD = (0.24336038529872894, 0.2987397611141205, 0.31875079870224)
 FPN_CHANNELS = 128
 # settings that change the network or what it computes: a model file must agree on all of them
 ARCHITECTURE_KEYS = ("backbone", "decoder", "descriptor_dim", "crop_size", "object_coordinates")
+FPN_STRIDES = (8, 16, 32)  # the maps the fpn decoder sums
 COORDINATE_CHANNELS = 3  # the object-coordinate channels after the descriptor_dim contrastive ones
 
 
@@ -47,35 +50,47 @@ def descriptor_channels(descriptor_dim: int, object_coordinates: bool) -> int:
 
 
 class DenseDescriptorNet(nn.Module):
-    """A ResNet to stride-8 features, a 1x1 head to D channels, bilinear upsampling to the input size.
+    """A backbone to stride-8 features, a 1x1 head to D channels, bilinear upsampling to the input size.
 
     D = ``descriptor_dim``, plus :data:`COORDINATE_CHANNELS` with ``object_coordinates``.
 
-    ``decoder="dilated"`` (DON's): layers 3 and 4 dilated, so every layer after layer 2 runs at
-    stride 8. ``decoder="fpn"``: the layers keep their strides (8, 16, 32 for layers 2-4); 1x1
-    lateral convs to ``FPN_CHANNELS``, a top-down sum with bilinear upsampling, one 3x3 conv.
+    ``backbone``: a torchvision ResNet, or an EfficientNet-Lite (:data:`VARIANTS`; ``fpn`` only)
+    whose ImageNet weights load with ``pretrained``, with ``trunk_norm`` (see
+    :class:`~shoepose.imagenet_backbone.EfficientNetLiteTrunk`) and its last ``trainable_layers``
+    stride groups trained. ``decoder="dilated"`` (DON's): ResNet
+    layers 3 and 4 dilated, so every layer after layer 2 runs at stride 8. ``decoder="fpn"``: the
+    maps at :data:`FPN_STRIDES`, 1x1 lateral convs to ``FPN_CHANNELS``, a top-down sum with
+    bilinear upsampling, one 3x3 conv.
 
     ``forward`` takes (B, 3, H, W) float RGB in [0, 1] and returns (B, D, H, W) descriptors.
     """
 
     def __init__(
         self, backbone: str, descriptor_dim: int, decoder: str = "dilated", crop_size: int = 0,
-        object_coordinates: bool = False,
+        object_coordinates: bool = False, trunk_norm: str = "batch_norm", pretrained: bool = False,
+        trainable_layers: int = 5,
     ) -> None:
         super().__init__()
         self.crop_size = crop_size
         channels = descriptor_channels(descriptor_dim, object_coordinates)
         if decoder not in ("dilated", "fpn"):
             raise ValueError(f"decoder: expected 'dilated' or 'fpn', got {decoder!r}")
-        resnet = _dilated_resnet(backbone) if decoder == "dilated" else getattr(torchvision.models, backbone)(weights=None)
+        if backbone in VARIANTS and decoder != "fpn":
+            raise ValueError(f"decoder: {backbone} has no dilated form; expected 'fpn', got {decoder!r}")
+        if pretrained and backbone not in VARIANTS:
+            raise ValueError(f"pretrained: ImageNet weights ship for {sorted(VARIANTS)}, not {backbone}")
         self.decoder = decoder
-        self.body = nn.Sequential(
-            resnet.conv1, resnet.bn1, resnet.relu, resnet.maxpool, resnet.layer1, resnet.layer2, resnet.layer3, resnet.layer4
-        )
-        if decoder == "dilated":
-            self.head = nn.Conv2d(resnet.fc.in_features, channels, kernel_size=1)
+        mean, std = DON_IMAGE_MEAN, DON_IMAGE_STD
+        if backbone in VARIANTS:
+            self.body = EfficientNetLiteTrunk(backbone, pretrained, FPN_STRIDES, trainable_layers, trunk_norm)
+            widths, mean, std = self.body.channels, INPUT_MEAN, INPUT_STD
         else:
+            resnet = _dilated_resnet(backbone) if decoder == "dilated" else getattr(torchvision.models, backbone)(weights=None)
+            self.body = _ResNetBody(resnet, all_strides=decoder == "fpn")
             widths = [planes * resnet.layer1[0].expansion for planes in (128, 256, 512)]  # layers 2-4
+        if decoder == "dilated":
+            self.head = nn.Conv2d(widths[-1], channels, kernel_size=1)
+        else:
             self.lateral = nn.ModuleList(nn.Conv2d(width, FPN_CHANNELS, kernel_size=1) for width in widths)
             self.smooth = nn.Sequential(
                 nn.Conv2d(FPN_CHANNELS, FPN_CHANNELS, kernel_size=3, padding=1, bias=False),
@@ -83,27 +98,39 @@ class DenseDescriptorNet(nn.Module):
                 nn.ReLU(inplace=True),
             )
             self.head = nn.Conv2d(FPN_CHANNELS, channels, kernel_size=1)
-        self.register_buffer("mean", torch.tensor(DON_IMAGE_MEAN).view(1, 3, 1, 1), persistent=False)
-        self.register_buffer("std", torch.tensor(DON_IMAGE_STD).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("mean", torch.tensor(mean).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(std).view(1, 3, 1, 1), persistent=False)
 
     def forward(self, rgb: torch.Tensor) -> torch.Tensor:
         if rgb.ndim != 4 or rgb.shape[1] != 3:
             raise ValueError(f"expected a (B, 3, H, W) image batch, got shape {tuple(rgb.shape)}")
-        x = (rgb - self.mean) / self.std
-        if self.decoder == "dilated":
-            features = self.body(x)
-        else:
-            stages = []
-            for i, module in enumerate(self.body):
-                x = module(x)
-                if i >= 5:  # layers 2, 3, 4
-                    stages.append(x)
+        stages = list(self.body((rgb - self.mean) / self.std).values())
+        features = stages[-1]
+        if self.decoder == "fpn":
             features = self.lateral[-1](stages[-1])
             for lateral, stage in zip(reversed(self.lateral[:-1]), reversed(stages[:-1])):
                 upsampled = F.interpolate(features, size=stage.shape[-2:], mode="bilinear", align_corners=False)
                 features = lateral(stage) + upsampled
             features = self.smooth(features)
         return F.interpolate(self.head(features), size=rgb.shape[-2:], mode="bilinear", align_corners=False)
+
+
+class _ResNetBody(nn.Sequential):
+    """A ResNet's stem and layers 1-4; returns the maps of layers 2-4 (``all_strides``) or layer 4's."""
+
+    def __init__(self, resnet: torchvision.models.ResNet, all_strides: bool) -> None:
+        super().__init__(
+            resnet.conv1, resnet.bn1, resnet.relu, resnet.maxpool, resnet.layer1, resnet.layer2, resnet.layer3, resnet.layer4
+        )
+        self.all_strides = all_strides
+
+    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        stages = {}
+        for i, module in enumerate(self):
+            x = module(x)
+            if i >= 5 and (self.all_strides or i == 7):  # layers 2, 3, 4
+                stages[str(len(stages))] = x
+        return stages
 
 
 def _dilated_resnet(backbone: str) -> torchvision.models.ResNet:
@@ -128,12 +155,32 @@ def _dilated_resnet(backbone: str) -> torchvision.models.ResNet:
 
 
 def build_descriptor_net(cfg: DescriptorsConfig) -> DenseDescriptorNet:
-    """The network of ``cfg``; ``cfg.weights`` (a local torchvision ImageNet ResNet file) initialises
-    the backbone when given. Nothing is ever downloaded."""
-    model = DenseDescriptorNet(cfg.backbone, cfg.descriptor_dim, cfg.decoder, cfg.crop_size, cfg.object_coordinates)
-    if cfg.weights is not None:
+    """The network of ``cfg``. ``cfg.weights``: ``imagenet`` starts an EfficientNet-Lite from the
+    ImageNet checkpoint its package ships (checked, :mod:`shoepose.imagenet_backbone`); a path to a
+    local torchvision ImageNet ResNet file initialises a ResNet; None is a random start. Nothing is
+    ever downloaded."""
+    if cfg.weights == IMAGENET and cfg.backbone not in VARIANTS:
+        raise ValueError(
+            f"descriptors.weights = imagenet: ImageNet weights ship for {sorted(VARIANTS)}, not {cfg.backbone}; "
+            "give a local checkpoint path instead"
+        )
+    if cfg.weights not in (None, IMAGENET) and cfg.backbone in VARIANTS:
+        raise ValueError(f"descriptors.weights: {cfg.backbone} starts from imagenet or null, got {cfg.weights!r}")
+    model = _network(dataclasses.asdict(cfg), pretrained=cfg.weights == IMAGENET)
+    if cfg.weights not in (None, IMAGENET):
         _load_backbone(model, Path(cfg.weights))
     return model
+
+
+def _network(cfg: dict[str, Any], pretrained: bool) -> DenseDescriptorNet:
+    """The architecture of ``cfg`` (a config as a dict, or a model file's stored one); the trunk's
+    ImageNet weights loaded with ``pretrained``. A trunk that started from ImageNet keeps its batch
+    norms frozen, so a stored network is rebuilt with frozen ones whenever its weights were ``imagenet``."""
+    return DenseDescriptorNet(
+        cfg["backbone"], cfg["descriptor_dim"], cfg["decoder"], cfg["crop_size"], cfg["object_coordinates"],
+        trunk_norm="frozen_batch_norm" if cfg["weights"] == IMAGENET else "batch_norm",
+        pretrained=pretrained, trainable_layers=cfg["trainable_layers"],
+    )
 
 
 def _load_backbone(model: DenseDescriptorNet, path: Path) -> None:
@@ -161,12 +208,13 @@ def load_descriptor_net(path: Path, expected_cfg: DescriptorsConfig | None = Non
 
     DataFileError when the file is missing or corrupt, or was trained with another architecture
     (:data:`ARCHITECTURE_KEYS`) than ``expected_cfg`` (the message names them). A file written
-    before ``object_coordinates`` existed is a network without them.
+    before ``object_coordinates`` or ``trainable_layers`` existed is a network without the one and
+    with every stride group trained.
     """
     stored = load_torch_file(path)
     config, state = stored.get("config"), stored.get("state_dict")
     if isinstance(config, dict):
-        config = {"object_coordinates": False} | config
+        config = {"object_coordinates": False, "trainable_layers": 5} | config
     if not isinstance(config, dict) or not isinstance(state, dict) or not all(k in config for k in ARCHITECTURE_KEYS):
         raise DataFileError(path, f"expected {{'config': dict with {list(ARCHITECTURE_KEYS)}, 'state_dict': dict}}")
     if expected_cfg is not None:
@@ -176,10 +224,7 @@ def load_descriptor_net(path: Path, expected_cfg: DescriptorsConfig | None = Non
         ]
         if differing:
             raise DataFileError(path, f"descriptor network was trained with another architecture: {', '.join(differing)}")
-    model = DenseDescriptorNet(
-        config["backbone"], config["descriptor_dim"], config["decoder"], config["crop_size"],
-        config["object_coordinates"],
-    )
+    model = _network(config, pretrained=False)
     try:
         model.load_state_dict(state)
     except RuntimeError as error:

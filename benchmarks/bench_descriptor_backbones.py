@@ -1,0 +1,74 @@
+"""Which descriptor backbone: each setting of ``SETTINGS`` trained on the demo's scenes, scored.
+
+Each setting is a list of Hydra overrides on top of the ``demo`` profile. It trains the descriptor
+network and colours the demo's template with it (``bench_object_coordinates.trained_results``),
+then scores it as the DAG does: ``eval_descriptors``' best-match pixel errors on the held-out
+scenes (within a scene and across instances), the report's Table III (multi-link, median ms per
+registration), and multi-link on the first 30 images of the validation scenes with the true masks
+and with the demo's Mask R-CNN + SLIC masks (10 deg / 2 cm). Reports the wall time of the training and the template.
+
+Needs the demo's shoes, scenes, Mask R-CNN and SLIC search (``make demo``); it says so and writes
+nothing when they are absent. Run: ``.venv/bin/python benchmarks/bench_descriptor_backbones.py
+[NAME ...]`` (the named settings only; each result is merged into
+``benchmarks/results/descriptor_backbones.json``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from bench_don_registration import validation_set
+from bench_object_coordinates import NEEDED, table3_row, trained_results, validation_row
+from common import RESULTS_DIR, write_result
+from shoepose.config import compose
+from shoepose.descriptors.evaluation import evaluate_descriptors
+
+SETTINGS = {
+    "resnet18_scratch": ["descriptors.backbone=resnet18", "descriptors.weights=null"],
+    "lite0_imagenet_lr1e-4": [
+        "descriptors.backbone=efficientnet_lite0", "descriptors.weights=imagenet", "descriptors.base_lr=0.0001"
+    ],
+}
+KEPT = ("pixel_error_median", "pixel_error_p90", "error_3d_cm_median")
+
+
+def run_setting(overrides: list[str], root: Path, validation: tuple) -> dict:
+    cfg = compose(["profile=demo", *overrides])
+    start = time.perf_counter()
+    paths = trained_results(overrides, root)
+    wall = time.perf_counter() - start
+    metrics = evaluate_descriptors(
+        cfg.eval_descriptors, cfg.descriptors, paths.descriptors_model, paths.single_scenes_dir, root / "eval_descriptors"
+    )
+    return {
+        "overrides": overrides,
+        "train_and_template_minutes": round(wall / 60, 1),
+        **{key: round(value, 4) for key, value in metrics.items() if key.endswith(KEPT)},
+        **table3_row(paths),
+        **validation_row(paths, *validation),
+    }
+
+
+def main(names: list[str]) -> None:
+    missing = [str(path) for path in NEEDED if not path.exists()]
+    if missing:
+        print(f"bench_descriptor_backbones: skipped: missing {', '.join(missing)} (run `make demo` first)")
+        return
+    unknown = sorted(set(names) - set(SETTINGS))
+    if unknown:
+        raise SystemExit(f"bench_descriptor_backbones: unknown settings {unknown}; expected some of {sorted(SETTINGS)}")
+    path = RESULTS_DIR / "descriptor_backbones.json"
+    runs = json.loads(path.read_text())["runs"] if path.is_file() else {}
+    with validation_set() as validation, tempfile.TemporaryDirectory() as tmp:
+        for name in names or list(SETTINGS):
+            runs[name] = run_setting(SETTINGS[name], Path(tmp) / name, validation)
+            print(name, json.dumps(runs[name]), flush=True)
+            write_result("descriptor_backbones", {"runs": runs})
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
