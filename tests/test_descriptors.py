@@ -54,7 +54,7 @@ from shoepose.descriptors.training import (
 )
 from shoepose.errors import ConfigError, DataFileError
 from shoepose.geometry.transforms import make_transform
-from shoepose.imagenet_backbone import imagenet_checkpoint
+from shoepose.imagenet_backbone import VARIANTS, imagenet_checkpoint
 from shoepose.io.don import GROUND_TRUTH_DIR, read_don_scene
 from shoepose.io.images import read_object_coords
 from shoepose.synth.objects import make_objects
@@ -340,6 +340,8 @@ def test_an_imagenet_lite_network_starts_from_the_checkpoint_and_its_file_rebuil
     assert trained and all(not name.startswith("stem") for name in trained)  # only the stride-16 and -32 groups
     assert all(p.requires_grad for p in model.lateral.parameters())
     save_descriptor_net(tmp_path / "model.pt", model, cfg)
+    stored = torch.load(tmp_path / "model.pt", weights_only=True)
+    assert stored["imagenet_weights"]["sha256"] == VARIANTS["efficientnet_lite0"].sha256
     loaded = load_descriptor_net(tmp_path / "model.pt", expected_cfg=cfg)
     rgb = torch.rand(1, 3, 64, 80)
     with torch.no_grad():

@@ -90,6 +90,13 @@ class ImagenetCheckpoint:
         return {"package": self.package, "file": self.path.name, "sha256": self.sha256}
 
 
+def imagenet_record(trunk: nn.Module) -> dict[str, str] | None:
+    """The ImageNet checkpoint ``trunk`` started from (:meth:`ImagenetCheckpoint.record`), or None
+    for a random start or a trunk of another kind."""
+    checkpoint = getattr(trunk, "checkpoint", None)
+    return checkpoint.record() if checkpoint is not None else None
+
+
 def _check_variant(variant: str) -> WeightsPackage:
     if variant not in VARIANTS:
         raise ValueError(f"variant: expected one of {sorted(VARIANTS)}, got {variant!r}")

@@ -31,7 +31,7 @@ from torch.nn import functional as F
 from shoepose.config import DescriptorsConfig
 from shoepose.descriptors.crops import crop_image, crop_to_image, mask_box
 from shoepose.errors import DataFileError
-from shoepose.imagenet_backbone import IMAGENET, INPUT_MEAN, INPUT_STD, VARIANTS, EfficientNetLiteTrunk
+from shoepose.imagenet_backbone import IMAGENET, INPUT_MEAN, INPUT_STD, VARIANTS, EfficientNetLiteTrunk, imagenet_record
 from shoepose.io.torch_files import load_torch_file, save_torch_file
 
 # the mean and standard deviation of RGB in [0, 1] over DON's training images (its constants.py)
@@ -199,8 +199,11 @@ def _load_backbone(model: DenseDescriptorNet, path: Path) -> None:
 
 
 def save_descriptor_net(path: Path, model: DenseDescriptorNet, cfg: DescriptorsConfig) -> None:
-    """Write ``{"config", "state_dict"}`` atomically to ``path``."""
-    save_torch_file(path, {"config": dataclasses.asdict(cfg), "state_dict": model.state_dict()})
+    """Write ``{"config", "state_dict"}`` atomically to ``path``, and ``imagenet_weights`` (package,
+    file, sha256) when the trunk started from an ImageNet checkpoint."""
+    imagenet = imagenet_record(model.body)
+    stored = {"config": dataclasses.asdict(cfg), "state_dict": model.state_dict()}
+    save_torch_file(path, stored | ({"imagenet_weights": imagenet} if imagenet else {}))
 
 
 def load_descriptor_net(path: Path, expected_cfg: DescriptorsConfig | None = None) -> DenseDescriptorNet:

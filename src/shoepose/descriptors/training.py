@@ -98,6 +98,7 @@ from shoepose.descriptors.loss import LOSS_NAMES, pixelwise_contrastive_loss
 from shoepose.descriptors.network import build_descriptor_net, save_descriptor_net
 from shoepose.descriptors.scenes import object_id_of, split_scenes
 from shoepose.errors import ConfigError, DataFileError
+from shoepose.imagenet_backbone import imagenet_record
 from shoepose.io.don import GROUND_TRUTH_DIR, DonScene, object_coords_name, read_don_scene
 from shoepose.io.images import read_object_coords
 
@@ -552,6 +553,9 @@ def _train(
     logged = LOGGED + ((COORDINATE_LOSS,) if cfg.object_coordinates else ())
     torch.manual_seed(cfg.seed)  # the same initial weights on every rank
     model = build_descriptor_net(cfg).to(device)
+    imagenet = imagenet_record(model.body)
+    if run is not None and imagenet is not None:
+        run.log_params({"imagenet_weights": imagenet})
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.base_lr, weight_decay=cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=cfg.lr_decay_every, gamma=cfg.lr_decay)
     start = 0

@@ -51,7 +51,9 @@ from shoepose.config import MaskRCNNConfig
 from shoepose.checkpoints import resume_checkpoint, save_checkpoint
 from shoepose.devices import start_distributed, torch_device
 from shoepose.errors import DataFileError
-from shoepose.imagenet_backbone import IMAGENET, INPUT_MEAN, INPUT_STD, VARIANTS, EfficientNetLiteTrunk, group_norm
+from shoepose.imagenet_backbone import (
+    IMAGENET, INPUT_MEAN, INPUT_STD, VARIANTS, EfficientNetLiteTrunk, group_norm, imagenet_record,
+)
 from shoepose.io.images import read_rgb
 from shoepose.io.torch_files import load_torch_file, save_torch_file
 
@@ -123,12 +125,6 @@ def _backbone(cfg: MaskRCNNConfig) -> nn.Module:
         norm=cfg.norm,
     )
     return TrunkWithFPN(trunk, cfg.fpn_channels, _head_norm(cfg.norm))
-
-
-def imagenet_record(model: MaskRCNN) -> dict[str, str] | None:
-    """The ImageNet checkpoint ``model``'s backbone started from (package, file, sha256), or None."""
-    checkpoint = getattr(model.backbone.body, "checkpoint", None)
-    return checkpoint.record() if checkpoint is not None else None
 
 
 def build_maskrcnn(cfg: MaskRCNNConfig) -> MaskRCNN:
@@ -362,7 +358,7 @@ def _train(cfg, coco_dir: Path, out_dir: Path, run, rank: int, world: int, devic
     data = CocoInstances(coco_dir)
     torch.manual_seed(cfg.seed)  # the same initial weights on every rank
     model = build_maskrcnn(cfg).to(device)
-    imagenet = imagenet_record(model)
+    imagenet = imagenet_record(model.backbone.body)
     if run is not None and imagenet is not None:
         run.log_params({"imagenet_weights": imagenet})
     optimizer = _optimizer(cfg, model)
