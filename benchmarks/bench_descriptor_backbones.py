@@ -28,7 +28,7 @@ from shoepose.config import compose
 from shoepose.descriptors.evaluation import evaluate_descriptors
 
 SETTINGS = {
-    "resnet18_scratch": ["descriptors.backbone=resnet18", "descriptors.weights=null"],
+    "resnet18_scratch": ["descriptors.backbone=resnet18", "descriptors.weights=null", "descriptors.base_lr=0.0003"],
     "lite0_imagenet_lr1e-4": [
         "descriptors.backbone=efficientnet_lite0", "descriptors.weights=imagenet", "descriptors.base_lr=0.0001"
     ],

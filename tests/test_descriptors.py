@@ -317,7 +317,9 @@ def test_object_coordinate_loss_on_a_hand_computed_case():
 def test_network_gives_a_descriptor_per_pixel_and_takes_a_local_backbone(decoder, tmp_path):
     resnet = torchvision.models.resnet18(weights=None)
     torch.save(resnet.state_dict(), tmp_path / "resnet18.pt")
-    cfg = _descriptors(f"descriptors.decoder={decoder}", f"descriptors.weights={tmp_path / 'resnet18.pt'}")
+    cfg = _descriptors(
+        "descriptors.backbone=resnet18", f"descriptors.decoder={decoder}", f"descriptors.weights={tmp_path / 'resnet18.pt'}"
+    )
     model = build_descriptor_net(cfg).eval()
     assert torch.equal(model.body[0].weight, resnet.conv1.weight)  # the local backbone, not a random one
     with torch.no_grad():
@@ -373,10 +375,10 @@ def test_a_model_file_from_before_object_coordinates_is_a_network_without_them(t
 
 
 def test_a_model_of_the_other_decoder_is_refused(tmp_path):
-    dilated = _descriptors("descriptors.decoder=dilated")
+    dilated = _descriptors("descriptors.backbone=resnet18", "descriptors.weights=null", "descriptors.decoder=dilated")
     save_descriptor_net(tmp_path / "model.pt", build_descriptor_net(dilated), dilated)
     with pytest.raises(DataFileError, match=r"decoder \(file 'dilated', config 'fpn'\)"):
-        load_descriptor_net(tmp_path / "model.pt", expected_cfg=_descriptors("descriptors.decoder=fpn"))
+        load_descriptor_net(tmp_path / "model.pt", expected_cfg=_descriptors("descriptors.backbone=resnet18", "descriptors.decoder=fpn"))
 
 
 # --------------------------------------------------------------------------- training pairs
@@ -563,7 +565,7 @@ def test_non_finite_loss_names_the_iteration(small_scenes, tmp_path):
     with torch.no_grad():
         resnet.conv1.weight.fill_(float("nan"))
     torch.save(resnet.state_dict(), tmp_path / "nan_resnet18.pt")
-    cfg = _descriptors("descriptors.iterations=2", f"descriptors.weights={tmp_path / 'nan_resnet18.pt'}")
+    cfg = _descriptors("descriptors.backbone=resnet18", "descriptors.iterations=2", f"descriptors.weights={tmp_path / 'nan_resnet18.pt'}")
     with pytest.raises(FloatingPointError, match="iteration 0: non-finite loss"):
         train_descriptors(cfg, small_scenes, tmp_path / "out")
 

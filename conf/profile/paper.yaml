@@ -40,9 +40,8 @@ detection:
 eval_maskrcnn:
   max_val_images: 2000
 descriptors:
-  # DON's shoe runs: dilated ResNet-34 at stride 8, D = 3, 3,500 iterations, Adam lr 1e-4 x 0.9 every 250 steps
-  backbone: resnet34
-  decoder: dilated
+  # DON's shoe runs: an ImageNet trunk at stride 8, D = 3, 3,500 iterations, Adam lr 1e-4 x 0.9 every 250 steps
+  backbone: efficientnet_lite2  # ImageNet weights ship for the Lite variants (DON: ResNet-34, dilated)
   crop_size: 0  # DON's: whole images, no colour augmentation
   colour_jitter_prob: 0.0
   object_coordinates: false  # DON's descriptors alone, learnt without the renderer's ground truth
