@@ -15,7 +15,9 @@ from shoepose.config import compose
 from shoepose.geometry.camera import PinholeCamera, camera_rays, project
 from shoepose.geometry.mesh import ObjectMesh
 from shoepose.geometry.transforms import axis_angle_to_matrix, invert_transform, look_at, make_transform, transform_points
-from shoepose.synth.renderer import Light, PlacedObject, SceneRenderer, Table, random_light, random_table
+from shoepose.synth.renderer import (
+    MESH_CASTERS_KEPT, Light, MeshCasters, PlacedObject, SceneRenderer, Table, random_light, random_table,
+)
 from shoepose.synth.sensor import apply_depth_sensor, axial_noise_std_m, depth_edges
 
 BACKGROUND = (200, 205, 210)
@@ -360,3 +362,17 @@ def test_sensor_drops_grazing_and_edge_readings_and_quantises(camera, render_cfg
         sensed, apply_depth_sensor(out.depth_m, out.normals_camera, camera, cfg, np.random.default_rng(2))
     )
     assert not np.array_equal(sensed, apply_depth_sensor(out.depth_m, out.normals_camera, camera, cfg, np.random.default_rng(3)))
+
+
+def test_mesh_casters_keep_only_the_meshes_cast_last_and_still_cast_the_others():
+    casters = MeshCasters()
+    rays = np.array([[0.0, 0.0, 1.0, 0.0, 0.0, -1.0]])
+    meshes = [box([0.1, 0.1, 0.1 + 0.001 * k], (0.5, 0.5, 0.5)) for k in range(MESH_CASTERS_KEPT + 5)]
+    for mesh in meshes:
+        casters.t_hit(mesh, np.eye(4), rays)
+    assert len(casters) == MESH_CASTERS_KEPT
+    # the first mesh's scene was dropped; it is built again, at the same answer
+    t_first = casters.t_hit(meshes[0], np.eye(4), rays)
+    assert t_first[0] == pytest.approx(1.0 - meshes[0].aabb_max_m[2], abs=1e-6)
+    lifted = make_transform(np.eye(3), [0.0, 0.0, 0.2])
+    assert casters.t_hit(meshes[0], lifted, rays)[0] == pytest.approx(t_first[0] - 0.2, abs=1e-6)

@@ -18,6 +18,7 @@ primary ray per pixel centre (no anti-aliasing), cast with Open3D's Embree ``Ray
 from __future__ import annotations
 
 import colorsys
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +34,7 @@ GAMMA = 2.2
 SPECULAR_WEIGHT = 0.12
 SHININESS = 40.0
 SHADOW_OFFSET_M = 1e-4  # shadow rays start this far off the surface, so they do not hit it
+MESH_CASTERS_KEPT = 64  # meshes whose ray-casting scenes a MeshCasters keeps (least recently cast dropped)
 
 
 def _check_transform(name: str, T: np.ndarray) -> np.ndarray:
@@ -229,17 +231,28 @@ class MeshCasters:
 
     A world ray mapped into the object frame (its origin by ``T_object_world``, its direction
     rotated) keeps its parameter t, so one bounding-volume hierarchy serves every pose of a mesh
-    and every scene that shows it: building one costs far more than casting a view's rays.
+    and every scene that shows it: building one costs far more than casting a view's rays. The
+    :data:`MESH_CASTERS_KEPT` meshes cast last are kept: Open3D crashes with about a thousand
+    ray-casting scenes alive.
     """
 
     def __init__(self) -> None:
-        self._scenes: dict[int, tuple[ObjectMesh, o3d.t.geometry.RaycastingScene]] = {}  # the mesh keeps its id
+        # by the mesh's id; the mesh itself is kept beside its scene, so that its id stays its own
+        self._scenes: OrderedDict[int, tuple[ObjectMesh, o3d.t.geometry.RaycastingScene]] = OrderedDict()
+
+    def __len__(self) -> int:
+        """How many meshes' ray-casting scenes are kept."""
+        return len(self._scenes)
 
     def t_hit(self, mesh: ObjectMesh, T_world_object: np.ndarray, rays_world: np.ndarray) -> np.ndarray:
         """(N,) float32 ray parameters of the first hits on ``mesh`` at ``T_world_object`` (4, 4) of
         (N, 6) world rays (origin, direction); inf where a ray misses."""
-        if id(mesh) not in self._scenes:
+        if id(mesh) in self._scenes:
+            self._scenes.move_to_end(id(mesh))
+        else:
             self._scenes[id(mesh)] = (mesh, _raycasting_scene([mesh.vertices_m], [mesh.triangles])[0])
+            if len(self._scenes) > MESH_CASTERS_KEPT:
+                self._scenes.popitem(last=False)
         T_object_world = invert_transform(_check_transform("T_world_object", T_world_object))
         rays = np.concatenate(
             [transform_points(T_object_world, rays_world[:, :3]), rotate_vectors(T_object_world, rays_world[:, 3:])], axis=1
