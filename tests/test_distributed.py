@@ -9,6 +9,7 @@ from pathlib import Path
 
 from shoepose.config import compose
 from shoepose.descriptors.network import load_descriptor_net
+from shoepose.imagenet_backbone import VARIANTS
 from shoepose.io.torch_files import load_torch_file
 from shoepose.synth.objects import make_objects
 from shoepose.synth.scenes import render_single_scenes
@@ -31,6 +32,8 @@ class Recorder:
     def log_metrics(self, metrics, step=None):
         with open(self.path, "a") as f:
             f.write(json.dumps({"step": step, **metrics}) + "\\n")
+    def log_params(self, params):
+        self.path.with_suffix(".params.json").write_text(json.dumps(params))
 
 torch.set_num_threads(1)
 scenes, out, overrides = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3:]
@@ -58,6 +61,8 @@ def test_descriptor_training_under_torchrun_on_two_cpu_processes(tmp_path):
     assert (tmp_path / "log_rank0.jsonl").is_file() and not (tmp_path / "log_rank1.jsonl").exists()
     steps = [json.loads(line)["step"] for line in (tmp_path / "log_rank0.jsonl").read_text().splitlines()]
     assert steps == [1, 2, 3]
+    params = json.loads((tmp_path / "log_rank0.params.json").read_text())
+    assert params["imagenet_weights"]["sha256"] == VARIANTS[cfg.descriptors.backbone].sha256
     assert load_torch_file(tmp_path / "train" / "checkpoint.pt")["iteration"] == 3
     load_descriptor_net(tmp_path / "train" / "model.pt", expected_cfg=cfg.descriptors)
     assert sorted(p.name for p in (tmp_path / "train").iterdir()) == ["checkpoint.pt", "model.pt"]
