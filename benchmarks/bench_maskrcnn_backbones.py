@@ -25,14 +25,14 @@ import tempfile
 import time
 from pathlib import Path
 
-from common import DEMO_RESULTS, RESULTS_DIR, write_result
 from omegaconf import OmegaConf
 
+from common import DEMO_RESULTS, RESULTS_DIR, write_result
 from shoepose.config import as_dict, compose
 from shoepose.segmentation.composites import composite_coco, train_object_ids
-from shoepose.synth.scenes import render_clutter_scenes
 from shoepose.segmentation.maskrcnn import train_maskrcnn
 from shoepose.segmentation.maskrcnn_eval import evaluate_maskrcnn
+from shoepose.synth.scenes import render_clutter_scenes
 
 SHOE_FREE_DIR = Path(__file__).resolve().parents[2] / "shared" / "realdata" / "RGBD" / "color"
 SHORT = ["maskrcnn.iterations=600", "maskrcnn.lr_steps=[450,550]"]

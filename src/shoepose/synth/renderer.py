@@ -20,6 +20,7 @@ from __future__ import annotations
 import colorsys
 from collections import OrderedDict
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import open3d as o3d
@@ -172,6 +173,11 @@ class PlacedObject:
             raise ValueError(f"instance_id: expected an integer >= 1, got {self.instance_id}")
         object.__setattr__(self, "T_world_object", _check_transform("T_world_object", self.T_world_object))
 
+    @cached_property
+    def vertices_world_m(self) -> np.ndarray:
+        """(V, 3) the mesh's vertices in the world frame, metres (computed on first use)."""
+        return transform_points(self.T_world_object, self.mesh.vertices_m)
+
 
 @dataclass
 class RenderOutput:
@@ -301,7 +307,7 @@ class SceneRenderer:
             triangles.append(np.array([[0, 1, 2], [0, 2, 3]]))  # counter-clockwise seen from above
         for placed in objects:
             instances.append(placed.instance_id)
-            vertices_world.append(transform_points(placed.T_world_object, placed.mesh.vertices_m))
+            vertices_world.append(placed.vertices_world_m)
             triangles.append(placed.mesh.triangles)
         self._scene, geometry_ids = _raycasting_scene(vertices_world, triangles)
 

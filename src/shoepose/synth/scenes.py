@@ -92,7 +92,7 @@ def drop_height_m(mesh: ObjectMesh, T_world_object: np.ndarray, supports: list[P
     vertices = transform_points(T_world_object, mesh.vertices_m)
     gap = float(vertices[:, 2].min())
     for support in supports:
-        support_vertices = transform_points(support.T_world_object, support.mesh.vertices_m)
+        support_vertices = support.vertices_world_m
         falling = vertices[_inside_xy_box(vertices, support_vertices)]
         rising = support_vertices[_inside_xy_box(support_vertices, vertices)]
         if len(falling):
@@ -108,9 +108,7 @@ def drop_onto(
 ) -> np.ndarray:
     """``T_world_object`` of ``mesh`` turned by ``R_world_object``, dropped at ``xy_m`` onto the supports."""
     rotated = mesh.vertices_m @ R_world_object.T
-    top_of_supports = max(
-        [float(transform_points(p.T_world_object, p.mesh.vertices_m)[:, 2].max()) for p in supports], default=0.0
-    )
+    top_of_supports = max([float(p.vertices_world_m[:, 2].max()) for p in supports], default=0.0)
     start_z = top_of_supports + 0.01 - rotated[:, 2].min()
     T = make_transform(R_world_object, [xy_m[0], xy_m[1], start_z])
     T[2, 3] -= drop_height_m(mesh, T, supports, casters)
