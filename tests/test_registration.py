@@ -32,18 +32,13 @@ from shoepose.geometry.transforms import (
     transform_points,
 )
 from shoepose.geometry.twist import cross, hat, transform_to_twist, twist_to_transform
+from shoepose.pose.e_step import make_problem
 from shoepose.pose.feature_icp import feature_icp, point_to_point_cost, point_to_point_step
 from shoepose.pose.fitness import fitness
-from shoepose.pose.multilink import (
-    NoCorrespondences,
-    index_observation,
-    kernel_sums_brute_force,
-    kernel_sums_truncated,
-    multilink,
-    point_to_plane_step,
-    principal_turns,
-    weighted_kabsch,
-)
+from shoepose.pose.hypotheses import principal_turns
+from shoepose.pose.kernel_sums import index_observation, kernel_sums_brute_force, kernel_sums_truncated
+from shoepose.pose.m_step import point_to_plane_step, weighted_kabsch
+from shoepose.pose.multilink import NoCorrespondences, multilink
 from shoepose.pose.observation import build_observation, facing_camera, observation_from_points, voxel_average
 from shoepose.pose.pipeline import registration_for_source
 from shoepose.pose.refine import geometric_filterreg, refine
@@ -263,7 +258,7 @@ def test_point_to_plane_step_is_the_least_squares_solution_of_its_stacked_jacobi
 
 @pytest.mark.parametrize("sigma_m", [np.inf, 0.02, 0.004])
 def test_truncated_e_step_matches_the_brute_force_sum(sigma_m, cfg):
-    """The tolerance of multilink's docstring at k = 3: each vertex has four copies among the
+    """The tolerance of kernel_sums_truncated's docstring at k = 3: each vertex has four copies among the
     observation points (noise half a kernel sigma), plus 400 uniform clutter points."""
     rng = np.random.default_rng(3)
     sigma_descriptor, spread = 0.05, 0.02 if np.isinf(sigma_m) else sigma_m
@@ -705,7 +700,7 @@ def test_em_runs_side_by_side_go_as_each_alone(template, don_view):
     """EM from several poses at once (different kernels, budgets and scales, one start out of reach)
     gives each run what it gives alone."""
     _, observation, settings = don_view
-    problem = multilink_module._problem(
+    problem = make_problem(
         template.points_m, template.normals, template.descriptors, observation.points_camera_m,
         observation.descriptors, template.centre_m, settings,
     )  # fmt: skip

@@ -19,7 +19,7 @@ import pytest
 from shoepose.config import compose
 from shoepose.geometry.camera import PinholeCamera
 from shoepose.geometry.transforms import invert_transform, look_at, make_transform, rotation_angle_deg
-from shoepose.pose.multilink import principal_turns
+from shoepose.pose.hypotheses import principal_turns
 from shoepose.pose.observation import Observation, observe
 from shoepose.pose.pipeline import registration_for_source
 from shoepose.pose.registration import Template, register, subsample_template

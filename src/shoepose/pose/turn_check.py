@@ -11,7 +11,7 @@ space the camera sees through: a pose turned the wrong way sticks out of the sho
 the table, or over the shoe behind it.
 
 So the pose a registration returns is also tried turned by each rotation of ``cfg.turn_check``
-about the template's principal axes (:func:`shoepose.pose.multilink.principal_turns`), each turned
+about the template's principal axes (:func:`shoepose.pose.hypotheses.principal_turns`), each turned
 pose refined as the registration's own are (``cfg.refine``), and the one with the best view score
 wins:
 
@@ -47,7 +47,7 @@ from scipy.spatial import cKDTree
 from shoepose.config import RegistrationConfig
 from shoepose.geometry.camera import PinholeCamera, project_to_pixels
 from shoepose.geometry.transforms import scale_about, transform_points
-from shoepose.pose.multilink import principal_turns
+from shoepose.pose.hypotheses import principal_turns
 from shoepose.pose.observation import Observation
 from shoepose.pose.refine import refine
 
