@@ -17,7 +17,7 @@ from the same registrations by :func:`~shoepose.pose.duplicates.duplicate_poses`
 ``Predictor`` applies.
 Needs ``results/demo/`` (it says so and writes nothing when absent).
 Run: ``.venv/bin/python benchmarks/bench_cleanup.py`` (or ``make bench``); 18 minutes alone on the
-2-core VM in the twenty-eighth session's run (a fast hour).
+2-core VM.
 """
 
 from __future__ import annotations

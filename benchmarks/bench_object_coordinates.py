@@ -14,8 +14,8 @@ refinement, the template's size) gives without descriptors worth the name.
 It reads from ``results/demo/`` the shoes, the single-shoe scenes, the clutter scenes, Mask R-CNN
 and the SLIC search (say so and write nothing when one is missing); ``make demo`` makes them.
 Everything it trains goes into a temporary folder. Run: ``.venv/bin/python
-benchmarks/bench_object_coordinates.py`` (or ``make bench``); 1 h 7 min on the 2-core VM in the
-thirtieth session (six trainings, four of them of 9 minutes).
+benchmarks/bench_object_coordinates.py`` (or ``make bench``); 1 h 7 min on the 2-core VM (six
+trainings, four of them of 9 minutes).
 """
 
 from __future__ import annotations

@@ -10,8 +10,7 @@ registration, overall and per shoe model (with its length over the template shoe
 fitted scale per model and ms per registration; ``scale_vs_length.png`` plots each registration's
 fitted scale against its shoe's true length ratio.
 Needs ``results/demo/`` (it says so and writes nothing when absent).
-Run: ``.venv/bin/python benchmarks/bench_scale.py`` (or ``make bench``); 1.5 minutes on the 2-core VM
-(the twenty-eighth session's run).
+Run: ``.venv/bin/python benchmarks/bench_scale.py`` (or ``make bench``); 1.5 minutes on the 2-core VM.
 """
 
 from __future__ import annotations

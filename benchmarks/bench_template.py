@@ -19,7 +19,7 @@ demo's descriptor network:
 Needs ``results/demo/`` (it says so and writes nothing when absent).
 Run: ``.venv/bin/python benchmarks/bench_template.py [scenes|seeds]`` (both by default, or ``make
 bench``); on the 2-core VM, the scenes 6 minutes alone and the seeds 24 (a CI run beside them for
-9), the twenty-eighth session's runs.
+9).
 """
 
 from __future__ import annotations

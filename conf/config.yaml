@@ -1,6 +1,4 @@
-# The root config. Each stage's settings live in its group (conf/<stage>/default.yaml); a profile
-# (conf/profile/{ci,demo,paper}.yaml) then sets the sizes. Compose and inspect with
-#   shoepose show-config profile=ci
+# The root config: one group per stage, then a profile (ci, demo, paper) that sets the sizes (shoepose show-config).
 defaults:
   - shoepose_schema
   - objects: default

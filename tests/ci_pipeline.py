@@ -18,7 +18,7 @@ RULES = {"objects", "render_single", "render_clutter", "render_clutter_train", "
 
 
 def clean_env() -> dict[str, str]:
-    """The environment without this session's MLflow store and pipeline run id, the venv first on PATH."""
+    """The environment without the test run's MLflow store and pipeline run id, the venv first on PATH."""
     env = {k: v for k, v in os.environ.items() if k not in ("MLFLOW_TRACKING_URI", "SHOEPOSE_PIPELINE_RUN_ID")}
     env["PATH"] = f"{Path(sys.executable).parent}:{env.get('PATH', '')}"
     return env

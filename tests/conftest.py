@@ -1,4 +1,4 @@
-"""The ci profile's whole DAG, run once per test session and shared by the tests that read its outputs."""
+"""The ci profile's whole DAG, run once per pytest run and shared by the tests that read its outputs."""
 
 import shutil
 from pathlib import Path

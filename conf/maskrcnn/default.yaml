@@ -20,7 +20,7 @@ max_size: 320
 mask_resolution: 28
 mask_head_channels: [128, 128]
 box_head_dim: 256
-roi_sampling_ratio: 1  # RoIAlign samples per bin side (1: 17 min of training for 21, no worse; docs/experiments.md)
+roi_sampling_ratio: 1  # RoIAlign samples per bin side
 rpn_batch_size_per_image: 256
 rpn_post_nms_top_n_train: 1000  # proposals kept per training image after NMS
 rpn_post_nms_top_n_test: 100

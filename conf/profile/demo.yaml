@@ -1,3 +1,3 @@
 # @package _global_
-# The default: a meaningful result on a 2-core CPU in well under an hour (the group defaults).
+# The default: the group defaults, sized for a 2-core CPU.
 profile_name: demo

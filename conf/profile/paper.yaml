@@ -15,9 +15,7 @@ render_clutter_train:
 composite_coco:
   num_train: 10000
   num_val: 2000
-maskrcnn:
-  # the report's Detectron schedule: lr 0.0025, weight decay 1e-4, gamma 0.1 at 30k and 40k,
-  # 60k iterations, mask resolution 28, RoIAlign sampling ratio 2, RPN batch 256, 2000 proposals
+maskrcnn:  # the report's Detectron schedule
   backbone: efficientnet_lite2  # ImageNet weights (the report's start); resnet50_fpn takes a local COCO checkpoint
   fpn_channels: 256
   mask_head_channels: [256, 256, 256, 256]  # torchvision's (and Detectron's) heads
@@ -39,8 +37,7 @@ detection:
   duplicate_mask_iou: 1.0  # Detectron's box NMS alone; the demo's is 0.4
 eval_maskrcnn:
   max_val_images: 2000
-descriptors:
-  # DON's shoe runs: an ImageNet trunk at stride 8, D = 3, 3,500 iterations, Adam lr 1e-4 x 0.9 every 250 steps
+descriptors:  # DON's shoe runs: an ImageNet trunk at stride 8, D = 3, 3,500 iterations
   backbone: efficientnet_lite2  # ImageNet weights ship for the Lite variants (DON: ResNet-34, dilated)
   crop_size: 0  # DON's: whole images, no colour augmentation
   colour_jitter_prob: 0.0

@@ -1,26 +1,21 @@
-# Algorithm 1 (every superpixel touching the predicted mask joins it whole) and the search for its
-# k against L = (weight_missing * missing + extra) / ground-truth pixels: a grid of grid_points ks
-# over grid_range, then secant-slope descent in window from descent_starts (the report: 30 ks over
-# [0, 1000], descent in [250, 550] from 330 and 333). k = 0 means no refinement.
-n_segments: 324
-# compactness 5 and no smoothing: the lowest avgLoss on the demo crops at k = 34 and at k = 324 of
-# compactness 5, 10, 20 x sigma 0, 1 (benchmarks/bench_slic.py; results/slic.json there)
-compactness: 5.0
-sigma: 0.0
-colour_space: lab
-max_num_iter: 10
-mode: resize100
-crop_size: 100
-weight_missing: 25.0
-max_crop_images: 300
-sample_size: 500
-seed: 0
-grid_points: 30
-grid_range: [0, 1000]
-window: [250, 550]
-window_from_grid: false
-descent_starts: [330, 333]
-eta0: 20000.0
-eta_decay: 0.95
-max_iterations: 25
-examples: 4
+# Algorithm 1 (SLIC superpixels enlarge each mask) and the search for its k against L = (weight_missing m + e) / n.
+n_segments: 324  # k, SLIC's number of superpixels, when no search result exists (0: no refinement)
+compactness: 5.0  # SLIC's colour-space compactness
+sigma: 0.0  # Gaussian pre-smoothing width (px); 0: none
+colour_space: lab  # colour space SLIC clusters in
+max_num_iter: 10  # SLIC's k-means iterations
+mode: resize100  # resize100 (each crop refined at crop_size, the report's way) or native
+crop_size: 100  # side of the resized crops (px)
+weight_missing: 25.0  # weight of a missing pixel against an extra one in the loss
+max_crop_images: 300  # val composites the crops are taken from, at most
+sample_size: 500  # crops the loss is averaged over
+seed: 0  # the crop sample's draw
+grid_points: 30  # ks of the grid
+grid_range: [0, 1000]  # the grid's k range
+window: [250, 550]  # the descent's k range
+window_from_grid: false  # centre a window of the same width on the grid's best k instead
+descent_starts: [330, 333]  # the secant descent's two starting ks
+eta0: 20000.0  # the descent's initial step size (k per unit of loss slope)
+eta_decay: 0.95  # step size factor per iteration
+max_iterations: 25  # descent iterations, at most
+examples: 4  # crops drawn in the examples figure

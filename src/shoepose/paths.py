@@ -1,4 +1,4 @@
-"""Where each stage writes, under ``results/<profile>/`` (DESIGN.md's table, in one place).
+"""Where each stage writes, under ``results/<profile>/`` (docs/architecture.md's table, in one place).
 
 The Snakefile's rules and the CLI both take their paths from here.
 """

@@ -1,6 +1,6 @@
 """Triangle meshes of the object class, in their object frame.
 
-The object frame (DESIGN.md): origin at the centre of the mesh's axis-aligned bounding box, x from
+The object frame (docs/architecture.md): origin at the centre of the mesh's axis-aligned bounding box, x from
 heel to toe, z up out of the sole, y = z cross x. Vertices are in metres here; model files on disk
 follow BOP and store millimetres (see :mod:`shoepose.io.models`).
 """

@@ -2,7 +2,7 @@
 
 Writes ``models_dir/obj_NNNNNN.ply`` (object ids from 1; binary PLY in millimetres, see
 :mod:`shoepose.io.models`) and ``models_info.json`` (``{"1": {"diameter": ..., "min_x": ..., ...}}``,
-millimetres). In memory, meshes are in metres in the object frame of DESIGN.md: origin at the
+millimetres). In memory, meshes are in metres in the object frame of docs/architecture.md: origin at the
 bounding-box centre, x heel -> toe, z up out of the sole, y = z cross x.
 """
 

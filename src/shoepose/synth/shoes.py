@@ -1,6 +1,6 @@
 """A procedural generator of one class of shoes: closed, coloured triangle meshes in the object frame.
 
-Object frame (DESIGN.md): origin at the centre of the mesh's axis-aligned bounding box, x from heel
+Object frame (docs/architecture.md): origin at the centre of the mesh's axis-aligned bounding box, x from heel
 to toe, z up out of the sole, y = z cross x (so +y is the shoe's left side), metres.
 
 Construction. Each shoe is drawn as a :class:`ShoeParams` from the seed, then built in a
