@@ -1,7 +1,8 @@
-# The shoepose pipeline. Settings come from Hydra, composed once here:
+# The shoepose pipeline. Settings come from Hydra, composed here from the overrides:
 #   snakemake --cores 2 --config 'overrides=[profile=ci,render_single.num_scenes=3]'
 # Each rule gets its own settings as params, so changing a setting reruns exactly the stages
-# that use it (and those downstream); the resolved config is written to results/<profile>/config.yaml.
+# that use it (and those downstream); its script composes the same config from the same overrides.
+# The resolved config is written to results/<profile>/config.yaml.
 from pathlib import Path
 
 from shoepose.config import as_dict, compose, to_yaml
@@ -9,11 +10,10 @@ from shoepose.io.bop_results import scales_path
 from shoepose.io.images import atomic_write_text
 from shoepose.paths import ResultPaths
 from shoepose.pose.combinations import combinations
-from shoepose.workflow import RUN_CONTEXT_KEY, overrides_of, prepare_job_environment, run_context_of
+from shoepose.workflow import overrides_of, prepare_job_environment
 
 CFG = compose(overrides_of(config))
 P = ResultPaths(Path(CFG.results_dir))
-config[RUN_CONTEXT_KEY] = run_context_of(CFG)
 prepare_job_environment(Path(workflow.basedir))
 
 if not P.config_yaml.exists() or P.config_yaml.read_text() != to_yaml(CFG):

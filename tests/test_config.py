@@ -2,8 +2,8 @@
 
 import pytest
 
-from shoepose.config import RenderConfig, as_dict, compose, section
-from shoepose.errors import ConfigError
+from shoepose.config import compose, read_config, to_yaml
+from shoepose.errors import ConfigError, DataFileError
 
 
 def test_profiles_compose():
@@ -39,10 +39,11 @@ def test_bad_values_name_key_value_and_expectation(override, message):
         compose(["profile=ci", override])
 
 
-def test_section_round_trip_and_unknown_key():
-    render = compose(["profile=ci"]).render
-    values = as_dict(render)
-    assert section(RenderConfig, values, "render") == render
-    values["camera"]["focal"] = 3
-    with pytest.raises(ConfigError, match=r"render\.camera\.focal"):
-        section(RenderConfig, values, "render")
+def test_read_config_round_trip_and_unknown_key(tmp_path):
+    config = compose(["profile=ci"])
+    path = tmp_path / "config.yaml"
+    path.write_text(to_yaml(config))
+    assert read_config(path) == config
+    path.write_text(to_yaml(config).replace("render:\n  camera:\n", "render:\n  camera:\n    focal: 3\n", 1))
+    with pytest.raises(DataFileError, match=r"render\.camera\.focal"):
+        read_config(path)

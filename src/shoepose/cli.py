@@ -22,17 +22,16 @@ from shoepose.config import CONF_DIR, Config, validate
 from shoepose.errors import ShoeposeError
 from shoepose.paths import ResultPaths
 from shoepose.stages import (
-    StageContext,
     composite_coco_stage,
-    eval_descriptors_stage,
     estimate_poses_stage,
+    eval_descriptors_stage,
     eval_maskrcnn_stage,
     evaluate_poses_stage,
     fuse_template_stage,
     objects_stage,
+    optimize_slic_stage,
     render_clutter_stage,
     render_clutter_train_stage,
-    optimize_slic_stage,
     render_single_stage,
     report_stage,
     slic_crops_stage,
@@ -41,166 +40,52 @@ from shoepose.stages import (
 )
 
 
-def _context(config: Config) -> StageContext:
-    return StageContext(profile=config.profile_name, tracking=config.tracking)
-
-
-def _objects(config: Config) -> None:
-    paths = ResultPaths(Path(config.results_dir))
-    objects_stage(_context(config), config.objects, paths.models_dir, paths.models_info, paths.models_sheet)
-
-
-def _render_single(config: Config) -> None:
-    paths = ResultPaths(Path(config.results_dir))
-    render_single_stage(
-        _context(config), config.render, config.render_single, paths.models_dir, paths.single_scenes_dir, paths.single_sheet
-    )
-
-
-def _render_clutter(config: Config) -> None:
-    paths = ResultPaths(Path(config.results_dir))
-    render_clutter_stage(
-        _context(config), config.render, config.render_clutter, paths.models_dir, paths.clutter_scenes_dir, paths.clutter_sheet
-    )
-
-
-def _render_clutter_train(config: Config) -> None:
-    paths = ResultPaths(Path(config.results_dir))
-    render_clutter_train_stage(
-        _context(config), config.render, config.render_clutter_train, config.composite_coco.val_scene_fraction,
-        paths.models_dir, paths.single_scenes_dir, paths.clutter_train_scenes_dir,
-    )
-
-
-def _composite_coco(config: Config) -> None:
-    paths = ResultPaths(Path(config.results_dir))
-    composite_coco_stage(
-        _context(config), config.composite_coco, paths.single_scenes_dir, paths.clutter_train_scenes_dir, paths.coco_dir
-    )
-
-
-def _train_maskrcnn(config: Config) -> None:
-    paths = ResultPaths(Path(config.results_dir))
-    train_maskrcnn_stage(
-        _context(config), config.maskrcnn, paths.coco_dir, paths.maskrcnn_train_state_dir, paths.maskrcnn_model,
-        paths.maskrcnn_loss_curve,
-    )
-
-
-def _eval_maskrcnn(config: Config) -> None:
-    paths = ResultPaths(Path(config.results_dir))
-    eval_maskrcnn_stage(
-        _context(config), config.maskrcnn, config.detection, config.eval_maskrcnn, paths.maskrcnn_model, paths.coco_dir,
-        paths.clutter_scenes_dir, paths.maskrcnn_dir,
-    )
-
-
-def _slic_crops(config: Config) -> None:
-    paths = ResultPaths(Path(config.results_dir))
-    slic_crops_stage(
-        _context(config), config.maskrcnn, config.detection, config.slic.crop_size, config.slic.max_crop_images,
-        paths.maskrcnn_model, paths.coco_dir, paths.slic_crops,
-    )
-
-
-def _optimize_slic(config: Config) -> None:
+def _optimize_slic(config: Config, paths: ResultPaths) -> None:
     """Under ``-m`` (a sweep) each job writes to ``slic/multirun/<its overrides>/``, not over ``slic/``."""
     from hydra.core.hydra_config import HydraConfig
     from hydra.types import RunMode
 
-    paths = ResultPaths(Path(config.results_dir))
-    out_dir = paths.slic_dir
+    out_dir = None
     if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
         out_dir = paths.slic_dir / "multirun" / (HydraConfig.get().job.override_dirname or str(HydraConfig.get().job.num))
-    optimize_slic_stage(_context(config), config.slic, paths.slic_crops, out_dir)
+    optimize_slic_stage(config, paths, out_dir)
 
 
-def _train_descriptors(config: Config) -> None:
-    paths = ResultPaths(Path(config.results_dir))
-    train_descriptors_stage(
-        _context(config), config.descriptors, paths.single_scenes_dir, paths.descriptors_train_state_dir,
-        paths.descriptors_model, paths.descriptors_loss_curve,
-    )
-
-
-def _eval_descriptors(config: Config) -> None:
-    paths = ResultPaths(Path(config.results_dir))
-    eval_descriptors_stage(
-        _context(config), config.descriptors, config.eval_descriptors, paths.descriptors_model, paths.single_scenes_dir,
-        paths.descriptors_dir,
-    )
-
-
-def _fuse_template(config: Config) -> None:
-    paths = ResultPaths(Path(config.results_dir))
-    fuse_template_stage(
-        _context(config), config.fuse_template, config.descriptors, paths.single_scenes_dir, paths.descriptors_model,
-        paths.models_dir, paths.templates_dir,
-    )
-
-
-def _pose_inputs(paths: ResultPaths) -> dict[str, Path]:
-    return {
-        "clutter": paths.clutter_scenes_dir, "single": paths.single_scenes_dir, "maskrcnn_model": paths.maskrcnn_model,
-        "slic_search": paths.slic_search, "descriptor_model": paths.descriptors_model, "template": paths.templates_dir,
-        "poses": paths.poses_dir, "models": paths.models_dir, "models_info": paths.models_info,
-    }
-
-
-def _estimate_poses(config: Config) -> None:
-    paths = ResultPaths(Path(config.results_dir))
-    estimate_poses_stage(
-        _context(config), config.estimate_poses, config.registration, config.maskrcnn, config.detection, config.slic,
-        config.descriptors, _pose_inputs(paths), paths.poses_dir,
-    )
-
-
-def _evaluate_poses(config: Config) -> None:
-    paths = ResultPaths(Path(config.results_dir))
-    evaluate_poses_stage(
-        _context(config), config.evaluate_poses, config.estimate_poses, config.registration, config.descriptors,
-        _pose_inputs(paths), paths.pose_eval_dir,
-    )
-
-
-def _report(config: Config) -> None:
-    paths = ResultPaths(Path(config.results_dir))
-    report_stage(_context(config), paths.results_dir, paths.report_html)
-
-
-def _show_config(config: Config) -> None:
+def _show_config(config: Config, paths: ResultPaths) -> None:
+    """Print the config (``paths`` unused: every command takes both)."""
     from shoepose.config import to_yaml
 
     print(to_yaml(config), end="")
 
 
-STAGE_COMMANDS: dict[str, tuple[Callable[[Config], None], str]] = {
-    "objects": (_objects, "generate the object class (or load mesh_dir) as BOP models"),
-    "render-single": (_render_single, "render single-shoe scenes in the DON layout"),
-    "render-clutter": (_render_clutter, "render cluttered test scenes in the BOP layout"),
-    "render-clutter-train": (_render_clutter_train, "render clutter scenes of the train shoes for Mask R-CNN training"),
-    "composite-coco": (_composite_coco, "Algorithm 2 composites (and the rendered training clutter) as COCO train/val"),
-    "train-maskrcnn": (_train_maskrcnn, "train Mask R-CNN on composites and rendered clutter (resumes from a checkpoint)"),
-    "eval-maskrcnn": (_eval_maskrcnn, "COCO tables on the composite val set and the clutter scenes"),
-    "slic-crops": (_slic_crops, "Mask R-CNN detections on the val composites as 100x100 crops"),
+STAGE_COMMANDS: dict[str, tuple[Callable[[Config, ResultPaths], None], str]] = {
+    "objects": (objects_stage, "generate the object class (or load mesh_dir) as BOP models"),
+    "render-single": (render_single_stage, "render single-shoe scenes in the DON layout"),
+    "render-clutter": (render_clutter_stage, "render cluttered test scenes in the BOP layout"),
+    "render-clutter-train": (render_clutter_train_stage, "render clutter scenes of the train shoes for Mask R-CNN training"),
+    "composite-coco": (composite_coco_stage, "Algorithm 2 composites (and the rendered training clutter) as COCO train/val"),
+    "train-maskrcnn": (train_maskrcnn_stage, "train Mask R-CNN on composites and rendered clutter (resumes from a checkpoint)"),
+    "eval-maskrcnn": (eval_maskrcnn_stage, "COCO tables on the composite val set and the clutter scenes"),
+    "slic-crops": (slic_crops_stage, "Mask R-CNN detections on the val composites as 100x100 crops"),
     "optimize-slic": (_optimize_slic, "the report's search for SLIC's k (sweep with -m slic.weight_missing=5,25,100)"),
-    "train-descriptors": (_train_descriptors, "train the Dense Object Net on the single-shoe scenes (resumes)"),
-    "eval-descriptors": (_eval_descriptors, "descriptor match errors within scenes and across shoes"),
-    "fuse-template": (_fuse_template, "TSDF template of one single-shoe scene, coloured by descriptor"),
-    "estimate-poses": (_estimate_poses, "poses of every shoe of the clutter scenes, per mask x descriptor x method"),
-    "evaluate-poses": (_evaluate_poses, "pose errors against ground truth, the ablation and Table III"),
-    "report": (_report, "one self-contained HTML page of every stage's results (results/<profile>/report.html)"),
+    "train-descriptors": (train_descriptors_stage, "train the Dense Object Net on the single-shoe scenes (resumes)"),
+    "eval-descriptors": (eval_descriptors_stage, "descriptor match errors within scenes and across shoes"),
+    "fuse-template": (fuse_template_stage, "TSDF template of one single-shoe scene, coloured by descriptor"),
+    "estimate-poses": (estimate_poses_stage, "poses of every shoe of the clutter scenes, per mask x descriptor x method"),
+    "evaluate-poses": (evaluate_poses_stage, "pose errors against ground truth, the ablation and Table III"),
+    "report": (report_stage, "one self-contained HTML page of every stage's results (results/<profile>/report.html)"),
     "show-config": (_show_config, "print the composed, validated, resolved config"),
 }
 
 
-def _run_hydra(command: str, task: Callable[[Config], None], overrides: list[str]) -> int:
+def _run_hydra(command: str, task: Callable[[Config, ResultPaths], None], overrides: list[str]) -> int:
     import hydra
     from omegaconf import DictConfig
 
     def job(cfg: DictConfig) -> None:
         try:
-            task(validate(cfg))
+            config = validate(cfg)
+            task(config, ResultPaths(Path(config.results_dir)))
         except ShoeposeError as error:
             print(f"shoepose {command}: error: {error}", file=sys.stderr)
             raise SystemExit(2) from None

@@ -1,8 +1,8 @@
 """The glue between Snakemake and the library: what every ``workflow/scripts/*.py`` needs.
 
-The Snakefile composes the config once and hands each rule its own settings as ``params`` (so a
-changed setting reruns exactly the stages that use it) and the run context (profile, tracking) in
-``config["run_context"]``, which is not a rerun trigger.
+The Snakefile composes the config from the run's overrides and hands each rule its own settings
+as ``params`` (so a changed setting reruns exactly the stages that use it); each script composes
+the same config from the same overrides and passes it whole to its stage.
 """
 
 from __future__ import annotations
@@ -15,16 +15,9 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from shoepose.config import Config, TrackingConfig, as_dict, section
-from shoepose.stages import StageContext
+from shoepose.config import Config, compose
+from shoepose.paths import ResultPaths
 from shoepose.tracking import pipeline_run_id
-
-RUN_CONTEXT_KEY = "run_context"
-
-
-def run_context_of(config: Config) -> dict[str, Any]:
-    """What the Snakefile stores under ``config["run_context"]`` for the scripts."""
-    return {"profile_name": config.profile_name, "tracking": as_dict(config.tracking)}
 
 
 def configure_logging(log_path: str | None) -> None:
@@ -36,14 +29,13 @@ def configure_logging(log_path: str | None) -> None:
 
 
 @contextlib.contextmanager
-def snakemake_stage(smk: Any) -> Iterator[StageContext]:
-    """Set up logging to the rule's log file and give the stage context of this pipeline run."""
+def snakemake_stage(smk: Any) -> Iterator[tuple[Config, ResultPaths]]:
+    """Set up logging to the rule's log file and give the config composed from the run's overrides,
+    as the Snakefile composes it, and its result paths."""
     configure_logging(smk.log[0] if smk.log else None)
-    context = smk.config[RUN_CONTEXT_KEY]
     try:
-        yield StageContext(
-            profile=context["profile_name"], tracking=section(TrackingConfig, context["tracking"], "tracking")
-        )
+        config = compose(overrides_of(smk.config))
+        yield config, ResultPaths(Path(config.results_dir))
     except Exception:
         logging.getLogger("shoepose").exception("stage failed")
         raise
