@@ -1,11 +1,11 @@
 """The two clean-ups around registration, on validation scenes: the support plane and duplicate estimates.
 
-- ``registration.support_plane_distance_m`` takes the frame's dominant plane, the table, out of the
-  depth before masks are observed (:mod:`shoepose.geometry.support_plane`): a mask that bleeds onto
-  the table then brings none of its points.
-- ``registration.duplicate_distance_m`` keeps, of an image's estimates whose object-frame origins
-  lie that close, only the best-scoring one (:mod:`shoepose.pose.duplicates`): a second estimate
-  of a shoe would take another shoe's place among the n an image's score counts.
+- ``registration.<source>.observation.support_plane_distance_m`` takes the frame's dominant plane,
+  the table, out of the depth before masks are observed (:mod:`shoepose.geometry.support_plane`): a
+  mask that bleeds onto the table then brings none of its points.
+- ``registration.<source>.duplicate_distance_m`` keeps, of an image's estimates whose object-frame
+  origins lie that close, only the best-scoring one (:mod:`shoepose.pose.duplicates`): a second
+  estimate of a shoe would take another shoe's place among the n an image's score counts.
 
 This runs ``shoepose predict``'s pipeline (:class:`~shoepose.predict.Predictor`: multi-link, the rest
 of each mask) with the demo's trained models on every image of ``bench_don_registration``'s
@@ -27,7 +27,7 @@ import statistics
 
 import numpy as np
 from bench_don_registration import validation_set
-from common import DEMO_RESULTS, demo_run_missing, write_result
+from common import DEMO_RESULTS, demo_run_missing, with_changes, write_result
 from tqdm import tqdm
 
 from shoepose.evaluation.pose_evaluation import evaluate_estimates, success_rates
@@ -90,9 +90,9 @@ def main() -> None:
         for masks, descriptors in CASES:
             predictor = predictors[masks]
             for plane_m in PLANE_DISTANCES_M:
-                registration = dataclasses.replace(
-                    predictor.config.registration, support_plane_distance_m=plane_m, duplicate_distance_m=0.0
-                )
+                changes = {f"{descriptors}.observation.support_plane_distance_m": plane_m,
+                           f"{descriptors}.duplicate_distance_m": 0.0}  # of the descriptor source's settings
+                registration = with_changes(predictor.config.registration, changes)
                 predictor.config = dataclasses.replace(predictor.config, registration=registration)
                 frames, milliseconds = predictions(predictor, images, masks, descriptors)
                 for duplicate_m in (0.0, DUPLICATE_DISTANCE_M):

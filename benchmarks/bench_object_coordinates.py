@@ -83,7 +83,7 @@ def validation_row(paths: ResultPaths, scenes_dir: Path, images: list, model_poi
     row = {}
     for prefix, mask_source in MASK_SOURCES.items():
         predictor = Predictor(paths.results_dir, mask_source="none" if mask_source == "gt" else mask_source)
-        results, milliseconds = predict_and_evaluate(predictor, scenes_dir, images, mask_source, model_points)
+        results, milliseconds, _ = predict_and_evaluate(predictor, scenes_dir, images, mask_source, model_points)
         visible, every = success_rates(results, MIN_VISIB_FRACT), success_rates(results)
         row |= {
             f"{prefix}_instances_visible_0.3": int(visible["instances"]),

@@ -10,7 +10,7 @@ uniform in the box 5 cm around the shoe's points with uniformly random descripto
 is the point's object-frame position normalised to [0, 1] over the shoe's bounding box (what a
 perfectly learnt class-consistent DON would give; the renderer's "oracle" descriptors), plus
 0.03 Gaussian noise on the observation. Observations are built with :func:`observation_from_points`
-(the registration config's voxel and outlier settings), the template subsampled once with
+(the oracle's registration settings' voxel and outlier settings), the template subsampled once with
 :func:`subsample_template`; neither is in the registration time.
 
 A second set, ``cross_instance``, registers the same template to other shoes of the class (procedural
@@ -30,13 +30,12 @@ Run: ``.venv/bin/python benchmarks/bench_registration.py`` (or ``make bench``).
 
 from __future__ import annotations
 
-import dataclasses
 import time
 
 import numpy as np
 import open3d as o3d
 
-from common import write_result
+from common import with_changes, write_result
 from shoepose.config import RegistrationConfig, compose
 from shoepose.geometry.transforms import make_transform, quaternion_to_matrix, rotation_angle_deg, transform_points
 from shoepose.pose.observation import Observation, observation_from_points
@@ -123,25 +122,26 @@ def ransac_then_refine(template: Template, observation: Observation, cfg: Regist
         feature.data = np.ascontiguousarray(descriptors.T)
         features.append(feature)
     result = registration.registration_ransac_based_on_feature_matching(
-        source, target, features[0], features[1], False, cfg.inlier_distance_m,
+        source, target, features[0], features[1], False, cfg.score.inlier_distance_m,
         registration.TransformationEstimationPointToPoint(False), 3,
         [registration.CorrespondenceCheckerBasedOnEdgeLength(0.9),
-         registration.CorrespondenceCheckerBasedOnDistance(cfg.inlier_distance_m)],
+         registration.CorrespondenceCheckerBasedOnDistance(cfg.score.inlier_distance_m)],
         registration.RANSACConvergenceCriteria(RANSAC_ITERATIONS, RANSAC_CONFIDENCE),
     )  # fmt: skip
     return point_to_plane_icp(
         template.points_m, template.normals, observation.points_camera_m, observation.normals_camera,
-        result.transformation, cfg.refine_max_distance_m, cfg.refine_iterations, cfg.cull_back_faces,
+        result.transformation, cfg.refine.max_distance_m, cfg.refine.iterations, cfg.cull_back_faces,
     )  # fmt: skip
 
 
 def probreg_filterreg(template: Template, observation: Observation, cfg: RegistrationConfig) -> np.ndarray:
-    """probreg's FilterReg (geometry only, its defaults, sigma^2 from ``sigma_init_m``): ``T_camera_template``."""
+    """probreg's FilterReg (geometry only, its defaults, sigma^2 from ``multilink.sigma_init_m``):
+    ``T_camera_template``."""
     from probreg import filterreg
 
     source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(template.points_m))
     target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(observation.points_camera_m))
-    result = filterreg.registration_filterreg(source, target, sigma2=cfg.sigma_init_m**2)
+    result = filterreg.registration_filterreg(source, target, sigma2=cfg.multilink.sigma_init_m**2)
     return make_transform(result.transformation.rot, result.transformation.t)
 
 
@@ -160,7 +160,7 @@ def methods(template: Template, cfg: RegistrationConfig) -> dict:
     table = {}
     for method in ("feature_icp", "multilink"):
         for with_refine in (False, True):
-            variant = dataclasses.replace(cfg, refine=with_refine)
+            variant = with_changes(cfg, {"refine.enabled": with_refine})
             table[method + ("+refine" if with_refine else "")] = (
                 lambda observation, m=method, c=variant: register(m, template, observation, c).T_camera_template
             )
@@ -200,9 +200,10 @@ def evaluate(functions: dict, instances: list[tuple[Observation, np.ndarray]]) -
 
 
 def observe(points: np.ndarray, descriptors: np.ndarray, cfg: RegistrationConfig) -> Observation:
+    settings = cfg.observation
     return observation_from_points(
-        points, descriptors, cfg.voxel_size_m, cfg.outlier_neighbours, cfg.outlier_std_ratio,
-        cfg.normal_neighbours, cfg.min_points,
+        points, descriptors, settings.voxel_size_m, settings.outlier_neighbours, settings.outlier_std_ratio,
+        settings.normal_neighbours, settings.min_points,
     )  # fmt: skip
 
 
@@ -221,19 +222,20 @@ def instances_of(
 
 
 ABLATIONS = {
-    "hypotheses=0": {"hypotheses": 0},
-    "hypotheses=0, sigma_init_m=0.02": {"hypotheses": 0, "sigma_init_m": 0.02},
-    "hypothesis_iterations=2": {"hypothesis_iterations": 2},
-    "kernel_truncation_std=3.5": {"kernel_truncation_std": 3.5},
+    "hypotheses.minimal_sets=0": {"hypotheses.minimal_sets": 0},
+    "hypotheses.minimal_sets=0, multilink.sigma_init_m=0.02": {"hypotheses.minimal_sets": 0,
+                                                               "multilink.sigma_init_m": 0.02},
+    "hypotheses.iterations=2": {"hypotheses.iterations": 2},
+    "multilink.kernel_truncation_std=3.5": {"multilink.kernel_truncation_std": 3.5},
     "template_points=300": {"template_points": 300},
-    "point_to_plane=false": {"point_to_plane": False},
-    "point_to_point_weight=0": {"point_to_point_weight": 0.0},
+    "multilink.point_to_plane=false": {"multilink.point_to_plane": False},
+    "multilink.point_to_point_weight=0": {"multilink.point_to_point_weight": 0.0},
     "cull_back_faces=false": {"cull_back_faces": False},
 }
 
 
 def main() -> None:
-    cfg = compose(["profile=demo"]).registration
+    cfg = compose(["profile=demo"]).registration.oracle  # the descriptors here have the oracle's scale
     rng = np.random.default_rng(0)
     mesh = shoe_surface(1)
     full = Template(*surface_samples(mesh, TEMPLATE_POINTS, 0))
@@ -250,13 +252,14 @@ def main() -> None:
     print("== multi-link ablations (same shoe, without refinement), one setting changed at a time")
     ablations = {"default": table["multilink"]}
     for label, change in ABLATIONS.items():
-        variant = dataclasses.replace(cfg, refine=False, **change)
+        variant = with_changes(cfg, {"refine.enabled": False, **change})
         templates = subsample_template(full, variant.template_points)
         ablations[label] = lambda o, c=variant, t=templates: register("multilink", t, o, c).T_camera_template
     ablation_rows = evaluate(ablations, same)
     print(f"== harder: {HARD_CROP_FRACTION:.0%} cut away, {HARD_OUTLIER_FRACTION:.0%} clutter")
     hard, _ = instances_of([mesh], cfg, rng, HARD_CROP_FRACTION, HARD_OUTLIER_FRACTION)
-    hard_names = ("default", "hypotheses=0", "hypotheses=0, sigma_init_m=0.02", "hypothesis_iterations=2")
+    hard_names = ("default", "hypotheses.minimal_sets=0", "hypotheses.minimal_sets=0, multilink.sigma_init_m=0.02",
+                  "hypotheses.iterations=2")
     peers = {name: table[name] for name in ("multilink+refine", "open3d_ransac+refine")}
     hard_rows = evaluate(peers | {name: ablations[name] for name in hard_names}, hard)
     print("== other shoes of the class (translation error includes their size difference)")

@@ -1,7 +1,7 @@
 """The template's fitted scale: multi-link with DON on shoes of other sizes than the template's.
 
-The demo's shoes are 22-32 cm long and its template's shoe 25 cm. ``registration.don.scale_min`` /
-``scale_max`` let multi-link fit the template's size about the class frame's origin
+The demo's shoes are 22-32 cm long and its template's shoe 25 cm. ``registration.don.multilink.scale_min``
+/ ``scale_max`` let multi-link fit the template's size about the class frame's origin
 (:mod:`shoepose.pose.multilink`, "Scale"). This registers the template, with DON's descriptors and
 each of ``SCALE_RANGES``, to every shoe at least ``MIN_VISIBLE`` visible in all images of the
 validation scenes of ``bench_don_registration`` (true visible masks, one registration per mask,
@@ -15,7 +15,6 @@ Run: ``.venv/bin/python benchmarks/bench_scale.py`` (or ``make bench``); 1.5 min
 
 from __future__ import annotations
 
-import dataclasses
 import statistics
 from pathlib import Path
 
@@ -25,7 +24,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from bench_don_registration import validation_set  # noqa: E402
-from common import DEMO_RESULTS, RESULTS_DIR, demo_run_missing, write_result  # noqa: E402
+from common import DEMO_RESULTS, RESULTS_DIR, demo_run_missing, with_changes, write_result  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from shoepose.config import Config, read_config  # noqa: E402
@@ -37,7 +36,7 @@ from shoepose.io.bop import read_bop_scene  # noqa: E402
 from shoepose.io.images import read_json, read_yaml  # noqa: E402
 from shoepose.io.don import GROUND_TRUTH_DIR  # noqa: E402
 from shoepose.pose.observation import observe  # noqa: E402
-from shoepose.pose.pipeline import registration_for_source, registration_templates, template_to_model  # noqa: E402
+from shoepose.pose.pipeline import registration_templates, template_to_model  # noqa: E402
 from shoepose.pose.registration import Template, register  # noqa: E402
 
 SCALE_RANGES = ((1.0, 1.0), (0.85, 1.3), (0.9, 1.3), (0.9, 1.2))  # rigid, and ranges about the class's 0.88-1.28
@@ -58,8 +57,8 @@ def register_shoes(scenes_dir: Path, scale_range: tuple[float, float], cfg: Conf
     """Per shoe at least ``MIN_VISIBLE`` visible: obj_id, success, fitted scale and ms, with DON's
     settings of ``cfg`` (the demo's) and ``scale_range`` as ``registration.don``'s scale range;
     ``template`` (DON's, of :func:`registration_templates`) and ``T_template_model`` the demo's."""
-    don = dataclasses.replace(cfg.registration.don, scale_min=scale_range[0], scale_max=scale_range[1])
-    registration = registration_for_source(dataclasses.replace(cfg.registration, don=don), "don")
+    scales = {"multilink.scale_min": scale_range[0], "multilink.scale_max": scale_range[1]}
+    registration = with_changes(cfg.registration.don, scales)
     scenes = [read_bop_scene(d) for d in sorted(p for p in scenes_dir.iterdir() if p.is_dir())]
     rows = []
     for scene in tqdm(scenes, desc=f"scale {scale_range[0]}-{scale_range[1]}", unit="scene"):

@@ -39,7 +39,7 @@ def main() -> None:
     registration = registration_for_source(cfg.registration, "oracle")
     fused = read_template(DEMO_RESULTS.templates_dir)
     T_template_model = template_to_model(fused, DEMO_RESULTS.single_scenes_dir)
-    template = registration_templates(fused, T_template_model, registration)["oracle"]
+    template = registration_templates(fused, T_template_model, cfg.registration)["oracle"]
     cases = select_cases(DEMO_RESULTS.clutter_scenes_dir, cfg.evaluate_poses)
     table = run_table3(cases, oracle_descriptor_image, [template], T_template_model, registration, repeats=REPEATS)
     rows = []

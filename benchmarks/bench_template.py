@@ -2,7 +2,7 @@
 
 The class template is the TSDF surface of one single-shoe scene (``fuse_template.scene``) resampled
 to ``fuse_template.num_points`` points with the seed ``fuse_template.seed``; registration takes
-``registration.template_points`` of them. Two parts, on the validation scenes of
+``registration.don.template_points`` of them. Two parts, on the validation scenes of
 ``bench_don_registration`` (its first ``IMAGES`` images, every shoe counted), multi-link with DON
 descriptors, success at (10 deg, 2 cm); each template is fused into a temporary folder with the
 demo's descriptor network:
@@ -86,11 +86,11 @@ def scenes_rows(scenes_dir: Path, images: list, model_points: tuple, tmp: Path) 
     for obj_id, scene in first_scene_of_each_shoe().items():
         template_dir = fuse(scene, 0, tmp / f"scene_{scene}", extra_scenes=[])  # this shoe's template alone
         predictor = Predictor(DEMO_RESULTS.results_dir, mask_source="none", template_dir=template_dir)
-        results, milliseconds = predict_and_evaluate(predictor, scenes_dir, images, "gt", model_points)
+        results, milliseconds, frame_ms = predict_and_evaluate(predictor, scenes_dir, images, "gt", model_points)
         visible = [r for r in results if r.visib_fract >= MIN_VISIBLE]
         from_sole = [r for r in visible if (r.scene_id, r.im_id, r.gt_index) in sole_side]
         from_above = [r for r in visible if (r.scene_id, r.im_id, r.gt_index) not in sole_side]
-        rows.append({"scene": scene, "obj_id": obj_id, **rates_row(results, milliseconds),
+        rows.append({"scene": scene, "obj_id": obj_id, **rates_row(results, milliseconds, frame_ms),
                      f"{SUCCESS}_visible_{MIN_VISIBLE:g}": success(visible), "seen_from_the_sole": len(from_sole),
                      f"{SUCCESS}_seen_from_the_sole": success(from_sole),
                      f"{SUCCESS}_seen_from_above": success(from_above)})
@@ -113,9 +113,9 @@ def seeds_rows(scenes_dir: Path, images: list, model_points: tuple, tmp: Path) -
         for mask_source in MASK_SOURCES:
             predictor = Predictor(DEMO_RESULTS.results_dir, mask_source="none" if mask_source == "gt" else mask_source,
                                   template_dir=template_dir)
-            results[mask_source], milliseconds = predict_and_evaluate(predictor, scenes_dir, images, mask_source,
+            results[mask_source], milliseconds, frame_ms = predict_and_evaluate(predictor, scenes_dir, images, mask_source,
                                                                       model_points)
-            rows.append({"scene": scene, "seed": seed, "masks": mask_source, **rates_row(results[mask_source], milliseconds)})
+            rows.append({"scene": scene, "seed": seed, "masks": mask_source, **rates_row(results[mask_source], milliseconds, frame_ms)})
             print(rows[-1], flush=True)
         slic = paired_comparison(results["maskrcnn_slic"], results["maskrcnn"])
         rows.append({"scene": scene, "seed": seed, "masks": "maskrcnn_slic vs maskrcnn",

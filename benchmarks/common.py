@@ -1,11 +1,14 @@
-"""Shared by the benchmarks: the machine they ran on, and where results go."""
+"""Shared by the benchmarks: the machine they ran on, where results go, and changed settings."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import platform
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any, TypeVar
 
 from shoepose.paths import ResultPaths
 
@@ -32,6 +35,17 @@ def write_result(name: str, result: dict) -> Path:
     path = RESULTS_DIR / f"{name}.json"
     path.write_text(json.dumps({"machine": machine(), **result}, indent=2) + "\n")
     return path
+
+
+Node = TypeVar("Node")
+
+
+def with_changes(node: Node, changes: Mapping[str, Any]) -> Node:
+    """The config dataclass ``node`` with ``changes``: dotted keys below it (``turn_check.turns``) -> values."""
+    for key, value in changes.items():
+        head, _, rest = key.partition(".")
+        node = dataclasses.replace(node, **{head: with_changes(getattr(node, head), {rest: value}) if rest else value})
+    return node
 
 
 def demo_run_missing(benchmark: str) -> bool:

@@ -1,4 +1,4 @@
-# The root config: one group per stage, then a profile (ci, demo, paper) that sets the sizes (shoepose show-config).
+# The root config: one group per stage (registration: one option per descriptor source), then a profile (ci, demo, paper) that sets the sizes (shoepose show-config).
 defaults:
   - shoepose_schema
   - objects: default
@@ -14,7 +14,8 @@ defaults:
   - descriptors: default
   - eval_descriptors: default
   - fuse_template: default
-  - registration: default
+  - registration@registration.oracle: oracle
+  - registration@registration.don: don
   - estimate_poses: default
   - evaluate_poses: default
   - tracking: default

@@ -88,7 +88,8 @@ def test_a_mask_over_two_shoes_gives_both_poses(pipeline):
 
     own = registrations(scene.mask_visib(im_id, pair[0]), cfg)
     assert len(own) == 1 and _hits(own, truths, predictor.templates.T_template_model) == [0]
-    assert len(registrations(both, dataclasses.replace(cfg, mask_rest_rounds=0))) == 1
+    no_rest = dataclasses.replace(cfg, mask_rest=dataclasses.replace(cfg.mask_rest, rounds=0))
+    assert len(registrations(both, no_rest)) == 1
 
     # without the frame's depth the score is the fitness; with it, less the weighted free space
     assert [d.score for d in merged] == [d.result.fitness for d in merged]
@@ -97,5 +98,5 @@ def test_a_mask_over_two_shoes_gives_both_poses(pipeline):
     assert [d.round for d in seen] == [0, 1]
     for done in seen:
         posed = done.result.posed_points_camera_m(templates[done.template].points_m, templates[done.template].centre_m)
-        free = free_space_fraction(posed, view, cfg.free_space_margin_m)
-        assert done.score == pytest.approx(done.result.fitness - cfg.score_free_space_weight * free)
+        free = free_space_fraction(posed, view, cfg.score.free_space_margin_m)
+        assert done.score == pytest.approx(done.result.fitness - cfg.score.free_space_weight * free)

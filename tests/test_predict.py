@@ -94,7 +94,7 @@ def test_a_shoe_estimated_twice_is_one_pose(results, predictor):
     assert len(prediction.poses) == 1 and np.isfinite(prediction.instances[1].T_camera_model).all()
     kept, others = prediction.instances[0], prediction.instances[1:]
     assert all(kept.score >= i.score for i in others)
-    distance = predictor.config.registration.duplicate_distance_m
+    distance = predictor.config.registration.oracle.duplicate_distance_m
     assert all(np.linalg.norm(i.T_camera_model[:3, 3] - kept.T_camera_model[:3, 3]) < distance for i in others)
 
 
@@ -201,7 +201,8 @@ def test_predict_cli_on_a_frame_and_on_a_don_scene(results, tmp_path):
     assert all((i["scale"] is None) == (i["status"] not in POSED_STATUSES) for i in record["instances"])
     written = read_bop_results(out / "poses.csv")  # with the scales of its sidecar, in the JSON's order
     assert [e.scale for e in written] == pytest.approx([i["scale"] for i in record["instances"] if i["status"] == "ok"])
-    assert all(don.scale_min <= i["scale"] <= don.scale_max for i in record["instances"] if i["status"] == "ok")
+    assert all(don.multilink.scale_min <= i["scale"] <= don.multilink.scale_max
+               for i in record["instances"] if i["status"] == "ok")
     assert cv2.imread(str(out / "frame_overlay.png")).shape == (120, 160, 3)
     again = shoepose("predict", str(results), "--rgb", str(images / "000000_rgb.png"), "--depth", str(images / "000000_depth.png"),
                      "--camera", str(images / "camera_info.yaml"), "--out", str(out))
@@ -213,7 +214,8 @@ def test_predict_cli_on_a_frame_and_on_a_don_scene(results, tmp_path):
     frames = sorted((tmp_path / "scene").glob("[0-9]*.json"))
     assert len(frames) == 4 and len(list((tmp_path / "scene").glob("*_overlay.png"))) == 4
     scales = [i["scale"] for f in frames for i in json.loads(f.read_text())["instances"] if i["status"] == "ok"]
-    assert all(don.scale_min <= s <= don.scale_max for s in scales)  # fitted by the geometric refinement
+    # fitted by the geometric refinement
+    assert all(don.multilink.scale_min <= s <= don.multilink.scale_max for s in scales)
     assert {e.im_id for e in read_bop_results(tmp_path / "scene" / "poses.csv")} <= {int(f.stem) for f in frames}
     assert not list(tmp_path.glob("*.partial"))
 

@@ -52,7 +52,14 @@ CAMERA = PinholeCamera(160, 120, 131.25, 131.25, 79.5, 59.5)
 
 @pytest.fixture(scope="module")
 def cfg():
-    return compose(["profile=ci"]).registration
+    """The oracle's registration settings."""
+    return compose(["profile=ci"]).registration.oracle
+
+
+@pytest.fixture(scope="module")
+def don_cfg():
+    """DON's registration settings."""
+    return compose(["profile=ci"]).registration.don
 
 
 @pytest.fixture(scope="module")
@@ -104,9 +111,10 @@ def instance(shoe, T_camera_template, rng, seen_side_only: bool, crop_fraction: 
 
 
 def observe(points, descriptors, cfg):
+    settings = cfg.observation
     return observation_from_points(
-        points, descriptors, cfg.voxel_size_m, cfg.outlier_neighbours, cfg.outlier_std_ratio,
-        cfg.normal_neighbours, cfg.min_points,
+        points, descriptors, settings.voxel_size_m, settings.outlier_neighbours, settings.outlier_std_ratio,
+        settings.normal_neighbours, settings.min_points,
     )  # fmt: skip
 
 
@@ -368,7 +376,8 @@ def test_too_few_points_is_a_result(template, cfg):
     depth = np.full((CAMERA.height, CAMERA.width), 0.5)
     mask = np.zeros(depth.shape, dtype=bool)
     mask[50:53, 50:53] = True
-    observation = build_observation(CAMERA, depth, mask, np.zeros((*depth.shape, 3)), 0.0, 0, 2.0, 3, cfg.min_points)
+    min_points = cfg.observation.min_points
+    observation = build_observation(CAMERA, depth, mask, np.zeros((*depth.shape, 3)), 0.0, 0, 2.0, 3, min_points)
     assert observation.status == "too_few_points" and len(observation.points_camera_m) == 9
     assert np.isnan(observation.normals_camera).all()
     for method in ("feature_icp", "multilink"):
@@ -415,27 +424,31 @@ def test_bad_inputs_name_the_argument(template, cfg):
 
 
 def test_config_cross_checks():
-    with pytest.raises(ConfigError, match=r"registration\.sigma_min_m = 0\.1: expected at most sigma_init_m"):
-        compose(["profile=ci", "registration.sigma_min_m=0.1"])
-    with pytest.raises(ConfigError, match=r"registration\.outlier_weight = 1\.0: expected a value > 0 and <= 0\.99"):
-        compose(["profile=ci", "registration.outlier_weight=1.0"])
-    expected = r"registration\.multilink_iterations = 5: expected at least don\.hypothesis_iterations = 10"
+    expected = r"registration\.oracle\.multilink\.sigma_min_m = 0\.1: expected at most sigma_init_m = 0\.006"
     with pytest.raises(ConfigError, match=expected):
-        compose(["profile=ci", "registration.multilink_iterations=5"])
-    expected = r"registration\.refine_sigma_init_m = 0\.002: expected at least sigma_min_m = 0\.004"
+        compose(["profile=ci", "registration.oracle.multilink.sigma_min_m=0.1"])
+    expected = r"registration\.don\.multilink\.outlier_weight = 1\.0: expected a value > 0 and <= 0\.99"
     with pytest.raises(ConfigError, match=expected):
-        compose(["profile=ci", "registration.refine_sigma_init_m=0.002"])
-    expected = r"registration\.don\.refine_method = 'gicp': expected one of icp, filterreg"
+        compose(["profile=ci", "registration.don.multilink.outlier_weight=1.0"])
+    expected = r"registration\.don\.hypotheses\.iterations = 10: expected at most multilink\.iterations = 5"
     with pytest.raises(ConfigError, match=expected):
-        compose(["profile=ci", "registration.don.refine_method=gicp"])
-    expected = r"registration\.don\.hypothesis_score = 'best': expected one of descriptor, fitness"
+        compose(["profile=ci", "registration.don.multilink.iterations=5"])
+    compose(["profile=ci", "registration.oracle.multilink.iterations=5"])  # the oracle's hypotheses run none
+    expected = r"registration\.oracle\.refine\.sigma_init_m = 0\.002: expected at least multilink\.sigma_min_m = 0\.004"
     with pytest.raises(ConfigError, match=expected):
-        compose(["profile=ci", "registration.don.hypothesis_score=best"])
-    expected = r"registration\.point_to_plane = False: expected true when a scale range is given"
+        compose(["profile=ci", "registration.oracle.refine.sigma_init_m=0.002"])
+    expected = r"registration\.don\.refine\.method = 'gicp': expected one of icp, filterreg"
     with pytest.raises(ConfigError, match=expected):
-        compose(["profile=ci", "registration.point_to_plane=false"])  # registration.don has a scale range
-    with pytest.raises(ConfigError, match=r"registration\.scale_max = 0\.9: expected a value >= 1"):
-        compose(["profile=ci", "registration.scale_max=0.9"])
+        compose(["profile=ci", "registration.don.refine.method=gicp"])
+    expected = r"registration\.don\.hypotheses\.score = 'best': expected one of descriptor, fitness"
+    with pytest.raises(ConfigError, match=expected):
+        compose(["profile=ci", "registration.don.hypotheses.score=best"])
+    expected = r"registration\.don\.multilink\.point_to_plane = False: expected true when a scale range is given"
+    with pytest.raises(ConfigError, match=expected):
+        compose(["profile=ci", "registration.don.multilink.point_to_plane=false"])  # DON's has a scale range
+    compose(["profile=ci", "registration.oracle.multilink.point_to_plane=false"])  # the oracle's is rigid
+    with pytest.raises(ConfigError, match=r"registration\.oracle\.multilink\.scale_max = 0\.9: expected a value >= 1"):
+        compose(["profile=ci", "registration.oracle.multilink.scale_max=0.9"])
 
 
 # --------------------------------------------------------------------------- recovering known poses
@@ -445,7 +458,7 @@ def test_config_cross_checks():
 def test_multilink_recovers_a_pose_under_clutter_and_occlusion(shoe, template, cfg, with_refine):
     """Global registration (no initial pose) of a single view with 40 % cut away and 30 % clutter."""
     rng = np.random.default_rng(4)
-    settings = dataclasses.replace(cfg, refine=with_refine)
+    settings = dataclasses.replace(cfg, refine=dataclasses.replace(cfg.refine, enabled=with_refine))
     for _ in range(2):
         T_true = known_pose(rng)
         observation = observe(*instance(shoe, T_true, rng, True, crop_fraction=0.4, outlier_fraction=0.3), cfg)
@@ -460,7 +473,7 @@ def test_feature_icp_recovers_a_pose_without_clutter(shoe, template, cfg, with_r
     """The baseline needs every template vertex's match observed: the whole shoe, no clutter (a single
     view, a crop or clutter bias its nearest-neighbour least squares; benchmarks/bench_registration.py)."""
     rng = np.random.default_rng(5)
-    settings = dataclasses.replace(cfg, refine=with_refine)
+    settings = dataclasses.replace(cfg, refine=dataclasses.replace(cfg.refine, enabled=with_refine))
     for _ in range(2):
         T_true = known_pose(rng)
         observation = observe(*instance(shoe, T_true, rng, False, crop_fraction=0.0, outlier_fraction=0.0), cfg)
@@ -524,7 +537,7 @@ def test_length_axis_turns_keep_the_longest_axis_on_its_line(template):
 
 
 @pytest.mark.parametrize("seed", [1, 12])
-def test_flipped_hypotheses_ranked_by_fitness_turn_a_shoe_back_round(shoe, cfg, seed):
+def test_flipped_hypotheses_ranked_by_fitness_turn_a_shoe_back_round(shoe, cfg, don_cfg, seed):
     """Descriptors that cannot tell heel from toe (the [0, 1] position folded about the shoe's middle in
     x and y, so a half-turn about the vertical axis keeps them): global registration from hypotheses as
     drawn, ranked by descriptor, lands turned round on these two views (of 20 drawn, 5 did and 15 did
@@ -544,9 +557,10 @@ def test_flipped_hypotheses_ranked_by_fitness_turn_a_shoe_back_round(shoe, cfg, 
     T_true = known_pose(rng)
     points_camera, descriptors_camera = instance(shoe, T_true, rng, True, crop_fraction=0.2, outlier_fraction=0.2)
     observation = observe(points_camera, fold(descriptors_camera), cfg)
-    as_drawn = dataclasses.replace(cfg, sigma_descriptor=0.05)
-    searched = dataclasses.replace(registration_for_source(cfg, "don"), sigma_descriptor=0.05)
-    assert as_drawn.hypothesis_turns == "none" and searched.hypothesis_turns != "none" and searched.hypothesis_score == "fitness"
+    as_drawn = dataclasses.replace(cfg, multilink=dataclasses.replace(cfg.multilink, sigma_descriptor=0.05))
+    searched = dataclasses.replace(don_cfg, multilink=dataclasses.replace(don_cfg.multilink, sigma_descriptor=0.05))
+    assert as_drawn.hypotheses.turns == "none" and searched.hypotheses.turns != "none"
+    assert searched.hypotheses.score == "fitness"
     assert pose_errors(register("multilink", template, observation, as_drawn).T_camera_template, T_true)[0] > 150
     degrees, metres = pose_errors(register("multilink", template, observation, searched).T_camera_template, T_true)
     assert degrees < 5.0 and metres < 0.01, (degrees, metres)
@@ -573,28 +587,30 @@ def test_geometric_filterreg_recovers_a_local_offset(shoe, template, cfg):
 
 
 @pytest.fixture(scope="module")
-def don_view(shoe, cfg):
+def don_view(shoe, cfg, don_cfg):
     """(T_true, observation, settings): a single view with 30 % cut away and 30 % clutter, and
     ``registration.don``'s search with a kernel for these descriptors' scale."""
     rng = np.random.default_rng(8)
     T_true = known_pose(rng)
     observation = observe(*instance(shoe, T_true, rng, True, crop_fraction=0.3, outlier_fraction=0.3), cfg)
-    return T_true, observation, dataclasses.replace(registration_for_source(cfg, "don"), sigma_descriptor=0.05)
+    settings = dataclasses.replace(don_cfg, multilink=dataclasses.replace(don_cfg.multilink, sigma_descriptor=0.05))
+    return T_true, observation, settings
 
 
 def test_register_returns_the_kept_hypothesis_of_best_fitness(template, don_view):
     """With several kept hypotheses, each is refined and the one of best fitness is the result."""
     T_true, observation, settings = don_view
-    assert settings.hypotheses_kept > 1 and settings.refine
+    assert settings.hypotheses.kept > 1 and settings.refine.enabled
     kept = multilink(
         template.points_m, template.normals, template.descriptors, observation.points_camera_m, observation.descriptors,
         None, settings, np.random.default_rng(settings.seed), template.centre_m,
     )  # fmt: skip
-    assert len(kept) == settings.hypotheses_kept
+    assert len(kept) == settings.hypotheses.kept
     tree = cKDTree(observation.points_camera_m)
     refined = refine(template.points_m, template.normals, template.centre_m, observation.points_camera_m,
                      observation.normals_camera, [(T, scale) for T, _, scale in kept], settings)  # fmt: skip
-    scores = [fitness(scale_about(template.points_m, template.centre_m, scale), T, tree, settings.inlier_distance_m)
+    distance_m = settings.score.inlier_distance_m
+    scores = [fitness(scale_about(template.points_m, template.centre_m, scale), T, tree, distance_m)
               for T, scale in refined]  # fmt: skip
     result = register("multilink", template, observation, settings)
     assert result.fitness == max(scores)
@@ -610,7 +626,7 @@ def test_multilink_fits_the_size_of_a_bigger_shoe(shoe, template, don_view):
     scale range the registered scale is within 3 % of it and the pose (of the centre and axes) as
     close as for the shoe itself; held rigid, the template fits fewer of its vertices."""
     _, _, settings = don_view
-    assert settings.scale_min < 1.18 < settings.scale_max
+    assert settings.multilink.scale_min < 1.18 < settings.multilink.scale_max
     rng = np.random.default_rng(8)
     T_true = known_pose(rng)
     bigger = o3d.geometry.TriangleMesh(shoe).scale(1.18, center=template.centre_m)
@@ -620,7 +636,9 @@ def test_multilink_fits_the_size_of_a_bigger_shoe(shoe, template, don_view):
     degrees, metres = pose_errors(result.T_camera_template, T_true)
     assert result.status == "ok" and abs(result.scale / 1.18 - 1) < 0.03, result.scale
     assert degrees < 5.0 and metres < 0.01, (degrees, metres)
-    rigid = register("multilink", template, observation, dataclasses.replace(settings, scale_min=1.0, scale_max=1.0))
+    rigid_multilink = dataclasses.replace(settings.multilink, scale_min=1.0, scale_max=1.0)
+    rigid_cfg = dataclasses.replace(settings, multilink=rigid_multilink)
+    rigid = register("multilink", template, observation, rigid_cfg)
     assert rigid.scale == 1.0 and rigid.fitness < result.fitness
     posed = result.posed_points_camera_m(template.points_m, template.centre_m)
     np.testing.assert_allclose(posed, transform_points(T_true, scale_about(template.points_m, template.centre_m, 1.18)),
@@ -639,7 +657,7 @@ def test_register_drops_a_kept_pose_that_cannot_be_refined(template, don_view, m
 
     monkeypatch.setattr(registration_module, "refine", refine_all_but_the_first)
     result = register("multilink", template, observation, settings)
-    assert result.status == "ok" and calls == [settings.hypotheses_kept]
+    assert result.status == "ok" and calls == [settings.hypotheses.kept]
 
     def refine_none(*args):
         return [None] * len(refine(*args))
@@ -650,11 +668,11 @@ def test_register_drops_a_kept_pose_that_cannot_be_refined(template, don_view, m
 
 
 def test_hypotheses_run_on_the_coarse_observation_and_the_kept_on_the_observation(template, cfg, don_view, monkeypatch):
-    """With ``hypothesis_voxel_size_m``, the hypotheses' short EM sees the observation averaged per
+    """With ``hypotheses.voxel_size_m``, the hypotheses' short EM sees the observation averaged per
     voxel of that size, the kept ones' EM the observation itself, and the pose is still found."""
     T_true, observation, settings = don_view
-    assert settings.hypothesis_voxel_size_m > cfg.voxel_size_m
-    coarse, _ = voxel_average(observation.points_camera_m, observation.descriptors, settings.hypothesis_voxel_size_m)
+    assert settings.hypotheses.voxel_size_m > cfg.observation.voxel_size_m
+    coarse, _ = voxel_average(observation.points_camera_m, observation.descriptors, settings.hypotheses.voxel_size_m)
     seen = []
     em = multilink_module._em
 
@@ -664,9 +682,9 @@ def test_hypotheses_run_on_the_coarse_observation_and_the_kept_on_the_observatio
 
     monkeypatch.setattr(multilink_module, "_em", recording_em)
     result = register("multilink", template, observation, settings)
-    turns = len(principal_turns(template.points_m, settings.hypothesis_turns))
+    turns = len(principal_turns(template.points_m, settings.hypotheses.turns))
     assert len(coarse) < len(observation.points_camera_m)
-    assert seen[:2] == [(len(coarse), turns), (len(observation.points_camera_m), settings.hypotheses_kept)]
+    assert seen[:2] == [(len(coarse), turns), (len(observation.points_camera_m), settings.hypotheses.kept)]
     degrees, metres = pose_errors(result.T_camera_template, T_true)
     assert result.status == "ok" and degrees < 5.0 and metres < 0.01, (degrees, metres)
 
@@ -690,9 +708,9 @@ def test_multilink_drops_a_kept_pose_that_loses_every_link(template, don_view, m
         return run
 
     monkeypatch.setattr(multilink_module, "_em", losing_em(1))
-    assert len(multilink(*args, None, settings, np.random.default_rng(0))) == settings.hypotheses_kept - 1
-    monkeypatch.setattr(multilink_module, "_em", losing_em(settings.hypotheses_kept))
-    with pytest.raises(NoCorrespondences, match=f"each of the {settings.hypotheses_kept} kept poses lost every link"):
+    assert len(multilink(*args, None, settings, np.random.default_rng(0))) == settings.hypotheses.kept - 1
+    monkeypatch.setattr(multilink_module, "_em", losing_em(settings.hypotheses.kept))
+    with pytest.raises(NoCorrespondences, match=f"each of the {settings.hypotheses.kept} kept poses lost every link"):
         multilink(*args, None, settings, np.random.default_rng(0))
 
 
@@ -779,23 +797,25 @@ def test_local_registration_on_a_real_scan(cfg):
     moved = moved[offsets >= np.quantile(offsets, 0.3)]
     moved = moved + rng.normal(scale=0.005, size=moved.shape)
     scaled = dataclasses.replace(
-        cfg, voxel_size_m=0.04, sigma_init_m=0.15, sigma_min_m=0.03, inlier_distance_m=0.05, refine_max_distance_m=0.1,
-        template_points=500, cull_back_faces=False, multilink_iterations=60,
+        cfg, template_points=500, cull_back_faces=False,
+        multilink=dataclasses.replace(cfg.multilink, sigma_init_m=0.15, sigma_min_m=0.03, iterations=60),
+        score=dataclasses.replace(cfg.score, inlier_distance_m=0.05),
+        refine=dataclasses.replace(cfg.refine, max_distance_m=0.1),
     )  # fmt: skip
-    observation = observation_from_points(moved, np.zeros((len(moved), 1)), scaled.voxel_size_m, 0, 2.0, 20, 50)
+    observation = observation_from_points(moved, np.zeros((len(moved), 1)), 0.04, 0, 2.0, 20, 50)
     template = Template(points, normals, np.zeros((len(points), 1)))
     assert pose_errors(np.eye(4), T_true)[0] > 14
     for method, with_refine in (("multilink", False), ("multilink", True)):
-        settings = dataclasses.replace(scaled, refine=with_refine)
+        settings = dataclasses.replace(scaled, refine=dataclasses.replace(scaled.refine, enabled=with_refine))
         result = register(method, template, observation, settings, T_init=np.eye(4))
         degrees, metres = pose_errors(result.T_camera_template, T_true)
         assert result.status == "ok" and degrees < 1.5 and metres < 0.03, (method, with_refine, degrees, metres)
 
 
-def test_each_descriptor_source_registers_with_its_own_settings(cfg):
-    don = dataclasses.replace(cfg.don, sigma_descriptor=0.4, sigma_init_m=0.1, hypothesis_score="fitness")
-    cfg = dataclasses.replace(cfg, sigma_descriptor=0.025, sigma_init_m=0.006, hypothesis_score="descriptor", don=don)
-    for_don = registration_for_source(cfg, "don")
-    assert (for_don.sigma_descriptor, for_don.sigma_init_m, for_don.hypothesis_score) == (0.4, 0.1, "fitness")
-    assert for_don.multilink_iterations == cfg.multilink_iterations  # the rest is shared
-    assert registration_for_source(cfg, "oracle") == cfg
+def test_each_descriptor_source_registers_with_its_own_settings():
+    registration = compose(["profile=ci", "registration.don.multilink.sigma_descriptor=0.4"]).registration
+    assert registration_for_source(registration, "don") is registration.don
+    assert registration_for_source(registration, "oracle") is registration.oracle
+    assert (registration.don.multilink.sigma_descriptor, registration.oracle.multilink.sigma_descriptor) == (0.4, 0.025)
+    with pytest.raises(ValueError, match=r"descriptor_source: expected one of don, oracle, got 'dino'"):
+        registration_for_source(registration, "dino")

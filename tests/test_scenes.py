@@ -190,11 +190,12 @@ def test_table3_repeats_each_registration_and_keeps_its_result(rendered):
     cloud = mesh.sample_points_uniformly(1000, use_triangle_normal=True)
     points = np.asarray(cloud.points)
     template = subsample_template(Template(points, np.asarray(cloud.normals), points / ORACLE_UNIT_M, np.zeros(3)),
-                                  cfg.registration.template_points)
-    once, thrice = (run_table3(cases, oracle_descriptor_image, [template], np.eye(4), cfg.registration, repeats=repeats)
+                                  cfg.registration.oracle.template_points)
+    once, thrice = (run_table3(cases, oracle_descriptor_image, [template], np.eye(4), cfg.registration.oracle,
+                               repeats=repeats)
                     for repeats in (1, 3))
     for method in ("feature_icp", "multilink"):
         assert once[method]["cases"] == len(cases) == 2
         np.testing.assert_array_equal(once[method]["errors_deg_cm"], thrice[method]["errors_deg_cm"])
     with pytest.raises(ValueError, match="repeats: expected at least 1"):
-        run_table3(cases, oracle_descriptor_image, [template], np.eye(4), cfg.registration, repeats=0)
+        run_table3(cases, oracle_descriptor_image, [template], np.eye(4), cfg.registration.oracle, repeats=0)

@@ -83,14 +83,15 @@ def test_bad_arguments():
 
 def test_without_support_plane_follows_the_config(table_with_box):
     depth, box, _ = table_with_box
-    cfg = compose(["profile=ci"]).registration
+    cfg = compose(["profile=ci"]).registration.oracle
     before = depth.copy()
     observed = without_support_plane(CAMERA, depth, cfg)
     np.testing.assert_array_equal(depth, before)  # a copy: the caller's depth is untouched
     valid = np.isfinite(depth)
     assert (observed[box] == depth[box]).all()
     assert (observed[valid & ~box] == 0).mean() > 0.99
-    kept = without_support_plane(CAMERA, depth, dataclasses.replace(cfg, support_plane_distance_m=0.0))
+    kept_plane = dataclasses.replace(cfg.observation, support_plane_distance_m=0.0)
+    kept = without_support_plane(CAMERA, depth, dataclasses.replace(cfg, observation=kept_plane))
     assert kept is depth
 
 

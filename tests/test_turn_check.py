@@ -5,7 +5,7 @@ camera sees.
 The shoe: procedural shoe 0 of the ci profile standing on a table, its depth rendered exactly
 (``SceneRenderer``) at 160x120 from about 0.6 m above and beside it. The template is that shoe's own
 surface, sampled with Open3D, in its object frame, with descriptors that lie (heel for toe), so its
-tests weigh the geometry alone (``agreement_weight`` 0).
+tests weigh the geometry alone (``turn_check.agreement_weight`` 0).
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ from shoepose.geometry.camera import PinholeCamera
 from shoepose.geometry.transforms import invert_transform, look_at, make_transform, rotation_angle_deg
 from shoepose.pose.hypotheses import principal_turns
 from shoepose.pose.observation import Observation, observe
-from shoepose.pose.pipeline import registration_for_source
 from shoepose.pose.registration import Template, register, subsample_template
 from shoepose.pose import turn_check
 from shoepose.pose.turn_check import (
@@ -70,10 +69,12 @@ def test_the_score_is_the_fitness_less_the_weighted_free_space_fraction():
     depth_m = np.ones((CAMERA.height, CAMERA.width))
     points = np.array([_point_at_pixel(80, 60, 0.5)] + [_point_at_pixel(u, 60, 1.0) for u in (40, 60, 100)])
     view = DepthView(CAMERA, depth_m)
-    cfg = dataclasses.replace(compose(["profile=ci"]).registration, score_free_space_weight=2.0)
+    oracle = compose(["profile=ci"]).registration.oracle
+    cfg = dataclasses.replace(oracle, score=dataclasses.replace(oracle.score, free_space_weight=2.0))
     assert estimate_score(points, 0.7, view, cfg) == pytest.approx(0.7 - 2.0 / 4)
     assert estimate_score(points, 0.7, None, cfg) == 0.7
-    assert estimate_score(points, 0.7, view, dataclasses.replace(cfg, score_free_space_weight=0.0)) == 0.7
+    unweighted = dataclasses.replace(cfg, score=dataclasses.replace(cfg.score, free_space_weight=0.0))
+    assert estimate_score(points, 0.7, view, unweighted) == 0.7
 
 
 def test_coverage_is_the_fraction_of_observation_points_near_the_template():
@@ -128,12 +129,14 @@ def test_the_descriptors_turn_back_what_the_geometry_cannot_tell():
     observation = _observation(points + T_true[:3, 3], descriptors)
     view = DepthView(CAMERA, np.zeros((CAMERA.height, CAMERA.width)))
     T_turned = T_true @ make_transform(np.diag([-1.0, -1.0, 1.0]), [0.0, 0.0, 0.0])  # 180 deg about z
+    don = compose(["profile=ci"]).registration.don
     base = dataclasses.replace(
-        registration_for_source(compose(["profile=ci"]).registration, "don"),
-        refine=False, turn_check="half_turns", sigma_descriptor=0.1,
+        don, refine=dataclasses.replace(don.refine, enabled=False),
+        turn_check=dataclasses.replace(don.turn_check, turns="half_turns"),
+        multilink=dataclasses.replace(don.multilink, sigma_descriptor=0.1),
     )
     for weight, expected in ((0.0, T_turned), (1.0, T_true)):
-        settings = dataclasses.replace(base, agreement_weight=weight)
+        settings = dataclasses.replace(base, turn_check=dataclasses.replace(base.turn_check, agreement_weight=weight))
         T, _ = check_turns(points, normals, descriptors, np.zeros(3), observation, view, T_turned, 1.0, settings)
         np.testing.assert_allclose(T, expected, atol=1e-9, err_msg=f"agreement_weight {weight}")
 
@@ -160,8 +163,11 @@ def standing_shoe():
     low, high = points.min(axis=0), points.max(axis=0)
     descriptors = (points - low) / (high - low)
     descriptors[:, :2] = 1.0 - descriptors[:, :2]
+    don = cfg.registration.don
     settings = dataclasses.replace(
-        registration_for_source(cfg.registration, "don"), sigma_descriptor=0.05, agreement_weight=0.0
+        don, multilink=dataclasses.replace(don.multilink, sigma_descriptor=0.05),
+        # the rotation group: its 23 turns are screened (more than the 8 kept)
+        turn_check=dataclasses.replace(don.turn_check, turns="rotation_group", agreement_weight=0.0),
     )
     template = subsample_template(Template(points, np.asarray(samples.normals), descriptors), settings.template_points)
     observed_descriptors = np.zeros((CAMERA.height, CAMERA.width, 3))
@@ -183,10 +189,12 @@ def test_a_shoe_rolled_or_turned_end_for_end_is_turned_back(standing_shoe, turn,
     half-turns end for end), by either turn set that holds them, every turn refined in full or the
     rotation group's screened first (the length axis's 7 are fewer than the 8 kept)."""
     template, T_true, observation, view, settings = standing_shoe
-    assert settings.turn_check == "rotation_group" and settings.refine and settings.turn_check_kept == 8
+    assert settings.turn_check.turns == "rotation_group" and settings.refine.enabled and settings.turn_check.kept == 8
     T_turned = T_true @ principal_turns(template.points_m, "length_axis")[turn]
     assert _errors(T_turned, T_true)[0] > 85
-    settings = dataclasses.replace(settings, turn_check=turns, turn_check_screen_iterations=screen_iterations)
+    settings = dataclasses.replace(
+        settings, turn_check=dataclasses.replace(settings.turn_check, turns=turns, screen_iterations=screen_iterations)
+    )
     T, _ = check_turns(
         template.points_m, template.normals, template.descriptors, template.centre_m, observation, view, T_turned, 1.0,
         settings,
@@ -201,37 +209,39 @@ def test_screening_refines_every_turn_briefly_and_the_best_in_full(standing_shoe
 
     def counted(*args):
         poses, cfg = args[-2], args[-1]
-        calls.append((len(poses), cfg.refine_iterations))
+        calls.append((len(poses), cfg.refine.iterations))
         return original(*args)
 
     monkeypatch.setattr(turn_check, "refine", counted)
     T_turned = T_true @ principal_turns(template.points_m, "length_axis")[4]
-    screened = dataclasses.replace(settings, turn_check_screen_iterations=3, turn_check_kept=5)
+    screening = dataclasses.replace(settings.turn_check, screen_iterations=3, kept=5)
+    screened = dataclasses.replace(settings, turn_check=screening)
     T, _ = check_turns(
         template.points_m, template.normals, template.descriptors, template.centre_m, observation, view, T_turned, 1.0,
         screened,
     )
-    assert calls == [(23, 3), (5, settings.refine_iterations)]
+    assert calls == [(23, 3), (5, settings.refine.iterations)]
     degrees, metres = _errors(T, T_true)
     assert degrees < 5.0 and metres < 0.01, (degrees, metres)
     calls.clear()
-    full = dataclasses.replace(settings, turn_check_screen_iterations=0)
+    full = dataclasses.replace(settings, turn_check=dataclasses.replace(settings.turn_check, screen_iterations=0))
     check_turns(
         template.points_m, template.normals, template.descriptors, template.centre_m, observation, view, T_turned, 1.0,
         full,
     )
-    assert calls == [(23, settings.refine_iterations)]
+    assert calls == [(23, settings.refine.iterations)]
 
 
 def test_register_with_the_frame_turns_back_what_the_descriptors_turned_round(standing_shoe):
     """The descriptors put heel for toe: the global registration lands turned round by 180 deg,
     whatever its own search (none here); given the frame's depth, the turn check puts it back."""
     template, T_true, observation, view, settings = standing_shoe
-    search = dataclasses.replace(settings, hypothesis_turns="none", hypothesis_iterations=0, hypotheses_kept=1)
+    hypotheses = dataclasses.replace(settings.hypotheses, turns="none", iterations=0, kept=1)
+    search = dataclasses.replace(settings, hypotheses=hypotheses)
     assert _errors(register("multilink", template, observation, search).T_camera_template, T_true)[0] > 150
     result = register("multilink", template, observation, search, view=view)
     degrees, metres = _errors(result.T_camera_template, T_true)
     assert result.status == "ok" and degrees < 5.0 and metres < 0.01, (degrees, metres)
-    unchecked = dataclasses.replace(search, turn_check="none")
+    unchecked = dataclasses.replace(search, turn_check=dataclasses.replace(search.turn_check, turns="none"))
     T_unchecked = register("multilink", template, observation, unchecked, view=view).T_camera_template
     assert _errors(T_unchecked, T_true)[0] > 150

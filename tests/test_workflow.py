@@ -80,7 +80,7 @@ def test_pipeline_writes_every_output(pipeline):
     don = read_config(results / "config.yaml").registration.don  # DON's rows fit the template's size
     fitted = [e.scale for e in read_bop_results(results / "poses" / "multilink-gt-don.csv")]
     assert all(scales_path(results / "poses" / f"{name}.csv").is_file() for name in poses)
-    assert fitted and all(don.scale_min <= s <= don.scale_max for s in fitted)
+    assert fitted and all(don.multilink.scale_min <= s <= don.multilink.scale_max for s in fitted)
     metrics = json.loads((results / "eval" / "pose_metrics.json").read_text())
     assert set(metrics["ablation"]) == set(poses) and set(metrics["table3"]) == {"don", "oracle"}
     assert all(set(table) == {"feature_icp", "multilink"} for table in metrics["table3"].values())

@@ -12,6 +12,7 @@ Units follow the names: ``_m`` metres, ``_deg`` degrees, ``_range`` a ``[low, hi
 from __future__ import annotations
 
 import dataclasses
+import operator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional, TypeVar
@@ -358,6 +359,8 @@ class EvalDescriptorsConfig:
     with up to ``matches_per_pair`` ground-truth matches (within a scene: from depth and poses;
     across shoes: the pixel of nearest object-frame coordinate, kept when nearer than
     ``max_cross_instance_distance_m``); ``figure_views`` descriptor images in the figure.
+    ``baseline_model``: another descriptor model file (for example an earlier run's
+    ``descriptors/model.pt``) scored on the same pairs and drawn beside; null: none.
     """
 
     pairs: int = _bounded(ge=1)
@@ -365,6 +368,7 @@ class EvalDescriptorsConfig:
     max_cross_instance_distance_m: float = _bounded(gt=0)
     figure_views: int = _bounded(ge=1, le=16)
     seed: int = MISSING
+    baseline_model: Optional[str] = None
 
 
 @dataclass
@@ -380,7 +384,7 @@ class FuseTemplateConfig:
     vertex is visible in a view when its depth agrees with that view's depth within
     ``visibility_margin_m``. ``extra_scenes``: more single-shoe scenes (indices as ``scene``) fused
     the same way into extra templates, other shoes of the class that registration may also try
-    (``registration.extra_templates``).
+    (``registration.<source>.extra_templates``).
     """
 
     scene: int = _bounded(ge=0)
@@ -408,7 +412,7 @@ class FuseTemplateConfig:
 MASK_SOURCES = ("none", "maskrcnn", "maskrcnn_slic", "gt")
 DESCRIPTOR_SOURCES = ("don", "oracle")
 METHODS = ("feature_icp", "multilink")
-# multi-link's turned copies of each hypothesis (shoepose.pose.multilink.principal_turns) and the local refinements
+# multi-link's turned copies of each hypothesis (shoepose.pose.hypotheses.principal_turns) and the local refinements
 HYPOTHESIS_TURNS = ("none", "half_turns", "length_axis", "rotation_group")
 REFINE_METHODS = ("icp", "filterreg")
 
@@ -517,85 +521,16 @@ class TrackingConfig:
 
 
 @dataclass
-class DonRegistrationConfig:
-    """Group ``registration.don``: the multi-link settings that replace their namesakes of
-    ``registration`` for the network's descriptors (:func:`shoepose.pose.pipeline.registration_for_source`).
+class ObservationConfig:
+    """``observation``: what a mask's observation holds (:mod:`shoepose.pose.observation`).
 
-    The network's descriptors have another scale than the oracle's (its hinge margin sets it) and are
-    far less sure of which end of a shoe is which, so they get their own kernel widths and their own
-    search over hypotheses (the fields of :class:`RegistrationConfig` of the same names).
-    """
-
-    sigma_descriptor: float = _bounded(gt=0)
-    sigma_init_m: float = _bounded(gt=0, le=1)
-    hypotheses: int = _bounded(ge=0, le=10_000)
-    hypothesis_turns: str = _choice(*HYPOTHESIS_TURNS)
-    hypothesis_iterations: int = _bounded(ge=0, le=10_000)
-    hypothesis_score: str = _choice("descriptor", "fitness")
-    hypotheses_kept: int = _bounded(ge=1, le=10_000)
-    hypothesis_voxel_size_m: float = _bounded(ge=0, le=0.1)
-    scale_min: float = _bounded(gt=0, le=1)
-    scale_max: float = _bounded(ge=1, le=10)
-    refine: bool = MISSING
-    refine_method: str = _choice(*REFINE_METHODS)
-    turn_check: str = _choice(*HYPOTHESIS_TURNS)
-    extra_templates: bool = MISSING
-
-
-@dataclass
-class RegistrationConfig:
-    """Group ``registration``: the template registered to each instance (:mod:`shoepose.pose`).
-
-    Observation: the frame's depth without the pixels within ``support_plane_distance_m`` (0: kept)
-    of its support plane, the dominant plane when it holds at least ``support_plane_min_fraction`` of
-    the valid pixels (:mod:`shoepose.geometry.support_plane`); the masked depth's points averaged per
+    The frame's depth without the pixels within ``support_plane_distance_m`` (0: kept) of its
+    support plane, the dominant plane when it holds at least ``support_plane_min_fraction`` of the
+    valid pixels (:mod:`shoepose.geometry.support_plane`); the masked depth's points averaged per
     voxel of ``voxel_size_m`` (0: none), points whose mean distance to their ``outlier_neighbours``
     nearest (0: no removal) is more than ``outlier_std_ratio`` standard deviations above the mean
     dropped, normals from the ``normal_neighbours`` nearest; fewer than ``min_points`` points left:
-    status too_few_points. Template: farthest-point subsampled to ``template_points`` vertices.
-    Feature ICP: at most ``feature_icp_iterations`` Gauss-Newton iterations. Multi-link: descriptor
-    kernel ``sigma_descriptor`` (descriptor units: the oracle's object coordinates and the synthetic
-    benchmarks' descriptors); spatial sigma from ``sigma_init_m``, updated in closed form, never
-    below ``sigma_min_m``; ``outlier_weight``, CPD's mixture weight w < 1 of uniform clutter; the
-    kernel truncated at ``kernel_truncation_std`` standard deviations; a point-to-plane M-step with
-    ``point_to_point_weight`` times the point-to-point cost added when ``point_to_plane`` (else
-    weighted Kabsch); ``cull_back_faces``: only template vertices facing the camera take part (here
-    and in refinement); without an initial pose, ``hypotheses`` minimal-set poses besides the
-    descriptor-only one, each also tried turned about the template's principal axes by
-    ``hypothesis_turns`` (one of ``HYPOTHESIS_TURNS``), each run for
-    ``hypothesis_iterations`` (0: scored as drawn) on the observation averaged per voxel of
-    ``hypothesis_voxel_size_m`` (0: the observation itself) and ranked by ``hypothesis_score``
-    (``descriptor`` or ``fitness``), the ``hypotheses_kept`` best going on; at most
-    ``multilink_iterations`` EM iterations. Both stop when the pose update's twist norm falls below
-    ``tolerance``. The kept hypotheses' EM and geometric refinement also fit the template's scale
-    about the class frame's origin, within [``scale_min``, ``scale_max``] (both 1: rigid; the shoes
-    of a class differ in size). ``don``: the settings that differ for the network's descriptors
-    (:class:`DonRegistrationConfig`). ``refine``: a local geometric refinement of each kept pose
-    after either method, by ``refine_method``: ``icp`` (point-to-plane ICP, links up to
-    ``refine_max_distance_m``) or ``filterreg`` (multi-link EM on geometry alone from
-    ``refine_sigma_init_m``), at most ``refine_iterations``; the kept pose of best fitness is
-    returned. Fitness (every method): the fraction of template vertices within
-    ``inlier_distance_m`` of an observation point. Score (what an image's estimates are ranked by,
-    the BOP score; :func:`shoepose.pose.turn_check.estimate_score`): the fitness less
-    ``score_free_space_weight`` x the free-space fraction of the posed template in the frame's
-    depth. The turn check (:mod:`shoepose.pose.turn_check`, global registrations given the frame's
-    depth): the kept pose of best fitness also turned by ``turn_check`` (``none``: no check),
-    refined, and the one of best view score returned: coverage - ``free_space_weight`` x its fraction
-    of template points more than ``free_space_margin_m`` in front of the depth reading at their pixel
-    + ``agreement_weight`` x the descriptors' agreement (coverage with each observation point
-    weighted by the ``sigma_descriptor`` Gaussian of its descriptor's distance to that of the
-    template vertex nearest it); with
-    more turns than ``turn_check_kept``, each turn is first refined for
-    ``turn_check_screen_iterations`` (0: no screening) and only the ``turn_check_kept`` of best score
-    in full. ``extra_templates``: the extra templates of ``fuse_template.extra_scenes`` are
-    registered too, each as the first is, and the pose of best view score (the turn check's score;
-    fitness without the frame's depth) kept (:func:`shoepose.pose.registration.register_templates`).
-    ``seed``: the hypotheses' draws. The rest of a
-    mask (:mod:`shoepose.pose.mask_rest`): after a registration, the mask's pixels farther than
-    ``mask_rest_distance_m`` from the posed template, registered again when their observation keeps
-    ``mask_rest_min_fraction`` of the first's points, for at most ``mask_rest_rounds`` rounds.
-    Duplicates (:mod:`shoepose.pose.duplicates`): of an image's estimates whose object-frame origins
-    lie within ``duplicate_distance_m`` (0: none dropped), only the best-scoring one is kept.
+    status too_few_points.
     """
 
     voxel_size_m: float = _bounded(ge=0, le=0.1)
@@ -605,11 +540,41 @@ class RegistrationConfig:
     min_points: int = _bounded(ge=3)
     support_plane_distance_m: float = _bounded(ge=0, le=1)
     support_plane_min_fraction: float = _bounded(ge=0, le=1)
-    template_points: int = _bounded(ge=3, le=1_000_000)
+
+
+@dataclass
+class ScoreConfig:
+    """``score``: how a pose is judged (:mod:`shoepose.pose.fitness`, :mod:`shoepose.pose.turn_check`).
+
+    Fitness (every method): the fraction of template vertices within ``inlier_distance_m`` of an
+    observation point (the turn check's coverage and the hypotheses' descriptor score count within
+    it too). Free space: a posed template point more than ``free_space_margin_m`` in front
+    of the depth reading at its pixel. Score (what an image's estimates are ranked by, the BOP
+    score; :func:`shoepose.pose.turn_check.estimate_score`): the fitness less ``free_space_weight``
+    x the free-space fraction of the posed template in the frame's depth.
+    """
+
     inlier_distance_m: float = _bounded(gt=0, le=1)
-    tolerance: float = _bounded(gt=0)
-    feature_icp_iterations: int = _bounded(ge=1, le=10_000)
-    multilink_iterations: int = _bounded(ge=1, le=10_000)
+    free_space_margin_m: float = _bounded(gt=0, le=1)
+    free_space_weight: float = _bounded(ge=0)
+
+
+@dataclass
+class MultilinkConfig:
+    """``multilink``: multi-link's EM (:mod:`shoepose.pose.multilink`), at most ``iterations``.
+
+    Descriptor kernel ``sigma_descriptor`` (descriptor units: the oracle's object coordinates, DON's
+    descriptors and the synthetic benchmarks' each have their own scale); spatial sigma from
+    ``sigma_init_m``, updated in closed form, never below ``sigma_min_m``; ``outlier_weight``,
+    CPD's mixture weight w < 1 of uniform clutter; the kernel truncated at
+    ``kernel_truncation_std`` standard deviations; a point-to-plane M-step with
+    ``point_to_point_weight`` times the point-to-point cost added when ``point_to_plane`` (else
+    weighted Kabsch). The kept hypotheses' EM and geometric refinement also fit the template's scale
+    about the class frame's origin, within [``scale_min``, ``scale_max``] (both 1: rigid; the shoes
+    of a class differ in size).
+    """
+
+    iterations: int = _bounded(ge=1, le=10_000)
     sigma_descriptor: float = _bounded(gt=0)
     sigma_init_m: float = _bounded(gt=0, le=1)
     sigma_min_m: float = _bounded(gt=0, le=1)
@@ -617,52 +582,143 @@ class RegistrationConfig:
     kernel_truncation_std: float = _bounded(gt=0)
     point_to_plane: bool = MISSING
     point_to_point_weight: float = _bounded(ge=0)
-    cull_back_faces: bool = MISSING
-    hypotheses: int = _bounded(ge=0, le=10_000)
-    hypothesis_turns: str = _choice(*HYPOTHESIS_TURNS)
-    hypothesis_iterations: int = _bounded(ge=0, le=10_000)
-    hypothesis_score: str = _choice("descriptor", "fitness")
-    hypotheses_kept: int = _bounded(ge=1, le=10_000)
-    hypothesis_voxel_size_m: float = _bounded(ge=0, le=0.1)
     scale_min: float = _bounded(gt=0, le=1)
     scale_max: float = _bounded(ge=1, le=10)
-    don: DonRegistrationConfig = field(default_factory=DonRegistrationConfig)
-    refine: bool = MISSING
-    refine_method: str = _choice(*REFINE_METHODS)
-    refine_max_distance_m: float = _bounded(gt=0, le=1)
-    refine_sigma_init_m: float = _bounded(gt=0, le=1)
-    refine_iterations: int = _bounded(ge=1, le=10_000)
-    turn_check: str = _choice(*HYPOTHESIS_TURNS)
-    turn_check_screen_iterations: int = _bounded(ge=0, le=10_000)
-    turn_check_kept: int = _bounded(ge=1, le=10_000)
-    free_space_margin_m: float = _bounded(gt=0, le=1)
-    free_space_weight: float = _bounded(ge=0)
-    agreement_weight: float = _bounded(ge=0)
-    score_free_space_weight: float = _bounded(ge=0)
-    mask_rest_rounds: int = _bounded(ge=0, le=100)
-    mask_rest_distance_m: float = _bounded(gt=0, le=1)
-    mask_rest_min_fraction: float = _bounded(gt=0, le=1)
-    duplicate_distance_m: float = _bounded(ge=0, le=1)
-    extra_templates: bool = MISSING
-    seed: int = MISSING
 
     def cross_checks(self) -> list[tuple[str, str]]:
         """(field, expectation) for each setting that does not fit the others."""
         problems = []
-        if self.sigma_min_m > min(self.sigma_init_m, self.don.sigma_init_m):
-            starts = f"sigma_init_m = {self.sigma_init_m} and don.sigma_init_m = {self.don.sigma_init_m}"
-            problems.append(("sigma_min_m", f"at most {starts}"))
-        if self.refine_sigma_init_m < self.sigma_min_m:
-            problems.append(("refine_sigma_init_m", f"at least sigma_min_m = {self.sigma_min_m}"))
-        if self.hypothesis_iterations > self.multilink_iterations:
-            problems.append(("hypothesis_iterations", f"at most multilink_iterations = {self.multilink_iterations}"))
-        scaled = self.scale_min < self.scale_max or self.don.scale_min < self.don.scale_max
-        if scaled and not self.point_to_plane:
+        if self.sigma_min_m > self.sigma_init_m:
+            problems.append(("sigma_min_m", f"at most sigma_init_m = {self.sigma_init_m}"))
+        if self.scale_min < self.scale_max and not self.point_to_plane:
             problems.append(("point_to_plane", "true when a scale range is given (scale is a Gauss-Newton unknown)"))
-        if self.don.hypothesis_iterations > self.multilink_iterations:
-            expected = f"at least don.hypothesis_iterations = {self.don.hypothesis_iterations}"
-            problems.append(("multilink_iterations", expected))
         return problems
+
+
+@dataclass
+class HypothesesConfig:
+    """``hypotheses``: multi-link's search without an initial pose (:mod:`shoepose.pose.hypotheses`).
+
+    ``minimal_sets`` minimal-set poses besides the descriptor-only one, each also tried turned about
+    the template's principal axes by ``turns`` (one of ``HYPOTHESIS_TURNS``), each run for
+    ``iterations`` EM iterations (0: scored as drawn) on the observation averaged per voxel of
+    ``voxel_size_m`` (0: the observation itself) and ranked by ``score`` (``descriptor`` or
+    ``fitness``), the ``kept`` best going on to convergence.
+    """
+
+    minimal_sets: int = _bounded(ge=0, le=10_000)
+    turns: str = _choice(*HYPOTHESIS_TURNS)
+    iterations: int = _bounded(ge=0, le=10_000)
+    score: str = _choice("descriptor", "fitness")
+    kept: int = _bounded(ge=1, le=10_000)
+    voxel_size_m: float = _bounded(ge=0, le=0.1)
+
+
+@dataclass
+class RefineConfig:
+    """``refine``: a local geometric refinement of each kept pose after either method
+    (:mod:`shoepose.pose.refine`), when ``enabled``, by ``method``: ``icp`` (point-to-plane ICP,
+    links up to ``max_distance_m``) or ``filterreg`` (multi-link EM on geometry alone from
+    ``sigma_init_m``), at most ``iterations``; the kept pose of best fitness is returned.
+    """
+
+    enabled: bool = MISSING
+    method: str = _choice(*REFINE_METHODS)
+    max_distance_m: float = _bounded(gt=0, le=1)
+    sigma_init_m: float = _bounded(gt=0, le=1)
+    iterations: int = _bounded(ge=1, le=10_000)
+
+
+@dataclass
+class TurnCheckConfig:
+    """``turn_check``: the kept pose against its turns (:mod:`shoepose.pose.turn_check`, global
+    registrations given the frame's depth).
+
+    The kept pose of best fitness also turned by ``turns`` (one of ``HYPOTHESIS_TURNS``; ``none``: no
+    check), refined, and the one of best view score returned: coverage - ``free_space_weight`` x its
+    free-space fraction (``score.free_space_margin_m``) + ``agreement_weight`` x the descriptors'
+    agreement (coverage with each observation point weighted by the ``multilink.sigma_descriptor``
+    Gaussian of its descriptor's distance to that of the template vertex nearest it); with more
+    turns than ``kept``, each turn is first refined for ``screen_iterations`` (0: no screening) and
+    only the ``kept`` of best score in full.
+    """
+
+    turns: str = _choice(*HYPOTHESIS_TURNS)
+    screen_iterations: int = _bounded(ge=0, le=10_000)
+    kept: int = _bounded(ge=1, le=10_000)
+    free_space_weight: float = _bounded(ge=0)
+    agreement_weight: float = _bounded(ge=0)
+
+
+@dataclass
+class MaskRestConfig:
+    """``mask_rest``: the rest of a mask (:mod:`shoepose.pose.mask_rest`). After a registration, the
+    mask's pixels farther than ``distance_m`` from the posed template, registered again when their
+    observation keeps ``min_fraction`` of the first's points, for at most ``rounds`` rounds.
+    """
+
+    rounds: int = _bounded(ge=0, le=100)
+    distance_m: float = _bounded(gt=0, le=1)
+    min_fraction: float = _bounded(gt=0, le=1)
+
+
+@dataclass
+class RegistrationConfig:
+    """The registration of the template to each instance with one descriptor source (:mod:`shoepose.pose`).
+
+    Template: farthest-point subsampled to ``template_points`` vertices; ``cull_back_faces``: only
+    template vertices facing the camera take part (in multi-link and in refinement). Feature ICP: at
+    most ``feature_icp_iterations`` Gauss-Newton iterations. Feature ICP and multi-link stop when the
+    pose update's twist norm falls below ``tolerance``. ``extra_templates``: the extra templates of
+    ``fuse_template.extra_scenes`` are registered too, each as the first is, and the pose of best
+    view score (the turn check's score; fitness without the frame's depth) kept
+    (:func:`shoepose.pose.registration.register_templates`). Duplicates
+    (:mod:`shoepose.pose.duplicates`): of an image's estimates whose object-frame origins lie within
+    ``duplicate_distance_m`` (0: none dropped), only the best-scoring one is kept. ``seed``: the
+    hypotheses' draws and the support plane's. The groups: :class:`ObservationConfig`,
+    :class:`ScoreConfig`, :class:`MultilinkConfig`, :class:`HypothesesConfig`,
+    :class:`RefineConfig`, :class:`TurnCheckConfig` and :class:`MaskRestConfig`.
+    """
+
+    template_points: int = _bounded(ge=3, le=1_000_000)
+    cull_back_faces: bool = MISSING
+    tolerance: float = _bounded(gt=0)
+    feature_icp_iterations: int = _bounded(ge=1, le=10_000)
+    extra_templates: bool = MISSING
+    duplicate_distance_m: float = _bounded(ge=0, le=1)
+    seed: int = MISSING
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    score: ScoreConfig = field(default_factory=ScoreConfig)
+    multilink: MultilinkConfig = field(default_factory=MultilinkConfig)
+    hypotheses: HypothesesConfig = field(default_factory=HypothesesConfig)
+    refine: RefineConfig = field(default_factory=RefineConfig)
+    turn_check: TurnCheckConfig = field(default_factory=TurnCheckConfig)
+    mask_rest: MaskRestConfig = field(default_factory=MaskRestConfig)
+
+    def cross_checks(self) -> list[tuple[str, str]]:
+        """(field, expectation) for each setting that does not fit those of another group."""
+        problems = []
+        if self.refine.sigma_init_m < self.multilink.sigma_min_m:
+            problems.append(("refine.sigma_init_m", f"at least multilink.sigma_min_m = {self.multilink.sigma_min_m}"))
+        if self.hypotheses.iterations > self.multilink.iterations:
+            problems.append(("hypotheses.iterations", f"at most multilink.iterations = {self.multilink.iterations}"))
+        return problems
+
+
+@dataclass
+class RegistrationSourcesConfig:
+    """Group ``registration``: one complete :class:`RegistrationConfig` per descriptor source
+    (``DESCRIPTOR_SOURCES``), each composed from ``conf/registration/<source>.yaml`` on top of the
+    settings they share (``conf/registration/base.yaml``);
+    :func:`shoepose.pose.pipeline.registration_for_source` picks one.
+
+    ``oracle``: the renderer's object coordinates. ``don``: the network's descriptors, which have
+    another scale (its hinge margin sets it) and are far less sure of which end of a shoe is which,
+    so they get their own kernel widths, search over hypotheses, refinement and turn check.
+    """
+
+    oracle: RegistrationConfig = field(default_factory=RegistrationConfig)
+    don: RegistrationConfig = field(default_factory=RegistrationConfig)
 
 
 @dataclass
@@ -685,7 +741,7 @@ class Config:
     descriptors: DescriptorsConfig = field(default_factory=DescriptorsConfig)
     eval_descriptors: EvalDescriptorsConfig = field(default_factory=EvalDescriptorsConfig)
     fuse_template: FuseTemplateConfig = field(default_factory=FuseTemplateConfig)
-    registration: RegistrationConfig = field(default_factory=RegistrationConfig)
+    registration: RegistrationSourcesConfig = field(default_factory=RegistrationSourcesConfig)
     estimate_poses: EstimatePosesConfig = field(default_factory=EstimatePosesConfig)
     evaluate_poses: EvaluatePosesConfig = field(default_factory=EvaluatePosesConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
@@ -730,7 +786,7 @@ def _check_tree(node: Any, prefix: str) -> None:
         elif f.metadata and value is not None:
             _check_value(key, value, dict(f.metadata))
     for name, expected in getattr(node, "cross_checks", list)():
-        raise ConfigError(f"{prefix}{name} = {getattr(node, name)!r}: expected {expected}")
+        raise ConfigError(f"{prefix}{name} = {operator.attrgetter(name)(node)!r}: expected {expected}")
 
 
 def _to_typed(schema: type[Section], cfg: DictConfig, prefix: str) -> Section:
@@ -747,11 +803,6 @@ def _to_typed(schema: type[Section], cfg: DictConfig, prefix: str) -> Section:
 def validate(cfg: DictConfig) -> Config:
     """Check a composed config against the schema and its bounds; the typed :class:`Config`."""
     return _to_typed(Config, cfg, "")
-
-
-def section(schema: type[Section], values: dict, key: str) -> Section:
-    """One stage's settings (a dict, as a Snakemake rule's ``params`` has them), checked and typed."""
-    return _to_typed(schema, OmegaConf.create(values), key + ".")
 
 
 def compose(overrides: list[str] | tuple[str, ...] = ()) -> Config:

@@ -15,12 +15,15 @@ Conventions, stated once:
 - Mask sources (``MASK_SOURCES``): ``maskrcnn_slic`` (the default, the report's pipeline),
   ``maskrcnn``, and ``none`` (the whole depth image as one observation). A caller with masks of its
   own passes them to :meth:`Predictor.predict_frame` instead.
+- Each descriptor source is registered with its own settings of the results' config,
+  ``registration.<source>`` (:func:`~shoepose.pose.pipeline.registration_for_source`); the keys
+  below are of those.
 - Every mask is observed in the frame's depth without its support plane, the table or floor
-  (``registration.support_plane_*`` of the results' config; 0 keeps it, for frames without one).
+  (``observation.support_plane_*``; 0 keeps it, for frames without one).
 - Each detection's mask is registered, then the rest of it that the pose leaves unexplained when
   that is large enough (:mod:`shoepose.pose.mask_rest`): a mask over two touching shoes gives two
   instances, the second with ``rest_round`` 1 and the rest as its mask. An instance registered
-  within ``registration.duplicate_distance_m`` of a better-scoring one's origin is a second estimate
+  within ``duplicate_distance_m`` of a better-scoring one's origin is a second estimate
   of that shoe: its status is ``"duplicate"`` (it keeps its pose; :mod:`shoepose.pose.duplicates`).
 - A frame without shoes is not an error: no detection gives an empty list of instances. An instance
   whose registration fails (too few points with depth, no correspondences) is kept with its status
@@ -84,17 +87,17 @@ class InstancePose:
     box_xyxy: (4,) float pixels of the frame. mask: (H, W) bool at the frame's size.
     status: the registration's status ("ok", "too_few_points", "no_correspondences"), or "duplicate":
     registered, but a second estimate of a shoe that a better-scoring instance holds
-    (:mod:`shoepose.pose.duplicates`, ``registration.duplicate_distance_m``).
+    (:mod:`shoepose.pose.duplicates`, the descriptor source's ``duplicate_distance_m``).
     fitness: the registration fitness in [0, 1] (0 unless the status is "ok" or "duplicate").
     score: what the instances are ranked by (the BOP score): the fitness less
-    ``registration.score_free_space_weight`` x the posed template's free-space fraction in the
+    the descriptor source's ``score.free_space_weight`` x the posed template's free-space fraction in the
     frame's depth (:func:`~shoepose.pose.turn_check.estimate_score`).
     T_camera_model: (4, 4) float64 pose of the object frame in the camera frame, metres; NaN unless
     the status is "ok" or "duplicate".
     template: the index of the template registered (0: the class template, k: its k-th extra
     template, :func:`~shoepose.pose.registration.register_templates`).
     scale: the template's fitted size, relative to its own, about the object frame's origin (within
-    the descriptor source's ``scale_min`` to ``scale_max``; 1 when held rigid; NaN as the pose).
+    the descriptor source's ``multilink.scale_min`` to ``scale_max``; 1 when held rigid; NaN as the pose).
     observed_points: points of the observation after down-sampling. rest_round: 0 for a detection's
     mask, k for the k-th rest of it (:mod:`shoepose.pose.mask_rest`; its own mask and box).
     seconds: observation + registration (+ the instance's descriptors, for a crop network).
@@ -237,10 +240,10 @@ class Predictor:
 
         templates = self.templates.registration[descriptor_source]
         registration = registration_for_source(self.config.registration, descriptor_source)
-        rng = np.random.default_rng([self.config.registration.seed, seed])
+        rng = np.random.default_rng([registration.seed, seed])
         view = DepthView(camera, depth_m)  # the whole frame, for the turn check
-        depth_m = without_support_plane(camera, depth_m, self.config.registration)  # what every mask is observed in
-        observe_mask = observer(camera, depth_m, rgb, descriptor_image, self.network, self.config.registration)
+        depth_m = without_support_plane(camera, depth_m, registration)  # what every mask is observed in
+        observe_mask = observer(camera, depth_m, rgb, descriptor_image, self.network, registration)
         instances = []
         for score, box, mask in detections:
             t0 = time.perf_counter()
@@ -259,7 +262,7 @@ class Predictor:
                     seconds=done.seconds + (observation_seconds if done.round == 0 else 0.0),
                 ))
         instances.sort(key=lambda i: -i.score)
-        instances = _mark_duplicates(instances, self.config.registration.duplicate_distance_m)
+        instances = _mark_duplicates(instances, registration.duplicate_distance_m)
         total = time.perf_counter() - start
         seconds = {"masks": mask_seconds, "descriptors": descriptor_seconds,
                    "registration": total - mask_seconds - descriptor_seconds, "total": total}

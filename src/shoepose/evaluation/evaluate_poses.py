@@ -19,7 +19,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from shoepose.config import DescriptorsConfig, EstimatePosesConfig, EvaluatePosesConfig, RegistrationConfig  # noqa: E402
+from shoepose.config import (  # noqa: E402
+    DescriptorsConfig,
+    EstimatePosesConfig,
+    EvaluatePosesConfig,
+    RegistrationSourcesConfig,
+)
 from shoepose.descriptors.network import load_descriptor_net  # noqa: E402
 from shoepose.evaluation.pose_evaluation import (  # noqa: E402
     HEADLINE,
@@ -175,7 +180,7 @@ def paired_markdown(rows: dict[str, dict]) -> str:
 def evaluate_poses(
     cfg: EvaluatePosesConfig,
     estimate: EstimatePosesConfig,
-    registration: RegistrationConfig,
+    registration: RegistrationSourcesConfig,
     descriptors: DescriptorsConfig,
     poses_dir: Path,
     clutter_dir: Path,
@@ -222,7 +227,8 @@ def evaluate_poses(
         "table3": table3,
         "instances": {name: results_as_records(results) for name, results in all_results.items()},
     })
-    tables = [ablation_markdown(rows), paired_markdown(paired), table3_markdown(table3, registration.refine)]
+    refine = registration.oracle.refine.enabled
+    tables = [ablation_markdown(rows), paired_markdown(paired), table3_markdown(table3, refine)]
     atomic_write_text(out_dir / "tables.md", "# Pose evaluation\n\n" + "\n".join(tables))
     error_curves_figure(all_results, out_dir / "error_curves.png")
     shown = next((c.name for c in combinations(estimate) if c.name == "multilink-maskrcnn_slic-don"), combinations(estimate)[0].name)

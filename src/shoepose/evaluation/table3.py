@@ -4,7 +4,7 @@ Each case is one shoe of a clutter image with a visible fraction in the configur
 occlusion), observed as every depth pixel inside its visible box grown by ``context_px`` on each
 side, less the pixels of the image's other shoes: the table and whatever else is in the box are
 left in as outliers (the report: "we treat the background as outliers"; unlike the pipeline, which
-takes the support plane out first, ``registration.support_plane_*``), and the shoe stays as
+takes the support plane out first, ``observation.support_plane_*``), and the shoe stays as
 occluded as it is. The other shoes are taken out because they are the class too: a registration
 that lands on a neighbour has found a shoe, and this benchmark asks whether the one in view is
 found despite occlusion and outliers, not which instance a box meant (with them left in, the
@@ -106,7 +106,8 @@ def run_table3(
     registration: RegistrationConfig,
     repeats: int = 1,
 ) -> dict[str, dict]:
-    """Register every case with every method (and refinement as ``registration.refine`` says).
+    """Register every case with every method with ``registration``, one descriptor source's settings
+    (refinement too, as its ``refine`` says).
 
     ``descriptor_image_of(scene, im_id, region) -> (H, W, D)`` gives the descriptors that
     ``templates``' are matched against, at least over ``region`` (:func:`observed_region`);

@@ -55,8 +55,8 @@ def make_problem(
     index = index_observation(points_camera_m, descriptors_camera)
     return Problem(
         points_template_m, normals_template, descriptors_template, np.asarray(centre_template_m, dtype=np.float64),
-        index, float(np.prod(np.maximum(_box_sides(index.points_camera_m), cfg.sigma_min_m))),
-        float(np.prod(np.maximum(_box_sides(index.descriptors_camera), cfg.sigma_descriptor))),
+        index, float(np.prod(np.maximum(_box_sides(index.points_camera_m), cfg.multilink.sigma_min_m))),
+        float(np.prod(np.maximum(_box_sides(index.descriptors_camera), cfg.multilink.sigma_descriptor))),
     )  # fmt: skip
 
 
@@ -71,7 +71,7 @@ def outlier_constant(problem: Problem, sigma_m: float | np.ndarray, cfg: Registr
     descriptors alone; or (K,), one c each).
 
     A uniform density over the observation's bounding boxes in space (``V_x``) and descriptor space
-    (``V_f``) with mixture weight ``w = cfg.outlier_weight`` adds ``c = w / (1 - w) N kappa / V`` to
+    (``V_f``) with mixture weight ``w = cfg.multilink.outlier_weight`` adds ``c = w / (1 - w) N kappa / V`` to
     every normaliser: ``kappa``, the kernel's integral, is ``(2 pi)^(D / 2) sigma_f^D``, times
     ``(2 pi)^(3 / 2) sigma^3`` with the spatial part; ``V = V_f``, times ``V_x`` with it. With
     ``sigma_descriptor = inf`` (geometry alone: FilterReg's point-set registration) the descriptor
@@ -79,11 +79,11 @@ def outlier_constant(problem: Problem, sigma_m: float | np.ndarray, cfg: Registr
     """
     D = problem.descriptors_template.shape[1]
     ratio = 1.0  # geometry alone (sigma_descriptor = inf): no descriptor factor in the kernel or in c
-    if not np.isinf(cfg.sigma_descriptor):
-        ratio = (2.0 * np.pi) ** (D / 2) * cfg.sigma_descriptor**D / problem.volume_descriptor
+    if not np.isinf(cfg.multilink.sigma_descriptor):
+        ratio = (2.0 * np.pi) ** (D / 2) * cfg.multilink.sigma_descriptor**D / problem.volume_descriptor
     if not (np.isscalar(sigma_m) and np.isinf(sigma_m)):
         ratio = ratio * (2.0 * np.pi) ** 1.5 * np.asarray(sigma_m) ** 3 / problem.volume_m3
-    w = cfg.outlier_weight
+    w = cfg.multilink.outlier_weight
     return w / (1.0 - w) * len(problem.index.points_camera_m) * ratio
 
 
@@ -91,7 +91,7 @@ def descriptor_e_step(problem: Problem, cfg: RegistrationConfig) -> tuple[Kernel
     """The kernel sums of the descriptor kernel alone (no pose yet) and c."""
     sums = kernel_sums_truncated(
         problem.points_template_m, problem.descriptors_template, problem.index,
-        np.inf, cfg.sigma_descriptor, cfg.kernel_truncation_std,
+        np.inf, cfg.multilink.sigma_descriptor, cfg.multilink.kernel_truncation_std,
     )  # fmt: skip
     return sums, outlier_constant(problem, np.inf, cfg)
 
@@ -106,8 +106,8 @@ def posed_e_step(
     a single view sees no others.
     """
     sums = kernel_sums_truncated(
-        posed_m, problem.descriptors_template, problem.index, sigma_m, cfg.sigma_descriptor,
-        cfg.kernel_truncation_std, normals_camera if cfg.cull_back_faces else None,
+        posed_m, problem.descriptors_template, problem.index, sigma_m, cfg.multilink.sigma_descriptor,
+        cfg.multilink.kernel_truncation_std, normals_camera if cfg.cull_back_faces else None,
     )  # fmt: skip
     return sums, outlier_constant(problem, sigma_m, cfg)
 

@@ -88,28 +88,29 @@ def _descriptor_fitness(
     problem: Problem, poses: list[np.ndarray], scales: list[float], cfg: RegistrationConfig
 ) -> np.ndarray:
     """The hypotheses' scores (P,) at ``poses`` (P of (4, 4)) and template ``scales`` (P): over
-    template vertices within ``cfg.inlier_distance_m`` of their nearest observation point, the sum
+    template vertices within ``cfg.score.inlier_distance_m`` of their nearest observation point, the
+    sum
     of the descriptor kernels of those nearest pairs (one KD-tree query for all poses)."""
     points = np.concatenate([transform_points(T, problem.at_scale(s).points_template_m) for T, s in zip(poses, scales)])
-    distances, nearest = problem.index.tree_points.query(points, distance_upper_bound=cfg.inlier_distance_m)
+    distances, nearest = problem.index.tree_points.query(points, distance_upper_bound=cfg.score.inlier_distance_m)
     near = np.isfinite(distances)
     descriptors_template = np.tile(problem.descriptors_template, (len(poses), 1))
     difference = descriptors_template[near] - problem.index.descriptors_camera[nearest[near]]
     kernel = np.zeros(len(points))
-    kernel[near] = np.exp(-0.5 * np.einsum("ij,ij->i", difference, difference) / cfg.sigma_descriptor**2)
+    kernel[near] = np.exp(-0.5 * np.einsum("ij,ij->i", difference, difference) / cfg.multilink.sigma_descriptor**2)
     return kernel.reshape(len(poses), -1).sum(axis=1)
 
 
 def hypothesis_scores(
     problem: Problem, poses: list[np.ndarray], scales: list[float], cfg: RegistrationConfig
 ) -> np.ndarray:
-    """The scores (P,) of poses (P of (4, 4)) at template ``scales`` (P) by ``cfg.hypothesis_score``:
+    """The scores (P,) of poses (P of (4, 4)) at template ``scales`` (P) by ``cfg.hypotheses.score``:
     ``"descriptor"`` (:func:`_descriptor_fitness`), or ``"fitness"``, the fraction of template vertices
-    within ``cfg.inlier_distance_m`` (:mod:`shoepose.pose.fitness`: geometry alone, for descriptors too
+    within ``cfg.score.inlier_distance_m`` (:mod:`shoepose.pose.fitness`: geometry alone, for descriptors too
     ambiguous to rank poses by)."""
-    if cfg.hypothesis_score == "descriptor":
+    if cfg.hypotheses.score == "descriptor":
         return _descriptor_fitness(problem, poses, scales, cfg)
-    tree = problem.index.tree_points
+    tree, distance_m = problem.index.tree_points, cfg.score.inlier_distance_m
     return np.array([
-        fitness(problem.at_scale(s).points_template_m, T, tree, cfg.inlier_distance_m) for T, s in zip(poses, scales)
+        fitness(problem.at_scale(s).points_template_m, T, tree, distance_m) for T, s in zip(poses, scales)
     ])

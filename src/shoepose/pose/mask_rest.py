@@ -3,10 +3,10 @@
 A mask may hold more than one shoe. The demo's Mask R-CNN often gives touching shoes one mask: of
 its 257 detections on the validation clutter scenes, 74 cover more than half of two shoes. One
 registration places the template on one of them and the other shoe is lost. So, after each
-registration, the mask's pixels whose points lie farther than ``mask_rest_distance_m`` from the
-template at the registered pose are the mask's rest; when the rest's observation keeps at least
-``mask_rest_min_fraction`` of the first observation's points it is registered too, and its rest
-after it, for at most ``mask_rest_rounds`` rounds (0: one registration per mask, as before).
+registration, the mask's pixels whose points lie farther than ``cfg.mask_rest.distance_m`` from
+the template at the registered pose are the mask's rest; when the rest's observation keeps at least
+``cfg.mask_rest.min_fraction`` of the first observation's points it is registered too, and its rest
+after it, for at most ``cfg.mask_rest.rounds`` rounds (0: one registration per mask, as before).
 
 Conventions: the OpenCV camera frame and metres (:mod:`shoepose.geometry.camera`); depth is z-depth
 in metres, 0 or NaN where the sensor gave none; masks are (H, W) bool.
@@ -109,15 +109,15 @@ def register_mask(
     out = [MaskRegistration(mask, result, score(result, index), len(observation.points_camera_m),
                             time.perf_counter() - start, 0, index)]
     first_points = len(observation.points_camera_m)
-    for round_ in range(1, cfg.mask_rest_rounds + 1):
+    for round_ in range(1, cfg.mask_rest.rounds + 1):
         if out[-1].result.status != "ok":
             break
         start = time.perf_counter()
         last = out[-1]
         posed = last.result.posed_points_camera_m(templates_points_m[last.template], templates[last.template].centre_m)
-        mask = unexplained_mask(camera, depth_m, mask, posed, cfg.mask_rest_distance_m)
+        mask = unexplained_mask(camera, depth_m, mask, posed, cfg.mask_rest.distance_m)
         rest = observe_mask(mask)
-        if rest.status != "ok" or len(rest.points_camera_m) < cfg.mask_rest_min_fraction * first_points:
+        if rest.status != "ok" or len(rest.points_camera_m) < cfg.mask_rest.min_fraction * first_points:
             break
         result, index = register_templates(method, templates, rest, cfg, rng=rng, view=view)
         out.append(MaskRegistration(mask, result, score(result, index), len(rest.points_camera_m),

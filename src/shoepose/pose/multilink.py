@@ -12,7 +12,7 @@ descriptor ``g_i`` (M, D); observation point ``u_j`` (N, 3) in the camera frame 
 origin) with descriptor ``f_j`` (N, D); metres, descriptor units. The pose is ``T_camera_template``
 (4, 4); ``p_i = T v_i``. Pose updates are left perturbations ``T <- exp(xi) @ T``.
 
-Scale. The shoes of a class differ in size: with ``scale_min < scale_max`` the template's size is a
+Scale. The shoes of a class differ in size: with ``cfg.multilink.scale_min < scale_max`` the template's size is a
 seventh unknown, vertex i at ``p_i = T (c + s (v_i - c))``, scaled by ``s`` about ``c`` (the class
 frame's origin: :attr:`shoepose.pose.registration.Template.centre_m`). The point-to-plane M-step's
 Gauss-Newton step also solves for ``d log s`` (its Jacobian column is ``p_i - T c``), the result
@@ -74,7 +74,7 @@ def _em(
     (``iterations``, one for all or (P,)) and template ``scale`` (P,), side by side: each iteration
     does one E-step for every run still going (:func:`posed_e_step`) and each run's own M-step.
 
-    The scale is an unknown (kept within [``cfg.scale_min``, ``cfg.scale_max``]) when
+    The scale is an unknown (kept within [``cfg.multilink.scale_min``, ``cfg.multilink.scale_max``]) when
     ``estimate_scale`` and the range is not empty, else fixed. A run stops when both its update's
     norm (the twist and the change of log scale) and its change of sigma (metres) are below
     ``cfg.tolerance``, when its budget is spent, or when it loses every link (:attr:`_Runs.lost`).
@@ -83,7 +83,7 @@ def _em(
     short runs, the kept ones' convergence and the refinements of :mod:`shoepose.pose.refine` share
     one truncated E-step an iteration, each vertex at its own run's kernel, and one batched M-step.
     """
-    estimate_scale = estimate_scale and cfg.scale_min < cfg.scale_max
+    estimate_scale = estimate_scale and cfg.multilink.scale_min < cfg.multilink.scale_max
     T, sigma_m, scale = (np.array(values, dtype=np.float64) for values in (T, sigma_m, scale))
     budget = np.broadcast_to(iterations, (len(T),))
     done, lost = np.zeros(len(T), dtype=int), np.zeros(len(T), dtype=bool)
@@ -103,14 +103,14 @@ def _em(
                 break
         T_old, scale_old = T[going], scale[going]
         scale_new = scale_old
-        if cfg.point_to_plane:
+        if cfg.multilink.point_to_plane:
             lever = None
             if estimate_scale:
                 lever = (scaled - problem.centre_template_m) @ np.swapaxes(T_old[:, :3, :3], 1, 2)
-            step = point_to_plane_step(posed, normals, targets, weights, cfg.point_to_point_weight, lever)
+            step = point_to_plane_step(posed, normals, targets, weights, cfg.multilink.point_to_point_weight, lever)
             T_new = twist_to_transform(step[:, :6]) @ T_old
             if estimate_scale:
-                scale_new = np.clip(scale_old * np.exp(step[:, 6]), cfg.scale_min, cfg.scale_max)
+                scale_new = np.clip(scale_old * np.exp(step[:, 6]), cfg.multilink.scale_min, cfg.multilink.scale_max)
             twist_norm = np.linalg.norm(step[:, :6], axis=1)
         else:
             T_new = weighted_kabsch(scaled, targets, weights)
@@ -119,7 +119,7 @@ def _em(
             ])  # fmt: skip
         change = np.hypot(twist_norm, np.log(scale_new / scale_old))
         scaled, posed, normals = _posed(problem, T_new, scale_new)
-        sigma_new = np.maximum(np.sqrt(variance_m2(posed, sums, c)), cfg.sigma_min_m)
+        sigma_new = np.maximum(np.sqrt(variance_m2(posed, sums, c)), cfg.multilink.sigma_min_m)
         converged = (change < cfg.tolerance) & (np.abs(sigma_new - sigma_m[going]) < cfg.tolerance)
         T[going], sigma_m[going], scale[going] = T_new, sigma_new, scale_new
         done[going] += 1
@@ -146,21 +146,22 @@ def multilink(
     Template vertices (M, 3) metres, outward unit normals (M, 3), descriptors (M, D); observation
     points (N, 3) metres, descriptors (N, D). With ``T_init`` (P, 4, 4): local EM from each start at
     its ``scale_init`` (P,; None: 1), side by side, one entry per start, None for a start that lost
-    every link. Without: global registration, the ``cfg.hypotheses_kept`` best-ranked hypotheses,
+    every link. Without: global registration, the ``cfg.hypotheses.kept`` best-ranked hypotheses,
     each run to convergence, best first (none is None). The scale stays fixed unless
-    ``cfg.scale_min < cfg.scale_max``. ``cfg.sigma_descriptor = inf``: geometry alone, FilterReg's
-    point-set registration (the descriptors are ignored; local only: :mod:`shoepose.pose.refine`).
+    ``cfg.multilink.scale_min < cfg.multilink.scale_max``. ``cfg.multilink.sigma_descriptor = inf``:
+    geometry alone, FilterReg's point-set registration (the descriptors are ignored; local only:
+    :mod:`shoepose.pose.refine`).
     Raises :class:`NoCorrespondences` when a global registration keeps no pose.
 
     Global registration: the descriptor-only E-step's soft links give one pose by weighted Kabsch,
-    and ``cfg.hypotheses`` more come from minimal sets drawn with ``rng``
+    and ``cfg.hypotheses.minimal_sets`` more come from minimal sets drawn with ``rng``
     (:func:`~shoepose.pose.hypotheses.minimal_set_poses`), each also tried turned by
-    ``cfg.hypothesis_turns`` (:func:`~shoepose.pose.hypotheses.principal_turns`). Each candidate runs
-    ``cfg.hypothesis_iterations`` EM iterations from ``cfg.sigma_init_m`` at scale 1, on the
-    observation averaged per voxel of ``cfg.hypothesis_voxel_size_m`` when that is > 0 (from a wide
+    ``cfg.hypotheses.turns`` (:func:`~shoepose.pose.hypotheses.principal_turns`). Each candidate runs
+    ``cfg.hypotheses.iterations`` EM iterations from ``cfg.multilink.sigma_init_m`` at scale 1, on the
+    observation averaged per voxel of ``cfg.hypotheses.voxel_size_m`` when that is > 0 (from a wide
     kernel each vertex links to nearly every point), and is ranked on the observation itself by
-    ``cfg.hypothesis_score`` (:func:`~shoepose.pose.hypotheses.hypothesis_scores`). The
-    ``cfg.hypotheses_kept`` best go on to convergence on the observation itself; a kept pose that
+    ``cfg.hypotheses.score`` (:func:`~shoepose.pose.hypotheses.hypothesis_scores`). The
+    ``cfg.hypotheses.kept`` best go on to convergence on the observation itself; a kept pose that
     loses every link there is dropped.
     """
     centre = points_template_m.mean(axis=0) if centre_template_m is None else centre_template_m
@@ -172,11 +173,11 @@ def multilink(
             raise ValueError(f"T_init: expected shape (P, 4, 4), got {T_start.shape}")
         starts = len(T_start)
         scales = np.ones(starts) if scale_init is None else np.asarray(scale_init, dtype=np.float64)
-        runs = _em(problem, T_start, np.full(starts, cfg.sigma_init_m), cfg.multilink_iterations, cfg, scales)
+        runs = _em(problem, T_start, np.full(starts, cfg.multilink.sigma_init_m), cfg.multilink.iterations, cfg, scales)
         return [
             None if runs.lost[k] else (runs.T[k], int(runs.iterations[k]), float(runs.scale[k])) for k in range(starts)
         ]
-    if np.isinf(cfg.sigma_descriptor):
+    if np.isinf(cfg.multilink.sigma_descriptor):
         raise ValueError("sigma_descriptor: global registration needs a finite descriptor kernel, got inf")
     sums, outlier_constant = descriptor_e_step(problem, cfg)
     targets, weights = targets_and_weights(sums, outlier_constant)
@@ -184,26 +185,28 @@ def multilink(
         message = f"all {len(weights)} template vertices are outliers (max kernel sum {sums.m0.max():.3g})"
         raise NoCorrespondences(message)
     candidates = [weighted_kabsch(points_template_m, targets, weights)]
-    candidates += minimal_set_poses(problem, cfg.hypotheses, rng) if cfg.hypotheses > 0 else []
+    if cfg.hypotheses.minimal_sets > 0:
+        candidates += minimal_set_poses(problem, cfg.hypotheses.minimal_sets, rng)
     search = problem
-    if cfg.hypothesis_voxel_size_m > 0:
-        coarse = voxel_average(points_camera_m, descriptors_camera, cfg.hypothesis_voxel_size_m)
+    if cfg.hypotheses.voxel_size_m > 0:
+        coarse = voxel_average(points_camera_m, descriptors_camera, cfg.hypotheses.voxel_size_m)
         search = make_problem(*template, *coarse, centre, cfg)
-    turns = principal_turns(points_template_m, cfg.hypothesis_turns)
+    turns = principal_turns(points_template_m, cfg.hypotheses.turns)
     candidates = np.stack([T @ turn for T in candidates for turn in turns])
-    short = min(cfg.hypothesis_iterations, cfg.multilink_iterations)
+    short = min(cfg.hypotheses.iterations, cfg.multilink.iterations)
     count = len(candidates)
-    runs = _em(search, candidates, np.full(count, cfg.sigma_init_m), short, cfg, np.ones(count), estimate_scale=False)
+    sigma_m = np.full(count, cfg.multilink.sigma_init_m)
+    runs = _em(search, candidates, sigma_m, short, cfg, np.ones(count), estimate_scale=False)
     reached = np.flatnonzero(~runs.lost)  # a far-off hypothesis: no vertex links within the kernel
     if not len(reached):
         raise NoCorrespondences(f"none of the {count} initial poses has a template vertex with links")
     scores = hypothesis_scores(problem, list(runs.T[reached]), list(runs.scale[reached]), cfg)
-    best = reached[np.argsort(-scores, kind="stable")[: cfg.hypotheses_kept]]
+    best = reached[np.argsort(-scores, kind="stable")[: cfg.hypotheses.kept]]
     done = runs.iterations[best]
     # on the coarse observation, or not converged within the short run: on to convergence on the observation
     goes_on = (search is not problem) | ~((0 < done) & (done < short))
     final = _em(
-        problem, runs.T[best], runs.sigma_m[best], np.where(goes_on, cfg.multilink_iterations - done, 0), cfg,
+        problem, runs.T[best], runs.sigma_m[best], np.where(goes_on, cfg.multilink.iterations - done, 0), cfg,
         runs.scale[best],
     )  # fmt: skip
     kept = [  # a lost one drifted out of reach of every observation point

@@ -160,14 +160,14 @@ def build_observation(
 
 
 def without_support_plane(camera: PinholeCamera, depth_m: np.ndarray, cfg: RegistrationConfig) -> np.ndarray:
-    """``depth_m`` (H, W) metres with the pixels within ``cfg.support_plane_distance_m`` of the frame's
+    """``depth_m`` (H, W) metres with the pixels within ``cfg.observation.support_plane_distance_m`` of the frame's
     support plane (:func:`~shoepose.geometry.support_plane.support_plane_pixels`, at least
-    ``cfg.support_plane_min_fraction`` of the valid pixels) set to 0, no reading: a copy, or
+    ``cfg.observation.support_plane_min_fraction`` of the valid pixels) set to 0, no reading: a copy, or
     ``depth_m`` itself when the distance is 0."""
-    if cfg.support_plane_distance_m == 0:
+    if cfg.observation.support_plane_distance_m == 0:
         return depth_m
     on_plane = support_plane_pixels(
-        camera, depth_m, cfg.support_plane_distance_m, cfg.support_plane_min_fraction, cfg.seed
+        camera, depth_m, cfg.observation.support_plane_distance_m, cfg.observation.support_plane_min_fraction, cfg.seed
     )
     return np.where(on_plane, 0.0, depth_m).astype(np.asarray(depth_m).dtype, copy=False)
 
@@ -175,10 +175,11 @@ def without_support_plane(camera: PinholeCamera, depth_m: np.ndarray, cfg: Regis
 def observe(
     camera: PinholeCamera, depth_m: np.ndarray, mask: np.ndarray, descriptor_image: np.ndarray, cfg: RegistrationConfig
 ) -> Observation:
-    """:func:`build_observation` with the observation settings of ``cfg`` (the ``registration`` group)."""
+    """:func:`build_observation` with the observation settings of ``cfg`` (``cfg.observation``)."""
+    settings = cfg.observation
     return build_observation(
-        camera, depth_m, mask, descriptor_image, cfg.voxel_size_m, cfg.outlier_neighbours, cfg.outlier_std_ratio,
-        cfg.normal_neighbours, cfg.min_points,
+        camera, depth_m, mask, descriptor_image, settings.voxel_size_m, settings.outlier_neighbours,
+        settings.outlier_std_ratio, settings.normal_neighbours, settings.min_points,
     )
 
 

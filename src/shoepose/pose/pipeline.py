@@ -7,8 +7,10 @@ Conventions, stated once:
   class's object frame, ``T_camera_template @ T_template_model``. ``T_template_model`` places the
   template's shoe's object frame in the template frame; it is read once from the template scene's
   ground truth (for a user's own template this is the one-off choice of the class frame).
+- Each descriptor source is registered with its own settings, ``registration.<source>``
+  (:func:`registration_for_source`); the keys below are of those.
 - Every mask is observed in the image's depth without its support plane, the table
-  (:func:`~shoepose.pose.observation.without_support_plane`, ``registration.support_plane_*``).
+  (:func:`~shoepose.pose.observation.without_support_plane`, ``observation.support_plane_*``).
 - Mask sources: ``none`` (every pixel with depth, one observation per image: the report's failing
   case, here every shoe of the image at once, the table taken out), ``maskrcnn`` (detections at
   ``detection.score_threshold``), ``maskrcnn_slic`` (each detection refined by Algorithm 1 with k*
@@ -18,11 +20,11 @@ Conventions, stated once:
   template's are its points' coordinates in the template shoe's object frame; background pixels
   get ``ORACLE_BACKGROUND``, far from every shoe).
 - Each mask is registered, then the rest of it that the pose leaves unexplained, when that is large
-  enough (:mod:`shoepose.pose.mask_rest`, ``registration.mask_rest_*``): one mask can give more
-  than one estimate. Of an image's estimates of one shoe only the best-scoring is written
-  (:mod:`shoepose.pose.duplicates`, ``registration.duplicate_distance_m``).
+  enough (:mod:`shoepose.pose.mask_rest`, ``mask_rest.*``): one mask can give more than one
+  estimate. Of an image's estimates of one shoe only the best-scoring is written
+  (:mod:`shoepose.pose.duplicates`, ``duplicate_distance_m``).
 - Score (the CSV's ``score``, what BOP ranks an image's estimates by): the registration's fitness
-  less ``registration.score_free_space_weight`` x the free-space fraction of the posed template in
+  less ``score.free_space_weight`` x the free-space fraction of the posed template in
   the frame's depth (:func:`~shoepose.pose.turn_check.estimate_score`).
 - Time per image (the CSV's ``time``): what producing that combination's estimates cost: the masks
   (Mask R-CNN, SLIC), the descriptors (network inference), the support plane and, per instance,
@@ -37,7 +39,7 @@ import logging
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -45,11 +47,13 @@ import numpy as np
 from tqdm import tqdm
 
 from shoepose.config import (
+    DESCRIPTOR_SOURCES,
     DescriptorsConfig,
     DetectionConfig,
     EstimatePosesConfig,
     MaskRCNNConfig,
     RegistrationConfig,
+    RegistrationSourcesConfig,
     SlicConfig,
 )
 from shoepose.descriptors.network import DenseDescriptorNet, compute_descriptors, load_descriptor_net
@@ -73,7 +77,9 @@ from shoepose.synth.scenes import OBJECT_COORDS_DIR
 
 log = logging.getLogger(__name__)
 
-ORACLE_UNIT_M = 0.3  # oracle descriptors: object coordinates in units of 0.3 m, about a shoe length (the scale registration.sigma_descriptor was tuned at)
+# oracle descriptors: object coordinates in units of 0.3 m, about a shoe length (the scale that
+# registration.oracle.multilink.sigma_descriptor was tuned at)
+ORACLE_UNIT_M = 0.3
 ORACLE_BACKGROUND = 10.0  # the oracle descriptor of every background pixel (3 m from any shoe)
 CLASS_OBJ_ID = 1  # the obj_id written to the CSVs: every shoe is the one class
 
@@ -90,16 +96,18 @@ def template_to_model(template: FusedTemplate, single_scenes_dir: Path) -> np.nd
     return invert_transform(template.T_world_template) @ T_world_object
 
 
-def registration_templates(template: FusedTemplate, T_template_model: np.ndarray, cfg: RegistrationConfig) -> dict[str, Template]:
-    """The (subsampled) template with each descriptor source's descriptors, its scale (when
-    registration fits one) about the class frame's origin."""
+def registration_templates(
+    template: FusedTemplate, T_template_model: np.ndarray, cfg: RegistrationSourcesConfig
+) -> dict[str, Template]:
+    """The template with each descriptor source's descriptors, subsampled to that source's
+    ``template_points``, its scale (when registration fits one) about the class frame's origin."""
     oracle = transform_points(invert_transform(T_template_model), template.points_m) / ORACLE_UNIT_M
     origin = T_template_model[:3, 3]
     full = {
         "don": Template(template.points_m, template.normals, template.descriptors.astype(np.float64), origin),
         "oracle": Template(template.points_m, template.normals, oracle, origin),
     }
-    return {name: subsample_template(t, cfg.template_points) for name, t in full.items()}
+    return {name: subsample_template(t, registration_for_source(cfg, name).template_points) for name, t in full.items()}
 
 
 @dataclass(frozen=True)
@@ -118,7 +126,7 @@ class ClassTemplates:
     registration: dict[str, list[Template]]
 
 
-def class_templates(template_dir: Path, single_scenes_dir: Path, cfg: RegistrationConfig) -> ClassTemplates:
+def class_templates(template_dir: Path, single_scenes_dir: Path, cfg: RegistrationSourcesConfig) -> ClassTemplates:
     """The :class:`ClassTemplates` of ``template_dir``; each template's object frame from its scene's
     ``object.yaml`` in ``single_scenes_dir`` (:func:`template_to_model`)."""
     fused = read_templates(Path(template_dir))
@@ -135,10 +143,12 @@ def class_templates(template_dir: Path, single_scenes_dir: Path, cfg: Registrati
     return ClassTemplates(T_template_model, points_m, registration)
 
 
-def registration_for_source(cfg: RegistrationConfig, descriptor_source: str) -> RegistrationConfig:
-    """``cfg`` for ``descriptor_source``: with the settings of ``cfg.don`` in place of their namesakes
-    for the network's descriptors (``"don"``), as it is for the oracle's."""
-    return replace(cfg, **asdict(cfg.don)) if descriptor_source == "don" else cfg
+def registration_for_source(cfg: RegistrationSourcesConfig, descriptor_source: str) -> RegistrationConfig:
+    """The registration settings of ``descriptor_source`` (one of ``DESCRIPTOR_SOURCES``)."""
+    if descriptor_source not in DESCRIPTOR_SOURCES:
+        expected = ", ".join(DESCRIPTOR_SOURCES)
+        raise ValueError(f"descriptor_source: expected one of {expected}, got {descriptor_source!r}")
+    return getattr(cfg, descriptor_source)
 
 
 def oracle_descriptors(scene: BopScene, im_id: int) -> np.ndarray:
@@ -203,7 +213,7 @@ class _ImageEstimator:
     def __init__(
         self,
         cfg: EstimatePosesConfig,
-        registration: RegistrationConfig,
+        registration: RegistrationSourcesConfig,
         maskrcnn: MaskRCNNConfig,
         detection: DetectionConfig,
         slic: SlicConfig,
@@ -230,10 +240,13 @@ class _ImageEstimator:
         camera = scene.images[im_id].camera
         rgb, depth_m = scene.rgb(im_id), scene.depth_m(im_id)
         masks = self.segmenter.masks(self.sources, scene, im_id, rgb, depth_m)
-        start = time.perf_counter()
         view = DepthView(camera, depth_m)  # the whole frame, for the turn check
-        depth_m = without_support_plane(camera, depth_m, registration)  # what every mask is observed in
-        plane_seconds = time.perf_counter() - start
+        observed_depth, plane_seconds = {}, {}  # per descriptor source: what every mask is observed in
+        for source in cfg.descriptor_sources:
+            start = time.perf_counter()
+            settings = registration_for_source(registration, source)
+            observed_depth[source] = without_support_plane(camera, depth_m, settings)
+            plane_seconds[source] = time.perf_counter() - start
         # one descriptor image per image and source; a crop network's (None here) is made per mask
         descriptor_images, descriptor_seconds = {"don": None}, {"oracle": 0.0, "don": 0.0}
         if "don" in cfg.descriptor_sources and not self.network.crop_size:
@@ -245,21 +258,24 @@ class _ImageEstimator:
         out = {}
         for (mask_source, descriptor_source), group in itertools.groupby(self.combos, key=lambda c: (c.masks, c.descriptors)):
             mask_list, mask_seconds = masks[mask_source]
-            observe_mask = observer(camera, depth_m, rgb, descriptor_images[descriptor_source], self.network, registration)
+            source_registration = registration_for_source(registration, descriptor_source)
+            source_depth_m = observed_depth[descriptor_source]
+            observe_mask = observer(camera, source_depth_m, rgb, descriptor_images[descriptor_source], self.network,
+                                    source_registration)
             observations = []
             for mask in mask_list:
                 start = time.perf_counter()
                 observations.append((mask, observe_mask(mask), time.perf_counter() - start))
-            source_registration = registration_for_source(registration, descriptor_source)
             for combo in group:
                 stats = dict.fromkeys(_STATS, 0)
-                image_estimates, seconds = [], plane_seconds + mask_seconds + descriptor_seconds[descriptor_source]
-                rng = np.random.default_rng([registration.seed, int(scene_dir.name), im_id])
+                image_estimates = []
+                seconds = plane_seconds[descriptor_source] + mask_seconds + descriptor_seconds[descriptor_source]
+                rng = np.random.default_rng([source_registration.seed, int(scene_dir.name), im_id])
                 for mask, observation, observation_seconds in observations:
                     seconds += observation_seconds
                     for done in register_mask(
                         combo.method, self.templates.registration[descriptor_source], self.templates.points_m, mask,
-                        observation, observe_mask, camera, depth_m, source_registration, rng, view,
+                        observation, observe_mask, camera, source_depth_m, source_registration, rng, view,
                     ):  # fmt: skip
                         seconds += done.seconds
                         stats["registrations"] += 1
@@ -272,7 +288,7 @@ class _ImageEstimator:
                 stats["image_seconds"] = seconds
                 scores = np.array([score for score, _, _ in image_estimates])
                 poses = np.array([T for _, T, _ in image_estimates]).reshape(-1, 4, 4)
-                duplicate = duplicate_poses(scores, poses, registration.duplicate_distance_m)
+                duplicate = duplicate_poses(scores, poses, source_registration.duplicate_distance_m)
                 stats["duplicates"] = int(duplicate.sum())
                 out[combo.name] = ([
                     PoseEstimate(int(scene_dir.name), im_id, CLASS_OBJ_ID, score, T, seconds, scale)
@@ -302,7 +318,7 @@ def _estimate_in_worker(image: tuple[Path, int]) -> dict[str, tuple[list[PoseEst
 
 def estimate_poses(
     cfg: EstimatePosesConfig,
-    registration: RegistrationConfig,
+    registration: RegistrationSourcesConfig,
     maskrcnn: MaskRCNNConfig,
     detection: DetectionConfig,
     slic: SlicConfig,

@@ -5,7 +5,7 @@ observation points (N, 3) and their unit normals (N, 3) in the camera frame, met
 ``T_camera_template`` (4, 4). With ``cull_back_faces`` only the template vertices facing the camera
 take part (the others cannot be in a single view, but would link to clutter or to the near side).
 
-Methods (``REFINE_METHODS``, :func:`refine` picks by ``cfg.refine_method``):
+Methods (``REFINE_METHODS``, :func:`refine` picks by ``cfg.refine.method``):
 
 - ``"icp"`` (:func:`point_to_plane_icp`, Open3D): each iteration links every template vertex facing
   the camera at the initial pose to its nearest observation point when that is within
@@ -81,10 +81,13 @@ def geometric_filterreg(
     of multi-link on geometry alone from ``sigma_init_m`` metres (module docstring), the starts side
     by side; the other multi-link settings, the scale range too, are ``cfg``'s. None for a start
     from which no vertex has an observation point within the kernel."""
-    if sigma_init_m < cfg.sigma_min_m or iterations < 1:
-        expected = f"sigma_init_m >= sigma_min_m = {cfg.sigma_min_m} and iterations >= 1"
+    if sigma_init_m < cfg.multilink.sigma_min_m or iterations < 1:
+        expected = f"sigma_init_m >= sigma_min_m = {cfg.multilink.sigma_min_m} and iterations >= 1"
         raise ValueError(f"expected {expected}, got {sigma_init_m} and {iterations}")
-    geometric = dataclasses.replace(cfg, sigma_descriptor=np.inf, sigma_init_m=sigma_init_m, multilink_iterations=iterations)
+    geometry_alone = dataclasses.replace(
+        cfg.multilink, sigma_descriptor=np.inf, sigma_init_m=sigma_init_m, iterations=iterations
+    )
+    geometric = dataclasses.replace(cfg, multilink=geometry_alone)
     no_descriptors_template, no_descriptors_camera = np.zeros((len(points_template_m), 1)), np.zeros((len(points_camera_m), 1))
     runs = multilink(
         points_template_m, normals_template, no_descriptors_template, points_camera_m, no_descriptors_camera,
@@ -103,23 +106,23 @@ def refine(
     cfg: RegistrationConfig,
 ) -> list[tuple[np.ndarray, float] | None]:
     """Each of ``poses``, ``(T_camera_template (4, 4), scale)`` with the template's scale about
-    ``centre_template_m`` (3,), refined by ``cfg.refine_method`` (one of ``REFINE_METHODS``) with its
-    settings of ``cfg`` (``refine_max_distance_m`` or ``refine_sigma_init_m``, ``refine_iterations``);
+    ``centre_template_m`` (3,), refined by ``cfg.refine.method`` (one of ``REFINE_METHODS``) with its
+    settings of ``cfg.refine`` (``max_distance_m`` or ``sigma_init_m``, ``iterations``);
     ICP keeps the scale. None where geometric FilterReg's kernel reaches no observation point."""
-    if cfg.refine_method not in REFINE_METHODS:
-        raise ValueError(f"refine_method: expected one of {', '.join(REFINE_METHODS)}, got {cfg.refine_method!r}")
+    if cfg.refine.method not in REFINE_METHODS:
+        raise ValueError(f"refine.method: expected one of {', '.join(REFINE_METHODS)}, got {cfg.refine.method!r}")
     if not poses:
         return []
-    if cfg.refine_method == "icp":
+    if cfg.refine.method == "icp":
         return [
             (point_to_plane_icp(
                 scale_about(points_template_m, centre_template_m, scale), normals_template, points_camera_m,
-                normals_camera, T, cfg.refine_max_distance_m, cfg.refine_iterations, cfg.cull_back_faces,
+                normals_camera, T, cfg.refine.max_distance_m, cfg.refine.iterations, cfg.cull_back_faces,
             ), scale)
             for T, scale in poses
         ]  # fmt: skip
     return geometric_filterreg(
         points_template_m, normals_template, centre_template_m, points_camera_m,
         np.stack([T for T, _ in poses]), np.array([scale for _, scale in poses]),
-        cfg.refine_sigma_init_m, cfg.refine_iterations, cfg,
+        cfg.refine.sigma_init_m, cfg.refine.iterations, cfg,
     )  # fmt: skip

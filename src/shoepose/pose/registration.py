@@ -6,14 +6,14 @@ Conventions: the template lives in the template frame (the class template of
 
 Methods (``METHODS``): ``"feature_icp"`` (:mod:`shoepose.pose.feature_icp`, the report's baseline)
 and ``"multilink"`` (:mod:`shoepose.pose.multilink`), each followed by a local geometric refinement
-(:mod:`shoepose.pose.refine`: point-to-plane ICP or geometric FilterReg) when ``cfg.refine``.
-With ``cfg.scale_min < cfg.scale_max`` multi-link also fits the template's size
+(:mod:`shoepose.pose.refine`: point-to-plane ICP or geometric FilterReg) when ``cfg.refine.enabled``.
+With ``cfg.multilink.scale_min < cfg.multilink.scale_max`` multi-link also fits the template's size
 (:mod:`shoepose.pose.multilink`, "Scale"), and so does geometric FilterReg refinement, after
 either method; feature ICP and ICP refinement keep the size they start from. Multi-link may keep
-several hypotheses (``cfg.hypotheses_kept``): each is refined, and the one of best fitness is
+several hypotheses (``cfg.hypotheses.kept``): each is refined, and the one of best fitness is
 returned. A pose from which geometric FilterReg's kernel reaches no observation
 point is dropped; with none left the status is ``"no_correspondences"``. Given the frame's depth
-(a :class:`~shoepose.pose.turn_check.DepthView`) and ``cfg.turn_check`` other than ``"none"``, a
+(a :class:`~shoepose.pose.turn_check.DepthView`) and ``cfg.turn_check.turns`` other than ``"none"``, a
 global registration then returns that pose or one of its turns, the one of best view score
 (:mod:`shoepose.pose.turn_check`).
 
@@ -22,7 +22,7 @@ in the first one's template frame): :func:`register_templates` registers each as
 does when ``cfg.extra_templates`` and keeps the pose of best view score.
 
 Fitness, the same for every method (:mod:`shoepose.pose.fitness`): the fraction of the
-(subsampled) template's vertices within ``cfg.inlier_distance_m`` of an observation point at the
+(subsampled) template's vertices within ``cfg.score.inlier_distance_m`` of an observation point at the
 returned pose. The BOP score starts from it (:func:`shoepose.pose.turn_check.estimate_score`).
 
 Statuses (``STATUSES``): ``"ok"``; ``"too_few_points"`` (the observation's own status, or fewer
@@ -135,12 +135,12 @@ def register(
     view: DepthView | None = None,
 ) -> RegistrationResult:
     """Register ``template`` to ``observation`` with ``method`` (one of ``METHODS``), then refine when
-    ``cfg.refine``; of several kept poses, the one of best fitness.
+    ``cfg.refine.enabled``; of several kept poses, the one of best fitness.
 
     ``T_init`` (4, 4) ``T_camera_template``: start there (local registration); None: global
     registration from the descriptors alone. ``rng`` draws multi-link's hypotheses (default:
     ``numpy.random.default_rng(cfg.seed)``). ``view``: the frame the observation came from; with it
-    a global registration runs the turn check of ``cfg.turn_check`` (:func:`check_turns`) and
+    a global registration runs the turn check of ``cfg.turn_check.turns`` (:func:`check_turns`) and
     returns its pick. A template with more than ``cfg.template_points``
     vertices is subsampled inside the call (and inside its time): pass one from
     :func:`subsample_template` to keep that out of every call.
@@ -174,7 +174,7 @@ def register(
         except NoCorrespondences:
             return _failed("no_correspondences", start)
         poses = [pose for pose in poses if pose is not None]  # a local start that lost every link
-    if cfg.refine:
+    if cfg.refine.enabled:
         refined = refine(
             template.points_m, template.normals, template.centre_m, points_camera_m, observation.normals_camera,
             [(T, scale) for T, _, scale in poses], cfg,
@@ -187,13 +187,13 @@ def register(
     tree = observation_tree(points_camera_m)
 
     def fitness_of(T: np.ndarray, scale: float) -> float:
-        return fitness(scale_about(template.points_m, template.centre_m, scale), T, tree, cfg.inlier_distance_m)
+        return fitness(scale_about(template.points_m, template.centre_m, scale), T, tree, cfg.score.inlier_distance_m)
 
     scores = [fitness_of(T, scale) for T, _, scale in poses]
     best = int(np.argmax(scores))
     T, iterations, scale = poses[best]
     score = scores[best]
-    if view is not None and T_init is None and cfg.turn_check != "none":
+    if view is not None and T_init is None and cfg.turn_check.turns != "none":
         T, scale = check_turns(
             template.points_m, template.normals, template.descriptors, template.centre_m, observation, view, T, scale,
             cfg,

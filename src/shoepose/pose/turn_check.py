@@ -10,26 +10,26 @@ it is empty up to d, so a template point that projects there at a depth z < d - 
 space the camera sees through: a pose turned the wrong way sticks out of the shoe's outline over
 the table, or over the shoe behind it.
 
-So the pose a registration returns is also tried turned by each rotation of ``cfg.turn_check``
+So the pose a registration returns is also tried turned by each rotation of ``cfg.turn_check.turns``
 about the template's principal axes (:func:`shoepose.pose.hypotheses.principal_turns`), each turned
 pose refined as the registration's own are (``cfg.refine``), and the one with the best view score
-wins:
+wins (the weights of ``cfg.turn_check``):
 
     view score = coverage - free_space_weight * free-space fraction + agreement_weight * agreement
 
-With more turns than ``cfg.turn_check_kept`` and ``cfg.turn_check_screen_iterations`` > 0, the
-turns are screened first: each refined for that many iterations only, and the ``turn_check_kept``
-of best view score then refined in full from where that left them. A wrong turn does not converge:
+With more turns than ``cfg.turn_check.kept`` and ``cfg.turn_check.screen_iterations`` > 0, the
+turns are screened first: each refined for that many iterations only, and the ``kept`` of best
+view score then refined in full from where that left them. A wrong turn does not converge:
 it drifts on for every iteration of its budget (the 23 of the rotation group ran 29 of 30 on
 average on Table III's views), so refining every turn in full cost two fifths of a DON registration.
 
-- coverage: the fraction of observation points within ``inlier_distance_m`` of a posed template
-  point (how much of what was seen the pose explains);
+- coverage: the fraction of observation points within ``cfg.score.inlier_distance_m`` of a posed
+  template point (how much of what was seen the pose explains);
 - free-space fraction: the fraction of posed template points that project into the image at a
-  depth reading farther than theirs by more than ``free_space_margin_m``;
+  depth reading farther than theirs by more than ``cfg.score.free_space_margin_m``;
 - agreement: coverage weighted by the descriptors, each covered observation point counting
-  exp(-|d - d_v|^2 / (2 sigma_descriptor^2)) instead of 1, d its descriptor and d_v that of the
-  posed template vertex nearest it. Geometry cannot tell a shoe from itself turned where the turned
+  exp(-|d - d_v|^2 / (2 sigma^2)) instead of 1, d its descriptor, d_v that of the posed template
+  vertex nearest it and sigma ``cfg.multilink.sigma_descriptor``. Geometry cannot tell a shoe from itself turned where the turned
   shape fits the outline as well; the descriptors, whose object-coordinate channels follow the
   shoe's length, can say which end is which.
 
@@ -137,20 +137,21 @@ def view_score(
     points_camera_m: np.ndarray, descriptors_template: np.ndarray, observation: Observation, view: DepthView,
     cfg: RegistrationConfig,
 ) -> float:
-    """coverage - ``cfg.free_space_weight`` x free-space fraction + ``cfg.agreement_weight`` x agreement
-    (with ``cfg.sigma_descriptor``) of the posed template (M, 3) and its descriptors (M, D)
-    (module docstring). Coverage and agreement share one nearest-vertex search."""
-    if cfg.agreement_weight:
+    """coverage - ``cfg.turn_check.free_space_weight`` x free-space fraction + ``cfg.turn_check.agreement_weight``
+    x agreement (with ``cfg.multilink.sigma_descriptor``) of the posed template (M, 3) and its descriptors
+    (M, D) (module docstring). Coverage and agreement share one nearest-vertex search."""
+    if cfg.turn_check.agreement_weight:
         _check_template_descriptors(points_camera_m, descriptors_template, observation)
     explained = agreement = 0.0
     if len(observation.points_camera_m):
-        near, index = _nearest_vertex(points_camera_m, observation.points_camera_m, cfg.inlier_distance_m)
+        near, index = _nearest_vertex(points_camera_m, observation.points_camera_m, cfg.score.inlier_distance_m)
         explained = float(np.mean(near))
-        if cfg.agreement_weight:
-            agreement = _agreement(near, index, descriptors_template, observation, cfg.sigma_descriptor)
-    score = explained - cfg.free_space_weight * free_space_fraction(points_camera_m, view, cfg.free_space_margin_m)
-    if cfg.agreement_weight:
-        score += cfg.agreement_weight * agreement
+        if cfg.turn_check.agreement_weight:
+            agreement = _agreement(near, index, descriptors_template, observation, cfg.multilink.sigma_descriptor)
+    free = free_space_fraction(points_camera_m, view, cfg.score.free_space_margin_m)
+    score = explained - cfg.turn_check.free_space_weight * free
+    if cfg.turn_check.agreement_weight:
+        score += cfg.turn_check.agreement_weight * agreement
     return score
 
 
@@ -158,14 +159,14 @@ def estimate_score(
     points_camera_m: np.ndarray, fitness: float, view: DepthView | None, cfg: RegistrationConfig
 ) -> float:
     """The score an estimate is ranked by (the BOP score): the registration's ``fitness`` less
-    ``cfg.score_free_space_weight`` x the free-space fraction of the posed template (M, 3) in ``view``;
+    ``cfg.score.free_space_weight`` x the free-space fraction of the posed template (M, 3) in ``view``;
     ``fitness`` itself without the frame's depth (``view`` None) or at weight 0. Fitness alone
     cannot tell a pose that sticks out of the shoe over the table from one that does not, and the
     image's n best-scoring estimates are the ones BOP counts."""
-    if view is None or cfg.score_free_space_weight == 0:
+    if view is None or cfg.score.free_space_weight == 0:
         return float(fitness)
-    free = free_space_fraction(points_camera_m, view, cfg.free_space_margin_m)
-    return float(fitness) - cfg.score_free_space_weight * free
+    free = free_space_fraction(points_camera_m, view, cfg.score.free_space_margin_m)
+    return float(fitness) - cfg.score.free_space_weight * free
 
 
 def check_turns(
@@ -180,14 +181,14 @@ def check_turns(
     cfg: RegistrationConfig,
 ) -> tuple[np.ndarray, float]:
     """(T_camera_template (4, 4), scale): of the pose ``T_camera_template`` with the template's
-    ``scale`` and of each of its turns by ``cfg.turn_check``'s rotations (refined when
-    ``cfg.refine``, after screening as the module docstring says), the one of best :func:`view_score`.
+    ``scale`` and of each of its turns by ``cfg.turn_check.turns``'s rotations (refined when
+    ``cfg.refine.enabled``, after screening as the module docstring says), the one of best :func:`view_score`.
 
     Template vertices (M, 3) metres with outward unit normals (M, 3) and descriptors (M, D), scaled
     about ``centre_template_m`` (3,). A turned pose whose refinement reaches no observation point is
     skipped; a tie goes to the pose itself.
     """
-    turns = principal_turns(points_template_m, cfg.turn_check)[1:]  # the first is the identity: the pose itself
+    turns = principal_turns(points_template_m, cfg.turn_check.turns)[1:]  # the first is the identity: the pose itself
     T_camera_template = np.asarray(T_camera_template, dtype=np.float64)
     turned = [(T_camera_template @ turn, scale) for turn in turns]
 
@@ -202,11 +203,12 @@ def check_turns(
             observation.normals_camera, poses, settings,
         ) if pose is not None]  # fmt: skip
 
-    if cfg.refine:
-        if cfg.turn_check_screen_iterations and len(turned) > cfg.turn_check_kept:
-            screened = refined(turned, replace(cfg, refine_iterations=cfg.turn_check_screen_iterations))
+    if cfg.refine.enabled:
+        if cfg.turn_check.screen_iterations and len(turned) > cfg.turn_check.kept:
+            screening = replace(cfg, refine=replace(cfg.refine, iterations=cfg.turn_check.screen_iterations))
+            screened = refined(turned, screening)
             order = np.argsort([-score(pose) for pose in screened], kind="stable")
-            turned = [screened[i] for i in order[: cfg.turn_check_kept]]
+            turned = [screened[i] for i in order[: cfg.turn_check.kept]]
         turned = refined(turned, cfg)
     candidates = [(T_camera_template, scale)] + turned
     return candidates[int(np.argmax([score(pose) for pose in candidates]))]
