@@ -6,3 +6,5 @@ matches_per_pair: 100
 max_cross_instance_distance_m: 0.01
 figure_views: 4
 seed: 0
+# Another descriptor model file scored on the same pairs, its CDFs drawn dashed beside (null: none).
+baseline_model: null

@@ -24,6 +24,7 @@ rule eval_descriptors:
     input:
         model=rules.train_descriptors.output.model,
         scenes=rules.render_single.output.scenes,
+        baseline=[CFG.eval_descriptors.baseline_model] if CFG.eval_descriptors.baseline_model else [],
     output:
         summary=str(P.descriptors_eval),
         cdf=report(str(P.descriptors_dir / "eval_cdf.png"), category="4 Descriptors"),

@@ -22,7 +22,9 @@ Conventions, stated once:
 
 Writes ``eval.json`` (counts, medians and 90th percentiles), ``eval_cdf.png`` (the cumulative
 distributions, DON's plots) and ``descriptor_images.png`` (descriptor images as RGB, the report's
-Figure 4).
+Figure 4). With ``baseline_model``, that network is scored on the very same pairs and matches (the
+draws do not depend on the descriptors), its summary under ``baseline`` in ``eval.json`` and its
+CDFs dashed beside.
 """
 
 from __future__ import annotations
@@ -230,15 +232,19 @@ def summarise(errors: MatchErrors) -> dict[str, float]:
     }
 
 
-def cdf_figure(errors: dict[str, MatchErrors], path: Path) -> None:
-    """DON's plots: the cumulative distribution of each error, one line per kind of pair."""
+def cdf_figure(errors: dict[str, MatchErrors], path: Path, baseline: dict[str, MatchErrors] | None = None) -> None:
+    """DON's plots: the cumulative distribution of each error, one line per kind of pair; the
+    ``baseline`` network's errors, when given, dashed in the same colour."""
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     panels = (("pixel", "pixel error (px)"), ("cm_3d", "3-D error (cm)"), ("fraction_closer", "fraction false positives"))
+    curves = [(kind, kind_errors, "-", "") for kind, kind_errors in errors.items()]
+    curves += [(kind, kind_errors, "--", "baseline ") for kind, kind_errors in (baseline or {}).items()]
     for ax, (name, label) in zip(axes, panels):
-        for kind, kind_errors in errors.items():
+        for kind, kind_errors, style, prefix in curves:
             values = np.sort(getattr(kind_errors, name)[np.isfinite(getattr(kind_errors, name))])
             if len(values):
-                ax.plot(values, np.arange(1, len(values) + 1) / len(values), label=f"{kind} ({len(values)})")
+                ax.plot(values, np.arange(1, len(values) + 1) / len(values), style, color=f"C{KINDS.index(kind)}",
+                        label=f"{prefix}{kind} ({len(values)})")
         ax.set_xlabel(label)
         ax.set_ylabel("fraction of matches")
         ax.set_ylim(0, 1)
@@ -273,22 +279,38 @@ def descriptor_images_figure(views: _Views, val: list[Path], count: int, path: P
     save_figure(fig, path)
 
 
-def evaluate_descriptors(
-    cfg: EvalDescriptorsConfig, descriptors: DescriptorsConfig, model_path: Path, single_scenes_dir: Path, out_dir: Path
-) -> dict[str, float]:
-    """Score the network in ``model_path`` on the held-out scenes; write the files; flat metrics."""
-    model = load_descriptor_net(Path(model_path), expected_cfg=descriptors)
-    scenes, val = split_scenes(Path(single_scenes_dir), descriptors.val_scenes)
-    scenes = scenes + val
+def _match_errors(
+    model, scenes: list[Path], val: list[Path], cfg: EvalDescriptorsConfig, descriptors: DescriptorsConfig
+) -> tuple[_Views, dict[str, MatchErrors]]:
+    """``model``'s views and its errors of each kind, on the pairs and matches that ``cfg.seed`` draws."""
     views = _Views(model)
     rng = np.random.default_rng(cfg.seed)
     errors = {
         "within_scene": _within_scene(views, val, cfg, descriptors, rng),
         "across_instances": _across_instances(views, scenes, val, cfg, rng),
     }
+    return views, errors
+
+
+def evaluate_descriptors(
+    cfg: EvalDescriptorsConfig, descriptors: DescriptorsConfig, model_path: Path, single_scenes_dir: Path, out_dir: Path
+) -> dict[str, float]:
+    """Score the network in ``model_path`` (and ``cfg.baseline_model``'s) on the held-out scenes; write
+    the files; flat metrics (the baseline's prefixed ``baseline_``)."""
+    model = load_descriptor_net(Path(model_path), expected_cfg=descriptors)
+    scenes, val = split_scenes(Path(single_scenes_dir), descriptors.val_scenes)
+    scenes = scenes + val
+    views, errors = _match_errors(model, scenes, val, cfg, descriptors)
     summary = {kind: summarise(kind_errors) for kind, kind_errors in errors.items()}
+    baseline_errors = None
+    record = summary | {"val_scenes": [s.name for s in val]}
+    if cfg.baseline_model is not None:
+        baseline_errors = _match_errors(load_descriptor_net(Path(cfg.baseline_model)), scenes, val, cfg, descriptors)[1]
+        baseline = {kind: summarise(kind_errors) for kind, kind_errors in baseline_errors.items()}
+        record["baseline"] = {"model": str(cfg.baseline_model), **baseline}
+        summary |= {f"baseline_{kind}": stats for kind, stats in baseline.items()}
     out_dir = Path(out_dir)
-    write_json(out_dir / "eval.json", summary | {"val_scenes": [s.name for s in val]})
-    cdf_figure(errors, out_dir / "eval_cdf.png")
+    write_json(out_dir / "eval.json", record)
+    cdf_figure(errors, out_dir / "eval_cdf.png", baseline_errors)
     descriptor_images_figure(views, val, cfg.figure_views, out_dir / "descriptor_images.png")
     return {f"{kind}_{name}": value for kind, stats in summary.items() for name, value in stats.items()}
