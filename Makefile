@@ -15,6 +15,8 @@ demo: $(STAMP)
 	$(VENV)/bin/snakemake --cores $(CORES) --config 'overrides=[profile=$(PROFILE)]'
 
 test: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/python -m pytest
 
 test-slow: $(STAMP)
@@ -26,4 +28,6 @@ bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/run_all.py
 
 lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/snakemake --lint --config 'overrides=[profile=ci]'

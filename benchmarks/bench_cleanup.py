@@ -90,8 +90,10 @@ def main() -> None:
         for masks, descriptors in CASES:
             predictor = predictors[masks]
             for plane_m in PLANE_DISTANCES_M:
-                changes = {f"{descriptors}.observation.support_plane_distance_m": plane_m,
-                           f"{descriptors}.duplicate_distance_m": 0.0}  # of the descriptor source's settings
+                changes = {
+                    f"{descriptors}.observation.support_plane_distance_m": plane_m,
+                    f"{descriptors}.duplicate_distance_m": 0.0,
+                }  # of the descriptor source's settings
                 registration = with_changes(predictor.config.registration, changes)
                 predictor.config = dataclasses.replace(predictor.config, registration=registration)
                 frames, milliseconds = predictions(predictor, images, masks, descriptors)

@@ -24,13 +24,21 @@ from pathlib import Path
 from bench_don_registration import validation_set
 from bench_object_coordinates import NEEDED, table3_row, trained_results, validation_row
 from common import RESULTS_DIR, write_result
+
 from shoepose.config import compose
 from shoepose.descriptors.evaluation import evaluate_descriptors
 
 SETTINGS = {
     "resnet18_scratch": ["descriptors.backbone=resnet18", "descriptors.weights=null", "descriptors.base_lr=0.0003"],
     "lite0_imagenet_lr1e-4": [
-        "descriptors.backbone=efficientnet_lite0", "descriptors.weights=imagenet", "descriptors.base_lr=0.0001"
+        "descriptors.backbone=efficientnet_lite0",
+        "descriptors.weights=imagenet",
+        "descriptors.base_lr=0.0001",
+    ],
+    "lite0_2800_iterations": ["descriptors.iterations=2800", "descriptors.lr_decay_every=700"],
+    "lite0_multi_object_0.3": [
+        "descriptors.pair_mix.within_scene=0.7",
+        "descriptors.pair_mix.synthetic_multi_object=0.3",
     ],
 }
 KEPT = ("pixel_error_median", "pixel_error_p90", "error_3d_cm_median")
@@ -42,7 +50,11 @@ def run_setting(overrides: list[str], root: Path, validation: tuple) -> dict:
     paths = trained_results(overrides, root)
     wall = time.perf_counter() - start
     metrics = evaluate_descriptors(
-        cfg.eval_descriptors, cfg.descriptors, paths.descriptors_model, paths.single_scenes_dir, root / "eval_descriptors"
+        cfg.eval_descriptors,
+        cfg.descriptors,
+        paths.descriptors_model,
+        paths.single_scenes_dir,
+        root / "eval_descriptors",
     )
     return {
         "overrides": overrides,

@@ -32,6 +32,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from common import DEMO_RESULTS, demo_run_missing, with_changes, write_result
+
 from shoepose.config import RegistrationSourcesConfig, read_config
 from shoepose.descriptors.network import load_descriptor_net
 from shoepose.evaluation.evaluate_poses import model_points_and_diameters
@@ -46,8 +47,14 @@ from shoepose.synth.scenes import render_clutter_scenes
 IMAGES = 30
 VALIDATION_SCENES = 30
 VALIDATION_SEED = 5  # render_clutter's own seed is 2 (the test scenes), render_clutter_train's 4
-_LEAN = {"hypotheses.turns": "none", "turn_check.turns": "none", "extra_templates": False, "mask_rest.rounds": 0,
-         "multilink.scale_min": 1.0, "multilink.scale_max": 1.0}
+_LEAN = {
+    "hypotheses.turns": "none",
+    "turn_check.turns": "none",
+    "extra_templates": False,
+    "mask_rest.rounds": 0,
+    "multilink.scale_min": 1.0,
+    "multilink.scale_max": 1.0,
+}
 SETTINGS = {  # name -> changes of registration.don (dotted keys below it)
     "demo": {},
     "no_turn_check": {"turn_check.turns": "none"},
@@ -104,7 +111,9 @@ def predict_and_evaluate(
         masks = None
         if mask_source == "gt":
             masks = [scene.mask_visib(im_id, g) for g in range(len(scene.images[im_id].gts))]
-        prediction = predictor.predict_frame(scene.rgb(im_id), scene.depth_m(im_id), scene.images[im_id].camera, masks=masks)
+        prediction = predictor.predict_frame(
+            scene.rgb(im_id), scene.depth_m(im_id), scene.images[im_id].camera, masks=masks
+        )
         registration_ms += [1000 * instance.seconds for instance in prediction.instances]
         frame_ms.append(1000 * prediction.seconds["total"])
         estimates += [
@@ -131,7 +140,12 @@ def rates_row(results: list[InstanceResult], registration_ms: list[float], frame
 
 
 def run_setting(
-    predictor: Predictor, base: RegistrationSourcesConfig, scenes_dir: Path, images: list, mask_source: str, name: str,
+    predictor: Predictor,
+    base: RegistrationSourcesConfig,
+    scenes_dir: Path,
+    images: list,
+    mask_source: str,
+    name: str,
     model_points: tuple,
 ) -> dict:
     """:func:`rates_row` of ``predictor`` with ``SETTINGS[name]`` in the demo's ``registration``, ``base``."""
@@ -143,8 +157,11 @@ def run_setting(
 def table3_counts(table: dict[str, dict], prefix: str = "") -> dict:
     """``run_table3``'s ``table`` flattened for a result row: each method's successes, cases and
     median ms (to 0.1 ms), keyed ``<prefix><method>_<key>``."""
-    return {f"{prefix}{method}_{key}": (round(row[key], 1) if key == "median_ms" else row[key])
-            for method, row in table.items() for key in ("successes", "cases", "median_ms")}
+    return {
+        f"{prefix}{method}_{key}": (round(row[key], 1) if key == "median_ms" else row[key])
+        for method, row in table.items()
+        for key in ("successes", "cases", "median_ms")
+    }
 
 
 def table3_rows(scenes_dir: Path, names: list[str]) -> list[dict]:
@@ -156,8 +173,13 @@ def table3_rows(scenes_dir: Path, names: list[str]) -> list[dict]:
     for name in names:
         registration = with_setting(cfg.registration, SETTINGS[name])
         templates = class_templates(DEMO_RESULTS.templates_dir, DEMO_RESULTS.single_scenes_dir, registration)
-        table = run_table3(cases, descriptor_image_of, templates.registration["don"], templates.T_template_model,
-                           registration_for_source(registration, "don"))
+        table = run_table3(
+            cases,
+            descriptor_image_of,
+            templates.registration["don"],
+            templates.T_template_model,
+            registration_for_source(registration, "don"),
+        )
         rows.append({"setting": name, **SETTINGS[name], **table3_counts(table)})
         print(rows[-1], flush=True)
     return rows
@@ -183,8 +205,13 @@ def main() -> None:
                 rows.append(run_setting(predictor, base, scenes_dir, images, mask_source, name, model_points))
                 print(rows[-1], flush=True)
         table3 = [] if args.no_table3 else table3_rows(scenes_dir, names)
-    result = {"validation_scenes": {"count": VALIDATION_SCENES, "seed": VALIDATION_SEED}, "images": len(images),
-              "method": "multilink", "rows": rows, "table3": table3}
+    result = {
+        "validation_scenes": {"count": VALIDATION_SCENES, "seed": VALIDATION_SEED},
+        "images": len(images),
+        "method": "multilink",
+        "rows": rows,
+        "table3": table3,
+    }
     partial = args.masks != list(MASK_SOURCES[:2])  # a run of other masks keeps the full run's file
     print(write_result("don_registration" + ("_" + "_".join(args.masks) if partial else ""), result))
 

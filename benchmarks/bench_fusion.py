@@ -20,8 +20,8 @@ import time
 
 import numpy as np
 import open3d as o3d
-
 from common import DEMO_RESULTS, demo_run_missing, write_result
+
 from shoepose.config import read_config
 from shoepose.fusion.fuse_template import evenly_spaced, select_scene, true_mesh_world
 from shoepose.fusion.template import chamfer_distance_m, largest_component, remove_table, sample_surface_m
@@ -34,23 +34,32 @@ POINTS_PER_M2 = 4.0e6
 UNIFORM_CUBE_M = 0.5  # the UniformTSDFVolume's edge: a shoe is at most 0.32 m long
 
 
-def open3d_example(kind: str, camera, depths, rgbs, poses, centre_world_m, voxel_m, trunc_m, max_depth_m) -> o3d.geometry.TriangleMesh:
+def open3d_example(
+    kind: str, camera, depths, rgbs, poses, centre_world_m, voxel_m, trunc_m, max_depth_m
+) -> o3d.geometry.TriangleMesh:
     """Open3D's legacy integration as its reconstruction-system example does it (``centre_world_m``
     places the uniform volume)."""
     K = open3d_intrinsic(camera).numpy()
     intrinsic = o3d.camera.PinholeCameraIntrinsic(camera.width, camera.height, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
     colour = o3d.pipelines.integration.TSDFVolumeColorType.RGB8
     if kind == "ScalableTSDFVolume":
-        volume = o3d.pipelines.integration.ScalableTSDFVolume(voxel_length=voxel_m, sdf_trunc=trunc_m, color_type=colour)
+        volume = o3d.pipelines.integration.ScalableTSDFVolume(
+            voxel_length=voxel_m, sdf_trunc=trunc_m, color_type=colour
+        )
     else:  # a cube of UNIFORM_CUBE_M around the shoe, its floor just under the table
         resolution = int(np.ceil(UNIFORM_CUBE_M / voxel_m))
         origin = np.array([centre_world_m[0] - UNIFORM_CUBE_M / 2, centre_world_m[1] - UNIFORM_CUBE_M / 2, -0.05])
-        volume = o3d.pipelines.integration.UniformTSDFVolume(length=resolution * voxel_m, resolution=resolution,
-                                                             sdf_trunc=trunc_m, color_type=colour, origin=origin)
+        volume = o3d.pipelines.integration.UniformTSDFVolume(
+            length=resolution * voxel_m, resolution=resolution, sdf_trunc=trunc_m, color_type=colour, origin=origin
+        )
     for depth, rgb, T_world_camera in zip(depths, rgbs, poses):
         rgbd = o3d.geometry.RGBDImage.create_from_color_and_depth(
-            o3d.geometry.Image(np.ascontiguousarray(rgb)), o3d.geometry.Image(depth.astype(np.float32)),
-            depth_scale=1.0, depth_trunc=max_depth_m, convert_rgb_to_intensity=False)
+            o3d.geometry.Image(np.ascontiguousarray(rgb)),
+            o3d.geometry.Image(depth.astype(np.float32)),
+            depth_scale=1.0,
+            depth_trunc=max_depth_m,
+            convert_rgb_to_intensity=False,
+        )
         volume.integrate(rgbd, intrinsic, invert_transform(T_world_camera))
     return volume.extract_triangle_mesh()
 
@@ -80,8 +89,12 @@ def main() -> None:
     settings = (cfg.voxel_size_m, cfg.sdf_trunc_m, cfg.max_depth_m)
     methods = {
         "shoepose (VoxelBlockGrid)": lambda: fuse_depth_frames(scene.camera, depths, poses, *settings, colours=rgbs),
-        "Open3D example (ScalableTSDFVolume)": lambda: open3d_example("ScalableTSDFVolume", scene.camera, depths, rgbs, poses, centre, *settings),
-        "Open3D UniformTSDFVolume": lambda: open3d_example("UniformTSDFVolume", scene.camera, depths, rgbs, poses, centre, *settings),
+        "Open3D example (ScalableTSDFVolume)": lambda: open3d_example(
+            "ScalableTSDFVolume", scene.camera, depths, rgbs, poses, centre, *settings
+        ),
+        "Open3D UniformTSDFVolume": lambda: open3d_example(
+            "UniformTSDFVolume", scene.camera, depths, rgbs, poses, centre, *settings
+        ),
     }
     rows = []
     for name, fuse in methods.items():
@@ -90,11 +103,24 @@ def main() -> None:
         if len(mesh.triangles):
             shoe = largest_component(remove_table(mesh, cfg.table_distance_m))
             chamfer = chamfer_distance_m(sample_surface_m(shoe, POINTS_PER_M2, 0), true_points)
-            row |= {"chamfer_mean_mm": round(1000 * chamfer["mean"], 2), "chamfer_p95_mm": round(1000 * chamfer["p95"], 2)}
+            row |= {
+                "chamfer_mean_mm": round(1000 * chamfer["mean"], 2),
+                "chamfer_p95_mm": round(1000 * chamfer["p95"], 2),
+            }
         rows.append(row)
         print(row)
-    print(write_result("fusion", {"scene": scene.scene_dir.name, "frames": len(indices), "voxel_size_m": cfg.voxel_size_m,
-                                  "sdf_trunc_m": cfg.sdf_trunc_m, "rows": rows}))
+    print(
+        write_result(
+            "fusion",
+            {
+                "scene": scene.scene_dir.name,
+                "frames": len(indices),
+                "voxel_size_m": cfg.voxel_size_m,
+                "sdf_trunc_m": cfg.sdf_trunc_m,
+                "rows": rows,
+            },
+        )
+    )
 
 
 if __name__ == "__main__":

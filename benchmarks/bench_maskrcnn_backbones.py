@@ -25,9 +25,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from common import DEMO_RESULTS, RESULTS_DIR, write_result
 from omegaconf import OmegaConf
 
-from common import DEMO_RESULTS, RESULTS_DIR, write_result
 from shoepose.config import as_dict, compose
 from shoepose.segmentation.composites import composite_coco, train_object_ids
 from shoepose.segmentation.maskrcnn import train_maskrcnn
@@ -64,7 +64,9 @@ def run_setting(overrides: list[str], tmp: Path) -> dict:
         clutter_dir = tmp / "clutter_train"
         obj_ids = train_object_ids(DEMO_RESULTS.single_scenes_dir, cfg.composite_coco.val_scene_fraction)
         render_clutter_scenes(cfg.render, cfg.render_clutter_train, DEMO_RESULTS.models_dir, clutter_dir, obj_ids)
-    if clutter_dir != DEMO_RESULTS.clutter_train_scenes_dir or as_dict(cfg.composite_coco) != _demo_section("composite_coco"):
+    if clutter_dir != DEMO_RESULTS.clutter_train_scenes_dir or as_dict(cfg.composite_coco) != _demo_section(
+        "composite_coco"
+    ):
         coco_dir = tmp / "coco"
         composite_coco(DEMO_RESULTS.single_scenes_dir, cfg.composite_coco, coco_dir, clutter_dir)
     eval_cfg = cfg.eval_maskrcnn

@@ -20,12 +20,14 @@ trainings, four of them of 9 minutes).
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import tempfile
 from pathlib import Path
 
 from bench_don_registration import predict_and_evaluate, table3_counts, validation_set
 from common import DEMO_RESULTS, write_result
+
 from shoepose.config import compose, read_config, to_yaml
 from shoepose.descriptors.network import load_descriptor_net
 from shoepose.descriptors.training import train_descriptors
@@ -44,24 +46,38 @@ VARIANTS = {
 SEEDS = (0, 1)
 MIN_VISIB_FRACT = 0.3
 NEEDED = (
-    DEMO_RESULTS.models_dir, DEMO_RESULTS.single_scenes_dir, DEMO_RESULTS.clutter_scenes_dir, DEMO_RESULTS.config_yaml,
-    DEMO_RESULTS.maskrcnn_model, DEMO_RESULTS.slic_search,
+    DEMO_RESULTS.models_dir,
+    DEMO_RESULTS.single_scenes_dir,
+    DEMO_RESULTS.clutter_scenes_dir,
+    DEMO_RESULTS.config_yaml,
+    DEMO_RESULTS.maskrcnn_model,
+    DEMO_RESULTS.slic_search,
 )
 MASK_SOURCES = {"validation": "gt", "validation_maskrcnn_slic": "maskrcnn_slic"}  # JSON key prefix: masks
 
 
 def trained_results(overrides: list[str], root: Path) -> ResultPaths:
-    """A results folder in ``root`` with the demo's shoes, scenes, Mask R-CNN and SLIC search (linked),
-    and the descriptor network and template of ``profile=demo`` with ``overrides``, made here."""
-    cfg = compose(["profile=demo", *overrides])
+    """A results folder in ``root`` with the demo's shoes, scenes, Mask R-CNN and SLIC search (linked,
+    with the settings they were made with), and the descriptor network and template of
+    ``profile=demo`` with ``overrides``, made here."""
+    demo = read_config(DEMO_RESULTS.config_yaml)
+    cfg = dataclasses.replace(
+        compose(["profile=demo", *overrides]), maskrcnn=demo.maskrcnn, detection=demo.detection, slic=demo.slic
+    )
     paths = ResultPaths(root)
     root.mkdir(parents=True)
     paths.config_yaml.write_text(to_yaml(cfg))
     for name in ("objects", "scenes", "maskrcnn", "slic"):
         (root / name).symlink_to(DEMO_RESULTS.results_dir / name)
     train_descriptors(cfg.descriptors, paths.single_scenes_dir, paths.descriptors_model.parent)
-    fuse_template(cfg.fuse_template, cfg.descriptors, paths.single_scenes_dir, paths.descriptors_model,
-                  paths.models_dir, paths.templates_dir)
+    fuse_template(
+        cfg.fuse_template,
+        cfg.descriptors,
+        paths.single_scenes_dir,
+        paths.descriptors_model,
+        paths.models_dir,
+        paths.templates_dir,
+    )
     return paths
 
 
@@ -71,9 +87,13 @@ def table3_row(paths: ResultPaths) -> dict:
     network = load_descriptor_net(paths.descriptors_model, expected_cfg=cfg.descriptors)
     cases = select_cases(paths.clutter_scenes_dir, cfg.evaluate_poses)
     templates = class_templates(paths.templates_dir, paths.single_scenes_dir, cfg.registration)
-    table = run_table3(cases, network_descriptor_images(network), templates.registration["don"],
-                       templates.T_template_model,
-                       registration_for_source(cfg.registration, "don"))
+    table = run_table3(
+        cases,
+        network_descriptor_images(network),
+        templates.registration["don"],
+        templates.T_template_model,
+        registration_for_source(cfg.registration, "don"),
+    )
     return table3_counts(table, prefix="table3_")
 
 
@@ -105,8 +125,14 @@ def main() -> None:
         for name, overrides in VARIANTS.items():
             for seed in SEEDS:
                 paths = trained_results([*overrides, f"descriptors.seed={seed}"], Path(tmp) / f"{len(rows)}")
-                rows.append({"descriptors": name, "seed": seed, **table3_row(paths),
-                             **validation_row(paths, scenes_dir, images, model_points)})
+                rows.append(
+                    {
+                        "descriptors": name,
+                        "seed": seed,
+                        **table3_row(paths),
+                        **validation_row(paths, scenes_dir, images, model_points),
+                    }
+                )
                 print(rows[-1], flush=True)
     print(write_result("object_coordinates", {"method": "multilink", "images": len(images), "rows": rows}))
 

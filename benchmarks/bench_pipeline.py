@@ -29,8 +29,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
-
 from common import DEMO_RESULTS, demo_run_missing, write_result
+
 from shoepose.config import read_config
 from shoepose.descriptors.network import compute_descriptors, load_descriptor_net
 from shoepose.io.bop import read_bop_scene
@@ -55,8 +55,14 @@ def composites_per_second(cfg, tmp: Path) -> float:
 
 
 def maskrcnn_numbers(cfg, tmp: Path) -> dict[str, float]:
-    settings = dataclasses.replace(cfg.maskrcnn, iterations=TRAIN_ITERATIONS, lr_steps=[], warmup_iterations=0,
-                                   checkpoint_every=TRAIN_ITERATIONS, weights=None)
+    settings = dataclasses.replace(
+        cfg.maskrcnn,
+        iterations=TRAIN_ITERATIONS,
+        lr_steps=[],
+        warmup_iterations=0,
+        checkpoint_every=TRAIN_ITERATIONS,
+        weights=None,
+    )
     trained = train_maskrcnn(settings, DEMO_RESULTS.coco_dir / "train", tmp / "maskrcnn")
     model, _ = load_maskrcnn(DEMO_RESULTS.maskrcnn_model, expected_cfg=cfg.maskrcnn)
     val = read_coco(DEMO_RESULTS.coco_dir / "val" / "annotations.json")
@@ -66,7 +72,10 @@ def maskrcnn_numbers(cfg, tmp: Path) -> dict[str, float]:
         start = time.perf_counter()
         predict(model, rgb, cfg.detection.score_threshold, cfg.detection.mask_threshold)
         seconds.append(time.perf_counter() - start)
-    return {"train_images_per_second": round(trained["images_per_second"], 2), "inference_ms_per_image": _median_ms(seconds[1:])}
+    return {
+        "train_images_per_second": round(trained["images_per_second"], 2),
+        "inference_ms_per_image": _median_ms(seconds[1:]),
+    }
 
 
 def descriptor_ms(cfg) -> dict[str, float]:
@@ -78,7 +87,7 @@ def descriptor_ms(cfg) -> dict[str, float]:
         mask = None
         if network.crop_size:  # one object: a shoe-sized box (a quarter of the width) at the centre
             mask = np.zeros((height, width), bool)
-            mask[3 * height // 8: 5 * height // 8, 3 * width // 8: 5 * width // 8] = True
+            mask[3 * height // 8 : 5 * height // 8, 3 * width // 8 : 5 * width // 8] = True
         seconds = []
         for _ in range(FRAMES + 1):
             start = time.perf_counter()
@@ -117,7 +126,10 @@ def end_to_end(method: str, frames: list[tuple]) -> dict[str, float]:
     return {
         "frames": len(timings),
         "instances_per_frame": round(len(registrations) / len(timings), 1),
-        **{f"{step}_ms": _median_ms([t[step] for t in timings]) for step in ("masks", "descriptors", "registration", "total")},
+        **{
+            f"{step}_ms": _median_ms([t[step] for t in timings])
+            for step in ("masks", "descriptors", "registration", "total")
+        },
         "ms_per_instance": _median_ms(registrations) if registrations else None,
     }
 
@@ -139,7 +151,9 @@ def main() -> None:
     configurations = [(size, method) for size in sizes for method in ("multilink", "feature_icp")]
     for size, method in configurations:  # a first pass warms every code path up; the second is timed
         end_to_end(method, sizes[size][:2])
-    result["end_to_end"] = [{"size": size, "method": method, **end_to_end(method, sizes[size])} for size, method in configurations]
+    result["end_to_end"] = [
+        {"size": size, "method": method, **end_to_end(method, sizes[size])} for size, method in configurations
+    ]
     print(write_result("pipeline", result))
 
 

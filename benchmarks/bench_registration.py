@@ -34,8 +34,8 @@ import time
 
 import numpy as np
 import open3d as o3d
-
 from common import with_changes, write_result
+
 from shoepose.config import RegistrationConfig, compose
 from shoepose.geometry.transforms import make_transform, quaternion_to_matrix, rotation_angle_deg, transform_points
 from shoepose.pose.observation import Observation, observation_from_points
@@ -161,8 +161,8 @@ def methods(template: Template, cfg: RegistrationConfig) -> dict:
     for method in ("feature_icp", "multilink"):
         for with_refine in (False, True):
             variant = with_changes(cfg, {"refine.enabled": with_refine})
-            table[method + ("+refine" if with_refine else "")] = (
-                lambda observation, m=method, c=variant: register(m, template, observation, c).T_camera_template
+            table[method + ("+refine" if with_refine else "")] = lambda observation, m=method, c=variant: (
+                register(m, template, observation, c).T_camera_template
             )
     table["open3d_ransac+refine"] = lambda observation: ransac_then_refine(template, observation, cfg)
     try:
@@ -180,7 +180,7 @@ def evaluate(functions: dict, instances: list[tuple[Observation, np.ndarray]]) -
     results = {name: [] for name in functions}
     for observation, T_true in instances:
         for name, function in functions.items():
-            T, seconds = timed(lambda: function(observation))
+            T, seconds = timed(lambda function=function, observation=observation: function(observation))
             results[name].append((*errors(T, T_true), 1000 * seconds))
     rows = []
     for name, values in results.items():
@@ -223,8 +223,10 @@ def instances_of(
 
 ABLATIONS = {
     "hypotheses.minimal_sets=0": {"hypotheses.minimal_sets": 0},
-    "hypotheses.minimal_sets=0, multilink.sigma_init_m=0.02": {"hypotheses.minimal_sets": 0,
-                                                               "multilink.sigma_init_m": 0.02},
+    "hypotheses.minimal_sets=0, multilink.sigma_init_m=0.02": {
+        "hypotheses.minimal_sets": 0,
+        "multilink.sigma_init_m": 0.02,
+    },
     "hypotheses.iterations=2": {"hypotheses.iterations": 2},
     "multilink.kernel_truncation_std=3.5": {"multilink.kernel_truncation_std": 3.5},
     "template_points=300": {"template_points": 300},
@@ -244,8 +246,10 @@ def main() -> None:
     subsample_ms = 1000 * (time.perf_counter() - start)
     same, build_ms = instances_of([mesh], cfg, rng)
     sizes = [len(observation.points_camera_m) for observation, _ in same]
-    print(f"observation: median {np.median(sizes):.0f} points, {build_ms:.1f} ms to build; "
-          f"template subsampled in {subsample_ms:.1f} ms")
+    print(
+        f"observation: median {np.median(sizes):.0f} points, {build_ms:.1f} ms to build; "
+        f"template subsampled in {subsample_ms:.1f} ms"
+    )
     table = methods(template, cfg)
     print("== same shoe")
     rows = evaluate(table, same)
@@ -258,8 +262,12 @@ def main() -> None:
     ablation_rows = evaluate(ablations, same)
     print(f"== harder: {HARD_CROP_FRACTION:.0%} cut away, {HARD_OUTLIER_FRACTION:.0%} clutter")
     hard, _ = instances_of([mesh], cfg, rng, HARD_CROP_FRACTION, HARD_OUTLIER_FRACTION)
-    hard_names = ("default", "hypotheses.minimal_sets=0", "hypotheses.minimal_sets=0, multilink.sigma_init_m=0.02",
-                  "hypotheses.iterations=2")
+    hard_names = (
+        "default",
+        "hypotheses.minimal_sets=0",
+        "hypotheses.minimal_sets=0, multilink.sigma_init_m=0.02",
+        "hypotheses.iterations=2",
+    )
     peers = {name: table[name] for name in ("multilink+refine", "open3d_ransac+refine")}
     hard_rows = evaluate(peers | {name: ablations[name] for name in hard_names}, hard)
     print("== other shoes of the class (translation error includes their size difference)")

@@ -10,8 +10,8 @@ from __future__ import annotations
 import time
 
 import numpy as np
-
 from common import write_result
+
 from shoepose.config import compose
 from shoepose.geometry.transforms import look_at
 from shoepose.synth.renderer import MeshCasters, PlacedObject, SceneRenderer, random_light, random_table
@@ -23,7 +23,9 @@ FRAMES = 10
 
 
 def frames_per_second(renderer: SceneRenderer, render, camera, rng: np.random.Generator) -> float:
-    poses = [look_at([0.5 * np.cos(a), 0.5 * np.sin(a), 0.45], [0.0, 0.0, 0.05]) for a in np.linspace(0, 2 * np.pi, FRAMES)]
+    poses = [
+        look_at([0.5 * np.cos(a), 0.5 * np.sin(a), 0.45], [0.0, 0.0, 0.05]) for a in np.linspace(0, 2 * np.pi, FRAMES)
+    ]
     renderer.render(camera, poses[0], random_light(render.lighting, rng), rng)  # warm-up
     start = time.perf_counter()
     for T_world_camera in poses:

@@ -33,8 +33,8 @@ from shoepose.evaluation.pose_errors import rotation_error_deg, translation_erro
 from shoepose.evaluation.pose_evaluation import HEADLINE  # noqa: E402
 from shoepose.fusion.fuse_template import read_template  # noqa: E402
 from shoepose.io.bop import read_bop_scene  # noqa: E402
-from shoepose.io.images import read_json, read_yaml  # noqa: E402
 from shoepose.io.don import GROUND_TRUTH_DIR  # noqa: E402
+from shoepose.io.images import read_json, read_yaml  # noqa: E402
 from shoepose.pose.observation import observe  # noqa: E402
 from shoepose.pose.pipeline import registration_templates, template_to_model  # noqa: E402
 from shoepose.pose.registration import Template, register  # noqa: E402

@@ -14,8 +14,8 @@ import itertools
 import time
 
 import numpy as np
-
 from common import DEMO_RESULTS, write_result
+
 from shoepose.config import compose
 from shoepose.io.images import read_json
 from shoepose.segmentation.slic import refine_mask, slic_kwargs
@@ -49,12 +49,16 @@ def main() -> None:
     if CROPS.is_file() and len(read_crops(CROPS)["rgb"]):
         crops = read_crops(CROPS)
         n = min(REPEATS, len(crops["rgb"]))
-        sets = {"100x100 (demo crops)": [(crops["rgb"][i], crops["pred"][i]) for i in range(n)],
-                "native (demo crops)": [native_crop(crops, i)[::2] for i in range(n)]}
+        sets = {
+            "100x100 (demo crops)": [(crops["rgb"][i], crops["pred"][i]) for i in range(n)],
+            "native (demo crops)": [native_crop(crops, i)[::2] for i in range(n)],
+        }
     else:
-        sets = {"100x100 (synthetic)": [synthetic(100, 100, rng) for _ in range(REPEATS)],
-                "native 60x90 (synthetic)": [synthetic(60, 90, rng) for _ in range(REPEATS)],
-                "native 200x300 (synthetic)": [synthetic(200, 300, rng) for _ in range(REPEATS)]}
+        sets = {
+            "100x100 (synthetic)": [synthetic(100, 100, rng) for _ in range(REPEATS)],
+            "native 60x90 (synthetic)": [synthetic(60, 90, rng) for _ in range(REPEATS)],
+            "native 200x300 (synthetic)": [synthetic(200, 300, rng) for _ in range(REPEATS)],
+        }
     rows = []
     for name, instances in sets.items():
         ms = ms_per_instance(instances, slic.n_segments, kwargs)

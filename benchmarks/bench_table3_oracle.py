@@ -18,6 +18,7 @@ Run: ``.venv/bin/python benchmarks/bench_table3_oracle.py`` (or ``make bench``);
 from __future__ import annotations
 
 from common import DEMO_RESULTS, write_result
+
 from shoepose.config import read_config
 from shoepose.evaluation.table3 import REPORT_TABLE3, oracle_descriptor_image, run_table3, select_cases
 from shoepose.fusion.fuse_template import read_template
@@ -25,7 +26,10 @@ from shoepose.pose.pipeline import registration_for_source, registration_templat
 
 REPEATS = 3
 NEEDED = (
-    DEMO_RESULTS.config_yaml, DEMO_RESULTS.models_dir, DEMO_RESULTS.single_scenes_dir, DEMO_RESULTS.clutter_scenes_dir,
+    DEMO_RESULTS.config_yaml,
+    DEMO_RESULTS.models_dir,
+    DEMO_RESULTS.single_scenes_dir,
+    DEMO_RESULTS.clutter_scenes_dir,
     DEMO_RESULTS.templates_dir,
 )
 

@@ -31,6 +31,7 @@ from pathlib import Path
 
 from bench_don_registration import predict_and_evaluate, rates_row, validation_set
 from common import DEMO_RESULTS, demo_run_missing, write_result
+
 from shoepose.config import read_config
 from shoepose.descriptors.scenes import scene_dirs
 from shoepose.evaluation.pose_evaluation import HEADLINE, InstanceResult, paired_comparison, success_rates
@@ -50,8 +51,14 @@ def fuse(scene: int, seed: int, out_dir: Path, extra_scenes: list[int] | None = 
     ``extra_scenes`` as its extra templates (None: the demo's ``fuse_template.extra_scenes``)."""
     cfg = read_config(DEMO_RESULTS.config_yaml)
     extra = cfg.fuse_template.extra_scenes if extra_scenes is None else extra_scenes
-    fuse_template(dataclasses.replace(cfg.fuse_template, scene=scene, seed=seed, extra_scenes=extra), cfg.descriptors,
-                  DEMO_RESULTS.single_scenes_dir, DEMO_RESULTS.descriptors_model, None, out_dir)
+    fuse_template(
+        dataclasses.replace(cfg.fuse_template, scene=scene, seed=seed, extra_scenes=extra),
+        cfg.descriptors,
+        DEMO_RESULTS.single_scenes_dir,
+        DEMO_RESULTS.descriptors_model,
+        None,
+        out_dir,
+    )
     return out_dir
 
 
@@ -90,18 +97,29 @@ def scenes_rows(scenes_dir: Path, images: list, model_points: tuple, tmp: Path) 
         visible = [r for r in results if r.visib_fract >= MIN_VISIBLE]
         from_sole = [r for r in visible if (r.scene_id, r.im_id, r.gt_index) in sole_side]
         from_above = [r for r in visible if (r.scene_id, r.im_id, r.gt_index) not in sole_side]
-        rows.append({"scene": scene, "obj_id": obj_id, **rates_row(results, milliseconds, frame_ms),
-                     f"{SUCCESS}_visible_{MIN_VISIBLE:g}": success(visible), "seen_from_the_sole": len(from_sole),
-                     f"{SUCCESS}_seen_from_the_sole": success(from_sole),
-                     f"{SUCCESS}_seen_from_above": success(from_above)})
+        rows.append(
+            {
+                "scene": scene,
+                "obj_id": obj_id,
+                **rates_row(results, milliseconds, frame_ms),
+                f"{SUCCESS}_visible_{MIN_VISIBLE:g}": success(visible),
+                "seen_from_the_sole": len(from_sole),
+                f"{SUCCESS}_seen_from_the_sole": success(from_sole),
+                f"{SUCCESS}_seen_from_above": success(from_above),
+            }
+        )
         print(rows[-1], flush=True)
     return rows
 
 
 def spread(values: list[float]) -> dict[str, float]:
     """Mean, sample standard deviation, min and max of ``values``, rounded for the JSON."""
-    return {"mean": round(statistics.mean(values), 3), "sd": round(statistics.stdev(values), 3),
-            "min": min(values), "max": max(values)}
+    return {
+        "mean": round(statistics.mean(values), 3),
+        "sd": round(statistics.stdev(values), 3),
+        "min": min(values),
+        "max": max(values),
+    }
 
 
 def seeds_rows(scenes_dir: Path, images: list, model_points: tuple, tmp: Path) -> tuple[list[dict], dict]:
@@ -111,15 +129,32 @@ def seeds_rows(scenes_dir: Path, images: list, model_points: tuple, tmp: Path) -
         template_dir = fuse(scene, seed, tmp / f"seed_{seed}")
         results = {}
         for mask_source in MASK_SOURCES:
-            predictor = Predictor(DEMO_RESULTS.results_dir, mask_source="none" if mask_source == "gt" else mask_source,
-                                  template_dir=template_dir)
-            results[mask_source], milliseconds, frame_ms = predict_and_evaluate(predictor, scenes_dir, images, mask_source,
-                                                                      model_points)
-            rows.append({"scene": scene, "seed": seed, "masks": mask_source, **rates_row(results[mask_source], milliseconds, frame_ms)})
+            predictor = Predictor(
+                DEMO_RESULTS.results_dir,
+                mask_source="none" if mask_source == "gt" else mask_source,
+                template_dir=template_dir,
+            )
+            results[mask_source], milliseconds, frame_ms = predict_and_evaluate(
+                predictor, scenes_dir, images, mask_source, model_points
+            )
+            rows.append(
+                {
+                    "scene": scene,
+                    "seed": seed,
+                    "masks": mask_source,
+                    **rates_row(results[mask_source], milliseconds, frame_ms),
+                }
+            )
             print(rows[-1], flush=True)
         slic = paired_comparison(results["maskrcnn_slic"], results["maskrcnn"])
-        rows.append({"scene": scene, "seed": seed, "masks": "maskrcnn_slic vs maskrcnn",
-                     **{k: round(v, 3) for k, v in slic.items()}})
+        rows.append(
+            {
+                "scene": scene,
+                "seed": seed,
+                "masks": "maskrcnn_slic vs maskrcnn",
+                **{k: round(v, 3) for k, v in slic.items()},
+            }
+        )
         print(rows[-1], flush=True)
     over_seeds = {masks: spread([r[SUCCESS] for r in rows if r["masks"] == masks]) for masks in MASK_SOURCES}
     over_seeds["maskrcnn_slic - maskrcnn"] = spread([r["difference"] for r in rows if "difference" in r])
@@ -135,8 +170,9 @@ def main(parts: list[str]) -> None:
             if part == "scenes":
                 result["rows"] = scenes_rows(scenes_dir, images, model_points, scenes_dir.parent)
             else:
-                result["rows"], result[f"{SUCCESS}_over_seeds"] = seeds_rows(scenes_dir, images, model_points,
-                                                                             scenes_dir.parent)
+                result["rows"], result[f"{SUCCESS}_over_seeds"] = seeds_rows(
+                    scenes_dir, images, model_points, scenes_dir.parent
+                )
             print(write_result(f"template_{part}", result))
 
 

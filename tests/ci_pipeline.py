@@ -12,9 +12,23 @@ REPO = Path(__file__).resolve().parents[1]
 REALDATA = REPO.parent / "shared" / "realdata"
 SNAKEMAKE = Path(sys.executable).with_name("snakemake")
 SHOEPOSE = Path(sys.executable).with_name("shoepose")
-RULES = {"objects", "render_single", "render_clutter", "render_clutter_train", "composite_coco", "train_maskrcnn",
-         "eval_maskrcnn", "slic_crops", "optimize_slic", "train_descriptors", "eval_descriptors", "fuse_template",
-         "estimate_poses", "evaluate_poses", "report"}
+RULES = {
+    "objects",
+    "render_single",
+    "render_clutter",
+    "render_clutter_train",
+    "composite_coco",
+    "train_maskrcnn",
+    "eval_maskrcnn",
+    "slic_crops",
+    "optimize_slic",
+    "train_descriptors",
+    "eval_descriptors",
+    "fuse_template",
+    "estimate_poses",
+    "evaluate_poses",
+    "report",
+}
 
 
 def clean_env() -> dict[str, str]:
@@ -24,16 +38,30 @@ def clean_env() -> dict[str, str]:
     return env
 
 
-def snakemake(workdir: Path, *args: str, overrides: str = "profile=ci", timeout: int = 900) -> subprocess.CompletedProcess:
+def snakemake(
+    workdir: Path, *args: str, overrides: str = "profile=ci", timeout: int = 900
+) -> subprocess.CompletedProcess:
     """``snakemake --cores 2`` on the repository's Snakefile in ``workdir`` with Hydra ``overrides``."""
-    command = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(workdir), "--cores", "2", *args,
-               "--config", f"overrides=[{overrides}]"]  # last: --config takes every word after it
+    command = [
+        str(SNAKEMAKE),
+        "-s",
+        str(REPO / "Snakefile"),
+        "-d",
+        str(workdir),
+        "--cores",
+        "2",
+        *args,
+        "--config",
+        f"overrides=[{overrides}]",
+    ]  # last: --config takes every word after it
     return subprocess.run(command, capture_output=True, text=True, env=clean_env(), timeout=timeout)
 
 
 def shoepose(*args: str, env: dict[str, str] | None = None, timeout: int = 300) -> subprocess.CompletedProcess:
     """The ``shoepose`` CLI in a subprocess."""
-    return subprocess.run([str(SHOEPOSE), *args], capture_output=True, text=True, env=env or clean_env(), timeout=timeout)
+    return subprocess.run(
+        [str(SHOEPOSE), *args], capture_output=True, text=True, env=env or clean_env(), timeout=timeout
+    )
 
 
 def planned_rules(result: subprocess.CompletedProcess) -> set[str]:

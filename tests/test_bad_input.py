@@ -23,6 +23,7 @@ def _truncate(path: Path) -> None:
 def _first(pattern: str):
     def pick(results: Path) -> Path:
         return sorted(results.glob(pattern))[0]
+
     return pick
 
 
@@ -33,27 +34,91 @@ def _zero_depth(scene: Path) -> None:
 
 # command, the input to break, how, the stage's outputs (removed first), what the error says, extra overrides
 CASES = {
-    "render-single: corrupt mesh": ("render-single", _first("objects/models/obj_*.ply"), _garbage,
-                                    ["scenes/single", "scenes/single_contact_sheet.png"], "obj_000001.ply", []),
-    "composite-coco: corrupt image": ("composite-coco", _first("scenes/single/*/processed/images/000000_rgb.png"), _garbage,
-                                      ["coco"], "000000_rgb.png", []),
-    "composite-coco: missing mask": ("composite-coco", _first("scenes/single/*/processed/image_masks/000001_mask.png"),
-                                     Path.unlink, ["coco"], "000001_mask.png", []),
-    "train-maskrcnn: corrupt annotations": ("train-maskrcnn", _first("coco/train/annotations.json"), _truncate,
-                                            ["maskrcnn"], "annotations.json", []),
-    "eval-maskrcnn: model of another config": ("eval-maskrcnn", _first("maskrcnn/model.pt"), None,
-                                               ["maskrcnn/coco_eval_val.json", "maskrcnn/coco_eval_clutter.json",
-                                                "maskrcnn/tables.md", "maskrcnn/overlays.png"],
-                                               "trained with another architecture", ["maskrcnn.mask_head_channels=[64]"]),
-    "optimize-slic: corrupt crops": ("optimize-slic", _first("slic/crops.npz"), _truncate, ["slic/search.json"], "crops.npz", []),
-    "eval-descriptors: corrupt model": ("eval-descriptors", _first("descriptors/model.pt"), _truncate,
-                                        ["descriptors/eval.json"], "model.pt", []),
-    "fuse-template: zero depth": ("fuse-template", _first("scenes/single/scene_0000_*"), _zero_depth, ["templates"],
-                                  "scene_0000_", []),
-    "estimate-poses: corrupt depth": ("estimate-poses", _first("scenes/clutter/000000/depth/000000.png"), _garbage,
-                                      ["poses"], "depth/000000.png", []),
-    "evaluate-poses: malformed results": ("evaluate-poses", _first("poses/multilink-gt-oracle.csv"),
-                                          lambda p: p.write_text("scene_id,im_id\n1,2\n"), ["eval"], "multilink-gt-oracle.csv", []),
+    "render-single: corrupt mesh": (
+        "render-single",
+        _first("objects/models/obj_*.ply"),
+        _garbage,
+        ["scenes/single", "scenes/single_contact_sheet.png"],
+        "obj_000001.ply",
+        [],
+    ),
+    "composite-coco: corrupt image": (
+        "composite-coco",
+        _first("scenes/single/*/processed/images/000000_rgb.png"),
+        _garbage,
+        ["coco"],
+        "000000_rgb.png",
+        [],
+    ),
+    "composite-coco: missing mask": (
+        "composite-coco",
+        _first("scenes/single/*/processed/image_masks/000001_mask.png"),
+        Path.unlink,
+        ["coco"],
+        "000001_mask.png",
+        [],
+    ),
+    "train-maskrcnn: corrupt annotations": (
+        "train-maskrcnn",
+        _first("coco/train/annotations.json"),
+        _truncate,
+        ["maskrcnn"],
+        "annotations.json",
+        [],
+    ),
+    "eval-maskrcnn: model of another config": (
+        "eval-maskrcnn",
+        _first("maskrcnn/model.pt"),
+        None,
+        [
+            "maskrcnn/coco_eval_val.json",
+            "maskrcnn/coco_eval_clutter.json",
+            "maskrcnn/tables.md",
+            "maskrcnn/overlays.png",
+        ],
+        "trained with another architecture",
+        ["maskrcnn.mask_head_channels=[64]"],
+    ),
+    "optimize-slic: corrupt crops": (
+        "optimize-slic",
+        _first("slic/crops.npz"),
+        _truncate,
+        ["slic/search.json"],
+        "crops.npz",
+        [],
+    ),
+    "eval-descriptors: corrupt model": (
+        "eval-descriptors",
+        _first("descriptors/model.pt"),
+        _truncate,
+        ["descriptors/eval.json"],
+        "model.pt",
+        [],
+    ),
+    "fuse-template: zero depth": (
+        "fuse-template",
+        _first("scenes/single/scene_0000_*"),
+        _zero_depth,
+        ["templates"],
+        "scene_0000_",
+        [],
+    ),
+    "estimate-poses: corrupt depth": (
+        "estimate-poses",
+        _first("scenes/clutter/000000/depth/000000.png"),
+        _garbage,
+        ["poses"],
+        "depth/000000.png",
+        [],
+    ),
+    "evaluate-poses: malformed results": (
+        "evaluate-poses",
+        _first("poses/multilink-gt-oracle.csv"),
+        lambda p: p.write_text("scene_id,im_id\n1,2\n"),
+        ["eval"],
+        "multilink-gt-oracle.csv",
+        [],
+    ),
 }
 
 

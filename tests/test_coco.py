@@ -44,8 +44,9 @@ def test_rle_round_trip_is_exact_and_json(tmp_path):
     assert isinstance(rle["counts"], str)
     assert rle["size"] == [13, 21]
     np.testing.assert_array_equal(rle_to_mask(rle), mask)
-    write_coco(tmp_path / "a.json", [{"id": 1, "file_name": "x.png", "width": 21, "height": 13}],
-               [annotation(1, 1, mask)])
+    write_coco(
+        tmp_path / "a.json", [{"id": 1, "file_name": "x.png", "width": 21, "height": 13}], [annotation(1, 1, mask)]
+    )
     loaded = json.loads((tmp_path / "a.json").read_text())
     np.testing.assert_array_equal(rle_to_mask(loaded["annotations"][0]["segmentation"]), mask)
     assert loaded["categories"] == [SHOE_CATEGORY]
@@ -71,8 +72,11 @@ def test_read_coco_errors(tmp_path):
     (tmp_path / "no_images.json").write_text(json.dumps({"annotations": [], "categories": []}))
     with pytest.raises(DataFileError, match="no_images.json.*'images'"):
         read_coco(tmp_path / "no_images.json")
-    write_coco(tmp_path / "ok.json", [{"id": 1, "file_name": "x.png", "width": 4, "height": 3}],
-               [annotation(1, 1, np.ones((3, 4), dtype=bool))])
+    write_coco(
+        tmp_path / "ok.json",
+        [{"id": 1, "file_name": "x.png", "width": 4, "height": 3}],
+        [annotation(1, 1, np.ones((3, 4), dtype=bool))],
+    )
     dataset = read_coco(tmp_path / "ok.json")
     del dataset["annotations"][0]["bbox"]
     (tmp_path / "no_bbox.json").write_text(json.dumps(dataset))

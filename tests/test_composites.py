@@ -26,7 +26,7 @@ def _solid(value):
 
 def _box(top, left, height, width):
     mask = np.zeros((H, W), dtype=bool)
-    mask[top:top + height, left:left + width] = True
+    mask[top : top + height, left : left + width] = True
     return mask
 
 
@@ -99,10 +99,22 @@ def test_paste_composite_shape_errors():
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
     root = tmp_path_factory.mktemp("composites")
-    cfg = compose(["profile=ci", "render.camera.width=320", "render.camera.height=240", "render.camera.fx=262.5",
-                   "render.camera.fy=262.5", "render.camera.cx=159.5", "render.camera.cy=119.5",
-                   "render_single.num_scenes=3", "composite_coco.num_train=24", "composite_coco.num_val=8",
-                   "composite_coco.photo_backgrounds=0", "composite_coco.photo_negatives=0"])
+    cfg = compose(
+        [
+            "profile=ci",
+            "render.camera.width=320",
+            "render.camera.height=240",
+            "render.camera.fx=262.5",
+            "render.camera.fy=262.5",
+            "render.camera.cx=159.5",
+            "render.camera.cy=119.5",
+            "render_single.num_scenes=3",
+            "composite_coco.num_train=24",
+            "composite_coco.num_val=8",
+            "composite_coco.photo_backgrounds=0",
+            "composite_coco.photo_negatives=0",
+        ]
+    )
     make_objects(cfg.objects, root / "models", root / "models_info.json")
     render_single_scenes(cfg.render, cfg.render_single, root / "models", root / "single")
     (root / "single" / ".snakemake_timestamp").touch()  # as Snakemake leaves it
@@ -153,7 +165,9 @@ def detection_results_of_ground_truth(coco):
     by_image = {}
     for ann in coco["annotations"]:
         x, y, w, h = ann["bbox"]
-        by_image.setdefault(ann["image_id"], []).append((np.array([x, y, x + w, y + h]), rle_to_mask(ann["segmentation"])))
+        by_image.setdefault(ann["image_id"], []).append(
+            (np.array([x, y, x + w, y + h]), rle_to_mask(ann["segmentation"]))
+        )
     results = []
     for image_id, pairs in by_image.items():
         boxes, masks = zip(*pairs)
@@ -179,8 +193,10 @@ def test_instance_counts_and_metrics(rendered):
 
 def test_train_and_val_use_disjoint_scenes(rendered):
     _, root, _ = rendered
-    used = {split: {s["scene"] for image in coco["images"] for s in image["sources"]}
-            for split, coco in _splits(root).items()}
+    used = {
+        split: {s["scene"] for image in coco["images"] for s in image["sources"]}
+        for split, coco in _splits(root).items()
+    }
     names = sorted(d.name for d in (root / "single").iterdir() if d.is_dir())
     assert used["val"] == {names[-1]}
     assert used["train"] == set(names[:-1])
@@ -232,9 +248,19 @@ def test_train_object_ids_are_the_train_scenes_shoes(rendered):
 
 def test_rendered_clutter_images_follow_the_composites_in_train(rendered, tmp_path):
     cfg, root, metrics = rendered
-    full = compose(["profile=ci", "render.camera.width=320", "render.camera.height=240", "render.camera.fx=262.5",
-                    "render.camera.fy=262.5", "render.camera.cx=159.5", "render.camera.cy=119.5",
-                    "render_clutter_train.num_scenes=2", "render_clutter_train.objects_range=[3,5]"])
+    full = compose(
+        [
+            "profile=ci",
+            "render.camera.width=320",
+            "render.camera.height=240",
+            "render.camera.fx=262.5",
+            "render.camera.fy=262.5",
+            "render.camera.cx=159.5",
+            "render.camera.cy=119.5",
+            "render_clutter_train.num_scenes=2",
+            "render_clutter_train.objects_range=[3,5]",
+        ]
+    )
     obj_ids = train_object_ids(root / "single", cfg.val_scene_fraction)
     render_clutter_scenes(full.render, full.render_clutter_train, root / "models", tmp_path / "clutter", obj_ids)
     mixed = composite_coco(root / "single", cfg, tmp_path / "coco", tmp_path / "clutter")
@@ -244,18 +270,22 @@ def test_rendered_clutter_images_follow_the_composites_in_train(rendered, tmp_pa
     assert mixed["train_clutter_images"] == len(rendered_images) > 0
     assert mixed["train_images"] == cfg.num_train + len(rendered_images)
     assert (tmp_path / "coco" / "val" / "annotations.json").read_bytes() == (
-        root / "coco" / "val" / "annotations.json").read_bytes()
+        root / "coco" / "val" / "annotations.json"
+    ).read_bytes()
     masks_of = {}
     for ann in train["annotations"]:
         masks_of.setdefault(ann["image_id"], []).append(rle_to_mask(ann["segmentation"]))
     kept = dropped = 0
-    for image, (name, im_id) in zip(train["images"][cfg.num_train:], rendered_images):
+    for image, (name, im_id) in zip(train["images"][cfg.num_train :], rendered_images):
         assert image["sources"] == [{"bop_scene": name, "im_id": im_id}]
         scene = scenes[name]
         assert {gt.obj_id for gt in scene.images[im_id].gts} <= set(obj_ids)
         assert np.array_equal(read_rgb(tmp_path / "coco" / "train" / image["file_name"]), scene.rgb(im_id))
-        expected = [scene.mask_visib(im_id, k) for k, info in enumerate(scene.images[im_id].gt_info)
-                    if info["visib_fract"] >= cfg.min_visible_fraction and scene.mask_visib(im_id, k).any()]
+        expected = [
+            scene.mask_visib(im_id, k)
+            for k, info in enumerate(scene.images[im_id].gt_info)
+            if info["visib_fract"] >= cfg.min_visible_fraction and scene.mask_visib(im_id, k).any()
+        ]
         got = masks_of.get(image["id"], [])
         assert len(got) == len(expected) and all(np.array_equal(a, b) for a, b in zip(got, expected))
         kept += len(expected)
@@ -280,7 +310,7 @@ def test_photo_backgrounds_and_negatives_join_the_train_split_only(rendered, tmp
     assert val == _splits(root)["val"]  # val stays the report's composites
     assert metrics["train_images"] == cfg.num_train + 3 and metrics["train_photo_negatives"] == 3
     annotated = {a["image_id"] for a in train["annotations"]}
-    negatives = train["images"][cfg.num_train:]
+    negatives = train["images"][cfg.num_train :]
     assert all(image["sources"] == [{"photo": True}] and image["id"] not in annotated for image in negatives)
     on_photo = [image for image in train["images"][: cfg.num_train] if image["sources"][0] == {"photo": True}]
     assert 0 < len(on_photo) < cfg.num_train

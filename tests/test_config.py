@@ -112,7 +112,6 @@ def test_read_config_round_trip_and_unknown_key(tmp_path):
         read_config(path)
 
 
-
 def _leaves(tree: dict, prefix: str = "") -> dict:
     """A nested dict's leaves by dotted key."""
     out = {}

@@ -91,8 +91,12 @@ def test_cropped_pair_indices_follow_their_pixels(rotate):
     rng = np.random.default_rng(0)
     index = rng.integers(0, width, 400) + width * rng.integers(0, height, 400)
     pair = TrainingPair("within_scene", rgb, rgb, (index, index), {"object": (index, index)})
-    cfg = _descriptors_cfg(f"descriptors.crop_size={size}", "descriptors.background_replace_prob=0",
-                           "descriptors.colour_jitter_prob=0", f"descriptors.rotate_180_prob={rotate}")
+    cfg = _descriptors_cfg(
+        f"descriptors.crop_size={size}",
+        "descriptors.background_replace_prob=0",
+        "descriptors.colour_jitter_prob=0",
+        f"descriptors.rotate_180_prob={rotate}",
+    )
     cropped = _augmented(pair, mask_a, mask_b, cfg, np.random.default_rng(1))
     assert cropped.rgb_a.shape == cropped.rgb_b.shape == (size, size, 3)
     index_a, index_b = cropped.matches
@@ -134,6 +138,8 @@ def test_crop_network_describes_the_mask_box_only(tmp_path):
         compute_descriptors(model, rgb)
     # the crop size travels with the model file, and a file of another crop size is refused
     save_descriptor_net(tmp_path / "model.pt", model, cfg)
-    np.testing.assert_allclose(compute_descriptors(load_descriptor_net(tmp_path / "model.pt", cfg), rgb, mask), descriptors)
+    np.testing.assert_allclose(
+        compute_descriptors(load_descriptor_net(tmp_path / "model.pt", cfg), rgb, mask), descriptors
+    )
     with pytest.raises(DataFileError, match=r"crop_size \(file 32, config 0\)"):
         load_descriptor_net(tmp_path / "model.pt", _descriptors_cfg("descriptors.crop_size=0"))

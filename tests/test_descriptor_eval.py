@@ -59,8 +59,14 @@ def test_cross_instance_matches_take_the_nearest_object_coordinate():
 
 def test_shape_mismatch_is_a_clear_error():
     with pytest.raises(ValueError, match=r"\(M, 2\)"):
-        best_match_errors(coordinate_image(), coordinate_image(), np.zeros((3, 2), int), np.zeros((2, 2), int), CAMERA,
-                          np.ones((H, W)))
+        best_match_errors(
+            coordinate_image(),
+            coordinate_image(),
+            np.zeros((3, 2), int),
+            np.zeros((2, 2), int),
+            CAMERA,
+            np.ones((H, W)),
+        )
 
 
 def test_a_baseline_model_is_scored_on_the_same_matches(pipeline, tmp_path):
@@ -79,15 +85,21 @@ def test_a_baseline_model_is_scored_on_the_same_matches(pipeline, tmp_path):
     paths = ResultPaths(pipeline / "results" / "ci")
     cfg = read_config(paths.config_yaml)
     same = dataclasses.replace(cfg.eval_descriptors, baseline_model=str(paths.descriptors_model))
-    metrics = evaluate_descriptors(same, cfg.descriptors, paths.descriptors_model, paths.single_scenes_dir, tmp_path / "same")
+    metrics = evaluate_descriptors(
+        same, cfg.descriptors, paths.descriptors_model, paths.single_scenes_dir, tmp_path / "same"
+    )
     for kind in ("within_scene", "across_instances"):
         assert metrics[f"baseline_{kind}_pixel_error_median"] == metrics[f"{kind}_pixel_error_median"]
 
     torch.manual_seed(0)
     untrained = tmp_path / "untrained.pt"
-    save_descriptor_net(untrained, build_descriptor_net(dataclasses.replace(cfg.descriptors, weights=None)), cfg.descriptors)
+    save_descriptor_net(
+        untrained, build_descriptor_net(dataclasses.replace(cfg.descriptors, weights=None)), cfg.descriptors
+    )
     other = dataclasses.replace(cfg.eval_descriptors, baseline_model=str(untrained))
-    metrics = evaluate_descriptors(other, cfg.descriptors, paths.descriptors_model, paths.single_scenes_dir, tmp_path / "other")
+    metrics = evaluate_descriptors(
+        other, cfg.descriptors, paths.descriptors_model, paths.single_scenes_dir, tmp_path / "other"
+    )
     record = json.loads((tmp_path / "other" / "eval.json").read_text())
     assert record["baseline"]["model"] == str(untrained)
     assert record["baseline"]["within_scene"]["matches"] == record["within_scene"]["matches"] > 0
@@ -107,5 +119,7 @@ def test_a_missing_baseline_model_is_named(pipeline, tmp_path):
     cfg = read_config(paths.config_yaml)
     missing = dataclasses.replace(cfg.eval_descriptors, baseline_model=str(tmp_path / "nowhere.pt"))
     with pytest.raises(DataFileError, match="nowhere.pt"):
-        evaluate_descriptors(missing, cfg.descriptors, paths.descriptors_model, paths.single_scenes_dir, tmp_path / "out")
+        evaluate_descriptors(
+            missing, cfg.descriptors, paths.descriptors_model, paths.single_scenes_dir, tmp_path / "out"
+        )
     assert not (tmp_path / "out" / "eval.json").exists()

@@ -17,9 +17,16 @@ import numpy as np
 import pytest
 import torch
 import torchvision
+from recording_run import RecordingRun
 from scipy.spatial import cKDTree
 
 from shoepose.config import compose
+from shoepose.descriptors.coordinate_loss import (
+    BACKGROUND_COORDINATES_M,
+    BACKGROUND_WEIGHT,
+    SMOOTH_L1_BETA_M,
+    object_coordinate_loss,
+)
 from shoepose.descriptors.correspondences import (
     NON_MATCH_EXCLUSION_RADIUS_PX,
     camera_motion_m,
@@ -28,12 +35,6 @@ from shoepose.descriptors.correspondences import (
     pick_frame_pair,
     sample_cross_object_pairs,
     sample_non_matches,
-)
-from shoepose.descriptors.coordinate_loss import (
-    BACKGROUND_COORDINATES_M,
-    BACKGROUND_WEIGHT,
-    SMOOTH_L1_BETA_M,
-    object_coordinate_loss,
 )
 from shoepose.descriptors.loss import pixelwise_contrastive_loss
 from shoepose.descriptors.network import (
@@ -59,13 +60,18 @@ from shoepose.io.don import GROUND_TRUTH_DIR, read_don_scene
 from shoepose.io.images import read_object_coords
 from shoepose.synth.objects import make_objects
 from shoepose.synth.scenes import render_single_scenes
-from recording_run import RecordingRun
 
 # at 160x120 a pixel is 3-7 mm on the shoe; matches snap to the nearest pixel centre in B, so their
 # true points differ by up to about half a pixel diagonal there (measured: at most 6.9 mm)
 MATCH_TOLERANCE_M = 0.01
-SMALL_CAMERA = ["render.camera.width=80", "render.camera.height=60", "render.camera.fx=65.625",
-                "render.camera.fy=65.625", "render.camera.cx=39.5", "render.camera.cy=29.5"]
+SMALL_CAMERA = [
+    "render.camera.width=80",
+    "render.camera.height=60",
+    "render.camera.fx=65.625",
+    "render.camera.fy=65.625",
+    "render.camera.cx=39.5",
+    "render.camera.cy=29.5",
+]
 
 
 def _render(root: Path, *overrides: str) -> Path:
@@ -97,17 +103,32 @@ def small_scenes(tmp_path_factory) -> Path:
 
 
 def _descriptors(*overrides: str):
-    return compose([
-        "profile=ci", "descriptors.device=cpu", "descriptors.val_scenes=1", "descriptors.matches_per_pair=200",
-        "descriptors.non_matches_per_match=20", "descriptors.log_every=1", *overrides,
-    ]).descriptors
+    return compose(
+        [
+            "profile=ci",
+            "descriptors.device=cpu",
+            "descriptors.val_scenes=1",
+            "descriptors.matches_per_pair=200",
+            "descriptors.non_matches_per_match=20",
+            "descriptors.log_every=1",
+            *overrides,
+        ]
+    ).descriptors
 
 
 def _matches(scene, a: int, b: int, num_samples: int, seed: int, depth_b_m=None):
     depth_b_m = scene.depth_m(b) if depth_b_m is None else depth_b_m
     return find_matches(
-        scene.camera, scene.depth_m(a), scene.frames[a].T_world_camera, scene.mask(a),
-        scene.camera, depth_b_m, scene.frames[b].T_world_camera, num_samples, 0.005, np.random.default_rng(seed),
+        scene.camera,
+        scene.depth_m(a),
+        scene.frames[a].T_world_camera,
+        scene.mask(a),
+        scene.camera,
+        depth_b_m,
+        scene.frames[b].T_world_camera,
+        num_samples,
+        0.005,
+        np.random.default_rng(seed),
     )
 
 
@@ -267,9 +288,16 @@ def test_non_match_loss_is_scaled_by_the_hard_negatives():
     matches = (_index([0]), _index([0]))  # distance 0.1
     terms = pixelwise_contrastive_loss(descriptors_a, descriptors_b, matches, non_matches, margin=0.5)
     expected = {
-        "match_loss": 0.01, "object_non_match_loss": 0.04, "background_non_match_loss": 0.16,
-        "cross_object_non_match_loss": 0.04, "non_match_loss": 0.24 / 3, "loss": 0.01 + 0.24 / 3,
-        "hard_negative_fraction": 3 / 5, "hard_negatives": 3, "non_matches": 5, "matches": 1,
+        "match_loss": 0.01,
+        "object_non_match_loss": 0.04,
+        "background_non_match_loss": 0.16,
+        "cross_object_non_match_loss": 0.04,
+        "non_match_loss": 0.24 / 3,
+        "loss": 0.01 + 0.24 / 3,
+        "hard_negative_fraction": 3 / 5,
+        "hard_negatives": 3,
+        "non_matches": 5,
+        "matches": 1,
     }
     for name, value in expected.items():
         assert float(terms[name]) == pytest.approx(value, abs=1e-6), name
@@ -318,7 +346,9 @@ def test_network_gives_a_descriptor_per_pixel_and_takes_a_local_backbone(decoder
     resnet = torchvision.models.resnet18(weights=None)
     torch.save(resnet.state_dict(), tmp_path / "resnet18.pt")
     cfg = _descriptors(
-        "descriptors.backbone=resnet18", f"descriptors.decoder={decoder}", f"descriptors.weights={tmp_path / 'resnet18.pt'}"
+        "descriptors.backbone=resnet18",
+        f"descriptors.decoder={decoder}",
+        f"descriptors.weights={tmp_path / 'resnet18.pt'}",
     )
     model = build_descriptor_net(cfg).eval()
     assert torch.equal(model.body[0].weight, resnet.conv1.weight)  # the local backbone, not a random one
@@ -360,7 +390,9 @@ def test_imagenet_descriptor_settings_that_cannot_be_built_are_named():
     with pytest.raises(ValueError, match="decoder: efficientnet_lite0 has no dilated form"):
         build_descriptor_net(_descriptors(*LITE0_IMAGENET, "descriptors.decoder=dilated"))
     with pytest.raises(ValueError, match="descriptors.weights: efficientnet_lite0 starts from imagenet or null"):
-        build_descriptor_net(_descriptors("descriptors.backbone=efficientnet_lite0", "descriptors.weights=/some/resnet.pt"))
+        build_descriptor_net(
+            _descriptors("descriptors.backbone=efficientnet_lite0", "descriptors.weights=/some/resnet.pt")
+        )
 
 
 def test_a_model_file_from_before_object_coordinates_is_a_network_without_them(tmp_path):
@@ -378,7 +410,9 @@ def test_a_model_of_the_other_decoder_is_refused(tmp_path):
     dilated = _descriptors("descriptors.backbone=resnet18", "descriptors.weights=null", "descriptors.decoder=dilated")
     save_descriptor_net(tmp_path / "model.pt", build_descriptor_net(dilated), dilated)
     with pytest.raises(DataFileError, match=r"decoder \(file 'dilated', config 'fpn'\)"):
-        load_descriptor_net(tmp_path / "model.pt", expected_cfg=_descriptors("descriptors.backbone=resnet18", "descriptors.decoder=fpn"))
+        load_descriptor_net(
+            tmp_path / "model.pt", expected_cfg=_descriptors("descriptors.backbone=resnet18", "descriptors.decoder=fpn")
+        )
 
 
 # --------------------------------------------------------------------------- training pairs
@@ -480,9 +514,14 @@ def test_training_lowers_the_loss_and_logs_every_step(small_scenes, tmp_path):
     # same view pair (either way round). From scratch Adam's first steps at DON's 1e-4 overshoot
     # (the match loss jumps 40x before it settles), so this uses 1e-5.
     cfg = _descriptors(
-        "descriptors.val_scenes=2", "descriptors.iterations=12", "descriptors.base_lr=1e-5",
-        "descriptors.pair_mix.different_object=0", "descriptors.pair_mix.synthetic_multi_object=0",
-        "descriptors.background_replace_prob=0", "descriptors.rotate_180_prob=0", "descriptors.colour_jitter_prob=0",
+        "descriptors.val_scenes=2",
+        "descriptors.iterations=12",
+        "descriptors.base_lr=1e-5",
+        "descriptors.pair_mix.different_object=0",
+        "descriptors.pair_mix.synthetic_multi_object=0",
+        "descriptors.background_replace_prob=0",
+        "descriptors.rotate_180_prob=0",
+        "descriptors.colour_jitter_prob=0",
         "descriptors.crop_size=0",  # whole images: a jittered crop would differ at every step
         "descriptors.object_coordinates=false",
     )
@@ -494,8 +533,15 @@ def test_training_lowers_the_loss_and_logs_every_step(small_scenes, tmp_path):
     assert [step for step, _ in run.metrics] == list(range(1, 13))
     losses = np.array([values["loss"] for _, values in run.metrics])
     assert np.mean(losses[-4:]) < 0.5 * np.mean(losses[:4]), losses
-    assert {"loss", "match_loss", "non_match_loss", "object_non_match_loss", "background_non_match_loss",
-            "hard_negative_fraction", "lr"} <= set(run.metrics[0][1])
+    assert {
+        "loss",
+        "match_loss",
+        "non_match_loss",
+        "object_non_match_loss",
+        "background_non_match_loss",
+        "hard_negative_fraction",
+        "lr",
+    } <= set(run.metrics[0][1])
     assert metrics["loss"] == pytest.approx(np.mean(losses))
     assert metrics["iterations"] == 12 and metrics["pairs_per_second"] > 0 and metrics["matches_per_pair"] > 20
     assert "coordinate_loss" not in run.metrics[0][1]
@@ -509,7 +555,9 @@ def test_object_coordinate_channels_train_beside_the_descriptors(small_scenes, t
     for _, values in run.metrics:
         assert np.isfinite(values["coordinate_loss"]) and values["coordinate_loss"] > 0
         contrastive = values["match_loss"] + values["non_match_loss"]
-        assert values["loss"] == pytest.approx(contrastive + cfg.coordinate_loss_weight * values["coordinate_loss"], rel=1e-5)
+        assert values["loss"] == pytest.approx(
+            contrastive + cfg.coordinate_loss_weight * values["coordinate_loss"], rel=1e-5
+        )
     model = load_descriptor_net(tmp_path / "model.pt", expected_cfg=cfg)
     with torch.no_grad():
         out = model(torch.rand(1, 3, cfg.crop_size, cfg.crop_size))
@@ -552,8 +600,13 @@ def test_resumed_run_ends_where_an_uninterrupted_one_does(straight_run, small_sc
 def test_resume_refuses_a_checkpoint_of_other_settings(straight_run, small_scenes, tmp_path):
     cfg, out_dir = straight_run
     (tmp_path / "checkpoint.pt").write_bytes((out_dir / "checkpoint.pt").read_bytes())
-    other = _descriptors("descriptors.iterations=4", "descriptors.checkpoint_every=2", "descriptors.lr_decay_every=2",
-                         "descriptors.base_lr=0.001", "descriptors.pair_mix.within_scene=2")
+    other = _descriptors(
+        "descriptors.iterations=4",
+        "descriptors.checkpoint_every=2",
+        "descriptors.lr_decay_every=2",
+        "descriptors.base_lr=0.001",
+        "descriptors.pair_mix.within_scene=2",
+    )
     with pytest.raises(DataFileError, match="base_lr") as error:
         train_descriptors(other, small_scenes, tmp_path)
     assert "pair_mix.within_scene (file 1.0, config 2.0)" in str(error.value)
@@ -565,7 +618,11 @@ def test_non_finite_loss_names_the_iteration(small_scenes, tmp_path):
     with torch.no_grad():
         resnet.conv1.weight.fill_(float("nan"))
     torch.save(resnet.state_dict(), tmp_path / "nan_resnet18.pt")
-    cfg = _descriptors("descriptors.backbone=resnet18", "descriptors.iterations=2", f"descriptors.weights={tmp_path / 'nan_resnet18.pt'}")
+    cfg = _descriptors(
+        "descriptors.backbone=resnet18",
+        "descriptors.iterations=2",
+        f"descriptors.weights={tmp_path / 'nan_resnet18.pt'}",
+    )
     with pytest.raises(FloatingPointError, match="iteration 0: non-finite loss"):
         train_descriptors(cfg, small_scenes, tmp_path / "out")
 

@@ -15,8 +15,13 @@ from shoepose.synth.objects import make_objects
 from shoepose.synth.scenes import render_single_scenes
 
 TORCHRUN = Path(sys.executable).with_name("torchrun")
-OVERRIDES = ["profile=ci", "render.sensor.enabled=false", "descriptors.batch_size=2", "descriptors.iterations=3",
-             "descriptors.checkpoint_every=1"]
+OVERRIDES = [
+    "profile=ci",
+    "render.sensor.enabled=false",
+    "descriptors.batch_size=2",
+    "descriptors.iterations=3",
+    "descriptors.checkpoint_every=1",
+]
 
 # Each rank records its own log calls, so the test can see which ranks logged.
 WORKER = """
@@ -49,11 +54,25 @@ def test_descriptor_training_under_torchrun_on_two_cpu_processes(tmp_path):
     render_single_scenes(cfg.render, cfg.render_single, tmp_path / "models", tmp_path / "single")
     script = tmp_path / "worker.py"
     script.write_text(WORKER)
-    env = {k: v for k, v in os.environ.items() if k not in ("WORLD_SIZE", "RANK", "LOCAL_RANK")} | {"OMP_NUM_THREADS": "1"}
+    env = {k: v for k, v in os.environ.items() if k not in ("WORLD_SIZE", "RANK", "LOCAL_RANK")} | {
+        "OMP_NUM_THREADS": "1"
+    }
     result = subprocess.run(
-        [str(TORCHRUN), "--nproc_per_node", "2", "--master_port", "29517", str(script), str(tmp_path / "single"),
-         str(tmp_path / "train"), *OVERRIDES],
-        capture_output=True, text=True, env=env, timeout=600,
+        [
+            str(TORCHRUN),
+            "--nproc_per_node",
+            "2",
+            "--master_port",
+            "29517",
+            str(script),
+            str(tmp_path / "single"),
+            str(tmp_path / "train"),
+            *OVERRIDES,
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
     )
     assert result.returncode == 0, result.stderr[-3000:]
     for rank in (0, 1):  # both ranks trained all three iterations

@@ -18,7 +18,6 @@ from shoepose.config import compose
 from shoepose.descriptors.network import build_descriptor_net, descriptor_channels, save_descriptor_net
 from shoepose.errors import ConfigError, DataFileError
 from shoepose.fusion.colouring import colour_vertices
-from shoepose.visualization import descriptors_to_colour
 from shoepose.fusion.fuse_template import (
     CHAMFER_POINTS_PER_M2,
     FusedTemplate,
@@ -54,6 +53,7 @@ from shoepose.io.redwood import read_open3d_intrinsics, read_trajectory_log
 from shoepose.pose.pipeline import class_templates
 from shoepose.synth.objects import make_objects, model_path
 from shoepose.synth.scenes import render_single_scenes
+from shoepose.visualization import descriptors_to_colour
 
 REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
 CAMERA = PinholeCamera(160, 120, 131.25, 131.25, 79.5, 59.5)
@@ -445,8 +445,12 @@ def test_write_template_replaces_an_earlier_template(ci_template, tmp_path):
     shutil.copytree(root / "template", folder)
     template = read_template(folder)
     subset = FusedTemplate(
-        template.points_m[:100], template.normals[:100], template.colours[:100], template.descriptors[:100] + 1,
-        template.T_world_template, {**template.metadata, "points": 100},
+        template.points_m[:100],
+        template.normals[:100],
+        template.colours[:100],
+        template.descriptors[:100] + 1,
+        template.T_world_template,
+        {**template.metadata, "points": 100},
     )
     write_template(subset, np.zeros((12, 16, 3), dtype=np.uint8), folder)
     again = read_template(folder)
@@ -499,12 +503,24 @@ def test_extra_templates_are_fused_listed_and_read_back(ci_template, tmp_path):
     assert first.metadata["extra_templates"] == ["extra/b_scene"] and extra.metadata["scene"] == "b_scene"
     np.testing.assert_allclose(extra.points_m, first.points_m, atol=1e-9)  # the same scene, the same seed
     assert sorted(p.name for p in (tmp_path / "template" / "extra").iterdir()) == ["b_scene"]
-    fuse_template(dataclasses.replace(settings, extra_scenes=[]), cfg.descriptors, single, root / "model.pt", None,
-                  tmp_path / "template")
+    fuse_template(
+        dataclasses.replace(settings, extra_scenes=[]),
+        cfg.descriptors,
+        single,
+        root / "model.pt",
+        None,
+        tmp_path / "template",
+    )
     assert len(read_templates(tmp_path / "template")) == 1 and not (tmp_path / "template" / "extra").exists()
     with pytest.raises(ConfigError, match=r"fuse_template.extra_scenes = 2: expected an index below the 2 scenes"):
-        fuse_template(dataclasses.replace(settings, extra_scenes=[2]), cfg.descriptors, single, root / "model.pt",
-                      None, tmp_path / "other")
+        fuse_template(
+            dataclasses.replace(settings, extra_scenes=[2]),
+            cfg.descriptors,
+            single,
+            root / "model.pt",
+            None,
+            tmp_path / "other",
+        )
     with pytest.raises(ConfigError, match=r"fuse_template.extra_scenes = \[0\]: expected scene indices >= 0"):
         compose(["profile=ci", "fuse_template.extra_scenes=[0]"])
 
@@ -532,8 +548,14 @@ def test_class_templates_move_each_extra_template_into_the_first_ones_frame(ci_t
     D = make_transform(axis_angle_to_matrix(np.array([0.3, -1.0, 0.5]), 2.0), np.array([0.05, -0.1, 0.02]))
     T_world_moved = first.T_world_template @ invert_transform(D)
     metadata = {**first.metadata, "T_world_template": T_world_moved.tolist()}
-    moved = FusedTemplate(transform_points(D, first.points_m), rotate_vectors(D, first.normals), first.colours,
-                          first.descriptors, T_world_moved, metadata)
+    moved = FusedTemplate(
+        transform_points(D, first.points_m),
+        rotate_vectors(D, first.normals),
+        first.colours,
+        first.descriptors,
+        T_world_moved,
+        metadata,
+    )
     write_template(moved, np.zeros((12, 16, 3), dtype=np.uint8), folder / "extra" / "moved")
     write_json(folder / "template.json", {**first.metadata, "extra_templates": ["extra/moved"]})
     templates = class_templates(folder, root / "single", cfg.registration)

@@ -93,7 +93,9 @@ def test_transform_composition_and_inversion():
     T_a_b, T_b_c = random_transform(rng), random_transform(rng)
     points_c = rng.normal(size=(20, 3))
     T_a_c = T_a_b @ T_b_c
-    np.testing.assert_allclose(transform_points(T_a_c, points_c), transform_points(T_a_b, transform_points(T_b_c, points_c)))
+    np.testing.assert_allclose(
+        transform_points(T_a_c, points_c), transform_points(T_a_b, transform_points(T_b_c, points_c))
+    )
     np.testing.assert_allclose(invert_transform(T_a_b) @ T_a_b, np.eye(4), atol=1e-12)
     np.testing.assert_allclose(invert_transform(T_a_b), np.linalg.inv(T_a_b), atol=1e-12)
 

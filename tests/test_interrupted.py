@@ -30,8 +30,18 @@ def test_killed_training_rule_resumes_and_completes(pipeline, tmp_path):
         shutil.copytree(pipeline / "results" / "ci" / upstream, results / upstream)
     model = results / "descriptors" / "model.pt"
     target = str(model.relative_to(tmp_path))  # Snakemake targets are relative to its working directory
-    command = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(tmp_path), "--cores", "2", target,
-               "--config", f"overrides=[{OVERRIDES}]"]
+    command = [
+        str(SNAKEMAKE),
+        "-s",
+        str(REPO / "Snakefile"),
+        "-d",
+        str(tmp_path),
+        "--cores",
+        "2",
+        target,
+        "--config",
+        f"overrides=[{OVERRIDES}]",
+    ]
     with open(tmp_path / "first_run.log", "w") as log:
         job = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=clean_env(), start_new_session=True)
         try:

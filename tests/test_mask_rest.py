@@ -54,7 +54,9 @@ def _hits(registrations, truths, T_template_model) -> list[int]:
     out = []
     for done in registrations:
         T = done.result.T_camera_template @ T_template_model
-        near = [k for k, T_gt in enumerate(truths) if rotation_error_deg(T, T_gt) < 10 and translation_error_cm(T, T_gt) < 2]
+        near = [
+            k for k, T_gt in enumerate(truths) if rotation_error_deg(T, T_gt) < 10 and translation_error_cm(T, T_gt) < 2
+        ]
         out.append(near[0] if near else -1)
     return out
 
@@ -77,8 +79,19 @@ def test_a_mask_over_two_shoes_gives_both_poses(pipeline):
 
     def registrations(mask, cfg, view=None):
         rng = np.random.default_rng(0)
-        return register_mask("multilink", templates, predictor.templates.points_m, mask, observe_mask(mask),
-                             observe_mask, camera, depth_m, cfg, rng, view)
+        return register_mask(
+            "multilink",
+            templates,
+            predictor.templates.points_m,
+            mask,
+            observe_mask(mask),
+            observe_mask,
+            camera,
+            depth_m,
+            cfg,
+            rng,
+            view,
+        )
 
     both = scene.mask_visib(im_id, pair[0]) | scene.mask_visib(im_id, pair[1])
     merged = registrations(both, cfg)

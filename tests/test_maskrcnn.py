@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import torch
 from pycocotools import mask as mask_utils
+from recording_run import RecordingRun
 
 from shoepose.config import compose
 from shoepose.errors import DataFileError
@@ -26,7 +27,6 @@ from shoepose.segmentation.maskrcnn import (
     train_maskrcnn,
 )
 from shoepose.segmentation.maskrcnn_eval import shoe_free_detections
-from recording_run import RecordingRun
 
 WIDTH, HEIGHT = 128, 96
 
@@ -57,10 +57,21 @@ def _write_coco(split_dir: Path, num_images: int, seed: int) -> None:
             rle = mask_utils.encode(np.asfortranarray(mask))
             bbox = [float(v) for v in mask_utils.toBbox(rle)]
             rle["counts"] = rle["counts"].decode()
-            annotations.append({"id": len(annotations) + 1, "image_id": image_id, "category_id": 1,
-                                "segmentation": rle, "area": float(mask.sum()), "bbox": bbox, "iscrowd": 0})
+            annotations.append(
+                {
+                    "id": len(annotations) + 1,
+                    "image_id": image_id,
+                    "category_id": 1,
+                    "segmentation": rle,
+                    "area": float(mask.sum()),
+                    "bbox": bbox,
+                    "iscrowd": 0,
+                }
+            )
     categories = [{"id": 1, "name": "shoe"}]
-    (split_dir / "annotations.json").write_text(json.dumps({"images": images, "annotations": annotations, "categories": categories}))
+    (split_dir / "annotations.json").write_text(
+        json.dumps({"images": images, "annotations": annotations, "categories": categories})
+    )
 
 
 @pytest.fixture(scope="module")
@@ -160,19 +171,21 @@ def test_predict_gives_full_resolution_detections_best_first(trained, coco_dir):
     assert detections, "a threshold of 0 keeps every detection"
     assert all(isinstance(d, Detection) for d in detections)
     assert [d.score for d in detections] == sorted((d.score for d in detections), reverse=True)
-    assert all(d.mask.shape == (HEIGHT, WIDTH) and d.mask.dtype == bool and d.box_xyxy.shape == (4,) for d in detections)
+    assert all(
+        d.mask.shape == (HEIGHT, WIDTH) and d.mask.dtype == bool and d.box_xyxy.shape == (4,) for d in detections
+    )
 
 
 def _box_detection(score, top, left, height, width):
     mask = np.zeros((10, 10), dtype=bool)
-    mask[top:top + height, left:left + width] = True
+    mask[top : top + height, left : left + width] = True
     return Detection(score, np.array([left, top, left + width, top + height], float), mask)
 
 
 def test_drop_duplicates_keeps_the_best_of_overlapping_masks():
-    best = _box_detection(0.9, 0, 0, 4, 4)        # 16 pixels
-    duplicate = _box_detection(0.8, 0, 1, 4, 4)   # IoU 12 / 20 = 0.6 with best
-    neighbour = _box_detection(0.7, 0, 3, 4, 4)   # IoU 4 / 28 with best, 8 / 24 = 0.33 with duplicate
+    best = _box_detection(0.9, 0, 0, 4, 4)  # 16 pixels
+    duplicate = _box_detection(0.8, 0, 1, 4, 4)  # IoU 12 / 20 = 0.6 with best
+    neighbour = _box_detection(0.7, 0, 3, 4, 4)  # IoU 4 / 28 with best, 8 / 24 = 0.33 with duplicate
     apart = _box_detection(0.6, 6, 6, 3, 3)
     detections = [best, duplicate, neighbour, apart]
     assert drop_duplicates(detections, 0.5) == [best, neighbour, apart]

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from shoepose.errors import DataFileError
-from shoepose.evaluation.pose_errors import adds_m, match_estimates, rotation_error_deg, translation_error_cm
 from shoepose.evaluation.evaluate_poses import model_points_and_diameters
+from shoepose.evaluation.pose_errors import adds_m, match_estimates, rotation_error_deg, translation_error_cm
 from shoepose.evaluation.pose_evaluation import (
     ADDS_SUCCESS,
     HEADLINE,
@@ -47,15 +47,19 @@ def test_adds_by_hand():
 
 
 def test_bop_results_round_trip(tmp_path):
-    estimates = [PoseEstimate(3, 7, 1, 0.875, pose([1, 2, 3], 77, [0.05, -0.02, 0.61]), 0.25, 1.125),
-                 PoseEstimate(3, 8, 1, 0.5, np.eye(4), 0.125)]
+    estimates = [
+        PoseEstimate(3, 7, 1, 0.875, pose([1, 2, 3], 77, [0.05, -0.02, 0.61]), 0.25, 1.125),
+        PoseEstimate(3, 8, 1, 0.5, np.eye(4), 0.125),
+    ]
     path = tmp_path / "results.csv"
     write_bop_results(path, estimates)
     assert path.read_text().splitlines()[0] == "scene_id,im_id,obj_id,score,R,t,time"
     assert scales_path(path).read_text().splitlines() == ["scene_id,im_id,scale", "3,7,1.125", "3,8,1"]
     back = read_bop_results(path)
     assert [(e.scene_id, e.im_id, e.obj_id, e.score, e.time_s, e.scale) for e in back] == [
-        (3, 7, 1, 0.875, 0.25, 1.125), (3, 8, 1, 0.5, 0.125, 1.0)]
+        (3, 7, 1, 0.875, 0.25, 1.125),
+        (3, 8, 1, 0.5, 0.125, 1.0),
+    ]
     for a, b in zip(estimates, back):
         np.testing.assert_allclose(b.T_camera_model, a.T_camera_model, atol=1e-8)
     # a sidecar that disagrees with its CSV is named; a CSV from another tool, without one, is rigid
@@ -112,8 +116,11 @@ def test_bop_rule_on_a_ci_image(pipeline):
     points = model_points_and_diameters(results / "objects" / "models", results / "objects" / "models_info.json")
 
     def scored(stray_score):
-        estimates = [PoseEstimate(0, 0, 1, stray_score, stray_pose, 0.0),
-                     PoseEstimate(0, 0, 1, 0.5, truths[0], 0.0), PoseEstimate(0, 0, 1, 0.4, truths[1], 0.0)]
+        estimates = [
+            PoseEstimate(0, 0, 1, stray_score, stray_pose, 0.0),
+            PoseEstimate(0, 0, 1, 0.5, truths[0], 0.0),
+            PoseEstimate(0, 0, 1, 0.4, truths[1], 0.0),
+        ]
         return [r for r in evaluate_estimates(estimates, clutter, *points) if (r.scene_id, r.im_id) == (0, 0)]
 
     first, second = scored(0.9)
@@ -127,11 +134,22 @@ def results_of(successes, visible=None):
     """One InstanceResult per entry of ``successes`` (True: within 1 deg and 1 mm, False: unmatched)."""
     visible = visible or [1.0] * len(successes)
     nan = float("nan")
-    return [InstanceResult(scene_id=0, im_id=0, gt_index=g, obj_id=1, visib_fract=v, matched=ok,
-                           rotation_error_deg=1.0 if ok else nan, translation_error_cm=0.1 if ok else nan,
-                           adds_m=0.001 if ok else nan, diameter_m=0.3,
-                           successes={**{t.name: ok for t in THRESHOLDS}, ADDS_SUCCESS: ok})
-            for g, (ok, v) in enumerate(zip(successes, visible))]
+    return [
+        InstanceResult(
+            scene_id=0,
+            im_id=0,
+            gt_index=g,
+            obj_id=1,
+            visib_fract=v,
+            matched=ok,
+            rotation_error_deg=1.0 if ok else nan,
+            translation_error_cm=0.1 if ok else nan,
+            adds_m=0.001 if ok else nan,
+            diameter_m=0.3,
+            successes={**{t.name: ok for t in THRESHOLDS}, ADDS_SUCCESS: ok},
+        )
+        for g, (ok, v) in enumerate(zip(successes, visible))
+    ]
 
 
 def test_mcnemar_exact_p_by_hand():

@@ -4,6 +4,7 @@ folder, and bad input."""
 
 import dataclasses
 import json
+import re
 import shutil
 
 import cv2
@@ -13,11 +14,11 @@ from ci_pipeline import REALDATA, shoepose
 
 from shoepose.config import read_config
 from shoepose.errors import DataFileError
-from shoepose.fusion.fuse_template import FusedTemplate, fuse_template, read_template, write_template
 from shoepose.evaluation.pose_errors import rotation_error_deg, translation_error_cm
+from shoepose.fusion.fuse_template import FusedTemplate, fuse_template, read_template, write_template
+from shoepose.geometry.transforms import axis_angle_to_matrix, make_transform, rotate_vectors, transform_points
 from shoepose.io.bop import read_bop_scene
 from shoepose.io.bop_results import read_bop_results
-from shoepose.geometry.transforms import axis_angle_to_matrix, make_transform, rotate_vectors, transform_points
 from shoepose.io.images import read_rgb, write_json
 from shoepose.pose.pipeline import oracle_descriptors
 from shoepose.predict import POSED_STATUSES, Predictor, predict_frame_files, prediction_record, read_camera
@@ -66,8 +67,14 @@ def _oracle_hits(results, predictor) -> list[bool]:
     hits = []
     for im_id in scene.images:
         masks, truths = _well_visible(scene, im_id)
-        prediction = predictor.predict_frame(scene.rgb(im_id), scene.depth_m(im_id), scene.images[im_id].camera, masks=masks,
-                                             descriptor_image=oracle_descriptors(scene, im_id), descriptor_source="oracle")
+        prediction = predictor.predict_frame(
+            scene.rgb(im_id),
+            scene.depth_m(im_id),
+            scene.images[im_id].camera,
+            masks=masks,
+            descriptor_image=oracle_descriptors(scene, im_id),
+            descriptor_source="oracle",
+        )
         hits += _recovered(prediction, masks, truths)
     return hits
 
@@ -86,9 +93,14 @@ def test_a_shoe_estimated_twice_is_one_pose(results, predictor):
     scene = _scene(results)
     im_id = next(iter(scene.images))
     masks, _ = _well_visible(scene, im_id)
-    prediction = predictor.predict_frame(scene.rgb(im_id), scene.depth_m(im_id), scene.images[im_id].camera,
-                                         masks=[masks[0], masks[0]], descriptor_image=oracle_descriptors(scene, im_id),
-                                         descriptor_source="oracle")
+    prediction = predictor.predict_frame(
+        scene.rgb(im_id),
+        scene.depth_m(im_id),
+        scene.images[im_id].camera,
+        masks=[masks[0], masks[0]],
+        descriptor_image=oracle_descriptors(scene, im_id),
+        descriptor_source="oracle",
+    )
     statuses = [i.status for i in prediction.instances]
     assert statuses[0] == "ok" and len(statuses) >= 2 and set(statuses[1:]) == {"duplicate"}, statuses
     assert len(prediction.poses) == 1 and np.isfinite(prediction.instances[1].T_camera_model).all()
@@ -109,9 +121,18 @@ def test_an_extra_template_in_a_frame_of_its_own_gives_the_same_poses(results, p
     D = make_transform(axis_angle_to_matrix(np.array([1.0, 0.2, -0.4]), 2.5), np.array([-0.03, 0.08, 0.1]))
     T_world_moved = first.T_world_template @ np.linalg.inv(D)
     metadata = {**first.metadata, "T_world_template": T_world_moved.tolist()}
-    write_template(FusedTemplate(transform_points(D, first.points_m), rotate_vectors(D, first.normals), first.colours,
-                                 first.descriptors, T_world_moved, metadata), np.zeros((12, 16, 3), np.uint8),
-                   folder / "extra" / "moved")
+    write_template(
+        FusedTemplate(
+            transform_points(D, first.points_m),
+            rotate_vectors(D, first.normals),
+            first.colours,
+            first.descriptors,
+            T_world_moved,
+            metadata,
+        ),
+        np.zeros((12, 16, 3), np.uint8),
+        folder / "extra" / "moved",
+    )
     write_json(folder / "template.json", {**first.metadata, "extra_templates": ["extra/moved"]})
     both = Predictor(results, mask_source="none", template_dir=folder)
     assert both.config.registration.don.extra_templates and len(both.templates.registration["don"]) == 2
@@ -133,8 +154,14 @@ def test_predict_with_a_template_of_its_own(results, predictor, tmp_path):
     """``template_dir``: a template fused with another sampling seed is the one registered, in its own
     template frame, and the poses still come back in the object frame."""
     cfg = read_config(results / "config.yaml")
-    fuse_template(dataclasses.replace(cfg.fuse_template, seed=cfg.fuse_template.seed + 1), cfg.descriptors,
-                  results / "scenes" / "single", results / "descriptors" / "model.pt", None, tmp_path / "template")
+    fuse_template(
+        dataclasses.replace(cfg.fuse_template, seed=cfg.fuse_template.seed + 1),
+        cfg.descriptors,
+        results / "scenes" / "single",
+        results / "descriptors" / "model.pt",
+        None,
+        tmp_path / "template",
+    )
     other = Predictor(results, mask_source="none", template_dir=tmp_path / "template")
     assert not np.allclose(other.templates.points_m[0][:10], predictor.templates.points_m[0][:10])
     hits = _oracle_hits(results, other)
@@ -156,7 +183,9 @@ def test_predict_at_twice_the_training_size(results, predictor):
     oracle = cv2.resize(oracle_descriptors(scene, im_id), size, interpolation=cv2.INTER_NEAREST)
     masks, truths = _well_visible(scene, im_id)
     masks = [cv2.resize(m.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool) for m in masks]
-    prediction = predictor.predict_frame(rgb, depth_m, big, masks=masks, descriptor_image=oracle, descriptor_source="oracle")
+    prediction = predictor.predict_frame(
+        rgb, depth_m, big, masks=masks, descriptor_image=oracle, descriptor_source="oracle"
+    )
     assert prediction.network_size == (camera.width, camera.height)
     assert np.mean(_recovered(prediction, masks, truths)) >= 0.75
     own = predictor.predict_frame(rgb, depth_m, big)  # the trained networks at the other size
@@ -175,13 +204,21 @@ def test_a_frame_without_shoes_gives_an_empty_result(results, tmp_path):
     images = _single_images(results)
     camera = predictor.config.render.camera
     everywhere = [np.ones((camera.height, camera.width), bool)]
-    no_depth = predictor.predict_frame(read_rgb(images / "000000_rgb.png"),
-                                       np.full((camera.height, camera.width), np.nan, np.float32),
-                                       read_camera(images / "camera_info.yaml"), masks=everywhere)
+    no_depth = predictor.predict_frame(
+        read_rgb(images / "000000_rgb.png"),
+        np.full((camera.height, camera.width), np.nan, np.float32),
+        read_camera(images / "camera_info.yaml"),
+        masks=everywhere,
+    )
     assert [i.status for i in no_depth.instances] == ["too_few_points"] and no_depth.poses == []
     predictor.config.detection.score_threshold = float("inf")  # above every score the model gives
-    prediction = predict_frame_files(predictor, images / "000000_rgb.png", images / "000000_depth.png",
-                                     images / "camera_info.yaml", tmp_path / "empty")
+    prediction = predict_frame_files(
+        predictor,
+        images / "000000_rgb.png",
+        images / "000000_depth.png",
+        images / "camera_info.yaml",
+        tmp_path / "empty",
+    )
     assert prediction.instances == []
     assert json.loads((tmp_path / "empty" / "frame.json").read_text())["instances"] == []
     assert read_bop_results(tmp_path / "empty" / "poses.csv") == []
@@ -192,24 +229,65 @@ def test_predict_cli_on_a_frame_and_on_a_don_scene(results, tmp_path):
     images = _single_images(results)
     single = images.parents[1]
     out = tmp_path / "frame"
-    result = shoepose("predict", str(results), "--rgb", str(images / "000000_rgb.png"), "--depth", str(images / "000000_depth.png"),
-                      "--camera", str(images / "camera_info.yaml"), "--out", str(out))
+    result = shoepose(
+        "predict",
+        str(results),
+        "--rgb",
+        str(images / "000000_rgb.png"),
+        "--depth",
+        str(images / "000000_depth.png"),
+        "--camera",
+        str(images / "camera_info.yaml"),
+        "--out",
+        str(out),
+    )
     assert result.returncode == 0, result.stderr
     record = json.loads((out / "frame.json").read_text())
     assert record["image_size"] == [160, 120] and record["mask_source"] == "maskrcnn_slic"
+    said = re.search(
+        r"median seconds per frame: masks ([\d.]+), descriptors ([\d.]+), registration ([\d.]+), "
+        r"total ([\d.]+)",
+        result.stdout,
+    )  # the per-step times, as the JSON has them
+    assert said and float(said[4]) == pytest.approx(record["seconds"]["total"], abs=1e-3), result.stdout
     don = read_config(results / "config.yaml").registration.don  # multilink with DON: the template's size fitted
     assert all((i["scale"] is None) == (i["status"] not in POSED_STATUSES) for i in record["instances"])
     written = read_bop_results(out / "poses.csv")  # with the scales of its sidecar, in the JSON's order
     assert [e.scale for e in written] == pytest.approx([i["scale"] for i in record["instances"] if i["status"] == "ok"])
-    assert all(don.multilink.scale_min <= i["scale"] <= don.multilink.scale_max
-               for i in record["instances"] if i["status"] == "ok")
+    assert all(
+        don.multilink.scale_min <= i["scale"] <= don.multilink.scale_max
+        for i in record["instances"]
+        if i["status"] == "ok"
+    )
     assert cv2.imread(str(out / "frame_overlay.png")).shape == (120, 160, 3)
-    again = shoepose("predict", str(results), "--rgb", str(images / "000000_rgb.png"), "--depth", str(images / "000000_depth.png"),
-                     "--camera", str(images / "camera_info.yaml"), "--out", str(out))
+    again = shoepose(
+        "predict",
+        str(results),
+        "--rgb",
+        str(images / "000000_rgb.png"),
+        "--depth",
+        str(images / "000000_depth.png"),
+        "--camera",
+        str(images / "camera_info.yaml"),
+        "--out",
+        str(out),
+    )
     assert again.returncode == 2 and "already exists" in again.stderr
 
-    result = shoepose("predict", str(results), "--scene", str(single), "--out", str(tmp_path / "scene"), "--masks", "maskrcnn",
-                      "--method", "feature_icp", "--template", str(results / "templates"))
+    result = shoepose(
+        "predict",
+        str(results),
+        "--scene",
+        str(single),
+        "--out",
+        str(tmp_path / "scene"),
+        "--masks",
+        "maskrcnn",
+        "--method",
+        "feature_icp",
+        "--template",
+        str(results / "templates"),
+    )
     assert result.returncode == 0, result.stderr
     frames = sorted((tmp_path / "scene").glob("[0-9]*.json"))
     assert len(frames) == 4 and len(list((tmp_path / "scene").glob("*_overlay.png"))) == 4
@@ -235,13 +313,23 @@ def test_predict_rejects_bad_input(results, predictor, tmp_path):
     corrupt.write_bytes(b"not a png")
     images = _single_images(results)
     with pytest.raises(DataFileError, match="corrupt.png"):
-        predict_frame_files(predictor, corrupt, images / "000000_depth.png", images / "camera_info.yaml", tmp_path / "out")
+        predict_frame_files(
+            predictor, corrupt, images / "000000_depth.png", images / "camera_info.yaml", tmp_path / "out"
+        )
     with pytest.raises(DataFileError, match="config.yaml"):
         Predictor(tmp_path)
     result = shoepose("predict", str(results), "--rgb", str(images / "000000_rgb.png"), "--out", str(tmp_path / "x"))
     assert result.returncode == 2 and "give either --scene" in result.stderr
-    result = shoepose("predict", str(results), "--scene", str(images.parents[1]), "--out", str(tmp_path / "y"),
-                      "--template", str(tmp_path / "no_template"))
+    result = shoepose(
+        "predict",
+        str(results),
+        "--scene",
+        str(images.parents[1]),
+        "--out",
+        str(tmp_path / "y"),
+        "--template",
+        str(tmp_path / "no_template"),
+    )
     assert result.returncode == 2 and "no_template" in result.stderr and not (tmp_path / "y").exists()
 
 
@@ -250,7 +338,9 @@ def test_predict_on_the_real_primesense_frame(results, predictor, tmp_path):
     rgb_path, depth_path = REALDATA / "RGBD" / "color" / "00000.jpg", REALDATA / "RGBD" / "depth" / "00000.png"
     if not rgb_path.is_file():
         pytest.skip(f"real RGB-D test data not found: {rgb_path}")
-    prediction = predict_frame_files(predictor, rgb_path, depth_path, REALDATA / "camera_primesense.json", tmp_path / "real")
+    prediction = predict_frame_files(
+        predictor, rgb_path, depth_path, REALDATA / "camera_primesense.json", tmp_path / "real"
+    )
     assert prediction.network_size == (160, 120)
     record = json.loads((tmp_path / "real" / "frame.json").read_text())
     assert record["image_size"] == [640, 480] and len(record["instances"]) == len(prediction.instances)

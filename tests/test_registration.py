@@ -582,7 +582,9 @@ def test_geometric_filterreg_recovers_a_local_offset(shoe, template, cfg):
     both = geometric_filterreg(*args[:4], np.stack([far, T_start]), [1.0, 1.0], 0.01, 30, cfg)
     assert both[0] is None and np.array_equal(both[1][0], T), "each start goes as it would alone"
     assert geometric_filterreg(*args[:4], far[None], [1.0], 0.01, 30, cfg) == [None]
-    with pytest.raises(ValueError, match=r"expected sigma_init_m >= sigma_min_m = 0\.004 and iterations >= 1, got 0\.001 and 30"):
+    with pytest.raises(
+        ValueError, match=r"expected sigma_init_m >= sigma_min_m = 0\.004 and iterations >= 1, got 0\.001 and 30"
+    ):
         geometric_filterreg(*args, 0.001, 30, cfg)
 
 
@@ -763,8 +765,9 @@ def test_register_templates_keeps_the_template_that_fits(shoe, template, cfg, wi
     ball = rng.normal(size=(300, 3))
     ball /= np.linalg.norm(ball, axis=1, keepdims=True)
     decoy = Template(0.04 * ball, ball, rng.random((300, 3)), np.zeros(3))
-    result, index = register_templates("multilink", [decoy, template], observation,
-                                       dataclasses.replace(cfg, extra_templates=True), view=view)
+    result, index = register_templates(
+        "multilink", [decoy, template], observation, dataclasses.replace(cfg, extra_templates=True), view=view
+    )
     degrees, metres = pose_errors(result.T_camera_template, T_true)
     assert index == 1 and result.status == "ok" and degrees < 5.0 and metres < 0.01, (index, degrees, metres)
     alone, first = register_templates("multilink", [decoy, template], observation, cfg, view=view)

@@ -14,9 +14,22 @@ import pytest
 from shoepose.config import compose
 from shoepose.geometry.camera import PinholeCamera, camera_rays, project
 from shoepose.geometry.mesh import ObjectMesh
-from shoepose.geometry.transforms import axis_angle_to_matrix, invert_transform, look_at, make_transform, transform_points
+from shoepose.geometry.transforms import (
+    axis_angle_to_matrix,
+    invert_transform,
+    look_at,
+    make_transform,
+    transform_points,
+)
 from shoepose.synth.renderer import (
-    MESH_CASTERS_KEPT, Light, MeshCasters, PlacedObject, SceneRenderer, Table, random_light, random_table,
+    MESH_CASTERS_KEPT,
+    Light,
+    MeshCasters,
+    PlacedObject,
+    SceneRenderer,
+    Table,
+    random_light,
+    random_table,
 )
 from shoepose.synth.sensor import apply_depth_sensor, axial_noise_std_m, depth_edges
 
@@ -32,13 +45,45 @@ def icosphere(radius_m: float, subdivisions: int, color=(0.8, 0.8, 0.8)) -> Obje
     """A sphere centred at the origin: an icosahedron split ``subdivisions`` times, 20 * 4^n triangles."""
     phi = (1 + 5**0.5) / 2
     vertices = np.array(
-        [[-1, phi, 0], [1, phi, 0], [-1, -phi, 0], [1, -phi, 0], [0, -1, phi], [0, 1, phi],
-         [0, -1, -phi], [0, 1, -phi], [phi, 0, -1], [phi, 0, 1], [-phi, 0, -1], [-phi, 0, 1]], dtype=float
+        [
+            [-1, phi, 0],
+            [1, phi, 0],
+            [-1, -phi, 0],
+            [1, -phi, 0],
+            [0, -1, phi],
+            [0, 1, phi],
+            [0, -1, -phi],
+            [0, 1, -phi],
+            [phi, 0, -1],
+            [phi, 0, 1],
+            [-phi, 0, -1],
+            [-phi, 0, 1],
+        ],
+        dtype=float,
     )
     triangles = np.array(
-        [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2],
-         [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5],
-         [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]]
+        [
+            [0, 11, 5],
+            [0, 5, 1],
+            [0, 1, 7],
+            [0, 7, 10],
+            [0, 10, 11],
+            [1, 5, 9],
+            [5, 11, 4],
+            [11, 10, 2],
+            [10, 7, 6],
+            [7, 1, 8],
+            [3, 9, 4],
+            [3, 4, 2],
+            [3, 2, 6],
+            [3, 6, 8],
+            [3, 8, 9],
+            [4, 9, 5],
+            [2, 4, 11],
+            [6, 2, 10],
+            [8, 6, 7],
+            [9, 8, 1],
+        ]
     )
     vertices /= np.linalg.norm(vertices, axis=1, keepdims=True)
     for _ in range(subdivisions):
@@ -49,7 +94,10 @@ def icosphere(radius_m: float, subdivisions: int, color=(0.8, 0.8, 0.8)) -> Obje
         m = len(vertices) + edge_of.reshape(-1, 3)  # midpoints of edges (0,1), (1,2), (2,0)
         a, b, c = triangles.T
         triangles = np.concatenate(
-            [np.stack(t, axis=1) for t in ((a, m[:, 0], m[:, 2]), (b, m[:, 1], m[:, 0]), (c, m[:, 2], m[:, 1]), tuple(m.T))]
+            [
+                np.stack(t, axis=1)
+                for t in ((a, m[:, 0], m[:, 2]), (b, m[:, 1], m[:, 0]), (c, m[:, 2], m[:, 1]), tuple(m.T))
+            ]
         )
         vertices = np.concatenate([vertices, midpoints])
     p0, p1, p2 = (vertices[triangles[:, k]] for k in range(3))
@@ -258,7 +306,9 @@ def test_shadows_darken_the_table_behind_an_object(camera):
     lit = render(renderer, camera, T_world_camera, Light(direction, 0.8, 0.3, shadows=False))
     shadowed = render(renderer, camera, T_world_camera, Light(direction, 0.8, 0.3, shadows=True))
 
-    shadow_centre = centre - centre[2] / direction[2] * direction  # where the ray to the light meets the sphere's centre
+    shadow_centre = (
+        centre - centre[2] / direction[2] * direction
+    )  # where the ray to the light meets the sphere's centre
     row, col = pixel_of(camera, T_world_camera, shadow_centre)
     assert shadowed.instance_id[row, col] == 0
     assert np.all(shadowed.rgb[row, col].astype(int) < lit.rgb[row, col].astype(int) - 30)
@@ -287,7 +337,9 @@ def test_bad_arguments_name_the_shape(camera, render_cfg):
     with pytest.raises(ValueError, match=r"T_world_camera: expected shape \(4, 4\), got \(3, 4\)"):
         renderer.render(camera, np.eye(4)[:3], OVERHEAD_LIGHT, np.random.default_rng(0))
     with pytest.raises(ValueError, match=r"depth_m: expected shape \(120, 160\).*got \(10, 10\)"):
-        apply_depth_sensor(np.zeros((10, 10)), np.zeros((10, 10, 3)), camera, render_cfg.sensor, np.random.default_rng(0))
+        apply_depth_sensor(
+            np.zeros((10, 10)), np.zeros((10, 10, 3)), camera, render_cfg.sensor, np.random.default_rng(0)
+        )
     with pytest.raises(ValueError, match="distinct instance ids"):
         SceneRenderer([PlacedObject(1, box([0.1] * 3, (1, 1, 1)), np.eye(4))] * 2, None, BACKGROUND)
 
@@ -361,7 +413,9 @@ def test_sensor_drops_grazing_and_edge_readings_and_quantises(camera, render_cfg
     np.testing.assert_array_equal(
         sensed, apply_depth_sensor(out.depth_m, out.normals_camera, camera, cfg, np.random.default_rng(2))
     )
-    assert not np.array_equal(sensed, apply_depth_sensor(out.depth_m, out.normals_camera, camera, cfg, np.random.default_rng(3)))
+    assert not np.array_equal(
+        sensed, apply_depth_sensor(out.depth_m, out.normals_camera, camera, cfg, np.random.default_rng(3))
+    )
 
 
 def test_mesh_casters_keep_only_the_meshes_cast_last_and_still_cast_the_others():

@@ -37,8 +37,12 @@ def test_report_has_every_section_with_the_stages_numbers(pipeline):
 def _what_the_report_reads(pipeline, tmp_path):
     """A copy of the ci results without the scenes, composites and models (the report reads none of them)."""
     results = tmp_path / "ci"
-    shutil.copytree(pipeline / "results" / "ci", results, ignore=shutil.ignore_patterns("scenes", "coco", "*.pt", "train_state"))
-    shutil.copytree(pipeline / "results" / "ci" / "scenes", results / "scenes", ignore=shutil.ignore_patterns("[0-9]*", "scene_*"))
+    shutil.copytree(
+        pipeline / "results" / "ci", results, ignore=shutil.ignore_patterns("scenes", "coco", "*.pt", "train_state")
+    )
+    shutil.copytree(
+        pipeline / "results" / "ci" / "scenes", results / "scenes", ignore=shutil.ignore_patterns("[0-9]*", "scene_*")
+    )
     return results
 
 
@@ -57,13 +61,20 @@ def test_report_of_a_slic_search_and_a_template_without_ground_truth(pipeline, t
     results = _what_the_report_reads(pipeline, tmp_path)
     search = json.loads((results / "slic" / "search.json").read_text())
     at = {"avg_loss": 1.5, "mean_iou": 0.6, "missing_fraction": 0.1, "extra_fraction": 0.2}
-    search |= {"k_star": 50, "n_crops": 12, "sample_size": 12, "at_k_star": {"refined": at, "unrefined": at | {"avg_loss": 4.0}},
-               "evaluations": [{"k": 0, "avg_loss": 4.0, "phase": "grid"}, {"k": 50, "avg_loss": 1.5, "phase": "grid"}]}
+    search |= {
+        "k_star": 50,
+        "n_crops": 12,
+        "sample_size": 12,
+        "at_k_star": {"refined": at, "unrefined": at | {"avg_loss": 4.0}},
+        "evaluations": [{"k": 0, "avg_loss": 4.0, "phase": "grid"}, {"k": 50, "avg_loss": 1.5, "phase": "grid"}],
+    }
     (results / "slic" / "search.json").write_text(json.dumps(search))
     template = json.loads((results / "templates" / "template.json").read_text())
     template["metrics"] = {k: v for k, v in template["metrics"].items() if "chamfer" not in k}
     (results / "templates" / "template.json").write_text(json.dumps(template))
-    (results / "benchmarks" / "objects.tsv").write_text("s\th:m:s\tmax_rss\n0.4\t0:00:00\tNA\n")  # ended before a memory sample
+    (results / "benchmarks" / "objects.tsv").write_text(
+        "s\th:m:s\tmax_rss\n0.4\t0:00:00\tNA\n"
+    )  # ended before a memory sample
     build_report(results, tmp_path / "report.html")
     page = (tmp_path / "report.html").read_text()
     assert "k* = <b>50</b> (the report: 324), from 2 evaluations" in page and "<td>4.000</td>" in page

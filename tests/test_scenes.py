@@ -27,9 +27,19 @@ PENETRATION_TOLERANCE_M = 0.003
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
     root = tmp_path_factory.mktemp("scenes")
-    cfg = compose(["profile=ci", "render.sensor.enabled=false", "render.camera.width=320", "render.camera.height=240",
-                   "render.camera.fx=262.5", "render.camera.fy=262.5", "render.camera.cx=159.5", "render.camera.cy=119.5",
-                   "render_clutter.objects_range=[4,6]"])
+    cfg = compose(
+        [
+            "profile=ci",
+            "render.sensor.enabled=false",
+            "render.camera.width=320",
+            "render.camera.height=240",
+            "render.camera.fx=262.5",
+            "render.camera.fy=262.5",
+            "render.camera.cx=159.5",
+            "render.camera.cy=119.5",
+            "render_clutter.objects_range=[4,6]",
+        ]
+    )
     make_objects(cfg.objects, root / "models", root / "models_info.json")
     single = render_single_scenes(cfg.render, cfg.render_single, root / "models", root / "single")
     clutter = render_clutter_scenes(cfg.render, cfg.render_clutter, root / "models", root / "clutter")
@@ -46,8 +56,12 @@ def test_single_scenes_are_multi_view_consistent(rendered):
         assert list(scene.frames) == list(range(cfg.render_single.views_per_scene))
         for a, b in itertools.combinations(scene.frames, 2):
             errors = reprojection_depth_error(
-                scene.camera, scene.depth_m(a), scene.frames[a].T_world_camera,
-                scene.camera, scene.depth_m(b), scene.frames[b].T_world_camera,
+                scene.camera,
+                scene.depth_m(a),
+                scene.frames[a].T_world_camera,
+                scene.camera,
+                scene.depth_m(b),
+                scene.frames[b].T_world_camera,
             )
             assert len(errors) > 1000
             assert np.median(errors) < 0.001
@@ -102,7 +116,9 @@ def test_distractors_hide_shoes_but_change_nothing_else_of_the_scene(rendered, t
     busy_cfg = dataclasses.replace(cfg.render_clutter, distractors_range=[3, 3])
     render_clutter_scenes(cfg.render, busy_cfg, root / "models", tmp_path / "clutter")
     hidden_px = changed_px = 0
-    for plain_dir, busy_dir in zip(sorted((root / "clutter").iterdir()), sorted((tmp_path / "clutter").iterdir()), strict=True):
+    for plain_dir, busy_dir in zip(
+        sorted((root / "clutter").iterdir()), sorted((tmp_path / "clutter").iterdir()), strict=True
+    ):
         plain, busy = read_bop_scene(plain_dir), read_bop_scene(busy_dir)
         assert plain.images.keys() == busy.images.keys()
         for im_id, image in plain.images.items():
@@ -146,7 +162,9 @@ def test_clutter_shoes_rest_without_sinking(rendered):
         gaps = {}
         for (i, (_, vertices_a)), (j, (mesh_b, vertices_b)) in itertools.permutations(enumerate(placed), 2):
             body_b = o3d.t.geometry.RaycastingScene()
-            body_b.add_triangles(o3d.core.Tensor(vertices_b.astype(np.float32)), o3d.core.Tensor(mesh_b.triangles.astype(np.uint32)))
+            body_b.add_triangles(
+                o3d.core.Tensor(vertices_b.astype(np.float32)), o3d.core.Tensor(mesh_b.triangles.astype(np.uint32))
+            )
             gaps[i, j] = body_b.compute_signed_distance(o3d.core.Tensor(vertices_a.astype(np.float32))).numpy().min()
             assert gaps[i, j] > -PENETRATION_TOLERANCE_M
         # every shoe rests on something: the table or another shoe
@@ -189,11 +207,14 @@ def test_table3_repeats_each_registration_and_keeps_its_result(rendered):
     o3d.utility.random.seed(0)
     cloud = mesh.sample_points_uniformly(1000, use_triangle_normal=True)
     points = np.asarray(cloud.points)
-    template = subsample_template(Template(points, np.asarray(cloud.normals), points / ORACLE_UNIT_M, np.zeros(3)),
-                                  cfg.registration.oracle.template_points)
-    once, thrice = (run_table3(cases, oracle_descriptor_image, [template], np.eye(4), cfg.registration.oracle,
-                               repeats=repeats)
-                    for repeats in (1, 3))
+    template = subsample_template(
+        Template(points, np.asarray(cloud.normals), points / ORACLE_UNIT_M, np.zeros(3)),
+        cfg.registration.oracle.template_points,
+    )
+    once, thrice = (
+        run_table3(cases, oracle_descriptor_image, [template], np.eye(4), cfg.registration.oracle, repeats=repeats)
+        for repeats in (1, 3)
+    )
     for method in ("feature_icp", "multilink"):
         assert once[method]["cases"] == len(cases) == 2
         np.testing.assert_array_equal(once[method]["errors_deg_cm"], thrice[method]["errors_deg_cm"])

@@ -286,7 +286,7 @@ def test_average_loss_sample_and_cache(small_crops):
 
 
 def test_run_search_writes_its_files(small_crops, tmp_path):
-    settings = dataclasses.replace(SLIC, 
+    settings = dataclasses.replace(SLIC,
         sample_size=5, grid_points=4, grid_range=(0, 60), window=(10, 50), descent_starts=(20, 23),
         max_iterations=2, examples=2,
     )  # fmt: skip

@@ -35,7 +35,9 @@ def test_stage_run_logs_params_metrics_artifacts_and_tags(tmp_path, mlflow_uri, 
     artifact = tmp_path / "table.md"
     artifact.write_text("| a |\n")
     cfg = compose(["profile=ci"])
-    with stage_run("objects", cfg.tracking, "ci", {"objects": {"seed": 3, "procedural": {"voxel_size_m": 0.004}}}) as run:
+    with stage_run(
+        "objects", cfg.tracking, "ci", {"objects": {"seed": 3, "procedural": {"voxel_size_m": 0.004}}}
+    ) as run:
         run.log_metrics({"num_objects": 3})
         run.log_artifact(artifact)
     client, runs = _runs(uri)

@@ -19,10 +19,10 @@ import pytest
 from shoepose.config import compose
 from shoepose.geometry.camera import PinholeCamera
 from shoepose.geometry.transforms import invert_transform, look_at, make_transform, rotation_angle_deg
+from shoepose.pose import turn_check
 from shoepose.pose.hypotheses import principal_turns
 from shoepose.pose.observation import Observation, observe
 from shoepose.pose.registration import Template, register, subsample_template
-from shoepose.pose import turn_check
 from shoepose.pose.turn_check import (
     DepthView,
     check_turns,
@@ -46,14 +46,16 @@ def _point_at_pixel(u: float, v: float, z_m: float) -> list[float]:
 def test_free_space_counts_the_points_in_front_of_the_reading():
     depth_m = np.ones((CAMERA.height, CAMERA.width))
     depth_m[10, 20] = 0.0  # no reading there
-    points = np.array([
-        _point_at_pixel(80, 60, 0.5),    # 0.5 m in front of the 1 m reading: in free space
-        _point_at_pixel(80, 60, 0.995),  # within the 1 cm margin of it
-        _point_at_pixel(80, 60, 1.5),    # behind it: hidden, not contradicted
-        _point_at_pixel(20, 10, 0.5),    # on the pixel without a reading
-        _point_at_pixel(400, 60, 0.5),   # outside the image
-        [0.0, 0.0, -0.5],                # behind the camera
-    ])
+    points = np.array(
+        [
+            _point_at_pixel(80, 60, 0.5),  # 0.5 m in front of the 1 m reading: in free space
+            _point_at_pixel(80, 60, 0.995),  # within the 1 cm margin of it
+            _point_at_pixel(80, 60, 1.5),  # behind it: hidden, not contradicted
+            _point_at_pixel(20, 10, 0.5),  # on the pixel without a reading
+            _point_at_pixel(400, 60, 0.5),  # outside the image
+            [0.0, 0.0, -0.5],  # behind the camera
+        ]
+    )
     view = DepthView(CAMERA, depth_m)
     assert free_space_fraction(points, view, 0.01) == pytest.approx(1 / 6)
     assert free_space_fraction(points, view, 0.6) == 0.0
@@ -131,7 +133,8 @@ def test_the_descriptors_turn_back_what_the_geometry_cannot_tell():
     T_turned = T_true @ make_transform(np.diag([-1.0, -1.0, 1.0]), [0.0, 0.0, 0.0])  # 180 deg about z
     don = compose(["profile=ci"]).registration.don
     base = dataclasses.replace(
-        don, refine=dataclasses.replace(don.refine, enabled=False),
+        don,
+        refine=dataclasses.replace(don.refine, enabled=False),
         turn_check=dataclasses.replace(don.turn_check, turns="half_turns"),
         multilink=dataclasses.replace(don.multilink, sigma_descriptor=0.1),
     )
@@ -165,7 +168,8 @@ def standing_shoe():
     descriptors[:, :2] = 1.0 - descriptors[:, :2]
     don = cfg.registration.don
     settings = dataclasses.replace(
-        don, multilink=dataclasses.replace(don.multilink, sigma_descriptor=0.05),
+        don,
+        multilink=dataclasses.replace(don.multilink, sigma_descriptor=0.05),
         # the rotation group: its 23 turns are screened (more than the 8 kept)
         turn_check=dataclasses.replace(don.turn_check, turns="rotation_group", agreement_weight=0.0),
     )
@@ -196,7 +200,14 @@ def test_a_shoe_rolled_or_turned_end_for_end_is_turned_back(standing_shoe, turn,
         settings, turn_check=dataclasses.replace(settings.turn_check, turns=turns, screen_iterations=screen_iterations)
     )
     T, _ = check_turns(
-        template.points_m, template.normals, template.descriptors, template.centre_m, observation, view, T_turned, 1.0,
+        template.points_m,
+        template.normals,
+        template.descriptors,
+        template.centre_m,
+        observation,
+        view,
+        T_turned,
+        1.0,
         settings,
     )
     degrees, metres = _errors(T, T_true)
@@ -217,7 +228,14 @@ def test_screening_refines_every_turn_briefly_and_the_best_in_full(standing_shoe
     screening = dataclasses.replace(settings.turn_check, screen_iterations=3, kept=5)
     screened = dataclasses.replace(settings, turn_check=screening)
     T, _ = check_turns(
-        template.points_m, template.normals, template.descriptors, template.centre_m, observation, view, T_turned, 1.0,
+        template.points_m,
+        template.normals,
+        template.descriptors,
+        template.centre_m,
+        observation,
+        view,
+        T_turned,
+        1.0,
         screened,
     )
     assert calls == [(23, 3), (5, settings.refine.iterations)]
@@ -226,7 +244,14 @@ def test_screening_refines_every_turn_briefly_and_the_best_in_full(standing_shoe
     calls.clear()
     full = dataclasses.replace(settings, turn_check=dataclasses.replace(settings.turn_check, screen_iterations=0))
     check_turns(
-        template.points_m, template.normals, template.descriptors, template.centre_m, observation, view, T_turned, 1.0,
+        template.points_m,
+        template.normals,
+        template.descriptors,
+        template.centre_m,
+        observation,
+        view,
+        T_turned,
+        1.0,
         full,
     )
     assert calls == [(23, settings.refine.iterations)]

@@ -10,12 +10,13 @@ import mlflow
 import numpy as np
 import open3d as o3d
 import pytest
+from ci_pipeline import REALDATA, REPO, RULES, SNAKEMAKE, clean_env, planned_rules, shoepose, snakemake
+
 from shoepose.config import read_config
 from shoepose.descriptors.network import descriptor_channels
 from shoepose.io.bop_results import read_bop_results, scales_path
 from shoepose.pose.pipeline import estimate_poses
 
-from ci_pipeline import REALDATA, REPO, RULES, SNAKEMAKE, clean_env, planned_rules, shoepose, snakemake
 
 def test_dry_run_lists_every_rule(tmp_path):
     result = snakemake(tmp_path, "-n")
@@ -24,8 +25,14 @@ def test_dry_run_lists_every_rule(tmp_path):
 
 
 def test_lint_is_clean():
-    result = subprocess.run([str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "--lint", "--config", "overrides=[profile=ci]"],
-                            capture_output=True, text=True, env=clean_env(), cwd=REPO, timeout=300)
+    result = subprocess.run(
+        [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "--lint", "--config", "overrides=[profile=ci]"],
+        capture_output=True,
+        text=True,
+        env=clean_env(),
+        cwd=REPO,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stdout + result.stderr
 
 
@@ -87,9 +94,16 @@ def test_pipeline_writes_every_output(pipeline):
     assert "multilink-maskrcnn_slic-don vs multilink-maskrcnn-don" in metrics["paired"] and len(metrics["paired"]) == 12
     assert "Table III" in (results / "eval" / "tables.md").read_text()
     assert "Paired comparisons of mask sources" in (results / "eval" / "tables.md").read_text()
-    for sheet in ("objects/models_sheet.png", "scenes/single_contact_sheet.png", "scenes/clutter_contact_sheet.png",
-                  "maskrcnn/overlays.png", "descriptors/descriptor_images.png", "templates/template.png",
-                  "eval/overlays.png", "eval/error_curves.png"):
+    for sheet in (
+        "objects/models_sheet.png",
+        "scenes/single_contact_sheet.png",
+        "scenes/clutter_contact_sheet.png",
+        "maskrcnn/overlays.png",
+        "descriptors/descriptor_images.png",
+        "templates/template.png",
+        "eval/overlays.png",
+        "eval/error_curves.png",
+    ):
         assert (results / sheet).stat().st_size > 10_000
     assert (results / "report.html").stat().st_size > 100_000
     for rule in RULES:
@@ -117,7 +131,9 @@ def test_parallel_jobs_lose_no_run_and_no_metric(pipeline):
     client = mlflow.tracking.MlflowClient(f"sqlite:///{pipeline}/results/mlflow.db")
     runs = client.search_runs([client.get_experiment_by_name("shoepose").experiment_id])
     spans = sorted((r.info.start_time, r.info.end_time) for r in runs)
-    assert any(start < previous_end for (_, previous_end), (start, _) in zip(spans, spans[1:])), "no two stages overlapped"
+    assert any(start < previous_end for (_, previous_end), (start, _) in zip(spans, spans[1:])), (
+        "no two stages overlapped"
+    )
     by_name = {r.info.run_name: r for r in runs}
     for stage, key in (("train_descriptors", "loss"), ("train_maskrcnn", "loss")):
         run = by_name[stage]
@@ -133,13 +149,27 @@ def test_estimate_poses_gives_in_one_process_what_its_workers_gave(pipeline, tmp
     estimates (every image draws from its own seeded generator)."""
     results = pipeline / "results" / "ci"
     client = mlflow.tracking.MlflowClient(f"sqlite:///{pipeline}/results/mlflow.db")
-    runs = client.search_runs([client.get_experiment_by_name("shoepose").experiment_id], "attributes.run_name = 'estimate_poses'")
+    runs = client.search_runs(
+        [client.get_experiment_by_name("shoepose").experiment_id], "attributes.run_name = 'estimate_poses'"
+    )
     assert runs[0].data.params["workers"] == "2"
     config = read_config(results / "config.yaml")
     cfg = replace(config.estimate_poses, mask_sources=["gt"], descriptor_sources=["oracle"], methods=["multilink"])
-    args = (cfg, config.registration, config.maskrcnn, config.detection, config.slic, config.descriptors,
-            results / "scenes" / "clutter", results / "scenes" / "single", results / "maskrcnn" / "model.pt",
-            results / "slic" / "search.json", results / "descriptors" / "model.pt", results / "templates", tmp_path)
+    args = (
+        cfg,
+        config.registration,
+        config.maskrcnn,
+        config.detection,
+        config.slic,
+        config.descriptors,
+        results / "scenes" / "clutter",
+        results / "scenes" / "single",
+        results / "maskrcnn" / "model.pt",
+        results / "slic" / "search.json",
+        results / "descriptors" / "model.pt",
+        results / "templates",
+        tmp_path,
+    )
     with pytest.raises(ValueError, match="workers: expected at least 1, got 0"):
         estimate_poses(*args, workers=0)
     estimate_poses(*args, workers=1)
@@ -157,13 +187,33 @@ def test_nothing_to_do_then_only_the_changed_stage(pipeline):
     assert planned_rules(snakemake(pipeline, "-n")) == set()
     changed = {
         "render_clutter.num_scenes=3": {"render_clutter", "eval_maskrcnn", "estimate_poses", "evaluate_poses"},
-        "render_clutter_train.num_scenes=3": {"render_clutter_train", "composite_coco", "train_maskrcnn", "eval_maskrcnn",
-                                              "slic_crops", "optimize_slic", "estimate_poses", "evaluate_poses"},
+        "render_clutter_train.num_scenes=3": {
+            "render_clutter_train",
+            "composite_coco",
+            "train_maskrcnn",
+            "eval_maskrcnn",
+            "slic_crops",
+            "optimize_slic",
+            "estimate_poses",
+            "evaluate_poses",
+        },
         "eval_maskrcnn.overlay_images=1": {"eval_maskrcnn"},
-        "detection.mask_threshold=0.4": {"eval_maskrcnn", "slic_crops", "optimize_slic", "estimate_poses", "evaluate_poses"},
+        "detection.mask_threshold=0.4": {
+            "eval_maskrcnn",
+            "slic_crops",
+            "optimize_slic",
+            "estimate_poses",
+            "evaluate_poses",
+        },
         "slic.weight_missing=10": {"optimize_slic", "estimate_poses", "evaluate_poses"},
         "fuse_template.num_points=200": {"fuse_template", "estimate_poses", "evaluate_poses"},
-        "descriptors.base_lr=0.001": {"train_descriptors", "eval_descriptors", "fuse_template", "estimate_poses", "evaluate_poses"},
+        "descriptors.base_lr=0.001": {
+            "train_descriptors",
+            "eval_descriptors",
+            "fuse_template",
+            "estimate_poses",
+            "evaluate_poses",
+        },
         "evaluate_poses.table3_views=5": {"evaluate_poses"},
         "render.rgb_noise_std=1.0": RULES - {"objects"},
         "objects.seed=5": RULES,
@@ -202,11 +252,14 @@ def test_cli_imports_the_real_redwood_capture(tmp_path):
         pytest.skip(f"real RGB-D test data not found: {realdata / 'RGBD'}")
     from shoepose.io.don import read_don_scene
 
-    result = shoepose("import-redwood", str(realdata / "RGBD"), str(realdata / "camera_primesense.json"), str(tmp_path / "scene"))
+    result = shoepose(
+        "import-redwood", str(realdata / "RGBD"), str(realdata / "camera_primesense.json"), str(tmp_path / "scene")
+    )
     assert result.returncode == 0, result.stderr
     scene = read_don_scene(tmp_path / "scene")
     assert len(scene.frames) == 5 and scene.camera.fx == 525.0
-    missing = shoepose("import-redwood", str(tmp_path / "nowhere"), str(realdata / "camera_primesense.json"),
-                       str(tmp_path / "scene2"))
+    missing = shoepose(
+        "import-redwood", str(tmp_path / "nowhere"), str(realdata / "camera_primesense.json"), str(tmp_path / "scene2")
+    )
     assert missing.returncode == 2
     assert "nowhere" in missing.stderr

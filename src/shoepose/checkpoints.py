@@ -9,8 +9,9 @@ keys (``pair_mix.within_scene``).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import torch
 from torch import nn
@@ -32,15 +33,24 @@ def flatten_settings(settings: dict[str, Any]) -> dict[str, Any]:
     return flat
 
 
-def save_checkpoint(path: Path, settings: dict[str, Any], model: nn.Module, optimizer, scheduler, iteration: int) -> None:
+def save_checkpoint(
+    path: Path, settings: dict[str, Any], model: nn.Module, optimizer, scheduler, iteration: int
+) -> None:
     """Write the checkpoint of ``iteration`` completed iterations to ``path`` (atomically)."""
     rng = {"torch": torch.get_rng_state()}
     if torch.cuda.is_available():
         rng["cuda"] = torch.cuda.get_rng_state_all()
-    save_torch_file(path, {
-        "config": settings, "iteration": iteration, "model": model.state_dict(),
-        "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "rng": rng,
-    })
+    save_torch_file(
+        path,
+        {
+            "config": settings,
+            "iteration": iteration,
+            "model": model.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "scheduler": scheduler.state_dict(),
+            "rng": rng,
+        },
+    )
 
 
 def resume_checkpoint(
@@ -60,7 +70,8 @@ def resume_checkpoint(
     stored, wanted = flatten_settings(checkpoint["config"]), flatten_settings(settings)
     differing = [
         f"{key} (file {stored.get(key)!r}, config {wanted[key]!r})"
-        for key in wanted if key not in free_keys and stored.get(key) != wanted[key]
+        for key in wanted
+        if key not in free_keys and stored.get(key) != wanted[key]
     ]
     if differing:
         raise DataFileError(path, f"was written with other settings; delete it to start afresh: {', '.join(differing)}")

@@ -14,6 +14,7 @@ trained pipeline on the user's own frames (:mod:`shoepose.predict`).
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -47,7 +48,9 @@ def _optimize_slic(config: Config, paths: ResultPaths) -> None:
 
     out_dir = None
     if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
-        out_dir = paths.slic_dir / "multirun" / (HydraConfig.get().job.override_dirname or str(HydraConfig.get().job.num))
+        out_dir = (
+            paths.slic_dir / "multirun" / (HydraConfig.get().job.override_dirname or str(HydraConfig.get().job.num))
+        )
     optimize_slic_stage(config, paths, out_dir)
 
 
@@ -62,16 +65,28 @@ STAGE_COMMANDS: dict[str, tuple[Callable[[Config, ResultPaths], None], str]] = {
     "objects": (objects_stage, "generate the object class (or load mesh_dir) as BOP models"),
     "render-single": (render_single_stage, "render single-shoe scenes in the DON layout"),
     "render-clutter": (render_clutter_stage, "render cluttered test scenes in the BOP layout"),
-    "render-clutter-train": (render_clutter_train_stage, "render clutter scenes of the train shoes for Mask R-CNN training"),
-    "composite-coco": (composite_coco_stage, "Algorithm 2 composites (and the rendered training clutter) as COCO train/val"),
-    "train-maskrcnn": (train_maskrcnn_stage, "train Mask R-CNN on composites and rendered clutter (resumes from a checkpoint)"),
+    "render-clutter-train": (
+        render_clutter_train_stage,
+        "render clutter scenes of the train shoes for Mask R-CNN training",
+    ),
+    "composite-coco": (
+        composite_coco_stage,
+        "Algorithm 2 composites (and the rendered training clutter) as COCO train/val",
+    ),
+    "train-maskrcnn": (
+        train_maskrcnn_stage,
+        "train Mask R-CNN on composites and rendered clutter (resumes from a checkpoint)",
+    ),
     "eval-maskrcnn": (eval_maskrcnn_stage, "COCO tables on the composite val set and the clutter scenes"),
     "slic-crops": (slic_crops_stage, "Mask R-CNN detections on the val composites as 100x100 crops"),
     "optimize-slic": (_optimize_slic, "the report's search for SLIC's k (sweep with -m slic.weight_missing=5,25,100)"),
     "train-descriptors": (train_descriptors_stage, "train the Dense Object Net on the single-shoe scenes (resumes)"),
     "eval-descriptors": (eval_descriptors_stage, "descriptor match errors within scenes and across shoes"),
     "fuse-template": (fuse_template_stage, "TSDF template of one single-shoe scene, coloured by descriptor"),
-    "estimate-poses": (estimate_poses_stage, "poses of every shoe of the clutter scenes, per mask x descriptor x method"),
+    "estimate-poses": (
+        estimate_poses_stage,
+        "poses of every shoe of the clutter scenes, per mask x descriptor x method",
+    ),
     "evaluate-poses": (evaluate_poses_stage, "pose errors against ground truth, the ablation and Table III"),
     "report": (report_stage, "one self-contained HTML page of every stage's results (results/<profile>/report.html)"),
     "show-config": (_show_config, "print the composed, validated, resolved config"),
@@ -103,7 +118,9 @@ def _run_hydra(command: str, task: Callable[[Config, ResultPaths], None], overri
 def _import_redwood(args: list[str]) -> int:
     from shoepose.io.redwood import redwood_to_don
 
-    parser = argparse.ArgumentParser(prog="shoepose import-redwood", description="Redwood/Open3D RGB-D capture -> DON-layout scene")
+    parser = argparse.ArgumentParser(
+        prog="shoepose import-redwood", description="Redwood/Open3D RGB-D capture -> DON-layout scene"
+    )
     parser.add_argument("rgbd_dir", type=Path, help="folder with color/, depth/ and the trajectory log")
     parser.add_argument("intrinsics_json", type=Path, help="Open3D intrinsics JSON (intrinsic_matrix column-major)")
     parser.add_argument("scene_dir", type=Path, help="DON scene folder to create")
@@ -118,8 +135,8 @@ def _import_redwood(args: list[str]) -> int:
 
 
 def _predict(args: list[str]) -> int:
-    from shoepose.predict import MASK_SOURCES, Predictor, predict_frame_files, predict_scene
     from shoepose.pose.registration import METHODS
+    from shoepose.predict import MASK_SOURCES, Predictor, predict_frame_files, predict_scene
 
     parser = argparse.ArgumentParser(
         prog="shoepose predict",
@@ -131,15 +148,23 @@ def _predict(args: list[str]) -> int:
     parser.add_argument("--camera", type=Path, help="intrinsics: DON camera_info.yaml or Open3D intrinsics JSON")
     parser.add_argument("--scene", type=Path, help="a DON-layout scene folder instead of one frame")
     parser.add_argument("--out", type=Path, required=True, help="folder to create for the JSON, BOP CSV and overlays")
-    parser.add_argument("--masks", choices=MASK_SOURCES, default="maskrcnn_slic", help="instance masks (default: maskrcnn_slic)")
-    parser.add_argument("--method", choices=METHODS, default="multilink", help="registration method (default: multilink)")
-    parser.add_argument("--template", type=Path, help="a template folder of fuse_template's (default: the results folder's)")
+    parser.add_argument(
+        "--masks", choices=MASK_SOURCES, default="maskrcnn_slic", help="instance masks (default: maskrcnn_slic)"
+    )
+    parser.add_argument(
+        "--method", choices=METHODS, default="multilink", help="registration method (default: multilink)"
+    )
+    parser.add_argument(
+        "--template", type=Path, help="a template folder of fuse_template's (default: the results folder's)"
+    )
     ns = parser.parse_args(args)
     given = [a is not None for a in (ns.rgb, ns.depth, ns.camera)]
     if (ns.scene is not None and any(given)) or (ns.scene is None and not all(given)):
         parser.error("give either --scene, or all of --rgb, --depth and --camera")
     if ns.out.exists():
-        print(f"shoepose predict: error: {ns.out}: already exists; remove it first, it is never replaced", file=sys.stderr)
+        print(
+            f"shoepose predict: error: {ns.out}: already exists; remove it first, it is never replaced", file=sys.stderr
+        )
         return 2
     try:
         predictor = Predictor(ns.results_dir, mask_source=ns.masks, method=ns.method, template_dir=ns.template)
@@ -153,6 +178,9 @@ def _predict(args: list[str]) -> int:
     poses = sum(len(p.poses) for p in predictions.values())
     instances = sum(len(p.instances) for p in predictions.values())
     print(f"{len(predictions)} frame(s): {instances} instance(s), {poses} pose(s); written to {ns.out}")
+    steps = next(iter(predictions.values())).seconds if predictions else {}
+    medians = {step: statistics.median(p.seconds[step] for p in predictions.values()) for step in steps}
+    print("median seconds per frame: " + ", ".join(f"{step} {seconds:.3f}" for step, seconds in medians.items()))
     return 0
 
 

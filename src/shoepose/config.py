@@ -15,13 +15,13 @@ import dataclasses
 import operator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional, TypeVar
+from typing import Any, TypeVar
 
+import yaml
 from hydra import compose as hydra_compose
 from hydra import initialize_config_dir
 from hydra.core.config_store import ConfigStore
 from hydra.errors import HydraException
-import yaml
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -121,7 +121,7 @@ class ObjectsConfig:
     source: str = _choice("procedural", "mesh_dir")
     num_objects: int = _bounded(ge=1, le=10000)
     seed: int = MISSING
-    mesh_dir: Optional[str] = MISSING
+    mesh_dir: str | None = MISSING
     mesh_scale_to_m: float = _bounded(gt=0)
     procedural: ProceduralShoeConfig = field(default_factory=ProceduralShoeConfig)
 
@@ -208,7 +208,7 @@ class MaskRCNNConfig:
 
     backbone: str = _choice("efficientnet_lite0", "efficientnet_lite1", "efficientnet_lite2", "resnet50_fpn")
     norm: str = _choice("frozen_batch_norm", "batch_norm", "group_norm")
-    weights: Optional[str] = MISSING
+    weights: str | None = MISSING
     trainable_layers: int = _bounded(ge=0, le=5)
     fpn_channels: int = _bounded(ge=8, le=1024)
     iterations: int = _bounded(ge=1, le=10_000_000)
@@ -267,7 +267,7 @@ class EvalMaskRCNNConfig:
     max_val_images: int = _bounded(ge=1)
     min_visible_pixels: int = _bounded(ge=0)
     overlay_images: int = _bounded(ge=1, le=32)
-    shoe_free_dir: Optional[str] = None
+    shoe_free_dir: str | None = None
 
 
 @dataclass
@@ -311,11 +311,13 @@ class DescriptorsConfig:
     ``crop_size`` > 0 the crop box is jittered in size and position.
     """
 
-    backbone: str = _choice("resnet18", "resnet34", "resnet50", "efficientnet_lite0", "efficientnet_lite1", "efficientnet_lite2")
+    backbone: str = _choice(
+        "resnet18", "resnet34", "resnet50", "efficientnet_lite0", "efficientnet_lite1", "efficientnet_lite2"
+    )
     decoder: str = _choice("dilated", "fpn")
     descriptor_dim: int = _bounded(ge=1, le=512)
     crop_size: int = _bounded(ge=0, le=4096)
-    weights: Optional[str] = MISSING
+    weights: str | None = MISSING
     trainable_layers: int = _bounded(ge=0, le=5)
     val_scenes: int = _bounded(ge=1)
     iterations: int = _bounded(ge=1, le=10_000_000)
@@ -368,7 +370,7 @@ class EvalDescriptorsConfig:
     max_cross_instance_distance_m: float = _bounded(gt=0)
     figure_views: int = _bounded(ge=1, le=16)
     seed: int = MISSING
-    baseline_model: Optional[str] = None
+    baseline_model: str | None = None
 
 
 @dataclass
@@ -402,7 +404,12 @@ class FuseTemplateConfig:
     def cross_checks(self) -> list[tuple[str, str]]:
         """(field, expectation) for each setting that does not fit the others."""
         if self.sdf_trunc_m < self.voxel_size_m:
-            return [("sdf_trunc_m", f"at least voxel_size_m = {self.voxel_size_m} (a truncation under one voxel leaves holes)")]
+            return [
+                (
+                    "sdf_trunc_m",
+                    f"at least voxel_size_m = {self.voxel_size_m} (a truncation under one voxel leaves holes)",
+                )
+            ]
         distinct = len(set(self.extra_scenes) | {self.scene}) == len(self.extra_scenes) + 1
         if any(s < 0 for s in self.extra_scenes) or not distinct:
             return [("extra_scenes", f"scene indices >= 0, each once, without scene = {self.scene}")]
@@ -437,7 +444,11 @@ class EstimatePosesConfig:
     def cross_checks(self) -> list[tuple[str, str]]:
         """(field, expectation) for each list with an unknown or repeated entry, or none at all."""
         problems = []
-        for name, allowed in (("mask_sources", MASK_SOURCES), ("descriptor_sources", DESCRIPTOR_SOURCES), ("methods", METHODS)):
+        for name, allowed in (
+            ("mask_sources", MASK_SOURCES),
+            ("descriptor_sources", DESCRIPTOR_SOURCES),
+            ("methods", METHODS),
+        ):
             values = list(getattr(self, name))
             if not values or len(set(values)) != len(values) or not set(values) <= set(allowed):
                 problems.append((name, f"a non-empty list of distinct entries from {', '.join(allowed)}"))
@@ -765,7 +776,13 @@ def _check_value(key: str, value: Any, meta: dict) -> None:
         return
     ge, le, gt = meta.get("ge"), meta.get("le"), meta.get("gt")
     bounds = " and ".join(
-        s for s in (f">= {ge}" if ge is not None else "", f"> {gt}" if gt is not None else "", f"<= {le}" if le is not None else "") if s
+        s
+        for s in (
+            f">= {ge}" if ge is not None else "",
+            f"> {gt}" if gt is not None else "",
+            f"<= {le}" if le is not None else "",
+        )
+        if s
     )
     numbers = list(value) if meta.get("range") else [value]
     if meta.get("range") and len(numbers) != 2:
@@ -820,7 +837,9 @@ def read_config(path: str | Path) -> Config:
     """The config a results folder was made with (its ``config.yaml``, as :func:`to_yaml` wrote it), checked."""
     path = Path(path)
     if not path.is_file():
-        raise DataFileError(path, "not found: expected the config.yaml that the pipeline writes into its results folder")
+        raise DataFileError(
+            path, "not found: expected the config.yaml that the pipeline writes into its results folder"
+        )
     try:
         cfg = OmegaConf.load(path)
     except (OSError, yaml.YAMLError, OmegaConfBaseException) as error:

@@ -152,11 +152,17 @@ def _check_frame(rgb: np.ndarray, depth_m: np.ndarray, camera: PinholeCamera) ->
     if not isinstance(rgb, np.ndarray) or rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
         got = f"{rgb.dtype} {rgb.shape}" if isinstance(rgb, np.ndarray) else type(rgb).__name__
         raise ValueError(f"rgb: expected an (H, W, 3) uint8 image, got {got}")
-    if not isinstance(depth_m, np.ndarray) or depth_m.shape != rgb.shape[:2] or not np.issubdtype(depth_m.dtype, np.floating):
+    if (
+        not isinstance(depth_m, np.ndarray)
+        or depth_m.shape != rgb.shape[:2]
+        or not np.issubdtype(depth_m.dtype, np.floating)
+    ):
         got = f"{depth_m.dtype} {depth_m.shape}" if isinstance(depth_m, np.ndarray) else type(depth_m).__name__
         raise ValueError(f"depth_m: expected a float array of shape {rgb.shape[:2]} (the RGB image's), got {got}")
     if (camera.width, camera.height) != (rgb.shape[1], rgb.shape[0]):
-        raise ValueError(f"camera: expected intrinsics for {rgb.shape[1]}x{rgb.shape[0]}, got {camera.width}x{camera.height}")
+        raise ValueError(
+            f"camera: expected intrinsics for {rgb.shape[1]}x{rgb.shape[0]}, got {camera.width}x{camera.height}"
+        )
 
 
 class Predictor:
@@ -170,7 +176,10 @@ class Predictor:
     """
 
     def __init__(
-        self, results_dir: str | Path, mask_source: str = "maskrcnn_slic", method: str = "multilink",
+        self,
+        results_dir: str | Path,
+        mask_source: str = "maskrcnn_slic",
+        method: str = "multilink",
         template_dir: str | Path | None = None,
     ) -> None:
         if mask_source not in MASK_SOURCES:
@@ -181,11 +190,16 @@ class Predictor:
         self.config: Config = read_config(paths.config_yaml)
         self.mask_source, self.method = mask_source, method
         cfg = self.config
-        self.maskrcnn = load_maskrcnn(paths.maskrcnn_model, expected_cfg=cfg.maskrcnn)[0] if mask_source != "none" else None
+        self.maskrcnn = (
+            load_maskrcnn(paths.maskrcnn_model, expected_cfg=cfg.maskrcnn)[0] if mask_source != "none" else None
+        )
         self.slic = slic_with_k_star(cfg.slic, paths.slic_search) if mask_source == "maskrcnn_slic" else cfg.slic
         self.network = load_descriptor_net(paths.descriptors_model, expected_cfg=cfg.descriptors)
-        self.templates = class_templates(paths.templates_dir if template_dir is None else Path(template_dir),
-                                         paths.single_scenes_dir, cfg.registration)
+        self.templates = class_templates(
+            paths.templates_dir if template_dir is None else Path(template_dir),
+            paths.single_scenes_dir,
+            cfg.registration,
+        )
 
     def network_size(self, width: int, height: int) -> tuple[int, int]:
         """(width, height) the networks see a ``width`` x ``height`` frame at (the training width, aspect kept)."""
@@ -235,7 +249,9 @@ class Predictor:
                 if descriptor_image.ndim == 2:  # cv2 drops a single channel
                     descriptor_image = descriptor_image[..., None]
         elif descriptor_image is not None and np.shape(descriptor_image)[:2] != (height, width):
-            raise ValueError(f"descriptor_image: expected shape ({height}, {width}, D), got {np.shape(descriptor_image)}")
+            raise ValueError(
+                f"descriptor_image: expected shape ({height}, {width}, D), got {np.shape(descriptor_image)}"
+            )
         descriptor_seconds = time.perf_counter() - start - mask_seconds
 
         templates = self.templates.registration[descriptor_source]
@@ -253,19 +269,31 @@ class Predictor:
                 self.method, templates, self.templates.points_m, mask, observation, observe_mask, camera, depth_m,
                 registration, rng, view,
             ):  # fmt: skip
-                instances.append(InstancePose(
-                    detection_score=score, box_xyxy=box if done.round == 0 else _box_of(done.mask), mask=done.mask,
-                    status=done.result.status, fitness=done.result.fitness, score=done.score,
-                    T_camera_model=done.result.T_camera_template @ self.templates.T_template_model,
-                    scale=done.result.scale, template=done.template, observed_points=done.observed_points,
-                    rest_round=done.round,
-                    seconds=done.seconds + (observation_seconds if done.round == 0 else 0.0),
-                ))
+                instances.append(
+                    InstancePose(
+                        detection_score=score,
+                        box_xyxy=box if done.round == 0 else _box_of(done.mask),
+                        mask=done.mask,
+                        status=done.result.status,
+                        fitness=done.result.fitness,
+                        score=done.score,
+                        T_camera_model=done.result.T_camera_template @ self.templates.T_template_model,
+                        scale=done.result.scale,
+                        template=done.template,
+                        observed_points=done.observed_points,
+                        rest_round=done.round,
+                        seconds=done.seconds + (observation_seconds if done.round == 0 else 0.0),
+                    )
+                )
         instances.sort(key=lambda i: -i.score)
         instances = _mark_duplicates(instances, registration.duplicate_distance_m)
         total = time.perf_counter() - start
-        seconds = {"masks": mask_seconds, "descriptors": descriptor_seconds,
-                   "registration": total - mask_seconds - descriptor_seconds, "total": total}
+        seconds = {
+            "masks": mask_seconds,
+            "descriptors": descriptor_seconds,
+            "registration": total - mask_seconds - descriptor_seconds,
+            "total": total,
+        }
         return FramePrediction(instances, seconds, net_size)
 
     def _detect(self, rgb_net: np.ndarray, depth_m: np.ndarray) -> list[tuple[float, np.ndarray, np.ndarray]]:
@@ -279,12 +307,18 @@ class Predictor:
         out = []
         detections = predict(self.maskrcnn, rgb_net, cfg.score_threshold, cfg.mask_threshold)
         for d in drop_duplicates(detections, cfg.duplicate_mask_iou):
-            mask = d.mask if self.mask_source == "maskrcnn" else refine_detection(rgb_net, d.box_xyxy, d.mask, self.slic)
+            mask = (
+                d.mask if self.mask_source == "maskrcnn" else refine_detection(rgb_net, d.box_xyxy, d.mask, self.slic)
+            )
             if mask.shape != (height, width):
                 # INTER_NEAREST_EXACT samples at pixel centres (INTER_NEAREST shifts by up to half a pixel)
-                mask = cv2.resize(mask.astype(np.uint8), (width, height), interpolation=cv2.INTER_NEAREST_EXACT).astype(bool)
+                mask = cv2.resize(mask.astype(np.uint8), (width, height), interpolation=cv2.INTER_NEAREST_EXACT).astype(
+                    bool
+                )
             if mask.any():  # a sliver that vanishes at frame size is no detection
-                out.append((d.score, d.box_xyxy * np.array([sx, sy, sx, sy]), mask))  # box edges scale by the size ratio
+                out.append(
+                    (d.score, d.box_xyxy * np.array([sx, sy, sx, sy]), mask)
+                )  # box edges scale by the size ratio
         return out
 
 
@@ -326,11 +360,21 @@ def prediction_record(prediction: FramePrediction, camera: PinholeCamera) -> dic
     }
 
 
-def overlay_image(rgb: np.ndarray, camera: PinholeCamera, prediction: FramePrediction, predictor: Predictor) -> np.ndarray:
+def overlay_image(
+    rgb: np.ndarray, camera: PinholeCamera, prediction: FramePrediction, predictor: Predictor
+) -> np.ndarray:
     """(H, W, 3) uint8: each instance's mask tinted; for each pose the template's points and the object
     frame's axes (x red, y green, z blue, 5 cm) projected, with the score written beside it."""
     image = rgb.astype(np.float32)
-    palette = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75), (227, 119, 194)]
+    palette = [
+        (31, 119, 180),
+        (255, 127, 14),
+        (44, 160, 44),
+        (214, 39, 40),
+        (148, 103, 189),
+        (140, 86, 75),
+        (227, 119, 194),
+    ]
     for k, instance in enumerate(prediction.instances):
         colour = np.array(palette[k % len(palette)] if instance.status == "ok" else (128, 128, 128), np.float32)
         image[instance.mask] = 0.6 * image[instance.mask] + 0.4 * colour
@@ -356,27 +400,49 @@ def overlay_image(rgb: np.ndarray, camera: PinholeCamera, prediction: FramePredi
     return out
 
 
-def _write_frame(out_dir: Path, name: str, rgb: np.ndarray, camera: PinholeCamera, prediction: FramePrediction,
-                 predictor: Predictor, sources: dict[str, str]) -> None:
-    record = {"frame": name, **sources, "mask_source": predictor.mask_source, "method": predictor.method,
-              **prediction_record(prediction, camera)}
+def _write_frame(
+    out_dir: Path,
+    name: str,
+    rgb: np.ndarray,
+    camera: PinholeCamera,
+    prediction: FramePrediction,
+    predictor: Predictor,
+    sources: dict[str, str],
+) -> None:
+    record = {
+        "frame": name,
+        **sources,
+        "mask_source": predictor.mask_source,
+        "method": predictor.method,
+        **prediction_record(prediction, camera),
+    }
     write_json(out_dir / f"{name}.json", record)
     write_rgb(out_dir / f"{name}_overlay.png", overlay_image(rgb, camera, prediction, predictor))
 
 
 def _estimates(prediction: FramePrediction, im_id: int) -> list[PoseEstimate]:
-    return [PoseEstimate(0, im_id, CLASS_OBJ_ID, i.score, i.T_camera_model, prediction.seconds["total"], i.scale)
-            for i in prediction.poses]
+    return [
+        PoseEstimate(0, im_id, CLASS_OBJ_ID, i.score, i.T_camera_model, prediction.seconds["total"], i.scale)
+        for i in prediction.poses
+    ]
 
 
-def predict_frame_files(predictor: Predictor, rgb_path: Path, depth_path: Path, camera_path: Path, out_dir: Path) -> FramePrediction:
+def predict_frame_files(
+    predictor: Predictor, rgb_path: Path, depth_path: Path, camera_path: Path, out_dir: Path
+) -> FramePrediction:
     """Predict one frame from its files (RGB PNG/JPEG; depth a uint16 millimetre PNG registered to it;
     intrinsics as :func:`read_camera`); writes ``out_dir/{frame.json, frame_overlay.png, poses.csv}``."""
     rgb, depth_m, camera = read_rgb(rgb_path), read_depth_m(depth_path), read_camera(camera_path)
     if depth_m.shape != rgb.shape[:2]:
-        raise DataFileError(depth_path, f"expected depth of the RGB image's size {rgb.shape[1]}x{rgb.shape[0]}, got {depth_m.shape[1]}x{depth_m.shape[0]}")
+        raise DataFileError(
+            depth_path,
+            f"expected depth of the RGB image's size {rgb.shape[1]}x{rgb.shape[0]}, got {depth_m.shape[1]}x{depth_m.shape[0]}",
+        )
     if (camera.width, camera.height) != (rgb.shape[1], rgb.shape[0]):
-        raise DataFileError(camera_path, f"intrinsics for {camera.width}x{camera.height}, but {rgb_path} is {rgb.shape[1]}x{rgb.shape[0]}")
+        raise DataFileError(
+            camera_path,
+            f"intrinsics for {camera.width}x{camera.height}, but {rgb_path} is {rgb.shape[1]}x{rgb.shape[0]}",
+        )
     prediction = predictor.predict_frame(rgb, depth_m, camera)
     with PartialFolder(out_dir) as tmp:
         _write_frame(tmp, "frame", rgb, camera, prediction, predictor, {"rgb": str(rgb_path), "depth": str(depth_path)})
@@ -395,10 +461,20 @@ def predict_scene(predictor: Predictor, scene_dir: Path, out_dir: Path) -> dict[
             frame = scene.frames[index]
             rgb, depth_m = scene.rgb(index), scene.depth_m(index, prefer_rendered=False)
             if depth_m.shape != rgb.shape[:2] or depth_m.shape != (scene.camera.height, scene.camera.width):
-                raise DataFileError(frame.depth_path, f"expected {scene.camera.width}x{scene.camera.height} (camera_info.yaml) like its RGB image, got {depth_m.shape[1]}x{depth_m.shape[0]}")
+                raise DataFileError(
+                    frame.depth_path,
+                    f"expected {scene.camera.width}x{scene.camera.height} (camera_info.yaml) like its RGB image, got {depth_m.shape[1]}x{depth_m.shape[0]}",
+                )
             prediction = predictor.predict_frame(rgb, depth_m, scene.camera, seed=index)
-            _write_frame(tmp, f"{index:06d}", rgb, scene.camera, prediction, predictor,
-                         {"rgb": str(frame.rgb_path), "depth": str(frame.depth_path)})
+            _write_frame(
+                tmp,
+                f"{index:06d}",
+                rgb,
+                scene.camera,
+                prediction,
+                predictor,
+                {"rgb": str(frame.rgb_path), "depth": str(frame.depth_path)},
+            )
             predictions[index] = prediction
             estimates += _estimates(prediction, index)
         write_bop_results(tmp / "poses.csv", estimates)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import base64
 import csv
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from importlib import resources
 from pathlib import Path
 
@@ -29,9 +29,22 @@ from shoepose.errors import DataFileError
 from shoepose.io.images import atomic_write_text, read_json
 from shoepose.paths import ResultPaths
 
-STAGES = ("objects", "render_single", "render_clutter", "render_clutter_train", "composite_coco", "train_maskrcnn",
-          "eval_maskrcnn", "slic_crops", "optimize_slic", "train_descriptors", "eval_descriptors", "fuse_template",
-          "estimate_poses", "evaluate_poses")
+STAGES = (
+    "objects",
+    "render_single",
+    "render_clutter",
+    "render_clutter_train",
+    "composite_coco",
+    "train_maskrcnn",
+    "eval_maskrcnn",
+    "slic_crops",
+    "optimize_slic",
+    "train_descriptors",
+    "eval_descriptors",
+    "fuse_template",
+    "estimate_poses",
+    "evaluate_poses",
+)
 REPORT_K_STAR = 324  # the report's optimal SLIC resolution
 TEMPLATE_CHAMFER_TARGET_MM = 3.0
 
@@ -60,7 +73,9 @@ def read_stage_times(results_dir: Path) -> list[StageTime]:
             rss = rows[-1]["max_rss"]
             times.append(StageTime(stage, float(rows[-1]["s"]), None if rss == "NA" else float(rss)))
         except (IndexError, KeyError, ValueError):
-            raise DataFileError(path, "expected Snakemake's benchmark TSV with columns s and max_rss and one row") from None
+            raise DataFileError(
+                path, "expected Snakemake's benchmark TSV with columns s and max_rss and one row"
+            ) from None
     return times
 
 
@@ -92,8 +107,10 @@ def _slic_rows(search: dict) -> list[dict]:
     if search["k_star"] is None:
         return []
     at = search["at_k_star"]
-    return [{"masks": name, **{k: at[key][k] for k in ("avg_loss", "mean_iou", "missing_fraction", "extra_fraction")}}
-            for name, key in (("Mask R-CNN", "unrefined"), ("Mask R-CNN + SLIC at k*", "refined"))]
+    return [
+        {"masks": name, **{k: at[key][k] for k in ("avg_loss", "mean_iou", "missing_fraction", "extra_fraction")}}
+        for name, key in (("Mask R-CNN", "unrefined"), ("Mask R-CNN + SLIC at k*", "refined"))
+    ]
 
 
 def build_report(results_dir: Path, out_path: Path) -> dict[str, float]:
@@ -109,33 +126,47 @@ def build_report(results_dir: Path, out_path: Path) -> dict[str, float]:
     descriptors = _json(p.descriptors_eval)
     template = _json(p.templates_dir / "template.json")
     if not isinstance(template.get("metrics"), dict):
-        raise DataFileError(p.templates_dir / "template.json", "expected the fuse_template metrics under 'metrics' (rerun fuse_template)")
+        raise DataFileError(
+            p.templates_dir / "template.json",
+            "expected the fuse_template metrics under 'metrics' (rerun fuse_template)",
+        )
     coco = {split: _json(p.maskrcnn_eval(split)) for split in ("val", "clutter")}
 
-    environment = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)
+    environment = jinja2.Environment(
+        autoescape=True, undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True
+    )
     page = environment.from_string(resources.files("shoepose").joinpath("report.html.j2").read_text())
     text = page.render(
         title=f"shoepose report: {results_dir.name}",
-        created=datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        created=datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
         results_dir=str(results_dir),
         config_text=config_text,
         times=times,
         total_seconds=sum(recorded),
         all_recorded=len(recorded) == len(times),
         figures={
-            "models": _image(p.models_sheet), "single": _image(p.single_sheet), "clutter": _image(p.clutter_sheet),
-            "maskrcnn_loss": _image(p.maskrcnn_loss_curve), "maskrcnn_overlays": _image(p.maskrcnn_overlays),
-            "slic_loss": _image(p.slic_dir / "loss_curve.png"), "slic_examples": _image(p.slic_dir / "examples.png"),
-            "descriptor_loss": _image(p.descriptors_loss_curve), "descriptor_cdf": _image(p.descriptors_dir / "eval_cdf.png"),
+            "models": _image(p.models_sheet),
+            "single": _image(p.single_sheet),
+            "clutter": _image(p.clutter_sheet),
+            "maskrcnn_loss": _image(p.maskrcnn_loss_curve),
+            "maskrcnn_overlays": _image(p.maskrcnn_overlays),
+            "slic_loss": _image(p.slic_dir / "loss_curve.png"),
+            "slic_examples": _image(p.slic_dir / "examples.png"),
+            "descriptor_loss": _image(p.descriptors_loss_curve),
+            "descriptor_cdf": _image(p.descriptors_dir / "eval_cdf.png"),
             "descriptor_images": _image(p.descriptors_dir / "descriptor_images.png"),
             "template": _image(p.templates_dir / "template.png"),
-            "pose_curves": _image(p.pose_eval_dir / "error_curves.png"), "pose_overlays": _image(p.pose_eval_dir / "overlays.png"),
+            "pose_curves": _image(p.pose_eval_dir / "error_curves.png"),
+            "pose_overlays": _image(p.pose_eval_dir / "overlays.png"),
         },
         maskrcnn_tables=_markdown(p.maskrcnn_tables),
         coco=coco,
-        slic=search, slic_rows=_slic_rows(search), report_k_star=REPORT_K_STAR,
+        slic=search,
+        slic_rows=_slic_rows(search),
+        report_k_star=REPORT_K_STAR,
         descriptors=descriptors,
-        template=template, chamfer_target_mm=TEMPLATE_CHAMFER_TARGET_MM,
+        template=template,
+        chamfer_target_mm=TEMPLATE_CHAMFER_TARGET_MM,
         pose_tables=_markdown(p.pose_eval_dir / "tables.md"),
     )
     atomic_write_text(out_path, text)

@@ -105,12 +105,17 @@ def render_clutter_train_stage(config: Config, paths: ResultPaths) -> None:
     from shoepose.synth.scenes import render_clutter_scenes
 
     obj_ids = train_object_ids(paths.single_scenes_dir, config.composite_coco.val_scene_fraction)
-    params = {"render": as_dict(config.render), "render_clutter_train": as_dict(config.render_clutter_train),
-              "obj_ids": obj_ids}
+    params = {
+        "render": as_dict(config.render),
+        "render_clutter_train": as_dict(config.render_clutter_train),
+        "obj_ids": obj_ids,
+    }
     with stage_run("render_clutter_train", config.tracking, config.profile_name, params) as run:
-        run.log_metrics(render_clutter_scenes(
-            config.render, config.render_clutter_train, paths.models_dir, paths.clutter_train_scenes_dir, obj_ids
-        ))
+        run.log_metrics(
+            render_clutter_scenes(
+                config.render, config.render_clutter_train, paths.models_dir, paths.clutter_train_scenes_dir, obj_ids
+            )
+        )
 
 
 def composite_coco_stage(config: Config, paths: ResultPaths) -> None:
@@ -123,7 +128,9 @@ def composite_coco_stage(config: Config, paths: ResultPaths) -> None:
         run.log_metrics(composite_coco(paths.single_scenes_dir, cfg, paths.coco_dir, paths.clutter_train_scenes_dir))
 
 
-def _publish_training(run, metrics: dict[str, float], losses: list[str], curve_path: Path, trained: Path, model_path: Path) -> None:
+def _publish_training(
+    run, metrics: dict[str, float], losses: list[str], curve_path: Path, trained: Path, model_path: Path
+) -> None:
     """End of a training stage: the loss curves of this run (from MLflow, so a resumed run shows the
     iterations after the resume) to ``curve_path``, the final metrics, and the finished model moved
     from its training folder to ``model_path``."""
@@ -160,12 +167,20 @@ def eval_maskrcnn_stage(config: Config, paths: ResultPaths) -> None:
     """The ``eval_maskrcnn`` rule: COCO tables on the composite val set and the clutter scenes."""
     from shoepose.segmentation.maskrcnn_eval import evaluate_maskrcnn
 
-    params = {"maskrcnn": as_dict(config.maskrcnn), "detection": as_dict(config.detection),
-              "eval_maskrcnn": as_dict(config.eval_maskrcnn)}
+    params = {
+        "maskrcnn": as_dict(config.maskrcnn),
+        "detection": as_dict(config.detection),
+        "eval_maskrcnn": as_dict(config.eval_maskrcnn),
+    }
     with stage_run("eval_maskrcnn", config.tracking, config.profile_name, params) as run:
         metrics = evaluate_maskrcnn(
-            paths.maskrcnn_model, config.maskrcnn, config.detection, config.eval_maskrcnn, paths.coco_dir / "val",
-            paths.clutter_scenes_dir, paths.maskrcnn_dir,
+            paths.maskrcnn_model,
+            config.maskrcnn,
+            config.detection,
+            config.eval_maskrcnn,
+            paths.coco_dir / "val",
+            paths.clutter_scenes_dir,
+            paths.maskrcnn_dir,
         )
         run.log_metrics(metrics)
         for name in ("coco_eval_val.json", "coco_eval_clutter.json", "shoe_free.json", "tables.md", "overlays.png"):
@@ -180,8 +195,11 @@ def slic_crops_stage(config: Config, paths: ResultPaths) -> None:
     from shoepose.segmentation.slic_crops import build_crops, write_crops
 
     crop_size, max_images, detection = config.slic.crop_size, config.slic.max_crop_images, config.detection
-    params = {"maskrcnn": as_dict(config.maskrcnn), "detection": as_dict(detection),
-              "slic": {"crop_size": crop_size, "max_crop_images": max_images}}
+    params = {
+        "maskrcnn": as_dict(config.maskrcnn),
+        "detection": as_dict(detection),
+        "slic": {"crop_size": crop_size, "max_crop_images": max_images},
+    }
     with stage_run("slic_crops", config.tracking, config.profile_name, params) as run:
         model, _ = load_maskrcnn(paths.maskrcnn_model, expected_cfg=config.maskrcnn)
         crops = build_crops(
@@ -230,10 +248,15 @@ def eval_descriptors_stage(config: Config, paths: ResultPaths) -> None:
 
     params = {"descriptors": as_dict(config.descriptors), "eval_descriptors": as_dict(config.eval_descriptors)}
     with stage_run("eval_descriptors", config.tracking, config.profile_name, params) as run:
-        run.log_metrics(evaluate_descriptors(
-            config.eval_descriptors, config.descriptors, paths.descriptors_model, paths.single_scenes_dir,
-            paths.descriptors_dir,
-        ))
+        run.log_metrics(
+            evaluate_descriptors(
+                config.eval_descriptors,
+                config.descriptors,
+                paths.descriptors_model,
+                paths.single_scenes_dir,
+                paths.descriptors_dir,
+            )
+        )
         for name in ("eval.json", "eval_cdf.png", "descriptor_images.png"):
             run.log_artifact(paths.descriptors_dir / name)
 
@@ -244,10 +267,16 @@ def fuse_template_stage(config: Config, paths: ResultPaths) -> None:
 
     params = {"fuse_template": as_dict(config.fuse_template), "descriptors": as_dict(config.descriptors)}
     with stage_run("fuse_template", config.tracking, config.profile_name, params) as run:
-        run.log_metrics(fuse_template(
-            config.fuse_template, config.descriptors, paths.single_scenes_dir, paths.descriptors_model,
-            paths.models_dir, paths.templates_dir,
-        ))
+        run.log_metrics(
+            fuse_template(
+                config.fuse_template,
+                config.descriptors,
+                paths.single_scenes_dir,
+                paths.descriptors_model,
+                paths.models_dir,
+                paths.templates_dir,
+            )
+        )
         for name in ("template.ply", "descriptors.npy", "template.json", "template.png"):
             run.log_artifact(paths.templates_dir / name)
 
@@ -259,15 +288,34 @@ def estimate_poses_stage(config: Config, paths: ResultPaths, workers: int = 1) -
     """
     from shoepose.pose.pipeline import estimate_poses
 
-    params = {"estimate_poses": as_dict(config.estimate_poses), "registration": as_dict(config.registration),
-              "maskrcnn": as_dict(config.maskrcnn), "detection": as_dict(config.detection),
-              "slic": as_dict(config.slic), "descriptors": as_dict(config.descriptors), "workers": workers}
+    params = {
+        "estimate_poses": as_dict(config.estimate_poses),
+        "registration": as_dict(config.registration),
+        "maskrcnn": as_dict(config.maskrcnn),
+        "detection": as_dict(config.detection),
+        "slic": as_dict(config.slic),
+        "descriptors": as_dict(config.descriptors),
+        "workers": workers,
+    }
     with stage_run("estimate_poses", config.tracking, config.profile_name, params) as run:
-        run.log_metrics(estimate_poses(
-            config.estimate_poses, config.registration, config.maskrcnn, config.detection, config.slic,
-            config.descriptors, paths.clutter_scenes_dir, paths.single_scenes_dir, paths.maskrcnn_model,
-            paths.slic_search, paths.descriptors_model, paths.templates_dir, paths.poses_dir, workers,
-        ))
+        run.log_metrics(
+            estimate_poses(
+                config.estimate_poses,
+                config.registration,
+                config.maskrcnn,
+                config.detection,
+                config.slic,
+                config.descriptors,
+                paths.clutter_scenes_dir,
+                paths.single_scenes_dir,
+                paths.maskrcnn_model,
+                paths.slic_search,
+                paths.descriptors_model,
+                paths.templates_dir,
+                paths.poses_dir,
+                workers,
+            )
+        )
         run.log_artifact(paths.poses_dir / "summary.json")
 
 
@@ -275,14 +323,28 @@ def evaluate_poses_stage(config: Config, paths: ResultPaths) -> None:
     """The ``evaluate_poses`` rule: the ablation tables, Table III, error curves and overlays."""
     from shoepose.evaluation.evaluate_poses import evaluate_poses
 
-    params = {"evaluate_poses": as_dict(config.evaluate_poses), "estimate_poses": as_dict(config.estimate_poses),
-              "registration": as_dict(config.registration)}
+    params = {
+        "evaluate_poses": as_dict(config.evaluate_poses),
+        "estimate_poses": as_dict(config.estimate_poses),
+        "registration": as_dict(config.registration),
+    }
     with stage_run("evaluate_poses", config.tracking, config.profile_name, params) as run:
-        run.log_metrics(evaluate_poses(
-            config.evaluate_poses, config.estimate_poses, config.registration, config.descriptors, paths.poses_dir,
-            paths.clutter_scenes_dir, paths.models_dir, paths.models_info, paths.single_scenes_dir,
-            paths.descriptors_model, paths.templates_dir, paths.pose_eval_dir,
-        ))
+        run.log_metrics(
+            evaluate_poses(
+                config.evaluate_poses,
+                config.estimate_poses,
+                config.registration,
+                config.descriptors,
+                paths.poses_dir,
+                paths.clutter_scenes_dir,
+                paths.models_dir,
+                paths.models_info,
+                paths.single_scenes_dir,
+                paths.descriptors_model,
+                paths.templates_dir,
+                paths.pose_eval_dir,
+            )
+        )
         for name in ("pose_metrics.json", "tables.md", "error_curves.png", "overlays.png"):
             run.log_artifact(paths.pose_eval_dir / name)
 

@@ -77,8 +77,15 @@ def models_sheet(meshes: dict[int, ObjectMesh], path: Path, image_size: int = 25
     """Each model of the class rendered upright on a plain table from a three-quarter view."""
     from shoepose.synth.renderer import Light, PlacedObject, SceneRenderer
 
-    camera = PinholeCamera(image_size, image_size, image_size * 1.1, image_size * 1.1, (image_size - 1) / 2, (image_size - 1) / 2)
-    light = Light(direction_world=np.array([0.3, -0.4, 0.87]) / np.linalg.norm([0.3, -0.4, 0.87]), intensity=0.8, ambient=0.35, shadows=True)
+    camera = PinholeCamera(
+        image_size, image_size, image_size * 1.1, image_size * 1.1, (image_size - 1) / 2, (image_size - 1) / 2
+    )
+    light = Light(
+        direction_world=np.array([0.3, -0.4, 0.87]) / np.linalg.norm([0.3, -0.4, 0.87]),
+        intensity=0.8,
+        ambient=0.35,
+        shadows=True,
+    )
     tiles = []
     for obj_id, mesh in sorted(meshes.items()):
         T_world_object = make_transform(np.eye(3), [0.0, 0.0, -mesh.aabb_min_m[2]])
@@ -171,5 +178,7 @@ def descriptors_to_colour(descriptors: np.ndarray) -> np.ndarray:
         flat = centred @ basis[:3].T
     low, high = np.percentile(flat, [1, 99], axis=0)
     colour = np.ones((len(described), 3))
-    colour[described] = np.pad(np.clip((flat - low) / np.where(high > low, high - low, 1.0), 0, 1), ((0, 0), (0, 3 - flat.shape[1])))
+    colour[described] = np.pad(
+        np.clip((flat - low) / np.where(high > low, high - low, 1.0), 0, 1), ((0, 0), (0, 3 - flat.shape[1]))
+    )
     return colour.reshape(values.shape[:-1] + (3,))

@@ -70,14 +70,16 @@ def crop_coordinates(values: np.ndarray, box: tuple[float, float, float], size: 
     """The (size, size, C) float32 crop of the (H, W, C) float32 ``values`` in ``box``, each crop pixel
     the value of its nearest image pixel (never a blend across a silhouette), NaN outside the image."""
     return cv2.warpAffine(
-        values, _image_to_crop_affine(box, size), (size, size), flags=cv2.INTER_NEAREST,
-        borderMode=cv2.BORDER_CONSTANT, borderValue=(np.nan,) * 4,
+        values,
+        _image_to_crop_affine(box, size),
+        (size, size),
+        flags=cv2.INTER_NEAREST,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=(np.nan,) * 4,
     )
 
 
-def crop_to_image(
-    crop_values: np.ndarray, box: tuple[float, float, float], image_shape: tuple[int, int]
-) -> np.ndarray:
+def crop_to_image(crop_values: np.ndarray, box: tuple[float, float, float], image_shape: tuple[int, int]) -> np.ndarray:
     """(H, W, D) float32: the (size, size, D) ``crop_values`` sampled back at every image pixel of ``box``
     (bilinearly), NaN at the pixels outside it."""
     size, dim = crop_values.shape[0], crop_values.shape[2]
@@ -92,9 +94,18 @@ def crop_to_image(
     crop_uv = image_to_crop(np.stack([u.ravel(), v.ravel()], axis=1), box, size).astype(np.float32)
     map_u = crop_uv[:, 0].reshape(u.shape)
     map_v = crop_uv[:, 1].reshape(u.shape)
-    sampled = np.stack([
-        cv2.remap(np.ascontiguousarray(crop_values[..., d]), map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        for d in range(dim)
-    ], axis=-1)
-    out[v_lo:v_hi + 1, u_lo:u_hi + 1] = sampled
+    sampled = np.stack(
+        [
+            cv2.remap(
+                np.ascontiguousarray(crop_values[..., d]),
+                map_u,
+                map_v,
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REPLICATE,
+            )
+            for d in range(dim)
+        ],
+        axis=-1,
+    )
+    out[v_lo : v_hi + 1, u_lo : u_hi + 1] = sampled
     return out

@@ -96,7 +96,12 @@ class _Views:
 
 
 def best_match_errors(
-    descriptors_a: np.ndarray, descriptors_b: np.ndarray, uv_a: np.ndarray, uv_b: np.ndarray, camera_b, depth_b_m: np.ndarray
+    descriptors_a: np.ndarray,
+    descriptors_b: np.ndarray,
+    uv_a: np.ndarray,
+    uv_b: np.ndarray,
+    camera_b,
+    depth_b_m: np.ndarray,
 ) -> MatchErrors:
     """The errors of the best matches in B of the descriptors of A at ``uv_a`` (M, 2) int.
 
@@ -111,7 +116,9 @@ def best_match_errors(
         )
     flat_b = torch.from_numpy(descriptors_b.reshape(-1, dim))
     queries = torch.from_numpy(np.ascontiguousarray(descriptors_a[uv_a[:, 1], uv_a[:, 0]]))
-    distances = torch.cdist(queries, flat_b).nan_to_num_(nan=torch.inf)  # (M, H * W); B's undescribed pixels never match
+    distances = torch.cdist(queries, flat_b).nan_to_num_(
+        nan=torch.inf
+    )  # (M, H * W); B's undescribed pixels never match
     best = distances.argmin(dim=1).numpy()
     best_uv = np.stack([best % width, best // width], axis=1)
     true_distance = distances[torch.arange(len(uv_b)), torch.from_numpy(uv_b[:, 1] * width + uv_b[:, 0])]
@@ -131,8 +138,13 @@ def best_match_errors(
 
 
 def cross_instance_matches(
-    coords_a_m: np.ndarray, mask_a: np.ndarray, coords_b_m: np.ndarray, mask_b: np.ndarray,
-    num_samples: int, max_distance_m: float, rng: np.random.Generator,
+    coords_a_m: np.ndarray,
+    mask_a: np.ndarray,
+    coords_b_m: np.ndarray,
+    mask_b: np.ndarray,
+    num_samples: int,
+    max_distance_m: float,
+    rng: np.random.Generator,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Ground-truth matches between views of two different shoes: (uv_a, uv_b), each (N, 2) int.
 
@@ -163,7 +175,9 @@ def _far_pair(scene: DonScene, min_motion_m: float, rng: np.random.Generator) ->
     return indices[i], indices[j]
 
 
-def _within_scene(views: _Views, val: list[Path], cfg: EvalDescriptorsConfig, descriptors: DescriptorsConfig, rng) -> MatchErrors:
+def _within_scene(
+    views: _Views, val: list[Path], cfg: EvalDescriptorsConfig, descriptors: DescriptorsConfig, rng
+) -> MatchErrors:
     errors = []
     for p in tqdm(range(cfg.pairs), desc="eval_descriptors within scene", unit="pair"):
         scene_dir = val[p % len(val)]
@@ -171,14 +185,23 @@ def _within_scene(views: _Views, val: list[Path], cfg: EvalDescriptorsConfig, de
         a, b = _far_pair(scene, descriptors.min_camera_motion_m, rng)
         depth_a, depth_b = scene.depth_m(a), scene.depth_m(b)
         uv_a, uv_b = find_matches(
-            scene.camera, depth_a, scene.frames[a].T_world_camera, views.exact_mask(scene_dir, a),
-            scene.camera, depth_b, scene.frames[b].T_world_camera,
-            cfg.matches_per_pair, descriptors.occlusion_margin_m, rng,
+            scene.camera,
+            depth_a,
+            scene.frames[a].T_world_camera,
+            views.exact_mask(scene_dir, a),
+            scene.camera,
+            depth_b,
+            scene.frames[b].T_world_camera,
+            cfg.matches_per_pair,
+            descriptors.occlusion_margin_m,
+            rng,
         )
         if len(uv_a):
-            errors.append(best_match_errors(
-                views.descriptors(scene_dir, a), views.descriptors(scene_dir, b), uv_a, uv_b, scene.camera, depth_b
-            ))
+            errors.append(
+                best_match_errors(
+                    views.descriptors(scene_dir, a), views.descriptors(scene_dir, b), uv_a, uv_b, scene.camera, depth_b
+                )
+            )
     return _concatenate(errors)
 
 
@@ -195,22 +218,35 @@ def _across_instances(
         a = int(rng.choice(sorted(views.scene(scene_a).frames)))
         b = int(rng.choice(sorted(views.scene(scene_b).frames)))
         uv_a, uv_b = cross_instance_matches(
-            views.object_coords_m(scene_a, a), views.exact_mask(scene_a, a),
-            views.object_coords_m(scene_b, b), views.exact_mask(scene_b, b),
-            cfg.matches_per_pair, cfg.max_cross_instance_distance_m, rng,
+            views.object_coords_m(scene_a, a),
+            views.exact_mask(scene_a, a),
+            views.object_coords_m(scene_b, b),
+            views.exact_mask(scene_b, b),
+            cfg.matches_per_pair,
+            cfg.max_cross_instance_distance_m,
+            rng,
         )
         if len(uv_a):
             target = views.scene(scene_b)
-            errors.append(best_match_errors(
-                views.descriptors(scene_a, a), views.descriptors(scene_b, b), uv_a, uv_b, target.camera, target.depth_m(b)
-            ))
+            errors.append(
+                best_match_errors(
+                    views.descriptors(scene_a, a),
+                    views.descriptors(scene_b, b),
+                    uv_a,
+                    uv_b,
+                    target.camera,
+                    target.depth_m(b),
+                )
+            )
     return _concatenate(errors)
 
 
 def _concatenate(errors: list[MatchErrors]) -> MatchErrors:
     if not errors:
         return MatchErrors(np.zeros(0), np.zeros(0), np.zeros(0))
-    return MatchErrors(*(np.concatenate([getattr(e, name) for e in errors]) for name in ("pixel", "cm_3d", "fraction_closer")))
+    return MatchErrors(
+        *(np.concatenate([getattr(e, name) for e in errors]) for name in ("pixel", "cm_3d", "fraction_closer"))
+    )
 
 
 def summarise(errors: MatchErrors) -> dict[str, float]:
@@ -236,15 +272,24 @@ def cdf_figure(errors: dict[str, MatchErrors], path: Path, baseline: dict[str, M
     """DON's plots: the cumulative distribution of each error, one line per kind of pair; the
     ``baseline`` network's errors, when given, dashed in the same colour."""
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    panels = (("pixel", "pixel error (px)"), ("cm_3d", "3-D error (cm)"), ("fraction_closer", "fraction false positives"))
+    panels = (
+        ("pixel", "pixel error (px)"),
+        ("cm_3d", "3-D error (cm)"),
+        ("fraction_closer", "fraction false positives"),
+    )
     curves = [(kind, kind_errors, "-", "") for kind, kind_errors in errors.items()]
     curves += [(kind, kind_errors, "--", "baseline ") for kind, kind_errors in (baseline or {}).items()]
     for ax, (name, label) in zip(axes, panels):
         for kind, kind_errors, style, prefix in curves:
             values = np.sort(getattr(kind_errors, name)[np.isfinite(getattr(kind_errors, name))])
             if len(values):
-                ax.plot(values, np.arange(1, len(values) + 1) / len(values), style, color=f"C{KINDS.index(kind)}",
-                        label=f"{prefix}{kind} ({len(values)})")
+                ax.plot(
+                    values,
+                    np.arange(1, len(values) + 1) / len(values),
+                    style,
+                    color=f"C{KINDS.index(kind)}",
+                    label=f"{prefix}{kind} ({len(values)})",
+                )
         ax.set_xlabel(label)
         ax.set_ylabel("fraction of matches")
         ax.set_ylim(0, 1)
@@ -269,7 +314,7 @@ def descriptor_images_figure(views: _Views, val: list[Path], count: int, path: P
     for column, ((scene_dir, index), colour, descriptors) in enumerate(zip(picks, colours, descriptor_images)):
         rgb = views.scene(scene_dir).rgb(index)
         rows, cols = np.nonzero(np.isfinite(descriptors).all(axis=2))  # a crop network's box; else the image
-        window = np.s_[rows.min():rows.max() + 1, cols.min():cols.max() + 1]
+        window = np.s_[rows.min() : rows.max() + 1, cols.min() : cols.max() + 1]
         rgb, colour = rgb[window], colour[window]
         axes[0, column].imshow(rgb)
         axes[0, column].set_title(f"{scene_dir.name} #{index}", fontsize=7)

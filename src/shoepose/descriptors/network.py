@@ -66,8 +66,14 @@ class DenseDescriptorNet(nn.Module):
     """
 
     def __init__(
-        self, backbone: str, descriptor_dim: int, decoder: str = "dilated", crop_size: int = 0,
-        object_coordinates: bool = False, trunk_norm: str = "batch_norm", pretrained: bool = False,
+        self,
+        backbone: str,
+        descriptor_dim: int,
+        decoder: str = "dilated",
+        crop_size: int = 0,
+        object_coordinates: bool = False,
+        trunk_norm: str = "batch_norm",
+        pretrained: bool = False,
         trainable_layers: int = 5,
     ) -> None:
         super().__init__()
@@ -85,7 +91,11 @@ class DenseDescriptorNet(nn.Module):
             self.body = EfficientNetLiteTrunk(backbone, pretrained, FPN_STRIDES, trainable_layers, trunk_norm)
             widths, mean, std = self.body.channels, INPUT_MEAN, INPUT_STD
         else:
-            resnet = _dilated_resnet(backbone) if decoder == "dilated" else getattr(torchvision.models, backbone)(weights=None)
+            resnet = (
+                _dilated_resnet(backbone)
+                if decoder == "dilated"
+                else getattr(torchvision.models, backbone)(weights=None)
+            )
             self.body = _ResNetBody(resnet, all_strides=decoder == "fpn")
             widths = [planes * resnet.layer1[0].expansion for planes in (128, 256, 512)]  # layers 2-4
         if decoder == "dilated":
@@ -120,7 +130,14 @@ class _ResNetBody(nn.Sequential):
 
     def __init__(self, resnet: torchvision.models.ResNet, all_strides: bool) -> None:
         super().__init__(
-            resnet.conv1, resnet.bn1, resnet.relu, resnet.maxpool, resnet.layer1, resnet.layer2, resnet.layer3, resnet.layer4
+            resnet.conv1,
+            resnet.bn1,
+            resnet.relu,
+            resnet.maxpool,
+            resnet.layer1,
+            resnet.layer2,
+            resnet.layer3,
+            resnet.layer4,
         )
         self.all_strides = all_strides
 
@@ -177,9 +194,14 @@ def _network(cfg: dict[str, Any], pretrained: bool) -> DenseDescriptorNet:
     ImageNet weights loaded with ``pretrained``. A trunk that started from ImageNet keeps its batch
     norms frozen, so a stored network is rebuilt with frozen ones whenever its weights were ``imagenet``."""
     return DenseDescriptorNet(
-        cfg["backbone"], cfg["descriptor_dim"], cfg["decoder"], cfg["crop_size"], cfg["object_coordinates"],
+        cfg["backbone"],
+        cfg["descriptor_dim"],
+        cfg["decoder"],
+        cfg["crop_size"],
+        cfg["object_coordinates"],
         trunk_norm="frozen_batch_norm" if cfg["weights"] == IMAGENET else "batch_norm",
-        pretrained=pretrained, trainable_layers=cfg["trainable_layers"],
+        pretrained=pretrained,
+        trainable_layers=cfg["trainable_layers"],
     )
 
 
@@ -194,7 +216,10 @@ def _load_backbone(model: DenseDescriptorNet, path: Path) -> None:
             mapped[f"{names[prefix]}.{rest}"] = value
     target = model.body.state_dict()
     if set(mapped) != set(target) or any(mapped[k].shape != v.shape for k, v in target.items()):
-        raise DataFileError(path, f"expected a torchvision ImageNet {type(model).__name__} backbone state dict matching the configured ResNet")
+        raise DataFileError(
+            path,
+            f"expected a torchvision ImageNet {type(model).__name__} backbone state dict matching the configured ResNet",
+        )
     model.body.load_state_dict(mapped)
 
 
@@ -223,10 +248,13 @@ def load_descriptor_net(path: Path, expected_cfg: DescriptorsConfig | None = Non
     if expected_cfg is not None:
         differing = [
             f"{key} (file {config[key]!r}, config {getattr(expected_cfg, key)!r})"
-            for key in ARCHITECTURE_KEYS if config[key] != getattr(expected_cfg, key)
+            for key in ARCHITECTURE_KEYS
+            if config[key] != getattr(expected_cfg, key)
         ]
         if differing:
-            raise DataFileError(path, f"descriptor network was trained with another architecture: {', '.join(differing)}")
+            raise DataFileError(
+                path, f"descriptor network was trained with another architecture: {', '.join(differing)}"
+            )
     model = _network(config, pretrained=False)
     try:
         model.load_state_dict(state)
@@ -262,7 +290,9 @@ def compute_descriptors(model: DenseDescriptorNet, rgb: np.ndarray, mask: np.nda
         if mask is None:
             raise ValueError(f"mask: a network trained on {model.crop_size}-pixel object crops needs the object's mask")
         if mask.shape != rgb.shape[:2] or mask.dtype != bool:
-            raise ValueError(f"mask: expected a {rgb.shape[:2]} bool array (the image's size), got {mask.shape} {mask.dtype}")
+            raise ValueError(
+                f"mask: expected a {rgb.shape[:2]} bool array (the image's size), got {mask.shape} {mask.dtype}"
+            )
         if not mask.any():
             return np.full(mask.shape + (model.head.out_channels,), np.nan, dtype=np.float32)
         box = mask_box(mask)

@@ -83,8 +83,8 @@ from torch import nn
 from tqdm import tqdm
 
 from shoepose.checkpoints import resume_checkpoint, save_checkpoint
-from shoepose.devices import start_distributed, torch_device
 from shoepose.config import DescriptorsConfig, PairMixConfig
+from shoepose.descriptors.coordinate_loss import object_coordinate_loss
 from shoepose.descriptors.correspondences import (
     find_matches,
     flat_index,
@@ -92,11 +92,11 @@ from shoepose.descriptors.correspondences import (
     sample_cross_object_pairs,
     sample_non_matches,
 )
-from shoepose.descriptors.coordinate_loss import object_coordinate_loss
 from shoepose.descriptors.crops import crop_coordinates, crop_image, image_to_crop, jittered_box, mask_box
 from shoepose.descriptors.loss import LOSS_NAMES, pixelwise_contrastive_loss
 from shoepose.descriptors.network import build_descriptor_net, save_descriptor_net
 from shoepose.descriptors.scenes import object_id_of, split_scenes
+from shoepose.devices import start_distributed, torch_device
 from shoepose.errors import ConfigError, DataFileError
 from shoepose.imagenet_backbone import imagenet_record
 from shoepose.io.don import GROUND_TRUTH_DIR, DonScene, object_coords_name, read_don_scene
@@ -173,7 +173,8 @@ class TrainingScenes:
             path = don.scene_dir / GROUND_TRUTH_DIR / object_coords_name(index)
             if not path.is_file():
                 raise DataFileError(
-                    path, "missing: descriptors.object_coordinates = true trains on the renderer's object "
+                    path,
+                    "missing: descriptors.object_coordinates = true trains on the renderer's object "
                     "coordinates of every frame; set it to false for scenes without them",
                 )
             coords = read_object_coords(path)
@@ -276,8 +277,16 @@ def _views_with_matches(
         i, j = pick_frame_pair(scenes.T_world_cameras[scene], cfg.min_camera_motion_m, rng)
         a, b = scenes.frame(scene, i), scenes.frame(scene, j)
         uv_a, uv_b = find_matches(
-            camera, a.depth_m, a.T_world_camera, a.mask, camera, b.depth_m, b.T_world_camera,
-            num_samples, cfg.occlusion_margin_m, rng,
+            camera,
+            a.depth_m,
+            a.T_world_camera,
+            a.mask,
+            camera,
+            b.depth_m,
+            b.T_world_camera,
+            num_samples,
+            cfg.occlusion_margin_m,
+            rng,
         )
         on_b = b.mask[uv_b[:, 1], uv_b[:, 0]]
         if on_b.any() or num_samples == 0:
@@ -365,8 +374,13 @@ def within_scene_pair(scenes: TrainingScenes, cfg: DescriptorsConfig, rng: np.ra
     a, b, uv_a, uv_b = _views_with_matches(scenes, scene, cfg, cfg.matches_per_pair, rng)
     width = scenes.width
     pair = TrainingPair(
-        "within_scene", a.rgb, b.rgb, (flat_index(uv_a, width), flat_index(uv_b, width)),
-        _non_matches(uv_a, uv_b, b.mask, width, cfg, rng), a.object_coords_m, b.object_coords_m,
+        "within_scene",
+        a.rgb,
+        b.rgb,
+        (flat_index(uv_a, width), flat_index(uv_b, width)),
+        _non_matches(uv_a, uv_b, b.mask, width, cfg, rng),
+        a.object_coords_m,
+        b.object_coords_m,
     )
     return _augmented(pair, a.mask, b.mask, cfg, rng)
 
@@ -412,8 +426,13 @@ def synthetic_multi_object_pair(
     top_to_base = sample_cross_object_pairs(pasted_1, a2.mask & ~pasted_2, num_cross - num_cross // 2, rng)
     non_matches["cross_object"] = tuple(np.concatenate(side) for side in zip(base_to_top, top_to_base))
     pair = TrainingPair(
-        "synthetic_multi_object", rgb_1, rgb_2, (flat_index(uv_1, width), flat_index(uv_2, width)), non_matches,
-        coords_1, coords_2,
+        "synthetic_multi_object",
+        rgb_1,
+        rgb_2,
+        (flat_index(uv_1, width), flat_index(uv_2, width)),
+        non_matches,
+        coords_1,
+        coords_2,
     )
     return _augmented(pair, union_1, union_2, cfg, rng)
 
@@ -505,12 +524,16 @@ def train_descriptors(
 
 
 def _pair_loss(
-    descriptors_a: torch.Tensor, descriptors_b: torch.Tensor, pair: TrainingPair, cfg: DescriptorsConfig,
+    descriptors_a: torch.Tensor,
+    descriptors_b: torch.Tensor,
+    pair: TrainingPair,
+    cfg: DescriptorsConfig,
     device: torch.device,
 ) -> dict[str, torch.Tensor]:
     """The loss terms of one pair (module docstring), its arrays moved to ``device``: those of
     :func:`pixelwise_contrastive_loss` on the first ``descriptor_dim`` channels, and with
     ``object_coordinates`` the coordinate term on the others (its weighted value in ``loss``)."""
+
     def tensor(index: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(index).to(device)
 
@@ -562,7 +585,13 @@ def _train(
     checkpoint_path = out_dir / CHECKPOINT_NAME
     if checkpoint_path.exists():
         start = resume_checkpoint(
-            checkpoint_path, dataclasses.asdict(cfg), RESUME_FREE_KEYS, model, optimizer, scheduler, "descriptor training"
+            checkpoint_path,
+            dataclasses.asdict(cfg),
+            RESUME_FREE_KEYS,
+            model,
+            optimizer,
+            scheduler,
+            "descriptor training",
         )
         log.info("%s: resuming at iteration %d of %d", checkpoint_path, start, cfg.iterations)
     trained: nn.Module = model
@@ -572,8 +601,12 @@ def _train(
         device_ids = [device.index] if device.type == "cuda" else None
         trained = nn.parallel.DistributedDataParallel(model, device_ids=device_ids)
     loader = torch.utils.data.DataLoader(  # its own generator: starting it leaves the torch RNG alone
-        _IterationPairs(scenes, cfg, start, rank, world), batch_size=None, shuffle=False,
-        num_workers=cfg.num_workers, collate_fn=_as_list, generator=torch.Generator().manual_seed(cfg.seed),
+        _IterationPairs(scenes, cfg, start, rank, world),
+        batch_size=None,
+        shuffle=False,
+        num_workers=cfg.num_workers,
+        collate_fn=_as_list,
+        generator=torch.Generator().manual_seed(cfg.seed),
     )
     recent: list[dict[str, float]] = []
     match_counts = torch.zeros(2, dtype=torch.float64)  # matches, pairs that have matches
@@ -584,8 +617,7 @@ def _train(
         images = torch.from_numpy(np.stack([rgb for pair in pairs for rgb in (pair.rgb_a, pair.rgb_b)])).to(device)
         descriptors = trained(images.permute(0, 3, 1, 2).float().div_(255))
         losses = [
-            _pair_loss(descriptors[2 * k], descriptors[2 * k + 1], pair, cfg, device)
-            for k, pair in enumerate(pairs)
+            _pair_loss(descriptors[2 * k], descriptors[2 * k + 1], pair, cfg, device) for k, pair in enumerate(pairs)
         ]
         loss = torch.stack([terms["loss"] for terms in losses]).mean()
         if not torch.isfinite(loss):

@@ -61,7 +61,9 @@ ADDS_POINTS = 1000  # model vertices used for ADD-S (every k-th)
 MASK_COMPARISONS = (("maskrcnn_slic", "maskrcnn"), ("maskrcnn", "none"), ("gt", "maskrcnn_slic"))
 
 
-def model_points_and_diameters(models_dir: Path, models_info_path: Path) -> tuple[dict[int, np.ndarray], dict[int, float]]:
+def model_points_and_diameters(
+    models_dir: Path, models_info_path: Path
+) -> tuple[dict[int, np.ndarray], dict[int, float]]:
     """Per obj_id, up to about ``ADDS_POINTS`` mesh vertices (N, 3) metres for ADD-S, and the diameter in metres."""
     meshes = load_objects(Path(models_dir))
     info = read_json(models_info_path)
@@ -73,18 +75,32 @@ def model_points_and_diameters(models_dir: Path, models_info_path: Path) -> tupl
 def ablation_markdown(rows: dict[str, dict]) -> str:
     """The ablation as a Markdown table, one row per combination."""
     head = ["combination", "instances"] + [f"{t.deg:g} deg, {t.cm:g} cm" for t in THRESHOLDS]
-    head += [f"{HEADLINE.deg:g} deg, {HEADLINE.cm:g} cm (visible >= {MIN_VISIBLE:g})", "ADD-S < 0.1 d",
-             "median deg", "median cm", "s / image"]
-    lines = ["## Pose estimation on the clutter scenes: success rates", "",
-             "BOP's rule: of each image's estimates the n best-scoring count (n: its shoes), matched greedily by score, "
-             "each to a free shoe it fits within the criterion; medians are of the errors matched without a criterion.", "",
-             "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    head += [
+        f"{HEADLINE.deg:g} deg, {HEADLINE.cm:g} cm (visible >= {MIN_VISIBLE:g})",
+        "ADD-S < 0.1 d",
+        "median deg",
+        "median cm",
+        "s / image",
+    ]
+    lines = [
+        "## Pose estimation on the clutter scenes: success rates",
+        "",
+        "BOP's rule: of each image's estimates the n best-scoring count (n: its shoes), matched greedily by score, "
+        "each to a free shoe it fits within the criterion; medians are of the errors matched without a criterion.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + " --- |" * len(head),
+    ]
     for name, row in rows.items():
         every, visible = row["all"], row[f"visible_{MIN_VISIBLE:g}"]
         cells = [name, f"{every['instances']:.0f}"] + [f"{every['success_' + t.name]:.3f}" for t in THRESHOLDS]
-        cells += [f"{visible['success_' + HEADLINE.name]:.3f}", f"{every['success_adds_0.1d']:.3f}",
-                  f"{every['median_rotation_error_deg']:.1f}", f"{every['median_translation_error_cm']:.1f}",
-                  f"{row['seconds_per_image']:.2f}"]
+        cells += [
+            f"{visible['success_' + HEADLINE.name]:.3f}",
+            f"{every['success_adds_0.1d']:.3f}",
+            f"{every['median_rotation_error_deg']:.1f}",
+            f"{every['median_translation_error_cm']:.1f}",
+            f"{row['seconds_per_image']:.2f}",
+        ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -109,16 +125,25 @@ def error_curves_figure(results: dict[str, list[InstanceResult]], path: Path) ->
 
 
 def overlays_figure(
-    name: str, estimates_csv: Path, clutter_dir: Path, template_points_m: np.ndarray, T_template_model: np.ndarray,
-    model_points_m: dict[int, np.ndarray], count: int, path: Path,
+    name: str,
+    estimates_csv: Path,
+    clutter_dir: Path,
+    template_points_m: np.ndarray,
+    T_template_model: np.ndarray,
+    model_points_m: dict[int, np.ndarray],
+    count: int,
+    path: Path,
 ) -> None:
     """For ``count`` images: the template at each estimated pose and fitted scale (left) and the true
     meshes (right), projected onto the RGB image; the report's Figures 11 and 12 in 2-D."""
     estimates = read_bop_results(estimates_csv)
     keys = sorted({(e.scene_id, e.im_id) for e in estimates})[:count]
     if not keys:  # nothing estimated at all: show the first images with their truth alone
-        keys = [(int(d.name), im_id) for d in sorted(p for p in Path(clutter_dir).iterdir() if p.is_dir())
-                for im_id in read_bop_scene(d).images][:count]
+        keys = [
+            (int(d.name), im_id)
+            for d in sorted(p for p in Path(clutter_dir).iterdir() if p.is_dir())
+            for im_id in read_bop_scene(d).images
+        ][:count]
     fig, axes = plt.subplots(len(keys), 2, figsize=(8, 3.1 * len(keys)), squeeze=False)
     palette = plt.get_cmap("tab10")
     template_points_model_m = transform_points(invert_transform(T_template_model), template_points_m)
@@ -161,18 +186,37 @@ def paired_rows(results: dict[str, list[InstanceResult]], estimate: EstimatePose
 
 def paired_markdown(rows: dict[str, dict]) -> str:
     """The paired comparisons as a Markdown table, one row per pair."""
-    head = ["a vs b", "instances", "both", "only a", "only b", "neither", "a - b", "p (McNemar)",
-            f"a - b (visible >= {MIN_VISIBLE:g})", f"p (visible >= {MIN_VISIBLE:g})"]
-    lines = [f"## Paired comparisons of mask sources: success at {HEADLINE.deg:g} deg, {HEADLINE.cm:g} cm, "
-             "instance by instance", "",
-             "p: McNemar's exact test, the chance of a split of the instances only one got right at least this "
-             "uneven if a and b succeeded equally often.", "",
-             "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    head = [
+        "a vs b",
+        "instances",
+        "both",
+        "only a",
+        "only b",
+        "neither",
+        "a - b",
+        "p (McNemar)",
+        f"a - b (visible >= {MIN_VISIBLE:g})",
+        f"p (visible >= {MIN_VISIBLE:g})",
+    ]
+    lines = [
+        f"## Paired comparisons of mask sources: success at {HEADLINE.deg:g} deg, {HEADLINE.cm:g} cm, "
+        "instance by instance",
+        "",
+        "p: McNemar's exact test, the chance of a split of the instances only one got right at least this "
+        "uneven if a and b succeeded equally often.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + " --- |" * len(head),
+    ]
     for name, row in rows.items():
         every, visible = row["all"], row[f"visible_{MIN_VISIBLE:g}"]
         cells = [name] + [f"{every[k]:.0f}" for k in ("instances", "both", "only_a", "only_b", "neither")]
-        cells += [f"{every['difference']:+.3f}", f"{every['p_mcnemar']:.3g}",
-                  f"{visible['difference']:+.3f}", f"{visible['p_mcnemar']:.3g}"]
+        cells += [
+            f"{every['difference']:+.3f}",
+            f"{every['p_mcnemar']:.3g}",
+            f"{visible['difference']:+.3f}",
+            f"{visible['p_mcnemar']:.3g}",
+        ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -196,7 +240,9 @@ def evaluate_poses(
     summary = read_json(Path(poses_dir) / "summary.json")["combinations"]
     rows, all_results = {}, {}
     for combo in combinations(estimate):
-        results = evaluate_estimates(read_bop_results(Path(poses_dir) / f"{combo.name}.csv"), Path(clutter_dir), model_points, diameters)
+        results = evaluate_estimates(
+            read_bop_results(Path(poses_dir) / f"{combo.name}.csv"), Path(clutter_dir), model_points, diameters
+        )
         all_results[combo.name] = results
         rows[combo.name] = {
             "all": success_rates(results),
@@ -213,33 +259,53 @@ def evaluate_poses(
         if source == "oracle":
             descriptor_image_of = oracle_descriptor_image
         else:
-            descriptor_image_of = network_descriptor_images(load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors))
+            descriptor_image_of = network_descriptor_images(
+                load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors)
+            )
         table3[source] = run_table3(
-            cases, descriptor_image_of, templates.registration[source], templates.T_template_model,
+            cases,
+            descriptor_image_of,
+            templates.registration[source],
+            templates.T_template_model,
             registration_for_source(registration, source),
         )
 
     paired = paired_rows(all_results, estimate)
     out_dir = Path(out_dir)
-    write_json(out_dir / "pose_metrics.json", {
-        "ablation": rows,
-        "paired": paired,
-        "table3": table3,
-        "instances": {name: results_as_records(results) for name, results in all_results.items()},
-    })
+    write_json(
+        out_dir / "pose_metrics.json",
+        {
+            "ablation": rows,
+            "paired": paired,
+            "table3": table3,
+            "instances": {name: results_as_records(results) for name, results in all_results.items()},
+        },
+    )
     refine = registration.oracle.refine.enabled
     tables = [ablation_markdown(rows), paired_markdown(paired), table3_markdown(table3, refine)]
     atomic_write_text(out_dir / "tables.md", "# Pose evaluation\n\n" + "\n".join(tables))
     error_curves_figure(all_results, out_dir / "error_curves.png")
-    shown = next((c.name for c in combinations(estimate) if c.name == "multilink-maskrcnn_slic-don"), combinations(estimate)[0].name)
-    overlays_figure(shown, Path(poses_dir) / f"{shown}.csv", Path(clutter_dir), templates.points_m[0],
-                    templates.T_template_model,
-                    model_points, cfg.overlay_images, out_dir / "overlays.png")
+    shown = next(
+        (c.name for c in combinations(estimate) if c.name == "multilink-maskrcnn_slic-don"),
+        combinations(estimate)[0].name,
+    )
+    overlays_figure(
+        shown,
+        Path(poses_dir) / f"{shown}.csv",
+        Path(clutter_dir),
+        templates.points_m[0],
+        templates.T_template_model,
+        model_points,
+        cfg.overlay_images,
+        out_dir / "overlays.png",
+    )
 
     metrics = {}
     for name, row in rows.items():
         metrics[f"{name}.success_{HEADLINE.name}"] = row["all"][f"success_{HEADLINE.name}"]
-        metrics[f"{name}.success_{HEADLINE.name}_visible_{MIN_VISIBLE:g}"] = row[f"visible_{MIN_VISIBLE:g}"][f"success_{HEADLINE.name}"]
+        metrics[f"{name}.success_{HEADLINE.name}_visible_{MIN_VISIBLE:g}"] = row[f"visible_{MIN_VISIBLE:g}"][
+            f"success_{HEADLINE.name}"
+        ]
     for name, row in paired.items():
         key = name.replace(" vs ", "_vs_")
         metrics[f"paired.{key}.difference"] = row["all"]["difference"]

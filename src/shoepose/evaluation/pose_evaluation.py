@@ -17,9 +17,9 @@ NaN when it gets none.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable, Sequence
 
 import numpy as np
 from scipy.stats import binomtest
@@ -75,7 +75,10 @@ def _pairwise(estimates: Sequence[PoseEstimate], gts: Sequence, error: Callable)
 
 
 def evaluate_estimates(
-    estimates: Sequence[PoseEstimate], clutter_dir: Path, model_points_m: dict[int, np.ndarray], diameters_m: dict[int, float]
+    estimates: Sequence[PoseEstimate],
+    clutter_dir: Path,
+    model_points_m: dict[int, np.ndarray],
+    diameters_m: dict[int, float],
 ) -> list[InstanceResult]:
     """One result per ground-truth instance of every image of every scene in ``clutter_dir``.
 
@@ -94,9 +97,13 @@ def evaluate_estimates(
             seen.add((scene_id, im_id))
             best_first = sorted(by_image.get((scene_id, im_id), []), key=lambda e: -e.score)
             image_estimates = best_first[: len(image.gts)]  # BOP: the n best-scoring of the image
-            adds = _pairwise(image_estimates, image.gts, lambda T, gt: adds_m(T, gt.T_camera_model, model_points_m[gt.obj_id]))
+            adds = _pairwise(
+                image_estimates, image.gts, lambda T, gt: adds_m(T, gt.T_camera_model, model_points_m[gt.obj_id])
+            )
             degrees = _pairwise(image_estimates, image.gts, lambda T, gt: rotation_error_deg(T, gt.T_camera_model))
-            centimetres = _pairwise(image_estimates, image.gts, lambda T, gt: translation_error_cm(T, gt.T_camera_model))
+            centimetres = _pairwise(
+                image_estimates, image.gts, lambda T, gt: translation_error_cm(T, gt.T_camera_model)
+            )
             scores = np.array([e.score for e in image_estimates])
             criteria = {t.name: (degrees < t.deg) & (centimetres < t.cm) for t in THRESHOLDS}
             diameters = np.array([diameters_m[gt.obj_id] for gt in image.gts])
@@ -106,15 +113,21 @@ def evaluate_estimates(
             nan = float("nan")
             for g, (gt, info) in enumerate(zip(image.gts, image.gt_info)):
                 e = matches.get(g)
-                results.append(InstanceResult(
-                    scene_id=scene_id, im_id=im_id, gt_index=g, obj_id=gt.obj_id, visib_fract=float(info["visib_fract"]),
-                    matched=e is not None,
-                    rotation_error_deg=float(degrees[e, g]) if e is not None else nan,
-                    translation_error_cm=float(centimetres[e, g]) if e is not None else nan,
-                    adds_m=float(adds[e, g]) if e is not None else nan,
-                    diameter_m=float(diameters_m[gt.obj_id]),
-                    successes={name: g in matched for name, matched in within.items()},
-                ))
+                results.append(
+                    InstanceResult(
+                        scene_id=scene_id,
+                        im_id=im_id,
+                        gt_index=g,
+                        obj_id=gt.obj_id,
+                        visib_fract=float(info["visib_fract"]),
+                        matched=e is not None,
+                        rotation_error_deg=float(degrees[e, g]) if e is not None else nan,
+                        translation_error_cm=float(centimetres[e, g]) if e is not None else nan,
+                        adds_m=float(adds[e, g]) if e is not None else nan,
+                        diameter_m=float(diameters_m[gt.obj_id]),
+                        successes={name: g in matched for name, matched in within.items()},
+                    )
+                )
     unknown = sorted(set(by_image) - seen)
     if unknown:
         raise DataFileError(Path(clutter_dir), f"estimates name images that are not in these scenes: {unknown[:5]}")
@@ -127,7 +140,9 @@ def success_rates(results: Sequence[InstanceResult], min_visib_fract: float = 0.
     kept = [r for r in results if r.visib_fract >= min_visib_fract]
     rates: dict[str, float] = {"instances": float(len(kept))}
     for threshold in THRESHOLDS:
-        rates[f"success_{threshold.name}"] = float(np.mean([r.success(threshold) for r in kept])) if kept else float("nan")
+        rates[f"success_{threshold.name}"] = (
+            float(np.mean([r.success(threshold) for r in kept])) if kept else float("nan")
+        )
     rates[f"success_{ADDS_SUCCESS}"] = float(np.mean([r.adds_success() for r in kept])) if kept else float("nan")
     matched = [r for r in kept if r.matched]
     rates["matched"] = float(len(matched))
@@ -156,7 +171,9 @@ def mcnemar_exact_p(only_a: int, only_b: int) -> float:
 
 
 def paired_comparison(
-    a: Sequence[InstanceResult], b: Sequence[InstanceResult], threshold: SuccessThreshold = HEADLINE,
+    a: Sequence[InstanceResult],
+    b: Sequence[InstanceResult],
+    threshold: SuccessThreshold = HEADLINE,
     min_visib_fract: float = 0.0,
 ) -> dict[str, float]:
     """Success of two combinations on the same instances (each instance at least ``min_visib_fract``
@@ -166,6 +183,7 @@ def paired_comparison(
     ``a`` and ``b`` must score the same ground-truth instances (two results of
     :func:`evaluate_estimates` on one set of scenes), else ValueError.
     """
+
     def by_instance(results: Sequence[InstanceResult]) -> dict[tuple[int, int, int], InstanceResult]:
         return {(r.scene_id, r.im_id, r.gt_index): r for r in results if r.visib_fract >= min_visib_fract}
 
@@ -179,8 +197,11 @@ def paired_comparison(
     only_a, only_b = int(np.sum(success_a & ~success_b)), int(np.sum(~success_a & success_b))
     n = len(success_a)
     return {
-        "instances": float(n), "both": float(np.sum(success_a & success_b)), "only_a": float(only_a),
-        "only_b": float(only_b), "neither": float(np.sum(~success_a & ~success_b)),
+        "instances": float(n),
+        "both": float(np.sum(success_a & success_b)),
+        "only_a": float(only_a),
+        "only_b": float(only_b),
+        "neither": float(np.sum(~success_a & ~success_b)),
         "difference": float(success_a.mean() - success_b.mean()) if n else float("nan"),
         "p_mcnemar": mcnemar_exact_p(only_a, only_b),
     }

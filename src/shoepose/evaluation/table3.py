@@ -16,9 +16,9 @@ threshold (10 deg, 2 cm) of the object frame.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -58,10 +58,17 @@ def select_cases(clutter_dir: Path, cfg: EvaluatePosesConfig) -> list[Table3Case
                 if low <= info["visib_fract"] <= high and info["px_count_visib"] > 0:
                     x, y, w, h = info["bbox_visib"]
                     c = cfg.table3_context_px
-                    box = (max(0, x - c), max(0, y - c), min(image.camera.width, x + w + 1 + c), min(image.camera.height, y + h + 1 + c))
+                    box = (
+                        max(0, x - c),
+                        max(0, y - c),
+                        min(image.camera.width, x + w + 1 + c),
+                        min(image.camera.height, y + h + 1 + c),
+                    )
                     candidates.append(Table3Case(scene_dir, im_id, g, float(info["visib_fract"]), box))
     rng = np.random.default_rng(cfg.seed)
-    picks = rng.choice(len(candidates), size=min(cfg.table3_views, len(candidates)), replace=False) if candidates else []
+    picks = (
+        rng.choice(len(candidates), size=min(cfg.table3_views, len(candidates)), replace=False) if candidates else []
+    )
     return [candidates[i] for i in sorted(picks)]
 
 
@@ -127,8 +134,9 @@ def run_table3(
         image = scene.images[case.im_id]
         region = observed_region(scene, case)
         view = DepthView(image.camera, scene.depth_m(case.im_id))
-        observation = observe(image.camera, view.depth_m, region,
-                              descriptor_image_of(scene, case.im_id, region), registration)
+        observation = observe(
+            image.camera, view.depth_m, region, descriptor_image_of(scene, case.im_id, region), registration
+        )
         T_gt = image.gts[case.gt_index].T_camera_model
         for method in METHODS:
             results = [

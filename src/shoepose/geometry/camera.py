@@ -35,14 +35,14 @@ class PinholeCamera:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
     @classmethod
-    def from_K(cls, K: np.ndarray, width: int, height: int) -> "PinholeCamera":
+    def from_K(cls, K: np.ndarray, width: int, height: int) -> PinholeCamera:
         """A camera from a (3, 3) intrinsic matrix and the image size."""
         K = np.asarray(K, dtype=np.float64)
         if K.shape != (3, 3):
             raise ValueError(f"K: expected shape (3, 3), got {K.shape}")
         return cls(int(width), int(height), float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
 
-    def scaled(self, factor: float) -> "PinholeCamera":
+    def scaled(self, factor: float) -> PinholeCamera:
         """The same camera for an image resized by ``factor`` (pixel centres stay consistent)."""
         return PinholeCamera(
             width=round(self.width * factor),
@@ -83,8 +83,10 @@ def project_to_pixels(camera: PinholeCamera, points_camera_m: np.ndarray) -> tup
         pixels = np.rint(uv)
         inside = (
             np.isfinite(pixels).all(axis=1)
-            & (pixels[:, 0] >= 0) & (pixels[:, 0] < camera.width)
-            & (pixels[:, 1] >= 0) & (pixels[:, 1] < camera.height)
+            & (pixels[:, 0] >= 0)
+            & (pixels[:, 0] < camera.width)
+            & (pixels[:, 1] >= 0)
+            & (pixels[:, 1] < camera.height)
         )
     return np.where(inside[:, None], pixels, 0).astype(np.int64), z, inside
 
@@ -108,7 +110,9 @@ def pixel_grid(camera: PinholeCamera) -> np.ndarray:
     return np.stack([u, v], axis=-1).astype(np.float64)
 
 
-def depth_to_points(camera: PinholeCamera, depth_m: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def depth_to_points(
+    camera: PinholeCamera, depth_m: np.ndarray, mask: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Back-project a depth image (H, W) in metres to camera-frame points.
 
     Only pixels with finite positive depth (and inside ``mask`` (H, W) bool, when given) are

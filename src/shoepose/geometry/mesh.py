@@ -44,7 +44,7 @@ class ObjectMesh:
     def aabb_max_m(self) -> np.ndarray:
         return self.vertices_m.max(axis=0)
 
-    def recentred(self) -> "ObjectMesh":
+    def recentred(self) -> ObjectMesh:
         """The same mesh translated so that its bounding-box centre is the origin."""
         centre = 0.5 * (self.aabb_min_m + self.aabb_max_m)
         return ObjectMesh(self.vertices_m - centre, self.triangles, self.vertex_colors)

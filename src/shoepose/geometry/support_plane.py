@@ -22,9 +22,7 @@ FIT_POINTS = 5000  # the sample RANSAC fits to: the plane's pixels are classifie
 RANSAC_ITERATIONS = 1000  # at a 0.2 inlier fraction 1 sample in 125 is all inliers: 1000 miss with p = 3e-4
 
 
-def dominant_plane(
-    points_camera_m: np.ndarray, distance_m: float, seed: int
-) -> tuple[np.ndarray, float, np.ndarray]:
+def dominant_plane(points_camera_m: np.ndarray, distance_m: float, seed: int) -> tuple[np.ndarray, float, np.ndarray]:
     """The plane (n (3,), d metres) holding the most of ``points_camera_m`` (N, 3) within ``distance_m``,
     and which of them it holds ((N,) bool). RANSAC on a sample drawn with ``seed`` (module docstring)."""
     points = np.asarray(points_camera_m, dtype=np.float64)

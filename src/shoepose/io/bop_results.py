@@ -84,9 +84,13 @@ def read_bop_results(path: str | Path) -> list[PoseEstimate]:
             scene_id, im_id, obj_id, score, rotation, translation_mm, time_s = row
             R = np.array(rotation.split(), dtype=np.float64).reshape(3, 3)
             t_m = np.array(translation_mm.split(), dtype=np.float64).reshape(3) / 1000.0
-            estimate = PoseEstimate(int(scene_id), int(im_id), int(obj_id), float(score), make_transform(R, t_m), float(time_s))
+            estimate = PoseEstimate(
+                int(scene_id), int(im_id), int(obj_id), float(score), make_transform(R, t_m), float(time_s)
+            )
         except ValueError as error:
-            raise DataFileError(path, f"line {line}: expected scene_id,im_id,obj_id,score,R (9),t (3),time ({error})") from None
+            raise DataFileError(
+                path, f"line {line}: expected scene_id,im_id,obj_id,score,R (9),t (3),time ({error})"
+            ) from None
         if not (np.isfinite(estimate.T_camera_model).all() and np.isfinite(estimate.score)):
             raise DataFileError(path, f"line {line}: non-finite pose or score")
         estimates.append(estimate)
@@ -97,7 +101,9 @@ def read_bop_results(path: str | Path) -> list[PoseEstimate]:
     if not rows or tuple(rows[0]) != SCALES_HEADER:
         raise DataFileError(sidecar, f"expected the header {','.join(SCALES_HEADER)}")
     if len(rows) - 1 != len(estimates):
-        raise DataFileError(sidecar, f"expected one row per estimate of {path.name} ({len(estimates)}), got {len(rows) - 1}")
+        raise DataFileError(
+            sidecar, f"expected one row per estimate of {path.name} ({len(estimates)}), got {len(rows) - 1}"
+        )
     for line, (row, estimate) in enumerate(zip(rows[1:], estimates), start=2):
         try:
             scene_id, im_id, scale = row
@@ -105,7 +111,10 @@ def read_bop_results(path: str | Path) -> list[PoseEstimate]:
         except ValueError as error:
             raise DataFileError(sidecar, f"line {line}: expected scene_id,im_id,scale ({error})") from None
         if key != (estimate.scene_id, estimate.im_id) or not (np.isfinite(scale) and scale > 0):
-            raise DataFileError(sidecar, f"line {line}: expected a positive scale for {path.name}'s line {line} "
-                                         f"(scene {estimate.scene_id}, image {estimate.im_id}), got {row}")
+            raise DataFileError(
+                sidecar,
+                f"line {line}: expected a positive scale for {path.name}'s line {line} "
+                f"(scene {estimate.scene_id}, image {estimate.im_id}), got {row}",
+            )
         estimate.scale = scale
     return estimates

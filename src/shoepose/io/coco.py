@@ -131,14 +131,16 @@ def bop_scenes_to_coco(clutter_dir: str | Path, min_visible_pixels: int) -> tupl
         for im_id, bop_image in scene.images.items():
             image_id = len(images) + 1
             rgb_path = bop_image.rgb_path.resolve()
-            images.append({
-                "id": image_id,
-                "file_name": str(rgb_path),
-                "width": bop_image.camera.width,
-                "height": bop_image.camera.height,
-                "scene": scene_dir.name,
-                "im_id": im_id,
-            })
+            images.append(
+                {
+                    "id": image_id,
+                    "file_name": str(rgb_path),
+                    "width": bop_image.camera.width,
+                    "height": bop_image.camera.height,
+                    "scene": scene_dir.name,
+                    "im_id": im_id,
+                }
+            )
             paths.append(rgb_path)
             for gt_index in range(len(bop_image.gts)):
                 mask = scene.mask_visib(im_id, gt_index)

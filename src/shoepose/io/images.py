@@ -238,9 +238,7 @@ def read_depth_m(path: str | Path) -> np.ndarray:
     """(H, W) float32 depth in metres from a uint16 millimetre PNG; 0 = no reading."""
     image = _imread(path, cv2.IMREAD_UNCHANGED)
     if image.ndim != 2 or image.dtype != np.uint16:
-        raise DataFileError(
-            path, f"expected a uint16 single-channel PNG of millimetres, got {_describe(image)}"
-        )
+        raise DataFileError(path, f"expected a uint16 single-channel PNG of millimetres, got {_describe(image)}")
     return image.astype(np.float32) / np.float32(1000.0)
 
 

@@ -27,4 +27,6 @@ class Combination:
 
 def combinations(cfg: EstimatePosesConfig) -> list[Combination]:
     """Every combination of the config's mask sources, descriptor sources and methods, masks outermost."""
-    return [Combination(m, d, r) for m, d, r in itertools.product(cfg.mask_sources, cfg.descriptor_sources, cfg.methods)]
+    return [
+        Combination(m, d, r) for m, d, r in itertools.product(cfg.mask_sources, cfg.descriptor_sources, cfg.methods)
+    ]

@@ -34,10 +34,12 @@ class Problem(NamedTuple):
     volume_m3: float
     volume_descriptor: float
 
-    def at_scale(self, scale: float) -> "Problem":
+    def at_scale(self, scale: float) -> Problem:
         """The problem with the template scaled by ``scale`` about its centre."""
-        return self if scale == 1.0 else self._replace(
-            points_template_m=scale_about(self.points_template_m, self.centre_template_m, scale)
+        return (
+            self
+            if scale == 1.0
+            else self._replace(points_template_m=scale_about(self.points_template_m, self.centre_template_m, scale))
         )
 
 
@@ -124,4 +126,3 @@ def targets_and_weights(sums: KernelSums, c: float | np.ndarray) -> tuple[np.nda
 def unlinked(weights: np.ndarray) -> np.ndarray:
     """Which of the (...) templates, with inlier weights (..., M), have no vertex linked: all outliers."""
     return weights.sum(axis=-1) <= 1e-9
-

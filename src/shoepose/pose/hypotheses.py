@@ -111,6 +111,6 @@ def hypothesis_scores(
     if cfg.hypotheses.score == "descriptor":
         return _descriptor_fitness(problem, poses, scales, cfg)
     tree, distance_m = problem.index.tree_points, cfg.score.inlier_distance_m
-    return np.array([
-        fitness(problem.at_scale(s).points_template_m, T, tree, distance_m) for T, s in zip(poses, scales)
-    ])
+    return np.array(
+        [fitness(problem.at_scale(s).points_template_m, T, tree, distance_m) for T, s in zip(poses, scales)]
+    )

@@ -118,13 +118,20 @@ def _point_to_plane_steps(p, n, targets, w, point_weight, lever):
                     J_point[c, 6] = lever[k, i, c]
             r_plane = nx * r[0] + ny * r[1] + nz * r[2]
             for a in range(U):
-                b[k, a] += weight * (J_plane[a] * r_plane + point_weight * (
-                    J_point[0, a] * r[0] + J_point[1, a] * r[1] + J_point[2, a] * r[2]
-                ))
+                b[k, a] += weight * (
+                    J_plane[a] * r_plane
+                    + point_weight * (J_point[0, a] * r[0] + J_point[1, a] * r[1] + J_point[2, a] * r[2])
+                )
                 for c in range(a, U):
-                    A[k, a, c] += weight * (J_plane[a] * J_plane[c] + point_weight * (
-                        J_point[0, a] * J_point[0, c] + J_point[1, a] * J_point[1, c] + J_point[2, a] * J_point[2, c]
-                    ))
+                    A[k, a, c] += weight * (
+                        J_plane[a] * J_plane[c]
+                        + point_weight
+                        * (
+                            J_point[0, a] * J_point[0, c]
+                            + J_point[1, a] * J_point[1, c]
+                            + J_point[2, a] * J_point[2, c]
+                        )
+                    )
         for a in range(U):
             for c in range(a):
                 A[k, a, c] = A[k, c, a]

@@ -15,9 +15,8 @@ in metres, 0 or NaN where the sensor gave none; masks are (H, W) bool.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -106,8 +105,11 @@ def register_mask(
 
     start = time.perf_counter()
     result, index = register_templates(method, templates, observation, cfg, rng=rng, view=view)
-    out = [MaskRegistration(mask, result, score(result, index), len(observation.points_camera_m),
-                            time.perf_counter() - start, 0, index)]
+    out = [
+        MaskRegistration(
+            mask, result, score(result, index), len(observation.points_camera_m), time.perf_counter() - start, 0, index
+        )
+    ]
     first_points = len(observation.points_camera_m)
     for round_ in range(1, cfg.mask_rest.rounds + 1):
         if out[-1].result.status != "ok":
@@ -120,6 +122,15 @@ def register_mask(
         if rest.status != "ok" or len(rest.points_camera_m) < cfg.mask_rest.min_fraction * first_points:
             break
         result, index = register_templates(method, templates, rest, cfg, rng=rng, view=view)
-        out.append(MaskRegistration(mask, result, score(result, index), len(rest.points_camera_m),
-                                    time.perf_counter() - start, round_, index))
+        out.append(
+            MaskRegistration(
+                mask,
+                result,
+                score(result, index),
+                len(rest.points_camera_m),
+                time.perf_counter() - start,
+                round_,
+                index,
+            )
+        )
     return out

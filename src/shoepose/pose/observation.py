@@ -178,8 +178,15 @@ def observe(
     """:func:`build_observation` with the observation settings of ``cfg`` (``cfg.observation``)."""
     settings = cfg.observation
     return build_observation(
-        camera, depth_m, mask, descriptor_image, settings.voxel_size_m, settings.outlier_neighbours,
-        settings.outlier_std_ratio, settings.normal_neighbours, settings.min_points,
+        camera,
+        depth_m,
+        mask,
+        descriptor_image,
+        settings.voxel_size_m,
+        settings.outlier_neighbours,
+        settings.outlier_std_ratio,
+        settings.normal_neighbours,
+        settings.min_points,
     )
 
 

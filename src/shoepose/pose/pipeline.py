@@ -38,10 +38,10 @@ import itertools
 import logging
 import multiprocessing
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 from tqdm import tqdm
@@ -135,8 +135,11 @@ def class_templates(template_dir: Path, single_scenes_dir: Path, cfg: Registrati
     points_m, registration = [], {}
     for template, T_this_model in zip(fused, T_templates_model):
         T_first_this = T_template_model @ invert_transform(T_this_model)
-        moved = replace(template, points_m=transform_points(T_first_this, template.points_m),
-                        normals=rotate_vectors(T_first_this, template.normals))
+        moved = replace(
+            template,
+            points_m=transform_points(T_first_this, template.points_m),
+            normals=rotate_vectors(T_first_this, template.normals),
+        )
         points_m.append(moved.points_m)
         for source, registered in registration_templates(moved, T_template_model, cfg).items():
             registration.setdefault(source, []).append(registered)
@@ -256,12 +259,15 @@ class _ImageEstimator:
         if "oracle" in cfg.descriptor_sources:
             descriptor_images["oracle"] = oracle_descriptors(scene, im_id)
         out = {}
-        for (mask_source, descriptor_source), group in itertools.groupby(self.combos, key=lambda c: (c.masks, c.descriptors)):
+        for (mask_source, descriptor_source), group in itertools.groupby(
+            self.combos, key=lambda c: (c.masks, c.descriptors)
+        ):
             mask_list, mask_seconds = masks[mask_source]
             source_registration = registration_for_source(registration, descriptor_source)
             source_depth_m = observed_depth[descriptor_source]
-            observe_mask = observer(camera, source_depth_m, rgb, descriptor_images[descriptor_source], self.network,
-                                    source_registration)
+            observe_mask = observer(
+                camera, source_depth_m, rgb, descriptor_images[descriptor_source], self.network, source_registration
+            )
             observations = []
             for mask in mask_list:
                 start = time.perf_counter()
@@ -290,10 +296,14 @@ class _ImageEstimator:
                 poses = np.array([T for _, T, _ in image_estimates]).reshape(-1, 4, 4)
                 duplicate = duplicate_poses(scores, poses, source_registration.duplicate_distance_m)
                 stats["duplicates"] = int(duplicate.sum())
-                out[combo.name] = ([
-                    PoseEstimate(int(scene_dir.name), im_id, CLASS_OBJ_ID, score, T, seconds, scale)
-                    for (score, T, scale), dropped in zip(image_estimates, duplicate) if not dropped
-                ], stats)
+                out[combo.name] = (
+                    [
+                        PoseEstimate(int(scene_dir.name), im_id, CLASS_OBJ_ID, score, T, seconds, scale)
+                        for (score, T, scale), dropped in zip(image_estimates, duplicate)
+                        if not dropped
+                    ],
+                    stats,
+                )
         return out
 
 
@@ -348,8 +358,18 @@ def estimate_poses(
     combos = combinations(cfg)
     if "maskrcnn_slic" in {c.masks for c in combos}:
         slic = slic_with_k_star(slic, Path(slic_search_path))
-    estimator_args = (cfg, registration, maskrcnn, detection, slic, descriptors, Path(single_scenes_dir),
-                      Path(maskrcnn_model_path), Path(descriptor_model_path), Path(template_dir))
+    estimator_args = (
+        cfg,
+        registration,
+        maskrcnn,
+        detection,
+        slic,
+        descriptors,
+        Path(single_scenes_dir),
+        Path(maskrcnn_model_path),
+        Path(descriptor_model_path),
+        Path(template_dir),
+    )
     scene_dirs = sorted(p for p in Path(clutter_dir).iterdir() if p.is_dir())
     images = [(d, im_id) for d in scene_dirs for im_id in read_bop_scene(d).images]
     if cfg.max_images:
@@ -399,6 +419,8 @@ def slic_with_k_star(slic: SlicConfig, search_path: Path) -> SlicConfig:
     if not isinstance(search, dict) or "k_star" not in search or not isinstance(search["k_star"], (int, type(None))):
         raise DataFileError(search_path, "expected optimize_slic's search.json with k_star (an integer or null)")
     if search["k_star"] is None:
-        log.warning("%s: the SLIC search had no crops; refining with slic.n_segments = %d", search_path, slic.n_segments)
+        log.warning(
+            "%s: the SLIC search had no crops; refining with slic.n_segments = %d", search_path, slic.n_segments
+        )
         return slic
     return replace(slic, n_segments=search["k_star"])

@@ -88,7 +88,10 @@ def geometric_filterreg(
         cfg.multilink, sigma_descriptor=np.inf, sigma_init_m=sigma_init_m, iterations=iterations
     )
     geometric = dataclasses.replace(cfg, multilink=geometry_alone)
-    no_descriptors_template, no_descriptors_camera = np.zeros((len(points_template_m), 1)), np.zeros((len(points_camera_m), 1))
+    no_descriptors_template, no_descriptors_camera = (
+        np.zeros((len(points_template_m), 1)),
+        np.zeros((len(points_camera_m), 1)),
+    )
     runs = multilink(
         points_template_m, normals_template, no_descriptors_template, points_camera_m, no_descriptors_camera,
         T_init, geometric, np.random.default_rng(0), centre_template_m, scale_init,

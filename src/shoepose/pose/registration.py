@@ -195,7 +195,14 @@ def register(
     score = scores[best]
     if view is not None and T_init is None and cfg.turn_check.turns != "none":
         T, scale = check_turns(
-            template.points_m, template.normals, template.descriptors, template.centre_m, observation, view, T, scale,
+            template.points_m,
+            template.normals,
+            template.descriptors,
+            template.centre_m,
+            observation,
+            view,
+            T,
+            scale,
             cfg,
         )
         score = fitness_of(T, scale)

@@ -98,8 +98,11 @@ def coverage(points_camera_m: np.ndarray, observation_points_camera_m: np.ndarra
 
 
 def descriptor_agreement(
-    points_camera_m: np.ndarray, descriptors_template: np.ndarray, observation: Observation,
-    distance_m: float, sigma_descriptor: float,
+    points_camera_m: np.ndarray,
+    descriptors_template: np.ndarray,
+    observation: Observation,
+    distance_m: float,
+    sigma_descriptor: float,
 ) -> float:
     """The agreement (module docstring) of the posed template's vertices (M, 3) metres, with their
     descriptors (M, D), and ``observation``: the mean over its N points of exp(-|d - d_v|^2 /
@@ -124,7 +127,10 @@ def _check_template_descriptors(
 
 
 def _agreement(
-    near: np.ndarray, index: np.ndarray, descriptors_template: np.ndarray, observation: Observation,
+    near: np.ndarray,
+    index: np.ndarray,
+    descriptors_template: np.ndarray,
+    observation: Observation,
     sigma_descriptor: float,
 ) -> float:
     """:func:`descriptor_agreement` from :func:`_nearest_vertex`'s ``near`` and ``index`` (N,)."""
@@ -134,7 +140,10 @@ def _agreement(
 
 
 def view_score(
-    points_camera_m: np.ndarray, descriptors_template: np.ndarray, observation: Observation, view: DepthView,
+    points_camera_m: np.ndarray,
+    descriptors_template: np.ndarray,
+    observation: Observation,
+    view: DepthView,
     cfg: RegistrationConfig,
 ) -> float:
     """coverage - ``cfg.turn_check.free_space_weight`` x free-space fraction + ``cfg.turn_check.agreement_weight``

@@ -57,8 +57,15 @@ def detection_results(
     results = []
     for score, box, mask in zip(scores, boxes_xyxy, masks):
         x0, y0, x1, y1 = (float(v) for v in box)
-        results.append({"image_id": int(image_id), "category_id": 1, "score": float(score),
-                        "segmentation": mask_to_rle(mask), "bbox": [x0, y0, x1 - x0, y1 - y0]})
+        results.append(
+            {
+                "image_id": int(image_id),
+                "category_id": 1,
+                "score": float(score),
+                "segmentation": mask_to_rle(mask),
+                "bbox": [x0, y0, x1 - x0, y1 - y0],
+            }
+        )
     return results
 
 
@@ -86,7 +93,9 @@ def coco_evaluate(ground_truth: dict, results: list[dict]) -> dict[str, dict[str
             with contextlib.redirect_stdout(io.StringIO()):
                 detections = gt.loadRes(typed)
         else:
-            detections = _coco({"images": ground_truth["images"], "categories": ground_truth["categories"], "annotations": []})
+            detections = _coco(
+                {"images": ground_truth["images"], "categories": ground_truth["categories"], "annotations": []}
+            )
         evaluator = COCOeval(gt, detections, iou_type)
         with contextlib.redirect_stdout(io.StringIO()):
             evaluator.evaluate()

@@ -109,8 +109,9 @@ def shifted(image: np.ndarray, dx: int, dy: int) -> np.ndarray:
     """``image`` (H, W, ...) moved by ``dx`` columns and ``dy`` rows, zero where it leaves nothing."""
     out = np.zeros_like(image)
     height, width = image.shape[:2]
-    out[max(dy, 0) : height + min(dy, 0), max(dx, 0) : width + min(dx, 0)] = \
-        image[max(-dy, 0) : height + min(-dy, 0), max(-dx, 0) : width + min(-dx, 0)]
+    out[max(dy, 0) : height + min(dy, 0), max(dx, 0) : width + min(dx, 0)] = image[
+        max(-dy, 0) : height + min(-dy, 0), max(-dx, 0) : width + min(-dx, 0)
+    ]
     return out
 
 
@@ -187,8 +188,9 @@ def _write_split(
         rgb, kept_masks, kept = paste_composite(rgbs, masks, cfg.min_visible_fraction)
         file_name = f"images/{image_id:06d}.png"
         write_rgb(split_dir / file_name, rgb)
-        images.append({"id": image_id, "file_name": file_name, "width": rgb.shape[1], "height": rgb.shape[0],
-                       "sources": sources})
+        images.append(
+            {"id": image_id, "file_name": file_name, "width": rgb.shape[1], "height": rgb.shape[0], "sources": sources}
+        )
         for mask in kept_masks:  # ids from 1, one per instance of the whole split
             annotations.append(annotation(len(annotations) + 1, image_id, mask))
         dropped += n - len(kept)
@@ -204,8 +206,9 @@ def _add_photo_negatives(
         image_id = len(images) + 1
         file_name = f"images/{image_id:06d}.png"
         write_rgb(split_dir / file_name, photo_crop(photos, width, height, rng))
-        images.append({"id": image_id, "file_name": file_name, "width": width, "height": height,
-                       "sources": [{"photo": True}]})
+        images.append(
+            {"id": image_id, "file_name": file_name, "width": width, "height": height, "sources": [{"photo": True}]}
+        )
 
 
 def _add_clutter_images(
@@ -224,13 +227,15 @@ def _add_clutter_images(
             image_id = len(images) + 1
             file_name = f"images/{image_id:06d}.png"
             shutil.copyfile(bop_image.rgb_path, split_dir / file_name)
-            images.append({
-                "id": image_id,
-                "file_name": file_name,
-                "width": bop_image.camera.width,
-                "height": bop_image.camera.height,
-                "sources": [{"bop_scene": scene_dir.name, "im_id": im_id}],
-            })
+            images.append(
+                {
+                    "id": image_id,
+                    "file_name": file_name,
+                    "width": bop_image.camera.width,
+                    "height": bop_image.camera.height,
+                    "sources": [{"bop_scene": scene_dir.name, "im_id": im_id}],
+                }
+            )
             for gt_index, info in enumerate(bop_image.gt_info):
                 mask = scene.mask_visib(im_id, gt_index)
                 if info["visib_fract"] >= min_visible_fraction and mask.any():
@@ -282,11 +287,17 @@ def composite_coco(
         )
         if clutter_train_dir is not None:
             train_dropped += _add_clutter_images(
-                partial_dir / "train", Path(clutter_train_dir), cfg.min_visible_fraction, train_images, train_annotations
+                partial_dir / "train",
+                Path(clutter_train_dir),
+                cfg.min_visible_fraction,
+                train_images,
+                train_annotations,
             )
         size = (train_scenes[0].camera.width, train_scenes[0].camera.height)
         _add_photo_negatives(partial_dir / "train", cfg.photo_negatives, *size, train_rng, train_images)
-        val_images, val_annotations, val_dropped = _write_split(partial_dir / "val", val_frames, cfg.num_val, cfg, val_rng, load)
+        val_images, val_annotations, val_dropped = _write_split(
+            partial_dir / "val", val_frames, cfg.num_val, cfg, val_rng, load
+        )
         for split, split_images, split_annotations in (
             ("train", train_images, train_annotations), ("val", val_images, val_annotations)
         ):  # fmt: skip

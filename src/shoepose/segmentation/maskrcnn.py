@@ -27,10 +27,11 @@ import dataclasses
 import json
 import logging
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -47,12 +48,18 @@ from torchvision.ops.feature_pyramid_network import LastLevelMaxPool
 from torchvision.ops.misc import FrozenBatchNorm2d
 from tqdm import tqdm
 
-from shoepose.config import MaskRCNNConfig
 from shoepose.checkpoints import resume_checkpoint, save_checkpoint
+from shoepose.config import MaskRCNNConfig
 from shoepose.devices import start_distributed, torch_device
 from shoepose.errors import DataFileError
 from shoepose.imagenet_backbone import (
-    IMAGENET, INPUT_MEAN, INPUT_STD, VARIANTS, EfficientNetLiteTrunk, group_norm, imagenet_record,
+    IMAGENET,
+    INPUT_MEAN,
+    INPUT_STD,
+    VARIANTS,
+    EfficientNetLiteTrunk,
+    group_norm,
+    imagenet_record,
 )
 from shoepose.io.images import read_rgb
 from shoepose.io.torch_files import load_torch_file, save_torch_file
@@ -64,8 +71,15 @@ CHECKPOINT_NAME = "checkpoint.pt"
 MODEL_NAME = "model.pt"
 # settings that change the network or what it computes: a model file must agree on all of them
 ARCHITECTURE_KEYS = (
-    "backbone", "norm", "fpn_channels", "mask_resolution", "mask_head_channels", "box_head_dim", "roi_sampling_ratio",
-    "min_size", "max_size",
+    "backbone",
+    "norm",
+    "fpn_channels",
+    "mask_resolution",
+    "mask_head_channels",
+    "box_head_dim",
+    "roi_sampling_ratio",
+    "min_size",
+    "max_size",
 )
 # settings a resumed run may change without changing its result
 RESUME_FREE_KEYS = ("checkpoint_every", "log_every", "num_workers", "device")
@@ -101,7 +115,9 @@ class TrunkWithFPN(nn.Module):
     def __init__(self, body: EfficientNetLiteTrunk, out_channels: int, norm_layer: Callable[[int], nn.Module]) -> None:
         super().__init__()
         self.body = body
-        self.fpn = FeaturePyramidNetwork(body.channels, out_channels, extra_blocks=LastLevelMaxPool(), norm_layer=norm_layer)
+        self.fpn = FeaturePyramidNetwork(
+            body.channels, out_channels, extra_blocks=LastLevelMaxPool(), norm_layer=norm_layer
+        )
         self.out_channels = out_channels
 
     def forward(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -121,7 +137,10 @@ def _backbone(cfg: MaskRCNNConfig) -> nn.Module:
             backbone_name="resnet50", weights=None, norm_layer=_norm_layer(cfg.norm), trainable_layers=trainable
         )
     trunk = EfficientNetLiteTrunk(
-        cfg.backbone, pretrained=cfg.weights == IMAGENET, return_strides=FPN_STRIDES, trainable_layers=trainable,
+        cfg.backbone,
+        pretrained=cfg.weights == IMAGENET,
+        return_strides=FPN_STRIDES,
+        trainable_layers=trainable,
         norm=cfg.norm,
     )
     return TrunkWithFPN(trunk, cfg.fpn_channels, _head_norm(cfg.norm))
@@ -174,7 +193,9 @@ def build_maskrcnn(cfg: MaskRCNNConfig) -> MaskRCNN:
         box_roi_pool=MultiScaleRoIAlign(pooled, output_size=box_resolution, sampling_ratio=cfg.roi_sampling_ratio),
         box_head=TwoMLPHead(backbone.out_channels * box_resolution**2, cfg.box_head_dim),
         box_predictor=FastRCNNPredictor(cfg.box_head_dim, NUM_CLASSES),
-        mask_roi_pool=MultiScaleRoIAlign(pooled, output_size=cfg.mask_resolution // 2, sampling_ratio=cfg.roi_sampling_ratio),
+        mask_roi_pool=MultiScaleRoIAlign(
+            pooled, output_size=cfg.mask_resolution // 2, sampling_ratio=cfg.roi_sampling_ratio
+        ),
         mask_head=MaskRCNNHeads(backbone.out_channels, list(cfg.mask_head_channels), 1, norm_layer=head_norm),
         mask_predictor=MaskRCNNPredictor(cfg.mask_head_channels[-1], cfg.mask_head_channels[-1], NUM_CLASSES),
     )
@@ -316,7 +337,9 @@ def _config_dict(cfg: MaskRCNNConfig) -> dict[str, Any]:
 
 def _differing(stored: dict[str, Any], cfg: MaskRCNNConfig, keys: Sequence[str]) -> list[str]:
     wanted = _config_dict(cfg)
-    return [f"{key} (file {stored.get(key)!r}, config {wanted[key]!r})" for key in keys if stored.get(key) != wanted[key]]
+    return [
+        f"{key} (file {stored.get(key)!r}, config {wanted[key]!r})" for key in keys if stored.get(key) != wanted[key]
+    ]
 
 
 def train_maskrcnn(cfg: MaskRCNNConfig, coco_dir: Path, out_dir: Path, run: Any = None) -> dict[str, float]:
@@ -339,7 +362,15 @@ def train_maskrcnn(cfg: MaskRCNNConfig, coco_dir: Path, out_dir: Path, run: Any 
     try:
         if cfg.batch_size < world:
             raise ValueError(f"maskrcnn.batch_size {cfg.batch_size} is smaller than the world size {world}")
-        return _train(cfg, coco_dir, out_dir, run if rank == 0 else None, rank, world, torch_device(cfg.device, "maskrcnn.device", local_rank))
+        return _train(
+            cfg,
+            coco_dir,
+            out_dir,
+            run if rank == 0 else None,
+            rank,
+            world,
+            torch_device(cfg.device, "maskrcnn.device", local_rank),
+        )
     finally:
         if started:
             dist.destroy_process_group()
@@ -367,16 +398,24 @@ def _train(cfg, coco_dir: Path, out_dir: Path, run, rank: int, world: int, devic
     start = 0
     checkpoint_path = out_dir / CHECKPOINT_NAME
     if checkpoint_path.exists():
-        start = resume_checkpoint(checkpoint_path, _config_dict(cfg), RESUME_FREE_KEYS, model, optimizer, scheduler, "Mask R-CNN")
+        start = resume_checkpoint(
+            checkpoint_path, _config_dict(cfg), RESUME_FREE_KEYS, model, optimizer, scheduler, "Mask R-CNN"
+        )
         log.info("%s: resuming at iteration %d of %d", checkpoint_path, start, cfg.iterations)
     trained = model
     if world > 1:
         if cfg.norm == "batch_norm":
             model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
-        trained = nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+        trained = nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if device.type == "cuda" else None
+        )
     loader = torch.utils.data.DataLoader(  # its own generator: starting it leaves the torch RNG alone
-        _IterationBatches(data, cfg, start, rank, world), batch_size=None, shuffle=False,
-        num_workers=cfg.num_workers, collate_fn=_as_list, generator=torch.Generator().manual_seed(cfg.seed),
+        _IterationBatches(data, cfg, start, rank, world),
+        batch_size=None,
+        shuffle=False,
+        num_workers=cfg.num_workers,
+        collate_fn=_as_list,
+        generator=torch.Generator().manual_seed(cfg.seed),
     )
     recent: list[dict[str, float]] = []
     model.train()
@@ -388,7 +427,7 @@ def _train(cfg, coco_dir: Path, out_dir: Path, run, rank: int, world: int, devic
         losses = trained(images, targets)
         total = sum(losses.values())
         if not torch.isfinite(total):
-            raise FloatingPointError(f"iteration {it}: non-finite loss {({k: float(v) for k, v in losses.items()})}")
+            raise FloatingPointError(f"iteration {it}: non-finite loss { ({k: float(v) for k, v in losses.items()}) }")
         optimizer.zero_grad(set_to_none=True)
         total.backward()
         nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip_norm)
@@ -471,7 +510,9 @@ def predict_batch(
     device = next(model.parameters()).device
     model.eval()
     with torch.inference_mode():
-        tensors = [torch.from_numpy(np.ascontiguousarray(rgb)).to(device).permute(2, 0, 1).float().div_(255) for rgb in images]
+        tensors = [
+            torch.from_numpy(np.ascontiguousarray(rgb)).to(device).permute(2, 0, 1).float().div_(255) for rgb in images
+        ]
         outputs = model(tensors)
     results = []
     for output in outputs:

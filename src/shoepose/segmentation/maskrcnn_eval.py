@@ -46,7 +46,9 @@ def first_images(dataset: dict, count: int) -> dict:
     return {**dataset, "images": kept, "annotations": [a for a in dataset["annotations"] if a["image_id"] in kept_ids]}
 
 
-def evaluate_set(model, name: str, ground_truth: dict, paths: list[Path], score_threshold: float, mask_threshold: float):
+def evaluate_set(
+    model, name: str, ground_truth: dict, paths: list[Path], score_threshold: float, mask_threshold: float
+):
     """COCOeval of ``model`` on the images at ``paths`` (one per ``ground_truth`` image, same order):
     the summary (counts, inference ms per image, the twelve numbers for bbox and segm) and each
     image's (rgb, detections)."""
@@ -93,14 +95,21 @@ def shoe_free_detections(
     Returns {"images": {file name: [score, ...]}, "detections": total} and each image's (resized
     rgb, detections). DataFileError when the folder is missing or holds no PNG or JPEG image.
     """
-    paths = sorted(p for p in Path(image_dir).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES) if Path(image_dir).is_dir() else []
+    paths = (
+        sorted(p for p in Path(image_dir).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if Path(image_dir).is_dir()
+        else []
+    )
     if not paths:
-        raise DataFileError(image_dir, "eval_maskrcnn.shoe_free_dir: expected a folder of PNG or JPEG images, found none")
+        raise DataFileError(
+            image_dir, "eval_maskrcnn.shoe_free_dir: expected a folder of PNG or JPEG images, found none"
+        )
     scores, examples = {}, []
     for path in tqdm(paths, desc="eval_maskrcnn shoe-free", unit="image"):
         rgb = resize_to_width(read_rgb(path), width)
-        kept = drop_duplicates(predict(model, rgb, detection.score_threshold, detection.mask_threshold),
-                               detection.duplicate_mask_iou)
+        kept = drop_duplicates(
+            predict(model, rgb, detection.score_threshold, detection.mask_threshold), detection.duplicate_mask_iou
+        )
         scores[path.name] = [round(d.score, 4) for d in kept]
         examples.append((rgb, kept))
     return {"images": scores, "detections": sum(len(s) for s in scores.values())}, examples
@@ -123,7 +132,9 @@ def evaluate_maskrcnn(
 
     summaries, figure_rows = {}, []
     for name, ground_truth, paths in (("val", val, val_paths), ("clutter", clutter, clutter_paths)):
-        summary, examples = evaluate_set(model, name, ground_truth, paths, cfg.score_threshold, detection.mask_threshold)
+        summary, examples = evaluate_set(
+            model, name, ground_truth, paths, cfg.score_threshold, detection.mask_threshold
+        )
         summaries[name] = summary
         write_json(Path(out_dir) / f"coco_eval_{name}.json", summary)
         figure_rows.append((name, examples[: cfg.overlay_images]))
@@ -157,7 +168,10 @@ def evaluate_maskrcnn(
             ax.set_title(f"{name}: {shown} shoes at score >= {detection.score_threshold}", fontsize=8)
     save_figure(fig, Path(out_dir) / "overlays.png")
 
-    metrics = {"shoe_free_images": float(len(shoe_free["images"])), "shoe_free_detections": float(shoe_free["detections"])}
+    metrics = {
+        "shoe_free_images": float(len(shoe_free["images"])),
+        "shoe_free_detections": float(shoe_free["detections"]),
+    }
     for name, summary in summaries.items():
         metrics[f"{name}_inference_ms_per_image"] = summary["inference_ms_per_image"]
         for iou_type in ("bbox", "segm"):

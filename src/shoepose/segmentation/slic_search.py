@@ -47,10 +47,10 @@ from shoepose.io.images import write_json  # noqa: E402
 from shoepose.segmentation.slic import (  # noqa: E402
     MODES,
     MaskStats,
-    slic_kwargs,
     mask_stats,
     refine_detection,
     refine_mask,
+    slic_kwargs,
     superpixels,
 )
 from shoepose.segmentation.slic_crops import native_crop  # noqa: E402
@@ -272,12 +272,22 @@ def run_search(crops: dict[str, np.ndarray], settings: SlicConfig, out_dir: str 
     """
     out_dir = Path(out_dir)
     if len(crops["rgb"]) == 0:
-        write_json(out_dir / "search.json", {"settings": dataclasses.asdict(settings), "n_crops": 0, "k_star": None,
-                                             "evaluations": [], "reason": "no detection matched a ground-truth instance"})
+        write_json(
+            out_dir / "search.json",
+            {
+                "settings": dataclasses.asdict(settings),
+                "n_crops": 0,
+                "k_star": None,
+                "evaluations": [],
+                "reason": "no detection matched a ground-truth instance",
+            },
+        )
         for name in ("loss_curve.png", "examples.png"):
             fig, ax = plt.subplots(figsize=(5, 2))
             ax.axis("off")
-            ax.text(0.5, 0.5, "no detection matched a ground-truth instance:\nnothing to search", ha="center", va="center")
+            ax.text(
+                0.5, 0.5, "no detection matched a ground-truth instance:\nnothing to search", ha="center", va="center"
+            )
             save_figure(fig, out_dir / name)
         return {"n_crops": 0.0}
     indices = sample_indices(len(crops["rgb"]), settings.sample_size, settings.seed)
@@ -309,7 +319,12 @@ def run_search(crops: dict[str, np.ndarray], settings: SlicConfig, out_dir: str 
     loss_curve_figure(result, unrefined["avg_loss"], out_dir / "loss_curve.png")
     examples_figure(crops, result.best_k, settings, indices[: settings.examples], out_dir / "examples.png")
 
-    metrics = {"n_crops": float(len(crops["rgb"])), "k_star": float(result.best_k), "n_evaluations": float(len(result.evaluations)), "search_s": search_s}
+    metrics = {
+        "n_crops": float(len(crops["rgb"])),
+        "k_star": float(result.best_k),
+        "n_evaluations": float(len(result.evaluations)),
+        "search_s": search_s,
+    }
     for name, summary in (("refined", refined), ("unrefined", unrefined)):
         metrics.update({f"{key}_{name}": value for key, value in summary.items()})
     for name, summary in native.items():

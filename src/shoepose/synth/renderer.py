@@ -128,10 +128,14 @@ class Table:
 
     def albedo_srgb(self, xy_world_m: np.ndarray) -> np.ndarray:
         """(N, 3) sRGB colours in [0, 1] of the table at world points ``xy_world_m`` (N, 2), metres."""
-        return TEXTURES[self.texture](xy_world_m, np.array(self.color_a), np.array(self.color_b), self.scale_m, self.seed)
+        return TEXTURES[self.texture](
+            xy_world_m, np.array(self.color_a), np.array(self.color_b), self.scale_m, self.seed
+        )
 
 
-def _random_color(rng: np.random.Generator, hue: tuple[float, float], saturation: tuple[float, float], value: tuple[float, float]):
+def _random_color(
+    rng: np.random.Generator, hue: tuple[float, float], saturation: tuple[float, float], value: tuple[float, float]
+):
     return colorsys.hsv_to_rgb(rng.uniform(*hue), rng.uniform(*saturation), rng.uniform(*value))
 
 
@@ -154,7 +158,14 @@ def random_table(size_m: float, rng: np.random.Generator) -> Table:
     else:
         color_a = _random_color(rng, (0.0, 1.0), (0.0, 0.4), (0.3, 0.85))
         color_b, scale_m = _darker(color_a, 0.8), 0.3
-    return Table(float(size_m), texture, tuple(map(float, color_a)), tuple(map(float, color_b)), float(scale_m), int(rng.integers(2**31)))
+    return Table(
+        float(size_m),
+        texture,
+        tuple(map(float, color_a)),
+        tuple(map(float, color_b)),
+        float(scale_m),
+        int(rng.integers(2**31)),
+    )
 
 
 # --------------------------------------------------------------------------- scene contents and output
@@ -222,7 +233,9 @@ def _stack(arrays: list[np.ndarray]) -> np.ndarray:
     return np.concatenate(arrays) if arrays else np.zeros((0, 3))
 
 
-def _raycasting_scene(vertices_world: list[np.ndarray], triangles: list[np.ndarray]) -> tuple[o3d.t.geometry.RaycastingScene, list[int]]:
+def _raycasting_scene(
+    vertices_world: list[np.ndarray], triangles: list[np.ndarray]
+) -> tuple[o3d.t.geometry.RaycastingScene, list[int]]:
     """A scene of the given meshes and the geometry id of each."""
     scene = o3d.t.geometry.RaycastingScene()
     ids = [
@@ -261,7 +274,8 @@ class MeshCasters:
                 self._scenes.popitem(last=False)
         T_object_world = invert_transform(_check_transform("T_world_object", T_world_object))
         rays = np.concatenate(
-            [transform_points(T_object_world, rays_world[:, :3]), rotate_vectors(T_object_world, rays_world[:, 3:])], axis=1
+            [transform_points(T_object_world, rays_world[:, :3]), rotate_vectors(T_object_world, rays_world[:, 3:])],
+            axis=1,
         )
         return self._scenes[id(mesh)][1].cast_rays(o3d.core.Tensor(rays.astype(np.float32)))["t_hit"].numpy()
 
@@ -303,7 +317,9 @@ class SceneRenderer:
         if table is not None:
             half = table.size_m / 2
             instances.append(0)
-            vertices_world.append(np.array([[-half, -half, 0.0], [half, -half, 0.0], [half, half, 0.0], [-half, half, 0.0]]))
+            vertices_world.append(
+                np.array([[-half, -half, 0.0], [half, -half, 0.0], [half, half, 0.0], [-half, half, 0.0]])
+            )
             triangles.append(np.array([[0, 1, 2], [0, 2, 3]]))  # counter-clockwise seen from above
         for placed in objects:
             instances.append(placed.instance_id)
@@ -315,7 +331,9 @@ class SceneRenderer:
         meshes = [placed.mesh for placed in objects]
         vertex_offsets = np.cumsum([0] + [len(mesh.vertices_m) for mesh in meshes])
         triangle_offsets = np.cumsum([0] + [len(mesh.triangles) for mesh in meshes])
-        self._triangles = _stack([mesh.triangles + offset for mesh, offset in zip(meshes, vertex_offsets)]).astype(np.int64)
+        self._triangles = _stack([mesh.triangles + offset for mesh, offset in zip(meshes, vertex_offsets)]).astype(
+            np.int64
+        )
         self._normals_world = _stack(
             [rotate_vectors(p.T_world_object, vertex_normals(p.mesh.vertices_m, p.mesh.triangles)) for p in objects]
         ).astype(np.float32)
@@ -423,7 +441,10 @@ class SceneRenderer:
         half_vectors = _normalised(to_eye + to_light)
         specular = SPECULAR_WEIGHT * np.clip(np.sum(normals_world * half_vectors, axis=1), 0.0, 1.0) ** SHININESS
         direct = light.intensity * np.where(lit, n_dot_l, 0.0)
-        return albedo_linear * (light.ambient + direct)[:, None] + (light.intensity * np.where(lit, specular, 0.0))[:, None]
+        return (
+            albedo_linear * (light.ambient + direct)[:, None]
+            + (light.intensity * np.where(lit, specular, 0.0))[:, None]
+        )
 
     def silhouette(self, camera: PinholeCamera, T_world_camera: np.ndarray, instance_id: int) -> np.ndarray:
         """(H, W) bool: where object ``instance_id`` would be seen if nothing occluded it.
@@ -450,6 +471,8 @@ class SceneRenderer:
         silhouette[v0 : v1 + 1, u0 : u1 + 1] = np.isfinite(t_hit).reshape(rays.shape[:2])
         return silhouette
         rays = _world_rays(camera, T_world_camera).reshape(camera.height, camera.width, 6)[v0 : v1 + 1, u0 : u1 + 1]
-        hits = self._silhouette_scenes[instance_id].cast_rays(o3d.core.Tensor(np.ascontiguousarray(rays).reshape(-1, 6)))
+        hits = self._silhouette_scenes[instance_id].cast_rays(
+            o3d.core.Tensor(np.ascontiguousarray(rays).reshape(-1, 6))
+        )
         silhouette[v0 : v1 + 1, u0 : u1 + 1] = np.isfinite(hits["t_hit"].numpy()).reshape(rays.shape[:2])
         return silhouette

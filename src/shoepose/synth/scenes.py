@@ -34,7 +34,13 @@ from shoepose.config import OrbitConfig, RenderClutterConfig, RenderConfig, Rend
 from shoepose.errors import DataFileError
 from shoepose.geometry.camera import PinholeCamera, depth_to_points
 from shoepose.geometry.mesh import ObjectMesh
-from shoepose.geometry.transforms import axis_angle_to_matrix, invert_transform, look_at, make_transform, transform_points
+from shoepose.geometry.transforms import (
+    axis_angle_to_matrix,
+    invert_transform,
+    look_at,
+    make_transform,
+    transform_points,
+)
 from shoepose.io.bop import BopGt, BopSceneWriter
 from shoepose.io.don import GROUND_TRUTH_DIR, DonSceneWriter, object_coords_name
 from shoepose.io.images import PartialFolder, write_depth_m, write_mask, write_object_coords, write_yaml
@@ -79,7 +85,9 @@ def _inside_xy_box(points_m: np.ndarray, box_points_m: np.ndarray) -> np.ndarray
     return np.all((points_m[:, :2] >= low) & (points_m[:, :2] <= high), axis=1)
 
 
-def drop_height_m(mesh: ObjectMesh, T_world_object: np.ndarray, supports: list[PlacedObject], casters: MeshCasters) -> float:
+def drop_height_m(
+    mesh: ObjectMesh, T_world_object: np.ndarray, supports: list[PlacedObject], casters: MeshCasters
+) -> float:
     """How far (m) ``mesh`` at ``T_world_object`` (4, 4) can fall straight down.
 
     It falls until it touches the table (z = 0) or one of the ``supports`` (the objects already
@@ -133,7 +141,9 @@ def orbit_poses(
         elevation = np.radians(rng.uniform(*orbit.elevation_deg_range))
         distance = rng.uniform(*orbit.distance_m_range)
         target = target_world + rng.normal(0, orbit.target_jitter_m, 3) * [1, 1, 0.5]
-        direction = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+        direction = np.array(
+            [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)]
+        )
         T_world_camera = look_at(target + distance * direction, target)
         roll = make_transform(axis_angle_to_matrix([0, 0, 1], np.radians(rng.uniform(-8, 8))), np.zeros(3))
         poses.append(T_world_camera @ roll)
@@ -144,7 +154,11 @@ def orbit_poses(
 
 
 def don_style_mask(
-    camera: PinholeCamera, depth_m: np.ndarray, T_world_camera: np.ndarray, centre_world: np.ndarray, cfg: RenderSingleConfig
+    camera: PinholeCamera,
+    depth_m: np.ndarray,
+    T_world_camera: np.ndarray,
+    centre_world: np.ndarray,
+    cfg: RenderSingleConfig,
 ) -> np.ndarray:
     """(H, W) bool: pixels whose surface is above the table plane, inside the box around the shoe."""
     points_camera, uv = depth_to_points(camera, depth_m)
@@ -209,7 +223,9 @@ def _render_single_scene(
             counts.valid_object_pixels += int((exact & (depth > 0)).sum())
 
 
-def render_single_scenes(render: RenderConfig, cfg: RenderSingleConfig, models_dir: Path, out_dir: Path) -> dict[str, float]:
+def render_single_scenes(
+    render: RenderConfig, cfg: RenderSingleConfig, models_dir: Path, out_dir: Path
+) -> dict[str, float]:
     """Render ``cfg.num_scenes`` single-shoe scenes into ``out_dir/<scene>/`` (DON layout).
 
     Scenes show the N shoes in contiguous blocks (scene s shows the ``s * N // num_scenes``-th), so
@@ -226,7 +242,9 @@ def render_single_scenes(render: RenderConfig, cfg: RenderSingleConfig, models_d
         for s in tqdm(range(cfg.num_scenes), desc="render_single", unit="scene"):
             obj_id = obj_ids[s * len(obj_ids) // cfg.num_scenes]
             scene_dir = partial_dir / f"scene_{s:04d}_obj_{obj_id:06d}"
-            _render_single_scene(scene_dir, obj_id, meshes[obj_id], render, cfg, np.random.default_rng(seeds[s]), counts)
+            _render_single_scene(
+                scene_dir, obj_id, meshes[obj_id], render, cfg, np.random.default_rng(seeds[s]), counts
+            )
     return _metrics(counts)
 
 
@@ -244,7 +262,10 @@ def _metrics(counts: _Counts) -> dict[str, float]:
 
 
 def place_clutter(
-    meshes: dict[int, ObjectMesh], obj_ids: list[int], rng: np.random.Generator, cfg: RenderClutterConfig,
+    meshes: dict[int, ObjectMesh],
+    obj_ids: list[int],
+    rng: np.random.Generator,
+    cfg: RenderClutterConfig,
     casters: MeshCasters,
 ) -> list[PlacedObject]:
     """Drop the shoes ``obj_ids`` one by one around the origin; instance k is ``obj_ids[k - 1]``."""
@@ -252,7 +273,9 @@ def place_clutter(
     for k, obj_id in enumerate(obj_ids, start=1):
         mesh = meshes[obj_id]
         xy = rng.normal(0.0, cfg.spread_m, 2)
-        placed.append(PlacedObject(k, mesh, drop_onto(mesh, resting_rotation(rng, cfg.on_side_prob), xy, placed, casters)))
+        placed.append(
+            PlacedObject(k, mesh, drop_onto(mesh, resting_rotation(rng, cfg.on_side_prob), xy, placed, casters))
+        )
     return placed
 
 

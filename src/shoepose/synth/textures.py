@@ -12,7 +12,7 @@ same arguments always give the same colours. :data:`TEXTURES` maps each kind's n
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
