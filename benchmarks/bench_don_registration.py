@@ -131,7 +131,7 @@ def rates_row(results: list[InstanceResult], registration_ms: list[float], frame
     row: dict = {}
     for suffix, min_visib_fract in (("", 0.0), ("_visible_0.3", 0.3)):
         rates = success_rates(results, min_visib_fract)
-        row[f"instances{suffix}"] = sum(r.visib_fract >= min_visib_fract for r in results)
+        row[f"instances{suffix}"] = int(rates["instances"])
         for name in ("success_10deg_2cm", "success_15deg_5cm", "success_adds_0.1d"):
             row[f"{name}{suffix}"] = round(rates[name], 3)
     row["ms_per_registration"] = round(statistics.median(registration_ms), 1) if registration_ms else None

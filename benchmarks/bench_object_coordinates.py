@@ -21,17 +21,15 @@ trainings, four of them of 9 minutes).
 from __future__ import annotations
 
 import dataclasses
-import statistics
 import tempfile
 from pathlib import Path
 
-from bench_don_registration import predict_and_evaluate, table3_counts, validation_set
+from bench_don_registration import predict_and_evaluate, rates_row, table3_counts, validation_set
 from common import DEMO_RESULTS, write_result
 
 from shoepose.config import compose, read_config, to_yaml
 from shoepose.descriptors.network import load_descriptor_net
 from shoepose.descriptors.training import train_descriptors
-from shoepose.evaluation.pose_evaluation import success_rates
 from shoepose.evaluation.table3 import network_descriptor_images, run_table3, select_cases
 from shoepose.fusion.fuse_template import fuse_template
 from shoepose.paths import ResultPaths
@@ -44,7 +42,6 @@ VARIANTS = {
     "untrained (3 iterations), for the floor": ["descriptors.object_coordinates=false", "descriptors.iterations=3"],
 }
 SEEDS = (0, 1)
-MIN_VISIB_FRACT = 0.3
 NEEDED = (
     DEMO_RESULTS.models_dir,
     DEMO_RESULTS.single_scenes_dir,
@@ -99,19 +96,14 @@ def table3_row(paths: ResultPaths) -> dict:
 
 def validation_row(paths: ResultPaths, scenes_dir: Path, images: list, model_points: tuple) -> dict:
     """Multi-link on the validation ``images``, with the true masks and with Mask R-CNN + SLIC
-    (:data:`MASK_SOURCES`): success rates and median ms of each."""
+    (:data:`MASK_SOURCES`): :func:`bench_don_registration.rates_row` of each, keyed by its prefix."""
     row = {}
     for prefix, mask_source in MASK_SOURCES.items():
         predictor = Predictor(paths.results_dir, mask_source="none" if mask_source == "gt" else mask_source)
-        results, milliseconds, _ = predict_and_evaluate(predictor, scenes_dir, images, mask_source, model_points)
-        visible, every = success_rates(results, MIN_VISIB_FRACT), success_rates(results)
-        row |= {
-            f"{prefix}_instances_visible_0.3": int(visible["instances"]),
-            f"{prefix}_success_10deg_2cm_visible_0.3": round(visible["success_10deg_2cm"], 3),
-            f"{prefix}_instances": int(every["instances"]),
-            f"{prefix}_success_10deg_2cm": round(every["success_10deg_2cm"], 3),
-            f"{prefix}_ms_per_registration": round(statistics.median(milliseconds), 1),
-        }
+        results, registration_ms, frame_ms = predict_and_evaluate(
+            predictor, scenes_dir, images, mask_source, model_points
+        )
+        row |= {f"{prefix}_{key}": value for key, value in rates_row(results, registration_ms, frame_ms).items()}
     return row
 
 
