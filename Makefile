@@ -4,7 +4,7 @@ STAMP := $(VENV)/.shoepose-installed
 CORES ?= all
 PROFILE ?= demo
 
-.PHONY: setup demo test bench lint
+.PHONY: setup demo test test-slow bench lint
 
 $(STAMP): pyproject.toml tools/setup.sh
 	VENV=$(VENV) bash tools/setup.sh
@@ -18,6 +18,9 @@ test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/python -m pytest
+
+test-slow: $(STAMP)
+	$(VENV)/bin/python -m pytest -m slow
 
 bench: $(STAMP)
 	$(VENV)/bin/python -c 'import probreg' 2>/dev/null || $(VENV)/bin/python -m pip install --quiet -e '.[bench]' \

@@ -35,7 +35,7 @@ from common import DEMO_RESULTS, demo_run_missing, with_changes, write_result
 
 from shoepose.config import RegistrationSourcesConfig, read_config
 from shoepose.descriptors.network import load_descriptor_net
-from shoepose.evaluation.evaluate_poses import model_points_and_diameters
+from shoepose.evaluation.evaluate_poses import models_for_scoring
 from shoepose.evaluation.pose_evaluation import InstanceResult, evaluate_estimates, success_rates
 from shoepose.evaluation.table3 import network_descriptor_images, run_table3, select_cases
 from shoepose.io.bop import read_bop_scene
@@ -83,7 +83,7 @@ def render_validation_scenes(out_dir: Path) -> Path:
 def validation_set() -> Iterator[tuple[Path, list, tuple]]:
     """The validation scenes rendered into a temporary folder (removed afterwards), the first ``IMAGES``
     of their images (:func:`clutter_images`) and the demo models' (points, diameters)."""
-    model_points = model_points_and_diameters(DEMO_RESULTS.models_dir, DEMO_RESULTS.models_info)
+    model_points = models_for_scoring(DEMO_RESULTS.models_dir, DEMO_RESULTS.models_info)
     with tempfile.TemporaryDirectory() as tmp:
         scenes_dir = render_validation_scenes(Path(tmp) / "validation")
         yield scenes_dir, clutter_images(scenes_dir), model_points
@@ -105,7 +105,7 @@ def predict_and_evaluate(
     """The results of ``predictor`` on ``images`` (of :func:`clutter_images`) with ``mask_source``'s
     masks (``gt``: the true visible masks; else the predictor's own), every shoe of those images
     counted, the ms of each registration and the ms of each frame; ``model_points``: (points,
-    diameters) of :func:`model_points_and_diameters`."""
+    diameters, symmetries) of :func:`models_for_scoring`."""
     estimates, registration_ms, frame_ms = [], [], []
     for scene, im_id in images:
         masks = None

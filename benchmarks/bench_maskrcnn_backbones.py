@@ -47,7 +47,8 @@ SETTINGS = {
     "lite0_frozen3_600_negatives3000": [*SHORT, "composite_coco.photo_negatives=3000"],
     "demo": [],
     "demo_no_distractors": ["render_clutter_train.distractors_range=[0,0]"],
-    "demo_roi_sampling1": ["maskrcnn.roi_sampling_ratio=1"],
+    "demo_roi_sampling1": ["maskrcnn.roi_sampling_ratio=1", "maskrcnn.colour_jitter_prob=0"],
+    "demo_colour_jitter": ["maskrcnn.roi_sampling_ratio=1", "maskrcnn.colour_jitter_prob=0.8"],
 }
 KEPT = ("AP", "AP50", "AP75")
 

@@ -7,6 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
+from shoepose.colour_jitter import jitter_colours
 from shoepose.config import compose
 from shoepose.descriptors.crops import CROP_MARGIN, crop_coordinates, crop_image, crop_to_image, image_to_crop, mask_box
 from shoepose.descriptors.network import (
@@ -16,7 +17,7 @@ from shoepose.descriptors.network import (
     load_descriptor_net,
     save_descriptor_net,
 )
-from shoepose.descriptors.training import TrainingPair, _augmented, jitter_colours
+from shoepose.descriptors.training import TrainingPair, _augmented
 from shoepose.errors import DataFileError
 
 

@@ -48,7 +48,7 @@ from shoepose.geometry.transforms import (
 )
 from shoepose.io.don import GROUND_TRUTH_DIR
 from shoepose.io.images import read_depth_m, read_json, read_rgb, read_yaml, write_json
-from shoepose.io.models import read_model_ply
+from shoepose.io.models import read_model
 from shoepose.io.redwood import read_open3d_intrinsics, read_trajectory_log
 from shoepose.pose.pipeline import class_templates
 from shoepose.synth.objects import make_objects, model_path
@@ -428,7 +428,7 @@ def test_read_template_round_trip_and_frame(ci_template):
     # T_world_template puts the points on the true shoe (ground truth is used here only)
     truth = read_yaml(scene_dir / GROUND_TRUTH_DIR / "object.yaml")
     assert template.metadata["obj_id"] == truth["obj_id"]
-    model = read_model_ply(model_path(root / "models", truth["obj_id"]))
+    model = read_model(model_path(root / "models", truth["obj_id"]))
     true_mesh = o3d.t.geometry.RaycastingScene()
     true_mesh.add_triangles(
         o3d.core.Tensor(transform_points(np.array(truth["T_world_object"]), model.vertices_m).astype(np.float32)),

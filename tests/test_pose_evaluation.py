@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from shoepose.errors import DataFileError
-from shoepose.evaluation.evaluate_poses import model_points_and_diameters
+from shoepose.evaluation.evaluate_poses import models_for_scoring
 from shoepose.evaluation.pose_errors import adds_m, match_estimates, rotation_error_deg, translation_error_cm
 from shoepose.evaluation.pose_evaluation import (
     ADDS_SUCCESS,
@@ -113,7 +113,7 @@ def test_bop_rule_on_a_ci_image(pipeline):
     assert len(image.gts) == 2
     truths = [gt.T_camera_model for gt in image.gts]
     stray_pose = truths[1] @ make_transform(np.eye(3), np.array([0.3, 0.0, 0.0]))
-    points = model_points_and_diameters(results / "objects" / "models", results / "objects" / "models_info.json")
+    points = models_for_scoring(results / "objects" / "models", results / "objects" / "models_info.json")
 
     def scored(stray_score):
         estimates = [
@@ -144,7 +144,11 @@ def results_of(successes, visible=None):
             matched=ok,
             rotation_error_deg=1.0 if ok else nan,
             translation_error_cm=0.1 if ok else nan,
+            rotation_error_plain_deg=1.0 if ok else nan,
+            translation_error_plain_cm=0.1 if ok else nan,
             adds_m=0.001 if ok else nan,
+            mssd_m=0.002 if ok else nan,
+            mspd_px=1.5 if ok else nan,
             diameter_m=0.3,
             successes={**{t.name: ok for t in THRESHOLDS}, ADDS_SUCCESS: ok},
         )

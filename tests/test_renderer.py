@@ -430,3 +430,25 @@ def test_mesh_casters_keep_only_the_meshes_cast_last_and_still_cast_the_others()
     assert t_first[0] == pytest.approx(1.0 - meshes[0].aabb_max_m[2], abs=1e-6)
     lifted = make_transform(np.eye(3), [0.0, 0.0, 0.2])
     assert casters.t_hit(meshes[0], lifted, rays)[0] == pytest.approx(t_first[0] - 0.2, abs=1e-6)
+
+
+def test_a_textured_box_shows_its_texture_per_pixel(camera):
+    """A 12-triangle box whose faces map a 4 x 4 checkerboard: the pixels of its top face take both
+    squares' colours in the checkerboard's layout, where vertex colours would give one mean colour."""
+    plain = box([0.2, 0.2, 0.1], (0.5, 0.5, 0.5))
+    checker = np.kron((np.indices((4, 4)).sum(axis=0) % 2).astype(np.uint8), np.ones((16, 16), np.uint8))
+    texture = np.where(checker[..., None] == 1, np.array([230, 40, 30], np.uint8), np.array([30, 60, 220], np.uint8))
+    face_uvs = np.array([[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 1], [0, 1]]], dtype=float)  # corners as box()'s
+    textured = dataclasses.replace(plain, texture=texture, triangle_uvs=np.tile(face_uvs, (6, 1, 1)))
+    T_world_camera = look_at([0.0, -0.001, 0.6], [0.0, 0.0, 0.0])
+    out = render(SceneRenderer([PlacedObject(1, textured, at(0, 0, 0.05))], None, BACKGROUND), camera, T_world_camera)
+    top = out.instance_id == 1
+    reddish = top & (out.rgb[..., 0] > out.rgb[..., 2] + 60)
+    bluish = top & (out.rgb[..., 2] > out.rgb[..., 0] + 60)
+    assert reddish.sum() > 0.3 * top.sum() and bluish.sum() > 0.3 * top.sum()
+    # the checkerboard's squares: along a row of the image the colour changes 3 times across the top face
+    row = out.rgb[out.rgb.shape[0] // 2, top[out.rgb.shape[0] // 2]].astype(int)
+    changes = np.count_nonzero(np.diff((row[:, 0] > row[:, 2]).astype(int)))
+    assert changes == 3
+    flat = render(SceneRenderer([PlacedObject(1, plain, at(0, 0, 0.05))], None, BACKGROUND), camera, T_world_camera)
+    assert np.ptp(flat.rgb[flat.instance_id == 1].astype(int), axis=0).max() < 10

@@ -48,10 +48,10 @@ def _what_the_report_reads(pipeline, tmp_path):
 
 def test_report_names_a_missing_output(pipeline, tmp_path):
     results = _what_the_report_reads(pipeline, tmp_path)
-    build_report(results, tmp_path / "report.html")  # what the page needs is all there
+    build_report(results, tmp_path / "report.html", "shoes")  # what the page needs is all there
     (results / "slic" / "search.json").unlink()
     with pytest.raises(DataFileError, match="search.json"):
-        build_report(results, tmp_path / "report2.html")
+        build_report(results, tmp_path / "report2.html", "shoes")
     assert not (tmp_path / "report2.html").exists()
 
 
@@ -75,7 +75,7 @@ def test_report_of_a_slic_search_and_a_template_without_ground_truth(pipeline, t
     (results / "benchmarks" / "objects.tsv").write_text(
         "s\th:m:s\tmax_rss\n0.4\t0:00:00\tNA\n"
     )  # ended before a memory sample
-    build_report(results, tmp_path / "report.html")
+    build_report(results, tmp_path / "report.html", "shoes")
     page = (tmp_path / "report.html").read_text()
     assert "k* = <b>50</b> (the report: 324), from 2 evaluations" in page and "<td>4.000</td>" in page
     assert "No Chamfer distance" in page and "<tr><td>objects</td>" in page

@@ -12,7 +12,7 @@ import pytest
 from shoepose.config import compose
 from shoepose.errors import DataFileError
 from shoepose.geometry.mesh import ObjectMesh
-from shoepose.io.models import models_info, read_model_ply, write_model_ply
+from shoepose.io.models import models_info, read_model, write_model_ply
 from shoepose.synth.objects import load_objects, make_objects
 from shoepose.synth.shoes import PATTERNS, draw_shoe_params, generate_shoe
 
@@ -147,7 +147,7 @@ def test_ply_round_trip_is_in_millimetres_on_disk(shoes, tmp_path):
     np.testing.assert_allclose(np.asarray(raw.vertices), 1000.0 * mesh.vertices_m)
     assert raw.has_vertex_normals() and raw.has_vertex_colors()
     assert b"property uchar red" in path.read_bytes()[:1000]
-    back = read_model_ply(path)
+    back = read_model(path)
     np.testing.assert_allclose(back.vertices_m, mesh.vertices_m, atol=1e-12)
     np.testing.assert_array_equal(back.triangles, mesh.triangles)
     np.testing.assert_allclose(back.vertex_colors, mesh.vertex_colors, atol=0.5 / 255 + 1e-9)
@@ -163,21 +163,44 @@ def test_models_info_of_a_box():
     assert [info[f"size_{a}"] for a in "xyz"] == pytest.approx(1000.0 * size)
 
 
-def test_obj_without_vertex_colours_takes_them_from_its_texture(tmp_path):
+def _write_textured_quad_box(folder, map_kd_line="map_Kd crate.png \n") -> None:
+    """A unit cube as an OBJ of six quads, its MTL naming the texture with a trailing space (as public
+    test meshes do); the texture's top half red, bottom half blue, the quads' corners at v 0.9 or 0.1."""
     image = np.zeros((8, 8, 3), np.uint8)
     image[:4] = [255, 0, 0]  # top half red: OBJ texture coordinate v near 1
     image[4:] = [0, 0, 255]
-    assert o3d.io.write_image(str(tmp_path / "texture.png"), o3d.geometry.Image(image))
-    (tmp_path / "box.mtl").write_text("newmtl skin\nmap_Kd texture.png\n")
-    box = _box([1.0, 1.0, 1.0], [0.0, 0.0, 0.0])
-    lines = ["mtllib box.mtl", *(f"v {a} {b} {c}" for a, b, c in box.vertices_m)]
-    lines += ["vt 0.5 0.9", "vt 0.5 0.1", "usemtl skin"]
-    for i, face in enumerate(box.triangles):  # alternate faces take the top (red) and bottom (blue) texel
-        lines.append("f " + " ".join(f"{v + 1}/{1 + i % 2}" for v in face))
-    (tmp_path / "box.obj").write_text("\n".join(lines) + "\n")
-    mesh = read_model_ply(tmp_path / "box.obj", scale_to_m=1.0)
-    colours = {tuple(np.round(c, 3)) for c in mesh.vertex_colors}
-    assert colours <= {(1.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.5, 0.0, 0.5)} and len(colours) > 1
+    assert o3d.io.write_image(str(folder / "crate.png"), o3d.geometry.Image(image))
+    (folder / "crate.mtl").write_text("newmtl skin\nKd 1 1 1\n" + map_kd_line)
+    corners = [(x, y, z) for x in (0, 1) for y in (0, 1) for z in (0, 1)]
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    lines = ["mtllib crate.mtl", *(f"v {x} {y} {z}" for x, y, z in corners), "vt 0.5 0.9", "vt 0.5 0.1", "usemtl skin"]
+    for i, quad in enumerate(quads):  # alternate faces take the top (red) and bottom (blue) texel
+        lines.append("f " + " ".join(f"{v + 1}/{1 + i % 2}" for v in quad))
+    (folder / "crate.obj").write_text("\n".join(lines) + "\n")
+
+
+def test_textured_obj_of_quads_keeps_its_texture_per_triangle(tmp_path):
+    _write_textured_quad_box(tmp_path)
+    mesh = read_model(tmp_path / "crate.obj", scale_to_m=1.0)
+    assert len(mesh.vertices_m) == 8 and len(mesh.triangles) == 12, "quads triangulated, corners merged"
+    assert mesh.textured and mesh.texture.shape == (8, 8, 3)
+    centroids = np.full((12, 3), 1.0 / 3.0)
+    colours = mesh.surface_colors(np.arange(12), centroids)
+    red = np.isclose(colours, [1.0, 0.0, 0.0]).all(axis=1)
+    blue = np.isclose(colours, [0.0, 0.0, 1.0]).all(axis=1)
+    assert red.sum() == 6 and blue.sum() == 6, "each quad's two triangles take its texel"
+    assert np.all((mesh.vertex_colors[:, 1] == 0) & (mesh.vertex_colors.sum(axis=1) > 0.99))  # means of the two
+
+
+def test_textured_model_round_trips_through_the_models_folder(tmp_path):
+    _write_textured_quad_box(tmp_path)
+    mesh = read_model(tmp_path / "crate.obj", scale_to_m=0.2)
+    write_model_ply(mesh, tmp_path / "obj_000001.ply")
+    assert sorted(p.name for p in tmp_path.glob("obj_*")) == ["obj_000001.ply", "obj_000001_texture.npz"]
+    back = read_model(tmp_path / "obj_000001.ply")
+    np.testing.assert_allclose(back.vertices_m, mesh.vertices_m, atol=1e-9)
+    np.testing.assert_array_equal(back.texture, mesh.texture)
+    np.testing.assert_allclose(back.triangle_uvs, mesh.triangle_uvs, atol=1e-6)
 
 
 def _write_plain_obj(mesh: ObjectMesh, path) -> None:
@@ -189,7 +212,7 @@ def _write_plain_obj(mesh: ObjectMesh, path) -> None:
 
 def test_obj_without_colour_or_texture_is_mid_grey(tmp_path):
     _write_plain_obj(_box([1.0, 2.0, 3.0], [0.0, 0.0, 0.0]), tmp_path / "plain.obj")
-    mesh = read_model_ply(tmp_path / "plain.obj", scale_to_m=0.5)
+    mesh = read_model(tmp_path / "plain.obj", scale_to_m=0.5)
     np.testing.assert_allclose(mesh.vertex_colors, 0.5)
     np.testing.assert_allclose(mesh.aabb_max_m - mesh.aabb_min_m, [0.5, 1.0, 1.5])
 
@@ -207,7 +230,7 @@ def test_bad_model_files_raise_data_file_error_naming_the_path(tmp_path, content
     if content is not None:
         path.write_text(content)
     with pytest.raises(DataFileError) as error:
-        read_model_ply(path)
+        read_model(path)
     assert error.value.path == path and str(path) in str(error.value)
 
 

@@ -15,6 +15,7 @@ gamma: 0.1
 warmup_iterations: 50
 warmup_factor: 0.001
 grad_clip_norm: 10.0
+colour_jitter_prob: 0.8  # share of training images with hue turned, saturation and brightness scaled
 min_size: 240
 max_size: 320
 mask_resolution: 28

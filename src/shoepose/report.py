@@ -113,8 +113,9 @@ def _slic_rows(search: dict) -> list[dict]:
     ]
 
 
-def build_report(results_dir: Path, out_path: Path) -> dict[str, float]:
-    """Write the report of ``results_dir`` to ``out_path`` (atomically); a few headline numbers."""
+def build_report(results_dir: Path, out_path: Path, class_plural: str) -> dict[str, float]:
+    """Write the report of ``results_dir`` to ``out_path`` (atomically); a few headline numbers.
+    ``class_plural`` names the objects ("shoes")."""
     results_dir = Path(results_dir)
     p = ResultPaths(results_dir)
     if not p.config_yaml.is_file():
@@ -138,6 +139,7 @@ def build_report(results_dir: Path, out_path: Path) -> dict[str, float]:
     page = environment.from_string(resources.files("shoepose").joinpath("report.html.j2").read_text())
     text = page.render(
         title=f"shoepose report: {results_dir.name}",
+        class_plural=class_plural,
         created=datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
         results_dir=str(results_dir),
         config_text=config_text,

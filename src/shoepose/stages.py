@@ -95,7 +95,7 @@ def render_clutter_stage(config: Config, paths: ResultPaths) -> None:
             config.render, config.render_clutter, paths.models_dir, paths.clutter_scenes_dir
         )
         run.log_metrics(metrics)
-        clutter_scenes_sheet(paths.clutter_scenes_dir, paths.clutter_sheet)
+        clutter_scenes_sheet(paths.clutter_scenes_dir, paths.clutter_sheet, config.objects.class_plural)
         run.log_artifact(paths.clutter_sheet)
 
 
@@ -343,6 +343,7 @@ def evaluate_poses_stage(config: Config, paths: ResultPaths) -> None:
                 paths.descriptors_model,
                 paths.templates_dir,
                 paths.pose_eval_dir,
+                config.objects.class_plural,
             )
         )
         for name in ("pose_metrics.json", "tables.md", "error_curves.png", "overlays.png"):
@@ -354,5 +355,5 @@ def report_stage(config: Config, paths: ResultPaths) -> None:
     from shoepose.report import build_report
 
     with stage_run("report", config.tracking, config.profile_name, {"results_dir": str(paths.results_dir)}) as run:
-        run.log_metrics(build_report(paths.results_dir, paths.report_html))
+        run.log_metrics(build_report(paths.results_dir, paths.report_html, config.objects.class_plural))
         run.log_artifact(paths.report_html)

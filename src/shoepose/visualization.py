@@ -117,8 +117,9 @@ def single_scenes_sheet(scenes_dir: Path, path: Path) -> None:
     _grid(rows, path)
 
 
-def clutter_scenes_sheet(scenes_dir: Path, path: Path) -> None:
-    """A row per clutter scene (up to four): RGB, sensor depth, visible masks, object coordinates."""
+def clutter_scenes_sheet(scenes_dir: Path, path: Path, class_plural: str) -> None:
+    """A row per clutter scene (up to four): RGB, sensor depth, visible masks (titled with
+    ``class_plural``, "shoes"), object coordinates."""
     from shoepose.synth.scenes import OBJECT_COORDS_DIR
 
     rows = []
@@ -132,7 +133,7 @@ def clutter_scenes_sheet(scenes_dir: Path, path: Path) -> None:
             [
                 (f"scene {scene_dir.name} rgb", scene.rgb(im_id)),
                 ("sensor depth", depth_to_colour(scene.depth_m(im_id))),
-                (f"visible masks ({len(masks)} shoes)", labels_to_colour(masks, coords.shape[:2])),
+                (f"visible masks ({len(masks)} {class_plural})", labels_to_colour(masks, coords.shape[:2])),
                 ("object coordinates", coords_to_colour(coords)),
             ]
         )

@@ -15,6 +15,7 @@ dependencies:
       - omegaconf==2.3.1
       - mlflow==3.18.0
       - open3d==0.20.0
+      - trimesh==5.2.0
       - opencv-python-headless==5.1.0.95
       - scikit-image==0.26.0
       - numpy==2.4.6

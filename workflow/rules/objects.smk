@@ -1,4 +1,6 @@
 rule objects:
+    input:
+        mesh_files=[str(f) for f in mesh_dir_files(CFG.objects)],
     output:
         models=directory(str(P.models_dir)),
         info=str(P.models_info),

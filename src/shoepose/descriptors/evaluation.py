@@ -213,7 +213,9 @@ def _across_instances(
         scene_a = val[p % len(val)]
         others = [s for s in scenes if object_id_of(s) != object_id_of(scene_a)]
         if not others:
-            raise ConfigError(f"eval_descriptors: no scene shows another shoe than {scene_a.name}; render more shoes")
+            raise ConfigError(
+                f"eval_descriptors: no scene shows another object than {scene_a.name}; render more objects"
+            )
         scene_b = others[rng.integers(len(others))]
         a = int(rng.choice(sorted(views.scene(scene_a).frames)))
         b = int(rng.choice(sorted(views.scene(scene_b).frames)))

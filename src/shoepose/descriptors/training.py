@@ -75,7 +75,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 import torch.distributed as dist
@@ -83,6 +82,7 @@ from torch import nn
 from tqdm import tqdm
 
 from shoepose.checkpoints import resume_checkpoint, save_checkpoint
+from shoepose.colour_jitter import jitter_colours
 from shoepose.config import DescriptorsConfig, PairMixConfig
 from shoepose.descriptors.coordinate_loss import object_coordinate_loss
 from shoepose.descriptors.correspondences import (
@@ -115,9 +115,6 @@ BACKGROUND_NOISE = 50
 # the training crop's box: side x U(0.8, 1.2), centre moved by up to 0.1 of the side
 CROP_SCALE_JITTER = 0.2
 CROP_SHIFT_JITTER = 0.1
-# colour jitter: saturation x U(0.5, 1.5), brightness x U(0.7, 1.3) (the hue turns uniformly)
-SATURATION_JITTER = 0.5
-VALUE_JITTER = 0.3
 RECENT_ITERATIONS = 20  # returned losses are means over this many last iterations
 LOGGED = LOSS_NAMES + ("hard_negative_fraction",)
 COORDINATE_LOSS = "coordinate_loss"  # logged beside LOGGED with descriptors.object_coordinates
@@ -231,16 +228,6 @@ def replace_background(rgb: np.ndarray, mask: np.ndarray, rng: np.random.Generat
     out = random_background(rgb.shape[0], rgb.shape[1], rng)
     out[mask] = rgb[mask]
     return out
-
-
-def jitter_colours(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """``rgb`` (H, W, 3) uint8 with its hue turned by a uniform random angle, its saturation scaled
-    by U(1 - SATURATION_JITTER, 1 + SATURATION_JITTER) and its brightness by U(1 - VALUE_JITTER, 1 + VALUE_JITTER)."""
-    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV_FULL).astype(np.float64)  # every channel in [0, 255]
-    hsv[..., 0] = (hsv[..., 0] + rng.uniform(0, 256)) % 256
-    hsv[..., 1] *= rng.uniform(1 - SATURATION_JITTER, 1 + SATURATION_JITTER)
-    hsv[..., 2] *= rng.uniform(1 - VALUE_JITTER, 1 + VALUE_JITTER)
-    return cv2.cvtColor(np.clip(hsv, 0, 255).astype(np.uint8), cv2.COLOR_HSV2RGB_FULL)
 
 
 def random_offset(mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -26,6 +26,7 @@ from shoepose.config import (  # noqa: E402
     RegistrationSourcesConfig,
 )
 from shoepose.descriptors.network import load_descriptor_net  # noqa: E402
+from shoepose.errors import DataFileError  # noqa: E402
 from shoepose.evaluation.pose_evaluation import (  # noqa: E402
     HEADLINE,
     THRESHOLDS,
@@ -44,6 +45,7 @@ from shoepose.evaluation.table3 import (  # noqa: E402
     table3_markdown,
 )
 from shoepose.geometry.camera import project  # noqa: E402
+from shoepose.geometry.symmetry import Symmetries  # noqa: E402
 from shoepose.geometry.transforms import invert_transform, transform_points  # noqa: E402
 from shoepose.io.bop import read_bop_scene  # noqa: E402
 from shoepose.io.bop_results import read_bop_results  # noqa: E402
@@ -61,19 +63,26 @@ ADDS_POINTS = 1000  # model vertices used for ADD-S (every k-th)
 MASK_COMPARISONS = (("maskrcnn_slic", "maskrcnn"), ("maskrcnn", "none"), ("gt", "maskrcnn_slic"))
 
 
-def model_points_and_diameters(
+def models_for_scoring(
     models_dir: Path, models_info_path: Path
-) -> tuple[dict[int, np.ndarray], dict[int, float]]:
-    """Per obj_id, up to about ``ADDS_POINTS`` mesh vertices (N, 3) metres for ADD-S, and the diameter in metres."""
+) -> tuple[dict[int, np.ndarray], dict[int, float], dict[int, Symmetries]]:
+    """Per obj_id: up to about ``ADDS_POINTS`` mesh vertices (N, 3) metres (for ADD-S, MSSD, MSPD),
+    the diameter in metres and the symmetries of its ``models_info.json`` entry."""
     meshes = load_objects(Path(models_dir))
     info = read_json(models_info_path)
     points = {obj_id: m.vertices_m[:: max(1, len(m.vertices_m) // ADDS_POINTS)] for obj_id, m in meshes.items()}
     diameters = {obj_id: float(info[str(obj_id)]["diameter"]) / 1000.0 for obj_id in meshes}
-    return points, diameters
+    symmetries = {}
+    for obj_id in meshes:
+        try:
+            symmetries[obj_id] = Symmetries.from_models_info(info[str(obj_id)])
+        except ValueError as error:
+            raise DataFileError(Path(models_info_path), f"object {obj_id}: {error}") from None
+    return points, diameters, symmetries
 
 
-def ablation_markdown(rows: dict[str, dict]) -> str:
-    """The ablation as a Markdown table, one row per combination."""
+def ablation_markdown(rows: dict[str, dict], class_plural: str) -> str:
+    """The ablation as a Markdown table, one row per combination; ``class_plural`` names the objects ("shoes")."""
     head = ["combination", "instances"] + [f"{t.deg:g} deg, {t.cm:g} cm" for t in THRESHOLDS]
     head += [
         f"{HEADLINE.deg:g} deg, {HEADLINE.cm:g} cm (visible >= {MIN_VISIBLE:g})",
@@ -85,8 +94,10 @@ def ablation_markdown(rows: dict[str, dict]) -> str:
     lines = [
         "## Pose estimation on the clutter scenes: success rates",
         "",
-        "BOP's rule: of each image's estimates the n best-scoring count (n: its shoes), matched greedily by score, "
-        "each to a free shoe it fits within the criterion; medians are of the errors matched without a criterion.",
+        f"BOP's rule: of each image's estimates the n best-scoring count (n: its {class_plural}), matched greedily "
+        "by score, each to a free instance it fits within the criterion; medians are of the errors matched without "
+        "a criterion. Rotation and translation errors are symmetry-aware (against the nearest of the true pose's "
+        "look-alikes under the model's symmetries); the plain ones, MSSD and MSPD are in pose_metrics.json.",
         "",
         "| " + " | ".join(head) + " |",
         "|" + " --- |" * len(head),
@@ -133,9 +144,11 @@ def overlays_figure(
     model_points_m: dict[int, np.ndarray],
     count: int,
     path: Path,
+    class_plural: str,
 ) -> None:
     """For ``count`` images: the template at each estimated pose and fitted scale (left) and the true
-    meshes (right), projected onto the RGB image; the report's Figures 11 and 12 in 2-D."""
+    meshes (right, titled with ``class_plural``), projected onto the RGB image; the report's Figures
+    11 and 12 in 2-D."""
     estimates = read_bop_results(estimates_csv)
     keys = sorted({(e.scene_id, e.im_id) for e in estimates})[:count]
     if not keys:  # nothing estimated at all: show the first images with their truth alone
@@ -164,7 +177,7 @@ def overlays_figure(
             uv, _ = project(image.camera, transform_points(gt.T_camera_model, model_points_m[gt.obj_id]))
             ax_gt.scatter(uv[:, 0], uv[:, 1], s=0.3, color=palette(k % 10), alpha=0.6)
         ax_est.set_title(f"{name}: scene {scene_id} image {im_id}, {len(mine)} estimates", fontsize=7)
-        ax_gt.set_title(f"ground truth: {len(image.gts)} shoes", fontsize=7)
+        ax_gt.set_title(f"ground truth: {len(image.gts)} {class_plural}", fontsize=7)
     save_figure(fig, path)
 
 
@@ -234,14 +247,20 @@ def evaluate_poses(
     descriptor_model_path: Path,
     template_dir: Path,
     out_dir: Path,
+    class_plural: str,
 ) -> dict[str, float]:
-    """Score every results CSV of ``poses_dir``, run Table III, write the files; flat metrics."""
-    model_points, diameters = model_points_and_diameters(models_dir, models_info_path)
+    """Score every results CSV of ``poses_dir``, run Table III, write the files; flat metrics.
+    ``class_plural`` names the objects in the tables and figures ("shoes")."""
+    model_points, diameters, symmetries = models_for_scoring(models_dir, models_info_path)
     summary = read_json(Path(poses_dir) / "summary.json")["combinations"]
     rows, all_results = {}, {}
     for combo in combinations(estimate):
         results = evaluate_estimates(
-            read_bop_results(Path(poses_dir) / f"{combo.name}.csv"), Path(clutter_dir), model_points, diameters
+            read_bop_results(Path(poses_dir) / f"{combo.name}.csv"),
+            Path(clutter_dir),
+            model_points,
+            diameters,
+            symmetries,
         )
         all_results[combo.name] = results
         rows[combo.name] = {
@@ -268,6 +287,7 @@ def evaluate_poses(
             templates.registration[source],
             templates.T_template_model,
             registration_for_source(registration, source),
+            symmetries=symmetries,
         )
 
     paired = paired_rows(all_results, estimate)
@@ -282,7 +302,7 @@ def evaluate_poses(
         },
     )
     refine = registration.oracle.refine.enabled
-    tables = [ablation_markdown(rows), paired_markdown(paired), table3_markdown(table3, refine)]
+    tables = [ablation_markdown(rows, class_plural), paired_markdown(paired), table3_markdown(table3, refine)]
     atomic_write_text(out_dir / "tables.md", "# Pose evaluation\n\n" + "\n".join(tables))
     error_curves_figure(all_results, out_dir / "error_curves.png")
     shown = next(
@@ -298,6 +318,7 @@ def evaluate_poses(
         model_points,
         cfg.overlay_images,
         out_dir / "overlays.png",
+        class_plural,
     )
 
     metrics = {}

@@ -2,7 +2,12 @@
 
 Conventions, stated once: poses are ``T_camera_model`` (4, 4) in metres (the model/object frame to
 the camera frame); model points are (N, 3) metres in the object frame. Rotation errors are in
-degrees, translation errors in centimetres (of the object frame's origin), ADD-S in metres.
+degrees, translation errors in centimetres (of the object frame's origin), ADD-S and MSSD in
+metres, MSPD in pixels.
+
+Symmetry-aware errors (BOP's) score the estimate against the nearest of the true pose's look-alikes
+``T_gt @ S``, ``S`` running over the model's symmetries (:mod:`shoepose.geometry.symmetry`, the
+identity among them); for a model without symmetries they are the plain errors.
 """
 
 from __future__ import annotations
@@ -12,7 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from shoepose.geometry.transforms import rotation_angle_deg, transform_points
+from shoepose.geometry.camera import PinholeCamera, project
+from shoepose.geometry.symmetry import Symmetries
+from shoepose.geometry.transforms import make_transform, rotation_angle_deg, transform_points
 
 
 def _check_pose(name: str, T: np.ndarray) -> np.ndarray:
@@ -20,6 +27,13 @@ def _check_pose(name: str, T: np.ndarray) -> np.ndarray:
     if T.shape != (4, 4):
         raise ValueError(f"{name}: expected a (4, 4) transform, got shape {T.shape}")
     return T
+
+
+def _check_points(model_points_m: np.ndarray) -> np.ndarray:
+    points = np.asarray(model_points_m, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
+        raise ValueError(f"model_points_m: expected a non-empty (N, 3) array, got shape {points.shape}")
+    return points
 
 
 def rotation_error_deg(T_est: np.ndarray, T_gt: np.ndarray) -> float:
@@ -35,12 +49,56 @@ def translation_error_cm(T_est: np.ndarray, T_gt: np.ndarray) -> float:
 def adds_m(T_est: np.ndarray, T_gt: np.ndarray, model_points_m: np.ndarray) -> float:
     """ADD-S (Hinterstoisser et al. 2012): the mean over the model points at the true pose of the
     distance to the nearest model point at the estimated pose, metres."""
-    points = np.asarray(model_points_m, dtype=np.float64)
-    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
-        raise ValueError(f"model_points_m: expected a non-empty (N, 3) array, got shape {points.shape}")
+    points = _check_points(model_points_m)
     estimated = transform_points(_check_pose("T_est", T_est), points)
     distances, _ = cKDTree(estimated).query(transform_points(_check_pose("T_gt", T_gt), points))
     return float(np.mean(distances))
+
+
+def _symmetric_transforms(T_est: np.ndarray, T_gt: np.ndarray, symmetries: Symmetries) -> np.ndarray:
+    """(K, 4, 4) the symmetry transforms to score against; for a model that looks the same at every
+    orientation, the one rotation (about the origin) that carries the true orientation onto the estimate's."""
+    if symmetries.every_rotation:
+        return make_transform(T_gt[:3, :3].T @ T_est[:3, :3], np.zeros(3))[None]
+    return symmetries.transforms
+
+
+def symmetric_rotation_translation_errors(
+    T_est: np.ndarray, T_gt: np.ndarray, symmetries: Symmetries
+) -> tuple[float, float]:
+    """(rotation error degrees, translation error cm) against the true pose's look-alike ``T_gt @ S``
+    of least rotation error (ties: the first)."""
+    T_est, T_gt = _check_pose("T_est", T_est), _check_pose("T_gt", T_gt)
+    look_alikes = T_gt @ _symmetric_transforms(T_est, T_gt, symmetries)
+    cosines = (np.einsum("ij,kij->k", T_est[:3, :3], look_alikes[:, :3, :3]) - 1.0) / 2.0
+    best = int(np.argmax(cosines))
+    return rotation_error_deg(T_est, look_alikes[best]), translation_error_cm(T_est, look_alikes[best])
+
+
+def mssd_m(T_est: np.ndarray, T_gt: np.ndarray, model_points_m: np.ndarray, symmetries: Symmetries) -> float:
+    """MSSD (BOP 2019): the least, over the symmetries, of the largest distance between a model point
+    at the estimated pose and at the true pose's look-alike, metres."""
+    T_est, T_gt = _check_pose("T_est", T_est), _check_pose("T_gt", T_gt)
+    points = _check_points(model_points_m)
+    estimated = transform_points(T_est, points)
+    look_alikes = T_gt @ _symmetric_transforms(T_est, T_gt, symmetries)
+    true = np.einsum("kij,nj->kni", look_alikes[:, :3, :3], points) + look_alikes[:, None, :3, 3]
+    return float(np.linalg.norm(true - estimated[None], axis=2).max(axis=1).min())
+
+
+def mspd_px(
+    T_est: np.ndarray, T_gt: np.ndarray, model_points_m: np.ndarray, symmetries: Symmetries, camera: PinholeCamera
+) -> float:
+    """MSPD (BOP 2019): as :func:`mssd_m` with the distance between the points' projections into
+    ``camera``, pixels."""
+    T_est, T_gt = _check_pose("T_est", T_est), _check_pose("T_gt", T_gt)
+    points = _check_points(model_points_m)
+    estimated_uv, _ = project(camera, transform_points(T_est, points))
+    look_alikes = T_gt @ _symmetric_transforms(T_est, T_gt, symmetries)
+    true = np.einsum("kij,nj->kni", look_alikes[:, :3, :3], points) + look_alikes[:, None, :3, 3]
+    true_uv, _ = project(camera, true.reshape(-1, 3))
+    distances = np.linalg.norm(true_uv.reshape(len(look_alikes), -1, 2) - estimated_uv[None], axis=2)
+    return float(distances.max(axis=1).min())
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,10 @@ So an estimate that fits no instance takes none, and it cannot take one from a b
 Every ground-truth instance of every image gets one :class:`InstanceResult`; its errors are those of
 the estimate that the same matching without a criterion gives it (for error curves and medians),
 NaN when it gets none.
+
+Rotation and translation errors, and so every (deg, cm) success, are symmetry-aware (BOP's way:
+against the nearest look-alike of the true pose, :mod:`shoepose.evaluation.pose_errors`); the plain
+errors stand beside them, with MSSD and MSPD. For a model without symmetries the two agree.
 """
 
 from __future__ import annotations
@@ -29,9 +33,13 @@ from shoepose.evaluation.pose_errors import (
     SuccessThreshold,
     adds_m,
     match_estimates,
+    mspd_px,
+    mssd_m,
     rotation_error_deg,
+    symmetric_rotation_translation_errors,
     translation_error_cm,
 )
+from shoepose.geometry.symmetry import Symmetries
 from shoepose.io.bop import read_bop_scene
 from shoepose.io.bop_results import PoseEstimate
 
@@ -40,6 +48,16 @@ THRESHOLDS = (SuccessThreshold(5, 1), SuccessThreshold(10, 2), SuccessThreshold(
 HEADLINE = THRESHOLDS[1]
 ADDS_DIAMETER_FRACTION = 0.1
 ADDS_SUCCESS = "adds_0.1d"  # the key of ADD-S < 0.1 d in InstanceResult.successes
+# the errors whose medians success_rates gives
+ERROR_NAMES = (
+    "rotation_error_deg",
+    "translation_error_cm",
+    "rotation_error_plain_deg",
+    "translation_error_plain_cm",
+    "adds_m",
+    "mssd_m",
+    "mspd_px",
+)
 # visible-fraction bins: [low, high)
 VISIBILITY_BINS = ((0.0, 0.3), (0.3, 0.7), (0.7, 1.01))
 
@@ -48,7 +66,8 @@ VISIBILITY_BINS = ((0.0, 0.3), (0.3, 0.7), (0.7, 1.01))
 class InstanceResult:
     """One ground-truth instance: the errors of the estimate matched to it without a criterion (NaN
     when unmatched) and, per success criterion (``SuccessThreshold.name`` and ``ADDS_SUCCESS``),
-    whether that criterion's matching gave it an estimate (module docstring)."""
+    whether that criterion's matching gave it an estimate (module docstring). ``rotation_error_deg``
+    and ``translation_error_cm`` are symmetry-aware, the ``_plain`` ones not."""
 
     scene_id: int
     im_id: int
@@ -58,7 +77,11 @@ class InstanceResult:
     matched: bool
     rotation_error_deg: float
     translation_error_cm: float
+    rotation_error_plain_deg: float
+    translation_error_plain_cm: float
     adds_m: float
+    mssd_m: float
+    mspd_px: float
     diameter_m: float
     successes: dict[str, bool]
 
@@ -79,13 +102,16 @@ def evaluate_estimates(
     clutter_dir: Path,
     model_points_m: dict[int, np.ndarray],
     diameters_m: dict[int, float],
+    symmetries: dict[int, Symmetries] | None = None,
 ) -> list[InstanceResult]:
     """One result per ground-truth instance of every image of every scene in ``clutter_dir``.
 
-    ``model_points_m``: per obj_id, (N, 3) object-frame points of its true mesh (for ADD-S);
-    ``diameters_m``: per obj_id, the mesh diameter. Estimates of images that are not in the scenes
-    are an error (a results file of another data set).
+    ``model_points_m``: per obj_id, (N, 3) object-frame points of its true mesh (for ADD-S, MSSD and
+    MSPD); ``diameters_m``: per obj_id, the mesh diameter; ``symmetries``: per obj_id, the model's
+    symmetries (None or a missing id: none). Estimates of images that are not in the scenes are an
+    error (a results file of another data set).
     """
+    symmetries = symmetries or {}
     by_image: dict[tuple[int, int], list[PoseEstimate]] = {}
     for estimate in estimates:
         by_image.setdefault((estimate.scene_id, estimate.im_id), []).append(estimate)
@@ -100,10 +126,16 @@ def evaluate_estimates(
             adds = _pairwise(
                 image_estimates, image.gts, lambda T, gt: adds_m(T, gt.T_camera_model, model_points_m[gt.obj_id])
             )
-            degrees = _pairwise(image_estimates, image.gts, lambda T, gt: rotation_error_deg(T, gt.T_camera_model))
-            centimetres = _pairwise(
-                image_estimates, image.gts, lambda T, gt: translation_error_cm(T, gt.T_camera_model)
+
+            def symmetric(T, gt):
+                return symmetric_rotation_translation_errors(
+                    T, gt.T_camera_model, symmetries.get(gt.obj_id, Symmetries.none())
+                )
+
+            errors = np.array([[symmetric(e.T_camera_model, gt) for gt in image.gts] for e in image_estimates]).reshape(
+                len(image_estimates), len(image.gts), 2
             )
+            degrees, centimetres = errors[..., 0], errors[..., 1]
             scores = np.array([e.score for e in image_estimates])
             criteria = {t.name: (degrees < t.deg) & (centimetres < t.cm) for t in THRESHOLDS}
             diameters = np.array([diameters_m[gt.obj_id] for gt in image.gts])
@@ -113,6 +145,8 @@ def evaluate_estimates(
             nan = float("nan")
             for g, (gt, info) in enumerate(zip(image.gts, image.gt_info)):
                 e = matches.get(g)
+                T_est = image_estimates[e].T_camera_model if e is not None else None
+                points, symmetry = model_points_m[gt.obj_id], symmetries.get(gt.obj_id, Symmetries.none())
                 results.append(
                     InstanceResult(
                         scene_id=scene_id,
@@ -123,7 +157,15 @@ def evaluate_estimates(
                         matched=e is not None,
                         rotation_error_deg=float(degrees[e, g]) if e is not None else nan,
                         translation_error_cm=float(centimetres[e, g]) if e is not None else nan,
+                        rotation_error_plain_deg=rotation_error_deg(T_est, gt.T_camera_model) if e is not None else nan,
+                        translation_error_plain_cm=(
+                            translation_error_cm(T_est, gt.T_camera_model) if e is not None else nan
+                        ),
                         adds_m=float(adds[e, g]) if e is not None else nan,
+                        mssd_m=mssd_m(T_est, gt.T_camera_model, points, symmetry) if e is not None else nan,
+                        mspd_px=(
+                            mspd_px(T_est, gt.T_camera_model, points, symmetry, image.camera) if e is not None else nan
+                        ),
                         diameter_m=float(diameters_m[gt.obj_id]),
                         successes={name: g in matched for name, matched in within.items()},
                     )
@@ -146,7 +188,7 @@ def success_rates(results: Sequence[InstanceResult], min_visib_fract: float = 0.
     rates[f"success_{ADDS_SUCCESS}"] = float(np.mean([r.adds_success() for r in kept])) if kept else float("nan")
     matched = [r for r in kept if r.matched]
     rates["matched"] = float(len(matched))
-    for name in ("rotation_error_deg", "translation_error_cm", "adds_m"):
+    for name in ERROR_NAMES:
         rates[f"median_{name}"] = float(np.median([getattr(r, name) for r in matched])) if matched else float("nan")
     return rates
 

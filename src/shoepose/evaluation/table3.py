@@ -24,8 +24,9 @@ import numpy as np
 
 from shoepose.config import EvaluatePosesConfig, RegistrationConfig
 from shoepose.descriptors.network import DenseDescriptorNet, compute_descriptors
-from shoepose.evaluation.pose_errors import rotation_error_deg, translation_error_cm
+from shoepose.evaluation.pose_errors import symmetric_rotation_translation_errors
 from shoepose.evaluation.pose_evaluation import HEADLINE
+from shoepose.geometry.symmetry import Symmetries
 from shoepose.io.bop import BopScene, read_bop_scene
 from shoepose.pose.observation import observe
 from shoepose.pose.pipeline import oracle_descriptors
@@ -112,6 +113,7 @@ def run_table3(
     T_template_model: np.ndarray,
     registration: RegistrationConfig,
     repeats: int = 1,
+    symmetries: dict[int, Symmetries] | None = None,
 ) -> dict[str, dict]:
     """Register every case with every method with ``registration``, one descriptor source's settings
     (refinement too, as its ``refine`` says).
@@ -123,8 +125,10 @@ def run_table3(
     registration runs ``repeats`` times (the same one: its hypotheses are drawn from a seed of the
     case) and keeps its fastest time, which other jobs on the machine can only lengthen. Returns,
     per method: successes, cases, success rate, median and mean ms per registration, and the
-    per-case rotation/translation errors.
+    per-case rotation/translation errors, symmetry-aware with ``symmetries`` (per obj_id; None or a
+    missing id: none).
     """
+    symmetries = symmetries or {}
     if repeats < 1:
         raise ValueError(f"repeats: expected at least 1, got {repeats}")
     rows: dict[str, list[tuple[float, float, float]]] = {method: [] for method in METHODS}  # (deg, cm, seconds)
@@ -138,6 +142,7 @@ def run_table3(
             image.camera, view.depth_m, region, descriptor_image_of(scene, case.im_id, region), registration
         )
         T_gt = image.gts[case.gt_index].T_camera_model
+        symmetry = symmetries.get(image.gts[case.gt_index].obj_id, Symmetries.none())
         for method in METHODS:
             results = [
                 register_templates(method, templates, observation, registration, view=view,
@@ -147,7 +152,7 @@ def run_table3(
             result, seconds = results[0], min(r.seconds for r in results)
             if result.status == "ok":
                 T_est = result.T_camera_template @ T_template_model
-                rows[method].append((rotation_error_deg(T_est, T_gt), translation_error_cm(T_est, T_gt), seconds))
+                rows[method].append((*symmetric_rotation_translation_errors(T_est, T_gt, symmetry), seconds))
             else:
                 rows[method].append((float("nan"), float("nan"), seconds))
     out: dict[str, dict] = {}

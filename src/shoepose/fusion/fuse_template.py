@@ -79,7 +79,7 @@ from shoepose.io.images import (  # noqa: E402
     read_yaml,
     write_json,
 )
-from shoepose.io.models import read_model_ply  # noqa: E402
+from shoepose.io.models import read_model  # noqa: E402
 from shoepose.synth.objects import model_path  # noqa: E402
 from shoepose.visualization import descriptors_to_colour, save_figure  # noqa: E402
 
@@ -148,7 +148,7 @@ def true_mesh_world(scene_dir: Path, models_dir: Path) -> tuple[int, o3d.geometr
     if not isinstance(truth, dict) or not isinstance(truth.get("obj_id"), int) or "T_world_object" not in truth:
         raise DataFileError(truth_path, f"expected {{obj_id: int, T_world_object: 4x4}}, got {truth!r}")
     T_world_object = finite_numbers(truth_path, truth["T_world_object"], 16, "T_world_object").reshape(4, 4)
-    model = read_model_ply(model_path(models_dir, truth["obj_id"]))
+    model = read_model(model_path(models_dir, truth["obj_id"]))
     mesh = o3d.geometry.TriangleMesh(
         o3d.utility.Vector3dVector(transform_points(T_world_object, model.vertices_m)),
         o3d.utility.Vector3iVector(model.triangles),

@@ -2,10 +2,13 @@
 
 - :func:`write_model_ply` writes binary PLY with vertex positions in millimetres, vertex normals and
   uchar RGB vertex colours, atomically (a temporary name in the same folder, then ``os.replace``).
-- :func:`read_model_ply` reads PLY or OBJ and returns an :class:`ObjectMesh` in metres. Colours come
-  from the file's vertex colours; failing those, from its texture (an OBJ with a material and texture
-  coordinates): each vertex gets the mean of the texels at its triangle corners; failing that, uniform
-  mid grey.
+  A textured mesh also gets ``<stem>_texture.npz`` beside it (:func:`texture_path`): its texture
+  image and the texture coordinates of each triangle's corners, which the renderer samples per pixel.
+- :func:`read_model` reads a PLY or OBJ mesh (with trimesh: polygons are triangulated, MTL lines
+  are read whitespace-trimmed) and returns an :class:`ObjectMesh` in metres. Colours come from the
+  file's vertex colours, else its face colours, else its texture (texture coordinates and an image,
+  kept on the mesh), else uniform mid grey. A mesh with texture coordinates has its vertices merged
+  where they share a position (the file splits them at texture seams), so that it stays closed.
 - :func:`models_info` gives a model's ``models_info.json`` entry (millimetres).
 
 In memory everything is in metres, in the object frame (see :mod:`shoepose.geometry.mesh`).
@@ -14,19 +17,29 @@ In memory everything is in metres, in the object frame (see :mod:`shoepose.geome
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
 import open3d as o3d
+import trimesh
 from scipy.spatial import ConvexHull
 from scipy.spatial.distance import pdist
 
 from shoepose.errors import DataFileError
-from shoepose.geometry.mesh import ObjectMesh
+from shoepose.geometry.mesh import ObjectMesh, sample_texture
 
 MM_PER_M = 1000.0
 MESH_SUFFIXES = (".ply", ".obj")
 MID_GREY = 0.5
+# a model's largest extent, metres: outside these it is in another unit than objects.mesh_scale_to_m says
+MODEL_EXTENT_RANGE_M = (0.001, 10.0)
+
+
+def texture_path(model_path: str | Path) -> Path:
+    """``<stem>_texture.npz`` beside the model file ``model_path``: the texture of a textured model."""
+    model_path = Path(model_path)
+    return model_path.with_name(f"{model_path.stem}_texture.npz")
 
 
 def write_model_ply(mesh: ObjectMesh, path: str | Path) -> None:
@@ -45,74 +58,136 @@ def write_model_ply(mesh: ObjectMesh, path: str | Path) -> None:
         )
         if not written:
             raise OSError(f"{path}: open3d could not write the model")
+        if mesh.textured:
+            _write_texture(mesh, texture_path(path))
         os.replace(partial, path)
     finally:
         partial.unlink(missing_ok=True)
 
 
-def _texture_colours(o3d_mesh: o3d.geometry.TriangleMesh, num_vertices: int) -> np.ndarray | None:
-    """Per-vertex RGB (V, 3) averaged over each vertex's triangle corners, or None without a texture.
+def _write_texture(mesh: ObjectMesh, path: Path) -> None:
+    """``mesh``'s texture (uint8) and per-corner texture coordinates (float32) as ``path`` (npz), atomically."""
+    with tempfile.NamedTemporaryFile(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz", delete=False) as f:
+        partial = Path(f.name)
+        np.savez_compressed(f, texture=mesh.texture, triangle_uvs=mesh.triangle_uvs.astype(np.float32))
+    os.replace(partial, path)
 
-    open3d stores one UV per triangle corner (3F, 2) and one material (texture) index per triangle,
-    and flips OBJ textures vertically when it loads them, so that image row = v * (height - 1);
-    corners whose material has no image are left out.
-    """
-    textures = [np.asarray(image) for image in o3d_mesh.textures]
-    uvs = np.asarray(o3d_mesh.triangle_uvs)
-    triangles = np.asarray(o3d_mesh.triangles)
-    if not any(t.size for t in textures) or len(uvs) != 3 * len(triangles):
-        return None
-    material_ids = np.asarray(o3d_mesh.triangle_material_ids)
-    corner_material = np.repeat(material_ids if len(material_ids) else np.zeros(len(triangles), int), 3)
-    corner_vertex = triangles.ravel()
+
+def _texture_colours(triangles: np.ndarray, triangle_uvs: np.ndarray, texture: np.ndarray, num_vertices: int):
+    """(V, 3) per-vertex sRGB in [0, 1]: the mean texel over each vertex's triangle corners (mid grey
+    for a vertex of no triangle)."""
+    texels = sample_texture(texture, triangle_uvs.reshape(-1, 2))
     sums = np.zeros((num_vertices, 3))
-    counts = np.zeros(num_vertices)
-    for material, texture in enumerate(textures):
-        corners = np.flatnonzero(corner_material == material)
-        if not texture.size or not len(corners):
-            continue
-        height, width = texture.shape[:2]
-        u, v = uvs[corners].T
-        cols = np.clip(np.round(u * (width - 1)), 0, width - 1).astype(int)
-        rows = np.clip(np.round(v * (height - 1)), 0, height - 1).astype(int)
-        texels = texture.reshape(height, width, -1)[rows, cols, :3].astype(np.float64)
-        texels = np.repeat(texels, 3, axis=1) if texels.shape[1] == 1 else texels  # grey images
-        scale = np.iinfo(texture.dtype).max if np.issubdtype(texture.dtype, np.integer) else 1.0
-        np.add.at(sums, corner_vertex[corners], texels / scale)
-        np.add.at(counts, corner_vertex[corners], 1)
-    if not counts.any():
-        return None
+    np.add.at(sums, triangles.ravel(), texels)
+    counts = np.bincount(triangles.ravel(), minlength=num_vertices)
     colours = np.full((num_vertices, 3), MID_GREY)
-    seen = counts > 0
-    colours[seen] = sums[seen] / counts[seen, None]
+    colours[counts > 0] = sums[counts > 0] / counts[counts > 0, None]
     return colours
 
 
-def read_model_ply(path: str | Path, scale_to_m: float = 0.001) -> ObjectMesh:
-    """Read a PLY or OBJ triangle mesh; vertices are multiplied by ``scale_to_m`` to give metres.
+def _missing_mtl_textures(obj_path: Path) -> list[Path]:
+    """The MTL files an OBJ names (``mtllib``) and the textures they name (``map_Kd``, its last word)
+    that are not there."""
+    missing = []
+    for line in obj_path.read_text(errors="replace").splitlines():
+        if not line.startswith("mtllib"):
+            continue
+        mtl_path = obj_path.parent / line[len("mtllib") :].strip()
+        if not mtl_path.is_file():
+            missing.append(mtl_path)
+            continue
+        for mtl_line in mtl_path.read_text(errors="replace").splitlines():
+            words = mtl_line.split()
+            if words and words[0].lower() == "map_kd" and len(words) > 1:
+                if not (mtl_path.parent / words[-1]).is_file():
+                    missing.append(mtl_path.parent / words[-1])
+    return missing
 
-    Vertex colours are the file's, else sampled from its texture, else mid grey (see the module
-    docstring). Raises :class:`DataFileError` if the file is missing, not PLY/OBJ, unreadable or has
-    no triangles.
+
+def _welded(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices with repeated positions merged (first occurrence kept, in order) and the
+    triangles re-indexed to them."""
+    _, first, inverse = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    new_index = np.empty(len(order), dtype=np.int64)
+    new_index[order] = np.arange(len(order))
+    return vertices[first[order]], new_index[inverse.ravel()][triangles]
+
+
+def _read_trimesh(path: Path, expected: str) -> trimesh.Trimesh:
+    if path.suffix.lower() == ".obj":
+        missing = _missing_mtl_textures(path)
+        if missing:
+            raise DataFileError(path, f"names {missing[0]}, which is not there; {expected} with its MTL and textures")
+    try:
+        loaded = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as error:  # trimesh raises many kinds on a bad file
+        raise DataFileError(path, f"unreadable ({error}); {expected}") from None
+    if not isinstance(loaded, trimesh.Trimesh) or not len(loaded.faces):
+        raise DataFileError(path, f"has no faces; {expected}")
+    return loaded
+
+
+def read_model(path: str | Path, scale_to_m: float = 0.001) -> ObjectMesh:
+    """Read a PLY or OBJ mesh; vertices are multiplied by ``scale_to_m`` to give metres.
+
+    Colours and texture as the module docstring says; a model written by :func:`write_model_ply`
+    gets its texture back from :func:`texture_path`. Raises :class:`DataFileError` naming the file
+    if it is missing, not PLY/OBJ, unreadable, without faces, with non-finite vertices, names a
+    material or texture file that is not there, or spans less than 1 mm or more than 10 m.
     """
     path = Path(path)
-    expected = "expected a PLY or OBJ triangle mesh"
+    expected = "expected a PLY or OBJ mesh"
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise DataFileError(path, f"{expected} (suffix .ply or .obj), got suffix {path.suffix!r}")
     if not path.is_file():
         raise DataFileError(path, f"no such file; {expected}")
-    o3d_mesh = o3d.io.read_triangle_mesh(str(path))
-    vertices = np.asarray(o3d_mesh.vertices, dtype=np.float64) * scale_to_m
-    triangles = np.asarray(o3d_mesh.triangles, dtype=np.int64)
-    if not len(triangles):
-        raise DataFileError(path, f"unreadable or without triangles; {expected}")
-    if o3d_mesh.has_vertex_colors():
-        colours = np.asarray(o3d_mesh.vertex_colors, dtype=np.float64)
+    loaded = _read_trimesh(path, expected)
+    vertices = np.asarray(loaded.vertices, dtype=np.float64) * scale_to_m
+    triangles = np.asarray(loaded.faces, dtype=np.int64)
+    if not np.isfinite(vertices).all():
+        raise DataFileError(
+            path, f"has {int(np.sum(~np.isfinite(vertices).all(axis=1)))} non-finite vertices; {expected}"
+        )
+    extent = float(np.ptp(vertices[np.unique(triangles)], axis=0).max())
+    low, high = MODEL_EXTENT_RANGE_M
+    if not low <= extent <= high:
+        raise DataFileError(
+            path,
+            f"spans {extent:.3g} m at scale {scale_to_m:g}; expected {low:g}-{high:g} m "
+            "(set objects.mesh_scale_to_m to the factor from the file's unit to metres)",
+        )
+    texture = triangle_uvs = None
+    visual = loaded.visual
+    if visual.kind == "vertex":
+        colours = np.asarray(visual.vertex_colors, dtype=np.float64)[:, :3] / 255.0
+    elif visual.kind == "face":
+        face_colours = np.asarray(visual.face_colors, dtype=np.float64)[:, :3] / 255.0
+        sums = np.zeros((len(vertices), 3))
+        np.add.at(sums, triangles.ravel(), np.repeat(face_colours, 3, axis=0))
+        counts = np.maximum(np.bincount(triangles.ravel(), minlength=len(vertices)), 1)
+        colours = sums / counts[:, None]
+    elif isinstance(visual, trimesh.visual.TextureVisuals) and visual.uv is not None:
+        image = getattr(visual.material, "image", None)
+        if image is None:
+            raise DataFileError(path, f"has texture coordinates but no texture image could be loaded; {expected}")
+        texture = np.asarray(image.convert("RGB"), dtype=np.uint8)
+        triangle_uvs = np.asarray(visual.uv, dtype=np.float64)[triangles]
+        vertices, triangles = _welded(vertices, triangles)
+        colours = _texture_colours(triangles, triangle_uvs, texture, len(vertices))
     else:
-        colours = _texture_colours(o3d_mesh, len(vertices))
-        if colours is None:
-            colours = np.full_like(vertices, MID_GREY)
-    return ObjectMesh(vertices, triangles, np.clip(colours, 0.0, 1.0))
+        colours = np.full_like(vertices, MID_GREY)
+    side = texture_path(path)
+    if texture is None and side.is_file():
+        try:
+            with np.load(side) as stored:
+                texture, triangle_uvs = stored["texture"], stored["triangle_uvs"].astype(np.float64)
+        except (OSError, ValueError, KeyError) as error:
+            raise DataFileError(side, f"unreadable ({error}); expected the texture of {path.name}") from None
+    try:
+        return ObjectMesh(vertices, triangles, np.clip(colours, 0.0, 1.0), texture, triangle_uvs)
+    except ValueError as error:
+        raise DataFileError(path, f"{error}; {expected}") from None
 
 
 def models_info(mesh: ObjectMesh) -> dict[str, float]:

@@ -11,7 +11,7 @@ Conventions, stated once:
 - The schedule counts iterations (one optimiser step over ``batch_size`` images, summed over all
   ranks). The lr of iteration ``it`` (0-based) is ``base_lr * w(it) * gamma ** #{s in lr_steps: s <= it}``
   with ``w`` rising linearly from ``warmup_factor`` to 1 over ``warmup_iterations``.
-- Which images iteration ``it`` sees, and their flips, are a pure function of ``(seed, it)``:
+- Which images iteration ``it`` sees, their flips and colour jitter, are a pure function of ``(seed, it)``:
   a fresh permutation of the training set per epoch. Together with the torch RNG state saved in
   each checkpoint, a resumed run repeats an uninterrupted one step for step.
 - ``step`` in logged metrics is the number of completed iterations.
@@ -49,6 +49,7 @@ from torchvision.ops.misc import FrozenBatchNorm2d
 from tqdm import tqdm
 
 from shoepose.checkpoints import resume_checkpoint, save_checkpoint
+from shoepose.colour_jitter import jitter_colours
 from shoepose.config import MaskRCNNConfig
 from shoepose.devices import start_distributed, torch_device
 from shoepose.errors import DataFileError
@@ -233,9 +234,10 @@ def load_pretrained(model: MaskRCNN, path: Path) -> None:
 class CocoInstances:
     """A COCO instance folder as (image, target) pairs for torchvision's Mask R-CNN.
 
-    ``sample(i, flip)`` gives a (3, H, W) float32 image in [0, 1] and a target with ``boxes``
-    (N, 4) float32 xyxy pixels, ``labels`` (N,) int64 (all 1) and ``masks`` (N, H, W) uint8.
-    Annotations with an empty box or mask are dropped.
+    ``sample(i, flip, jitter)`` gives a (3, H, W) float32 image in [0, 1] and a target with ``boxes``
+    (N, 4) float32 xyxy pixels, ``labels`` (N,) int64 (all 1) and ``masks`` (N, H, W) uint8; the image
+    flipped horizontally when ``flip``, its colours jittered with the generator ``jitter`` when it is
+    not None. Annotations with an empty box or mask are dropped.
     """
 
     def __init__(self, split_dir: Path) -> None:
@@ -261,9 +263,13 @@ class CocoInstances:
     def __len__(self) -> int:
         return len(self.images)
 
-    def sample(self, index: int, flip: bool) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def sample(
+        self, index: int, flip: bool, jitter: np.random.Generator | None = None
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         image = self.images[index]
         rgb = read_rgb(self.split_dir / image["file_name"])
+        if jitter is not None:
+            rgb = jitter_colours(rgb, jitter)
         height, width = rgb.shape[:2]
         masks, boxes = [], []
         for annotation in self.annotations[image["id"]]:
@@ -286,18 +292,23 @@ class CocoInstances:
         return torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float().div_(255), target
 
 
-def batch_plan(num_images: int, batch_size: int, seed: int, iteration: int) -> list[tuple[int, bool]]:
-    """(image index, horizontal flip) for each image of ``iteration``'s global batch.
+def batch_plan(
+    num_images: int, batch_size: int, seed: int, iteration: int, colour_jitter_prob: float = 0.0
+) -> list[tuple[int, bool, np.random.Generator | None]]:
+    """(image index, horizontal flip, colour jitter generator or None) for each image of ``iteration``'s global batch.
 
     Position ``p = iteration * batch_size + j`` is image ``perm_e[p mod n]`` of epoch ``e = p // n``,
-    each epoch a permutation drawn from ``(seed, e)``; flips are drawn from ``(seed, iteration)``.
+    each epoch a permutation drawn from ``(seed, e)``; flips and whether to jitter are drawn from
+    ``(seed, iteration)``, the jitter itself from ``(seed, iteration, j)``.
     """
     plan = []
     flips = np.random.default_rng([seed, 1, iteration]).random(batch_size) < 0.5
+    jittered = np.random.default_rng([seed, 2, iteration]).random(batch_size) < colour_jitter_prob
     for j in range(batch_size):
         epoch, position = divmod(iteration * batch_size + j, num_images)
         order = np.random.default_rng([seed, 0, epoch]).permutation(num_images)
-        plan.append((int(order[position]), bool(flips[j])))
+        jitter = np.random.default_rng([seed, 3, iteration, j]) if jittered[j] else None
+        plan.append((int(order[position]), bool(flips[j]), jitter))
     return plan
 
 
@@ -311,8 +322,10 @@ class _IterationBatches(torch.utils.data.Dataset):
         return self.cfg.iterations - self.start
 
     def __getitem__(self, i: int) -> list[tuple[torch.Tensor, dict[str, torch.Tensor]]]:
-        plan = batch_plan(len(self.data), self.cfg.batch_size, self.cfg.seed, self.start + i)
-        return [self.data.sample(index, flip) for index, flip in plan[self.rank :: self.world]]
+        plan = batch_plan(
+            len(self.data), self.cfg.batch_size, self.cfg.seed, self.start + i, self.cfg.colour_jitter_prob
+        )
+        return [self.data.sample(index, flip, jitter) for index, flip, jitter in plan[self.rank :: self.world]]
 
 
 def _as_list(batch: list) -> list:
@@ -346,7 +359,7 @@ def train_maskrcnn(cfg: MaskRCNNConfig, coco_dir: Path, out_dir: Path, run: Any 
     """Train on the COCO split folder ``coco_dir``; write ``out_dir/checkpoint.pt`` and ``model.pt``.
 
     SGD (momentum, weight decay), the warm-up + step schedule of :func:`lr_factor`, gradient-norm
-    clipping at ``grad_clip_norm``, random horizontal flips. A ``checkpoint.pt`` already in
+    clipping at ``grad_clip_norm``, random horizontal flips and colour jitter (``colour_jitter_prob``). A ``checkpoint.pt`` already in
     ``out_dir`` is resumed (its config must agree with ``cfg`` except for
     :data:`RESUME_FREE_KEYS`). ``run`` (a :class:`~shoepose.tracking.StageRun`) gets each loss,
     ``loss`` (their sum) and ``lr`` every ``log_every`` iterations. Under ``torchrun``

@@ -165,7 +165,7 @@ def evaluate_maskrcnn(
         for ax, (rgb, detections) in zip(ax_row, examples):
             ax.imshow(overlay(rgb, detections, detection.score_threshold))
             shown = sum(d.score >= detection.score_threshold for d in detections)
-            ax.set_title(f"{name}: {shown} shoes at score >= {detection.score_threshold}", fontsize=8)
+            ax.set_title(f"{name}: {shown} detections at score >= {detection.score_threshold}", fontsize=8)
     save_figure(fig, Path(out_dir) / "overlays.png")
 
     metrics = {

@@ -7,8 +7,10 @@ Conventions:
   poses are ``T_world_camera`` (4, 4), ``p_world = T_world_camera @ p_camera``.
 - Depth is exact z-depth in metres (distance along the optical axis), 0 where no surface is hit.
 - Instance ids: -1 plain background, 0 the table, k >= 1 the object with ``instance_id`` k.
-- Colours (mesh vertex colours, table textures, the background) are sRGB; shading happens in
-  linear light (an sRGB gamma of 2.2) and the result is encoded back to sRGB uint8.
+- Colours (mesh vertex colours or textures, table textures, the background) are sRGB; shading
+  happens in linear light (an sRGB gamma of 2.2) and the result is encoded back to sRGB uint8. A
+  textured mesh's albedo is its texture sampled at each hit's texture coordinates (interpolated
+  from its triangle's corners); other meshes interpolate their vertex colours.
 
 Shading: Lambertian diffuse under one directional light plus an ambient term and a small
 Blinn-Phong highlight; a point is in shadow when a ray towards the light hits any geometry. One
@@ -344,6 +346,8 @@ class SceneRenderer:
         self._triangle_offset = np.zeros(len(self._instance_of_geometry), dtype=np.int64)
         self._instance_of_geometry[geometry_ids] = instances
         self._triangle_offset[geometry_ids[int(table is not None) :]] = triangle_offsets[:-1]
+        object_geometry_ids = geometry_ids[int(table is not None) :]
+        self._textured_meshes = {g: p.mesh for g, p in zip(object_geometry_ids, objects) if p.mesh.textured}
         self._casters = casters if casters is not None else MeshCasters()
 
     def render(
@@ -373,7 +377,9 @@ class SceneRenderer:
         instance = self._instance_of_geometry[geometry]
         on_object = instance > 0
         # Barycentric interpolation of the objects' vertex attributes at their hit points.
-        triangle = self._triangle_offset[geometry[on_object]] + hits["primitive_ids"].numpy()[hit][on_object]
+        object_geometry = geometry[on_object]
+        local_triangle = hits["primitive_ids"].numpy()[hit][on_object].astype(np.int64)
+        triangle = self._triangle_offset[object_geometry] + local_triangle
         corners = self._triangles[triangle]  # (K, 3) vertex indices
         uv = hits["primitive_uvs"].numpy()[hit][on_object]
         weights = np.column_stack([1.0 - uv.sum(axis=1), uv])  # (K, 3) weights of the corners
@@ -393,7 +399,12 @@ class SceneRenderer:
         normals_world[turned_away] = geometric_normals[turned_away]
 
         albedo = np.empty((len(instance), 3))
-        albedo[on_object] = interpolate(self._colors_linear)
+        object_albedo = interpolate(self._colors_linear)
+        for geometry_id, mesh in self._textured_meshes.items():
+            here = object_geometry == geometry_id
+            if here.any():
+                object_albedo[here] = srgb_to_linear(mesh.surface_colors(local_triangle[here], weights[here]))
+        albedo[on_object] = object_albedo
         if self._table is not None:
             on_table = instance == 0
             albedo[on_table] = srgb_to_linear(self._table.albedo_srgb(points_world[on_table, :2]))
@@ -469,10 +480,4 @@ class SceneRenderer:
         rays = _world_rays(camera, T_world_camera).reshape(camera.height, camera.width, 6)[v0 : v1 + 1, u0 : u1 + 1]
         t_hit = self._casters.t_hit(placed.mesh, placed.T_world_object, rays.reshape(-1, 6))
         silhouette[v0 : v1 + 1, u0 : u1 + 1] = np.isfinite(t_hit).reshape(rays.shape[:2])
-        return silhouette
-        rays = _world_rays(camera, T_world_camera).reshape(camera.height, camera.width, 6)[v0 : v1 + 1, u0 : u1 + 1]
-        hits = self._silhouette_scenes[instance_id].cast_rays(
-            o3d.core.Tensor(np.ascontiguousarray(rays).reshape(-1, 6))
-        )
-        silhouette[v0 : v1 + 1, u0 : u1 + 1] = np.isfinite(hits["t_hit"].numpy()).reshape(rays.shape[:2])
         return silhouette
