@@ -10,7 +10,7 @@ from shoepose.io.bop_results import scales_path
 from shoepose.io.images import atomic_write_text
 from shoepose.paths import ResultPaths
 from shoepose.pose.combinations import combinations
-from shoepose.synth.objects import mesh_dir_files
+from shoepose.synth.objects import mesh_dir_files, mesh_dir_stamps
 from shoepose.workflow import overrides_of, prepare_job_environment
 
 CFG = compose(overrides_of(config))

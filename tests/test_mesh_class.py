@@ -8,6 +8,7 @@ test-slow`` runs them."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from concurrent.futures import ThreadPoolExecutor
 
@@ -40,18 +41,20 @@ def test_the_dag_runs_to_the_report_for_textured_obj_and_coloured_ply_boxes(box_
 
 
 @pytest.mark.slow
-def test_changing_adding_or_removing_a_mesh_file_reruns_objects_and_what_follows(box_pipeline):
-    """Snakemake compares files under 1 MB by checksum: a file touched but unchanged reruns nothing."""
+def test_touching_changing_adding_or_removing_a_mesh_file_reruns_objects_and_what_follows(box_pipeline):
     workdir, mesh_dir = box_pipeline
     overrides = box_overrides(mesh_dir)
     assert planned_rules(snakemake(workdir, "-n", overrides=overrides)) == set()
-    texture = mesh_dir / "b_crate.png"
-    original = texture.read_bytes()
+    saved = {f: (f.read_bytes(), f.stat()) for f in mesh_dir.iterdir()}
+    os.utime(mesh_dir / "b_crate.png")  # touched, unchanged
     try:
+        assert planned_rules(snakemake(workdir, "-n", overrides=overrides)) == RULES
         write_textured_box_obj(mesh_dir, "b_crate", [260, 150, 90], framed_texture(border=5))  # a new texture
         assert planned_rules(snakemake(workdir, "-n", overrides=overrides)) == RULES
     finally:
-        texture.write_bytes(original)
+        for f, (data, stat) in saved.items():
+            f.write_bytes(data)
+            os.utime(f, ns=(stat.st_atime_ns, stat.st_mtime_ns))
     extra = mesh_dir / "d_box.ply"
     write_coloured_box_ply(extra, [180, 180, 60], (0.8, 0.7, 0.1))
     try:

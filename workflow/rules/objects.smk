@@ -7,6 +7,7 @@ rule objects:
         sheet=report(str(P.models_sheet), category="1 Data"),
     params:
         objects=as_dict(CFG.objects),
+        mesh_stamps=mesh_dir_stamps(CFG.objects),
     log:
         str(P.logs_dir / "objects.log"),
     benchmark:

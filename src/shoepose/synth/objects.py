@@ -39,12 +39,20 @@ def _procedural(cfg: ObjectsConfig) -> list[ObjectMesh]:
 
 
 def mesh_dir_files(cfg: ObjectsConfig) -> list[Path]:
-    """Every file of ``cfg.mesh_dir`` (meshes, their MTL files and textures; hidden files left
-    out), sorted: the ``objects`` rule's inputs, so that a changed, added or removed file reruns it.
-    Empty when the class is procedural or the folder is not there (the stage then names the problem)."""
+    """Every file of ``cfg.mesh_dir`` (meshes, their MTL files and textures; hidden files left out),
+    sorted: the ``objects`` rule's inputs. Empty when the class is procedural or the folder is not
+    there (the stage then names the problem)."""
     if cfg.source != "mesh_dir" or cfg.mesh_dir is None or not Path(cfg.mesh_dir).is_dir():
         return []
     return sorted(f for f in Path(cfg.mesh_dir).rglob("*") if f.is_file() and not f.name.startswith("."))
+
+
+def mesh_dir_stamps(cfg: ObjectsConfig) -> dict[str, int]:
+    """{file name under ``cfg.mesh_dir``: modification time, ns} of :func:`mesh_dir_files`: a param of
+    the ``objects`` rule, so that a touched mesh reruns it as a changed, added or removed one does
+    (Snakemake itself reruns only on a changed checksum for files under 1 MB)."""
+    root = Path(cfg.mesh_dir) if cfg.mesh_dir is not None else Path()
+    return {str(f.relative_to(root)): f.stat().st_mtime_ns for f in mesh_dir_files(cfg)}
 
 
 def _from_mesh_dir(cfg: ObjectsConfig) -> tuple[list[str], list[ObjectMesh]]:
