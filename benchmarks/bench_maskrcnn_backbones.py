@@ -41,14 +41,21 @@ REPORT_COMPOSITES = [
     "composite_coco.photo_backgrounds=0",
     "composite_coco.photo_negatives=0",
 ]
+# the 1,000-iteration schedule of the rows measured before channels-last convolutions made room for 1,200
+DEMO_1000 = ["maskrcnn.iterations=1000", "maskrcnn.lr_steps=[750,900]", "maskrcnn.rpn_post_nms_top_n_train=1000"]
 SETTINGS = {
     "lite0_frozen3_600": [*SHORT, *REPORT_COMPOSITES],
     "lite0_frozen3_600_photos": [*SHORT, "composite_coco.photo_negatives=600"],
     "lite0_frozen3_600_negatives3000": [*SHORT, "composite_coco.photo_negatives=3000"],
     "demo": [],
-    "demo_no_distractors": ["render_clutter_train.distractors_range=[0,0]"],
-    "demo_roi_sampling1": ["maskrcnn.roi_sampling_ratio=1", "maskrcnn.colour_jitter_prob=0"],
-    "demo_colour_jitter": ["maskrcnn.roi_sampling_ratio=1", "maskrcnn.colour_jitter_prob=0.8"],
+    "demo_no_distractors": [
+        *DEMO_1000,
+        "maskrcnn.roi_sampling_ratio=2",
+        "maskrcnn.colour_jitter_prob=0",
+        "render_clutter_train.distractors_range=[0,0]",
+    ],
+    "demo_roi_sampling1": [*DEMO_1000, "maskrcnn.colour_jitter_prob=0"],
+    "demo_colour_jitter": DEMO_1000,
 }
 KEPT = ("AP", "AP50", "AP75")
 

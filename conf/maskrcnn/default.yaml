@@ -4,13 +4,13 @@ norm: frozen_batch_norm  # the backbone's batch norms: frozen_batch_norm, batch_
 weights: imagenet  # imagenet (from the backbone's package), a local checkpoint path, or null (random)
 trainable_layers: 3  # backbone stages trained (of 5, from the deepest)
 fpn_channels: 128  # channels of the FPN and the heads' input
-iterations: 1000
+iterations: 1200
 batch_size: 4
 optimizer: sgd
 base_lr: 0.02
 momentum: 0.9
 weight_decay: 0.0001
-lr_steps: [750, 900]
+lr_steps: [900, 1080]
 gamma: 0.1
 warmup_iterations: 50
 warmup_factor: 0.001
@@ -23,7 +23,7 @@ mask_head_channels: [128, 128]
 box_head_dim: 256
 roi_sampling_ratio: 1  # RoIAlign samples per bin side
 rpn_batch_size_per_image: 256
-rpn_post_nms_top_n_train: 1000  # proposals kept per training image after NMS
+rpn_post_nms_top_n_train: 500  # proposals kept per training image after NMS (torchvision: 2000)
 rpn_post_nms_top_n_test: 100
 checkpoint_every: 100
 log_every: 10

@@ -20,6 +20,7 @@ maskrcnn:  # the report's Detectron schedule
   fpn_channels: 256
   mask_head_channels: [256, 256, 256, 256]  # torchvision's (and Detectron's) heads
   box_head_dim: 1024
+  rpn_post_nms_top_n_train: 2000
   rpn_post_nms_top_n_test: 1000
   iterations: 60000
   batch_size: 2
