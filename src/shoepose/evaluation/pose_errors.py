@@ -75,15 +75,19 @@ def symmetric_rotation_translation_errors(
     return rotation_error_deg(T_est, look_alikes[best]), translation_error_cm(T_est, look_alikes[best])
 
 
+def _look_alike_points(T_gt: np.ndarray, T_est: np.ndarray, points: np.ndarray, symmetries: Symmetries) -> np.ndarray:
+    """(K, N, 3) the model points at each of the true pose's K look-alikes ``T_gt @ S``."""
+    look_alikes = T_gt @ _symmetric_transforms(T_est, T_gt, symmetries)
+    return np.einsum("kij,nj->kni", look_alikes[:, :3, :3], points) + look_alikes[:, None, :3, 3]
+
+
 def mssd_m(T_est: np.ndarray, T_gt: np.ndarray, model_points_m: np.ndarray, symmetries: Symmetries) -> float:
     """MSSD (BOP 2019): the least, over the symmetries, of the largest distance between a model point
     at the estimated pose and at the true pose's look-alike, metres."""
     T_est, T_gt = _check_pose("T_est", T_est), _check_pose("T_gt", T_gt)
     points = _check_points(model_points_m)
-    estimated = transform_points(T_est, points)
-    look_alikes = T_gt @ _symmetric_transforms(T_est, T_gt, symmetries)
-    true = np.einsum("kij,nj->kni", look_alikes[:, :3, :3], points) + look_alikes[:, None, :3, 3]
-    return float(np.linalg.norm(true - estimated[None], axis=2).max(axis=1).min())
+    true = _look_alike_points(T_gt, T_est, points, symmetries)
+    return float(np.linalg.norm(true - transform_points(T_est, points)[None], axis=2).max(axis=1).min())
 
 
 def mspd_px(
@@ -94,10 +98,9 @@ def mspd_px(
     T_est, T_gt = _check_pose("T_est", T_est), _check_pose("T_gt", T_gt)
     points = _check_points(model_points_m)
     estimated_uv, _ = project(camera, transform_points(T_est, points))
-    look_alikes = T_gt @ _symmetric_transforms(T_est, T_gt, symmetries)
-    true = np.einsum("kij,nj->kni", look_alikes[:, :3, :3], points) + look_alikes[:, None, :3, 3]
+    true = _look_alike_points(T_gt, T_est, points, symmetries)
     true_uv, _ = project(camera, true.reshape(-1, 3))
-    distances = np.linalg.norm(true_uv.reshape(len(look_alikes), -1, 2) - estimated_uv[None], axis=2)
+    distances = np.linalg.norm(true_uv.reshape(len(true), -1, 2) - estimated_uv[None], axis=2)
     return float(distances.max(axis=1).min())
 
 

@@ -73,12 +73,11 @@ def _write_texture(mesh: ObjectMesh, path: Path) -> None:
     os.replace(partial, path)
 
 
-def _texture_colours(triangles: np.ndarray, triangle_uvs: np.ndarray, texture: np.ndarray, num_vertices: int):
-    """(V, 3) per-vertex sRGB in [0, 1]: the mean texel over each vertex's triangle corners (mid grey
-    for a vertex of no triangle)."""
-    texels = sample_texture(texture, triangle_uvs.reshape(-1, 2))
+def _vertex_means(triangles: np.ndarray, corner_colours: np.ndarray, num_vertices: int) -> np.ndarray:
+    """(V, 3) per-vertex sRGB in [0, 1]: the mean of ``corner_colours`` (F * 3, 3), one per triangle
+    corner in ``triangles`` order, over each vertex's corners (mid grey for a vertex of no triangle)."""
     sums = np.zeros((num_vertices, 3))
-    np.add.at(sums, triangles.ravel(), texels)
+    np.add.at(sums, triangles.ravel(), corner_colours)
     counts = np.bincount(triangles.ravel(), minlength=num_vertices)
     colours = np.full((num_vertices, 3), MID_GREY)
     colours[counts > 0] = sums[counts > 0] / counts[counts > 0, None]
@@ -163,10 +162,7 @@ def read_model(path: str | Path, scale_to_m: float = 0.001) -> ObjectMesh:
         colours = np.asarray(visual.vertex_colors, dtype=np.float64)[:, :3] / 255.0
     elif visual.kind == "face":
         face_colours = np.asarray(visual.face_colors, dtype=np.float64)[:, :3] / 255.0
-        sums = np.zeros((len(vertices), 3))
-        np.add.at(sums, triangles.ravel(), np.repeat(face_colours, 3, axis=0))
-        counts = np.maximum(np.bincount(triangles.ravel(), minlength=len(vertices)), 1)
-        colours = sums / counts[:, None]
+        colours = _vertex_means(triangles, np.repeat(face_colours, 3, axis=0), len(vertices))
     elif isinstance(visual, trimesh.visual.TextureVisuals) and visual.uv is not None:
         image = getattr(visual.material, "image", None)
         if image is None:
@@ -174,7 +170,7 @@ def read_model(path: str | Path, scale_to_m: float = 0.001) -> ObjectMesh:
         texture = np.asarray(image.convert("RGB"), dtype=np.uint8)
         triangle_uvs = np.asarray(visual.uv, dtype=np.float64)[triangles]
         vertices, triangles = _welded(vertices, triangles)
-        colours = _texture_colours(triangles, triangle_uvs, texture, len(vertices))
+        colours = _vertex_means(triangles, sample_texture(texture, triangle_uvs.reshape(-1, 2)), len(vertices))
     else:
         colours = np.full_like(vertices, MID_GREY)
     side = texture_path(path)

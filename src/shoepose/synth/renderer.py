@@ -345,8 +345,8 @@ class SceneRenderer:
         self._instance_of_geometry = np.full(max(geometry_ids, default=-1) + 1, -1, dtype=np.int32)
         self._triangle_offset = np.zeros(len(self._instance_of_geometry), dtype=np.int64)
         self._instance_of_geometry[geometry_ids] = instances
-        self._triangle_offset[geometry_ids[int(table is not None) :]] = triangle_offsets[:-1]
         object_geometry_ids = geometry_ids[int(table is not None) :]
+        self._triangle_offset[object_geometry_ids] = triangle_offsets[:-1]
         self._textured_meshes = {g: p.mesh for g, p in zip(object_geometry_ids, objects) if p.mesh.textured}
         self._casters = casters if casters is not None else MeshCasters()
 
