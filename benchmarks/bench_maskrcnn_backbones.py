@@ -57,6 +57,7 @@ SETTINGS = {
     "demo_roi_sampling1": [*DEMO_1000, "maskrcnn.colour_jitter_prob=0"],
     "demo_colour_jitter": DEMO_1000,
     "demo_negatives2000": ["composite_coco.photo_negatives=2000"],
+    "demo_trainable4": ["maskrcnn.trainable_layers=4"],
 }
 KEPT = ("AP", "AP50", "AP75")
 

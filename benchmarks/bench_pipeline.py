@@ -11,7 +11,9 @@ Needs ``results/demo/`` from ``make demo`` (it says so and writes nothing when a
 - end to end, ``shoepose.predict.Predictor`` on ``FRAMES`` clutter frames at the demo size and
   upscaled to 640x480 (the networks see the demo size either way, registration uses every depth
   pixel): segmentation + SLIC, descriptors, observation + registration of every instance, per
-  frame, for each registration method; and the ms per instance (its observation and registration).
+  frame, for each registration method, in one process and with the detections registered in one
+  worker process per core (``Predictor(workers=...)``); and the ms per instance (its observation and
+  registration).
 
 Each timed call runs after one warm-up call (and the end-to-end runs after a warm-up pass over every
 configuration); medians over the frames.
@@ -21,6 +23,7 @@ Run: ``.venv/bin/python benchmarks/bench_pipeline.py`` (or ``make bench``).
 from __future__ import annotations
 
 import dataclasses
+import os
 import statistics
 import tempfile
 import time
@@ -115,14 +118,14 @@ def clutter_frames(scale: float) -> list[tuple]:
     return frames
 
 
-def end_to_end(method: str, frames: list[tuple]) -> dict[str, float]:
-    predictor = Predictor(DEMO_RESULTS.results_dir, mask_source="maskrcnn_slic", method=method)
+def end_to_end(method: str, workers: int, frames: list[tuple]) -> dict[str, float]:
     timings, registrations = [], []
-    for k, (rgb, depth_m, camera) in enumerate(frames):
-        prediction = predictor.predict_frame(rgb, depth_m, camera, seed=k)
-        if k:  # the first frame is the warm-up
-            timings.append(prediction.seconds)
-            registrations += [i.seconds for i in prediction.instances]
+    with Predictor(DEMO_RESULTS.results_dir, mask_source="maskrcnn_slic", method=method, workers=workers) as predictor:
+        for k, (rgb, depth_m, camera) in enumerate(frames):
+            prediction = predictor.predict_frame(rgb, depth_m, camera, seed=k)
+            if k:  # the first frame is the warm-up (and starts the workers)
+                timings.append(prediction.seconds)
+                registrations += [i.seconds for i in prediction.instances]
     return {
         "frames": len(timings),
         "instances_per_frame": round(len(registrations) / len(timings), 1),
@@ -148,11 +151,13 @@ def main() -> None:
         }
     demo_size = f"{cfg.render.camera.width}x{cfg.render.camera.height}"
     sizes = {demo_size: clutter_frames(1.0), "640x480": clutter_frames(640 / cfg.render.camera.width)}
-    configurations = [(size, method) for size in sizes for method in ("multilink", "feature_icp")]
-    for size, method in configurations:  # a first pass warms every code path up; the second is timed
-        end_to_end(method, sizes[size][:2])
+    workers = sorted({1, os.cpu_count() or 1})
+    configurations = [(size, method, w) for size in sizes for method in ("multilink", "feature_icp") for w in workers]
+    for size, method, w in configurations:  # a first pass warms every code path up; the second is timed
+        end_to_end(method, w, sizes[size][:2])
     result["end_to_end"] = [
-        {"size": size, "method": method, **end_to_end(method, sizes[size])} for size, method in configurations
+        {"size": size, "method": method, "workers": w, **end_to_end(method, w, sizes[size])}
+        for size, method, w in configurations
     ]
     print(write_result("pipeline", result))
 

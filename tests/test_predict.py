@@ -170,6 +170,49 @@ def test_predict_with_a_template_of_its_own(results, predictor, tmp_path):
         Predictor(results, mask_source="none", template_dir=tmp_path / "missing")
 
 
+def test_worker_processes_give_the_same_instances(results, predictor):
+    """``workers=2`` registers a frame's detections in two processes: the same instances as one
+    process (each detection draws from its own generator), within float noise."""
+    scene = _scene(results)
+    im_id = next(iter(scene.images))
+    masks = [m for m in (scene.mask_visib(im_id, k) for k in range(len(scene.images[im_id].gts))) if m.any()]
+    assert len(masks) >= 2
+    frame = (scene.rgb(im_id), scene.depth_m(im_id), scene.images[im_id].camera)
+    one = predictor.predict_frame(*frame, masks=masks, seed=3)
+    with Predictor(results, workers=2) as parallel:
+        two = parallel.predict_frame(*frame, masks=masks, seed=3)
+        assert parallel._executor is not None  # the workers did run
+    assert parallel._executor is None
+    assert [i.status for i in two.instances] == [i.status for i in one.instances]
+    for a, b in zip(one.instances, two.instances):
+        assert np.array_equal(a.mask, b.mask) and a.rest_round == b.rest_round
+        if a.status in POSED_STATUSES:
+            np.testing.assert_allclose(b.T_camera_model, a.T_camera_model, atol=1e-5)
+    with pytest.raises(ValueError, match="workers: expected at least 1"):
+        Predictor(results, workers=0)
+
+
+def test_a_detection_too_large_for_the_class_is_rejected(results):
+    """The size check: with the largest extent below every mask's, each detection with depth readings
+    is rejected (listed with its extent, in the record too) and not registered; with the check off
+    none is."""
+    predictor = Predictor(results)
+    predictor.config.detection.score_threshold = 0.0  # every detection the model gives
+    scene = _scene(results)
+    im_id = next(iter(scene.images))
+    frame = (scene.rgb(im_id), scene.depth_m(im_id), scene.images[im_id].camera)
+    predictor.config.detection.max_extent_ratio = 0.0
+    unchecked = predictor.predict_frame(*frame)
+    assert unchecked.rejected == [] and unchecked.instances
+    predictor.config.detection.max_extent_ratio = 0.01  # 2-3 mm for a shoe of the ci class
+    checked = predictor.predict_frame(*frame)
+    assert checked.rejected and all(r.extent_m > 0.01 * predictor.class_length_m for r in checked.rejected)
+    first_rounds = [i for i in unchecked.instances if i.rest_round == 0]
+    assert len(checked.rejected) + len([i for i in checked.instances if i.rest_round == 0]) == len(first_rounds)
+    record = prediction_record(checked, frame[2])
+    assert [r["extent_m"] for r in record["rejected"]] == [r.extent_m for r in checked.rejected]
+
+
 def test_predict_at_twice_the_training_size(results, predictor):
     """A frame larger than training: the networks see it at the training size, the masks and poses
     are at the frame's; the poses still come back."""
@@ -287,6 +330,8 @@ def test_predict_cli_on_a_frame_and_on_a_don_scene(results, tmp_path):
         "feature_icp",
         "--template",
         str(results / "templates"),
+        "--workers",
+        "2",
     )
     assert result.returncode == 0, result.stderr
     frames = sorted((tmp_path / "scene").glob("[0-9]*.json"))
@@ -347,3 +392,6 @@ def test_predict_on_the_real_primesense_frame(results, predictor, tmp_path):
     for instance in prediction.instances:
         assert instance.mask.shape == (480, 640)
         assert instance.status != "ok" or np.isfinite(instance.T_camera_model).all()
+    max_extent_m = predictor.config.detection.max_extent_ratio * predictor.class_length_m
+    assert all(r.extent_m > max_extent_m for r in prediction.rejected)  # what the check took out was too long
+    assert len(record["rejected"]) == len(prediction.rejected)

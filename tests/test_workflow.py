@@ -84,6 +84,7 @@ def test_pipeline_writes_every_output(pipeline):
     poses = json.loads((results / "poses" / "summary.json").read_text())["combinations"]
     assert len(poses) == 16 and all((results / "poses" / f"{name}.csv").is_file() for name in poses)
     assert poses["multilink-gt-oracle"]["registrations"] > 0
+    assert poses["multilink-gt-don"]["rejected_detections"] == 0  # true masks are not size-checked
     don = read_config(results / "config.yaml").registration.don  # DON's rows fit the template's size
     fitted = [e.scale for e in read_bop_results(results / "poses" / "multilink-gt-don.csv")]
     assert all(scales_path(results / "poses" / f"{name}.csv").is_file() for name in poses)

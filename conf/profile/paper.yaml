@@ -36,6 +36,7 @@ maskrcnn:  # the report's Detectron schedule
   log_every: 20
 detection:
   duplicate_mask_iou: 1.0  # Detectron's box NMS alone; the demo's is 0.4
+  max_extent_ratio: 0.0  # the report's pipeline has no size check
 eval_maskrcnn:
   max_val_images: 2000
 descriptors:  # DON's shoe runs: an ImageNet trunk at stride 8, D = 3, 3,500 iterations

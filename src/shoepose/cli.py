@@ -157,7 +157,15 @@ def _predict(args: list[str]) -> int:
     parser.add_argument(
         "--template", type=Path, help="a template folder of fuse_template's (default: the results folder's)"
     )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="processes that register a frame's detections at once (default: 1; they take a few seconds to start)",
+    )
     ns = parser.parse_args(args)
+    if ns.workers < 1:
+        parser.error(f"--workers: expected at least 1, got {ns.workers}")
     given = [a is not None for a in (ns.rgb, ns.depth, ns.camera)]
     if (ns.scene is not None and any(given)) or (ns.scene is None and not all(given)):
         parser.error("give either --scene, or all of --rgb, --depth and --camera")
@@ -167,17 +175,23 @@ def _predict(args: list[str]) -> int:
         )
         return 2
     try:
-        predictor = Predictor(ns.results_dir, mask_source=ns.masks, method=ns.method, template_dir=ns.template)
-        if ns.scene is not None:
-            predictions = predict_scene(predictor, ns.scene, ns.out)
-        else:
-            predictions = {0: predict_frame_files(predictor, ns.rgb, ns.depth, ns.camera, ns.out)}
+        with Predictor(
+            ns.results_dir, mask_source=ns.masks, method=ns.method, template_dir=ns.template, workers=ns.workers
+        ) as predictor:
+            if ns.scene is not None:
+                predictions = predict_scene(predictor, ns.scene, ns.out)
+            else:
+                predictions = {0: predict_frame_files(predictor, ns.rgb, ns.depth, ns.camera, ns.out)}
     except (ShoeposeError, FileExistsError) as error:
         print(f"shoepose predict: error: {error}", file=sys.stderr)
         return 2
     poses = sum(len(p.poses) for p in predictions.values())
     instances = sum(len(p.instances) for p in predictions.values())
-    print(f"{len(predictions)} frame(s): {instances} instance(s), {poses} pose(s); written to {ns.out}")
+    rejected = sum(len(p.rejected) for p in predictions.values())
+    print(
+        f"{len(predictions)} frame(s): {instances} instance(s), {poses} pose(s), "
+        f"{rejected} detection(s) rejected by their size; written to {ns.out}"
+    )
     steps = next(iter(predictions.values())).seconds if predictions else {}
     medians = {step: statistics.median(p.seconds[step] for p in predictions.values()) for step in steps}
     print("median seconds per frame: " + ", ".join(f"{step} {seconds:.3f}" for step, seconds in medians.items()))

@@ -270,13 +270,16 @@ class DetectionConfig:
     its score is at least ``score_threshold``; its mask is the pixels whose mask probability is at
     least ``mask_threshold``. The pose stages (``estimate_poses``, ``shoepose predict``) then drop
     each detection whose mask has an IoU above ``duplicate_mask_iou`` with a better-scoring kept one
-    (1 keeps them all); the COCO tables and the SLIC crops score the model's own detections. Kept
-    apart from ``maskrcnn`` so that changing them never retrains.
+    (1 keeps them all), and each whose mask spans more than ``max_extent_ratio`` times the class
+    template's length in the frame's depth (:mod:`shoepose.pose.size_check`; 0: no check); the COCO
+    tables and the SLIC crops score the model's own detections. Kept apart from ``maskrcnn`` so that
+    changing them never retrains.
     """
 
     score_threshold: float = _bounded(ge=0, le=1)
     mask_threshold: float = _bounded(gt=0, le=1)
     duplicate_mask_iou: float = _bounded(gt=0, le=1)
+    max_extent_ratio: float = _bounded(ge=0)
 
 
 @dataclass

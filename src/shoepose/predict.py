@@ -20,6 +20,10 @@ Conventions, stated once:
   below are of those.
 - Every mask is observed in the frame's depth without its support plane, the table or floor
   (``observation.support_plane_*``; 0 keeps it, for frames without one).
+- A detection whose mask spans more than ``detection.max_extent_ratio`` times the class template's
+  length in that depth is no shoe (:mod:`shoepose.pose.size_check`): it is not registered, and the
+  frame's record lists it among its ``rejected`` detections with its extent. Masks the caller gives,
+  and the ``none`` source's whole image, are not checked.
 - Each detection's mask is registered, then the rest of it that the pose leaves unexplained when
   that is large enough (:mod:`shoepose.pose.mask_rest`): a mask over two touching shoes gives two
   instances, the second with ``rest_round`` 1 and the rest as its mask. An instance registered
@@ -29,17 +33,21 @@ Conventions, stated once:
   whose registration fails (too few points with depth, no correspondences) is kept with its status
   and a NaN pose; only instances with status ``"ok"`` are written to the BOP CSV and drawn.
 
-Outputs (:func:`predict_frame_files`, :func:`predict_scene`): per frame ``<name>.json`` (timings and
+Outputs (:func:`predict_frame_files`, :func:`predict_scene`): per frame ``<name>.json`` (timings,
 every instance: status, detection score, fitness, score, box, mask as COCO RLE, ``T_camera_model``, the
-template's fitted scale and which template it is, rest round) and ``<name>_overlay.png`` (masks
-tinted, the template drawn at each pose and size with its axes); per call ``poses.csv`` in the BOP
+template's fitted scale and which template it is, rest round; and the rejected detections: score,
+box, extent) and ``<name>_overlay.png`` (masks tinted, the template drawn at each pose and size with
+its axes, a rejected detection's box in grey); per call ``poses.csv`` in the BOP
 results format. Everything is written into ``<out>.partial`` and renamed to ``<out>`` when
 complete; an existing ``<out>`` is never replaced.
 """
 
 from __future__ import annotations
 
+import itertools
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -47,8 +55,8 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from shoepose.config import Config, read_config
-from shoepose.descriptors.network import compute_descriptors, load_descriptor_net
+from shoepose.config import Config, RegistrationSourcesConfig, read_config
+from shoepose.descriptors.network import DenseDescriptorNet, compute_descriptors, load_descriptor_net
 from shoepose.errors import DataFileError
 from shoepose.geometry.camera import PinholeCamera, project
 from shoepose.geometry.transforms import invert_transform, transform_points
@@ -63,12 +71,14 @@ from shoepose.pose.mask_rest import register_mask
 from shoepose.pose.observation import without_support_plane
 from shoepose.pose.pipeline import (
     CLASS_OBJ_ID,
+    ClassTemplates,
     class_templates,
     observer,
     registration_for_source,
     slic_with_k_star,
 )
 from shoepose.pose.registration import METHODS
+from shoepose.pose.size_check import check_sizes, class_length_m
 from shoepose.pose.turn_check import DepthView
 from shoepose.segmentation.maskrcnn import drop_duplicates, load_maskrcnn, predict
 from shoepose.segmentation.slic import refine_detection
@@ -118,14 +128,26 @@ class InstancePose:
 
 
 @dataclass(frozen=True)
+class RejectedDetection:
+    """A detection that is not the class's size (:mod:`shoepose.pose.size_check`): Mask R-CNN's
+    ``detection_score``, ``box_xyxy`` (4,) float pixels of the frame, ``extent_m`` its mask's extent
+    in the frame's depth (metres)."""
+
+    detection_score: float
+    box_xyxy: np.ndarray
+    extent_m: float
+
+
+@dataclass(frozen=True)
 class FramePrediction:
-    """Every instance of one frame (best score first) and the seconds each step took
-    (``masks``, ``descriptors``, ``registration``, ``total``; a crop network's descriptors are made
-    per instance and counted in ``registration``)."""
+    """Every instance of one frame (best score first), the detections rejected by their size, and the
+    seconds each step took (``masks``, ``descriptors``, ``registration``, ``total``; a crop network's
+    descriptors are made per instance and counted in ``registration``, the size check too)."""
 
     instances: list[InstancePose]
     seconds: dict[str, float]
     network_size: tuple[int, int]
+    rejected: list[RejectedDetection]
 
     @property
     def poses(self) -> list[InstancePose]:
@@ -181,7 +203,10 @@ class Predictor:
         mask_source: str = "maskrcnn_slic",
         method: str = "multilink",
         template_dir: str | Path | None = None,
+        workers: int = 1,
     ) -> None:
+        if workers < 1:
+            raise ValueError(f"workers: expected at least 1, got {workers}")
         if mask_source not in MASK_SOURCES:
             raise ValueError(f"mask_source: expected one of {', '.join(MASK_SOURCES)}, got {mask_source!r}")
         if method not in METHODS:
@@ -200,6 +225,8 @@ class Predictor:
             paths.single_scenes_dir,
             cfg.registration,
         )
+        self.class_length_m = class_length_m(self.templates.points_m)  # what the size check compares with
+        self.workers, self._executor = workers, None
 
     def network_size(self, width: int, height: int) -> tuple[int, int]:
         """(width, height) the networks see a ``width`` x ``height`` frame at (the training width, aspect kept)."""
@@ -240,6 +267,7 @@ class Predictor:
             detections = [(1.0, _box_of(m), np.asarray(m, bool)) for m in masks if np.any(m)]
         else:
             detections = self._detect(rgb_net, depth_m)
+        checked = masks is None and self.mask_source != "none"  # the caller's masks and the whole image are not
         mask_seconds = time.perf_counter() - start
 
         if descriptor_image is None and not self.network.crop_size:  # a crop network describes each detection below
@@ -254,37 +282,24 @@ class Predictor:
             )
         descriptor_seconds = time.perf_counter() - start - mask_seconds
 
-        templates = self.templates.registration[descriptor_source]
         registration = registration_for_source(self.config.registration, descriptor_source)
-        rng = np.random.default_rng([registration.seed, seed])
-        view = DepthView(camera, depth_m)  # the whole frame, for the turn check
-        depth_m = without_support_plane(camera, depth_m, registration)  # what every mask is observed in
-        observe_mask = observer(camera, depth_m, rgb, descriptor_image, self.network, registration)
-        instances = []
-        for score, box, mask in detections:
-            t0 = time.perf_counter()
-            observation = observe_mask(mask)
-            observation_seconds = time.perf_counter() - t0
-            for done in register_mask(
-                self.method, templates, self.templates.points_m, mask, observation, observe_mask, camera, depth_m,
-                registration, rng, view,
-            ):  # fmt: skip
-                instances.append(
-                    InstancePose(
-                        detection_score=score,
-                        box_xyxy=box if done.round == 0 else _box_of(done.mask),
-                        mask=done.mask,
-                        status=done.result.status,
-                        fitness=done.result.fitness,
-                        score=done.score,
-                        T_camera_model=done.result.T_camera_template @ self.templates.T_template_model,
-                        scale=done.result.scale,
-                        template=done.template,
-                        observed_points=done.observed_points,
-                        rest_round=done.round,
-                        seconds=done.seconds + (observation_seconds if done.round == 0 else 0.0),
-                    )
-                )
+        observed_depth_m = without_support_plane(camera, depth_m, registration)  # what every mask is observed in
+        rejected = []
+        if checked:
+            detected = [mask for _, _, mask in detections]
+            max_extent_m = self.config.detection.max_extent_ratio * self.class_length_m  # 0: no check
+            keep, extents = check_sizes(camera, observed_depth_m, detected, max_extent_m)
+            rejected = [RejectedDetection(d[0], d[1], float(e)) for d, e, k in zip(detections, extents, keep) if not k]
+            detections = [d for d, k in zip(detections, keep) if k]
+        frame = _Frame(rgb, depth_m, observed_depth_m, camera, descriptor_image, descriptor_source, seed)
+        if self.workers > 1 and len(detections) > 1:
+            per_detection = self._pool().map(
+                _register_in_worker, itertools.repeat(frame), range(len(detections)), detections
+            )
+        else:
+            registrar = self._registrar()
+            per_detection = (registrar(frame, k, d) for k, d in enumerate(detections))
+        instances = [instance for registered in per_detection for instance in registered]
         instances.sort(key=lambda i: -i.score)
         instances = _mark_duplicates(instances, registration.duplicate_distance_m)
         total = time.perf_counter() - start
@@ -294,7 +309,7 @@ class Predictor:
             "registration": total - mask_seconds - descriptor_seconds,
             "total": total,
         }
-        return FramePrediction(instances, seconds, net_size)
+        return FramePrediction(instances, seconds, net_size, rejected)
 
     def _detect(self, rgb_net: np.ndarray, depth_m: np.ndarray) -> list[tuple[float, np.ndarray, np.ndarray]]:
         """(score, box at frame size, mask at frame size) of each detection, best first."""
@@ -320,6 +335,112 @@ class Predictor:
                     (d.score, d.box_xyxy * np.array([sx, sy, sx, sy]), mask)
                 )  # box edges scale by the size ratio
         return out
+
+    def _registrar(self) -> _Registrar:
+        return _Registrar(self.config.registration, self.method, self.templates, self.network)
+
+    def _pool(self) -> ProcessPoolExecutor:
+        """The worker processes, started at the first frame that needs them, each with one torch
+        thread and its own copy of the registration settings, the templates and the descriptor
+        network as they are then."""
+        if self._executor is None:
+            self._executor = ProcessPoolExecutor(
+                max_workers=self.workers,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_start_worker,
+                initargs=(self._registrar(),),
+            )
+        return self._executor
+
+    def close(self) -> None:
+        """Stop the worker processes, if any were started (a later frame starts them again)."""
+        if self._executor is not None:
+            self._executor.shutdown()
+            self._executor = None
+
+    def __enter__(self) -> Predictor:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+
+@dataclass(frozen=True)
+class _Frame:
+    """What registering a detection needs of its frame (sent to a worker with each detection):
+    ``depth_m`` as the sensor gave it (the turn check's view), ``observed_depth_m`` without the
+    support plane (what masks are observed in), the descriptor image (None: a crop network describes
+    each mask) and its source, and the frame's seed."""
+
+    rgb: np.ndarray
+    depth_m: np.ndarray
+    observed_depth_m: np.ndarray
+    camera: PinholeCamera
+    descriptor_image: np.ndarray | None
+    descriptor_source: str
+    seed: int
+
+
+@dataclass(frozen=True)
+class _Registrar:
+    """What registering a detection needs besides its frame: the settings of every descriptor
+    source, the registration method, the class templates and the descriptor network (a worker
+    process gets a copy)."""
+
+    registration: RegistrationSourcesConfig
+    method: str
+    templates: ClassTemplates
+    network: DenseDescriptorNet
+
+    def __call__(self, frame: _Frame, k: int, detection: tuple[float, np.ndarray, np.ndarray]) -> list[InstancePose]:
+        """The instances of detection ``k`` of ``frame`` (score, box, mask): its mask's and its rests',
+        drawn from the generator of ``(seed of the source's settings, the frame's seed, k)``."""
+        score, box, mask = detection
+        registration = registration_for_source(self.registration, frame.descriptor_source)
+        observe_mask = observer(
+            frame.camera, frame.observed_depth_m, frame.rgb, frame.descriptor_image, self.network, registration
+        )
+        start = time.perf_counter()
+        observation = observe_mask(mask)
+        observation_seconds = time.perf_counter() - start
+        registered = register_mask(
+            self.method, self.templates.registration[frame.descriptor_source], self.templates.points_m, mask,
+            observation, observe_mask, frame.camera, frame.observed_depth_m, registration,
+            np.random.default_rng([registration.seed, frame.seed, k]), DepthView(frame.camera, frame.depth_m),
+        )  # fmt: skip
+        return [
+            InstancePose(
+                detection_score=score,
+                box_xyxy=box if done.round == 0 else _box_of(done.mask),
+                mask=done.mask,
+                status=done.result.status,
+                fitness=done.result.fitness,
+                score=done.score,
+                T_camera_model=done.result.T_camera_template @ self.templates.T_template_model,
+                scale=done.result.scale,
+                template=done.template,
+                observed_points=done.observed_points,
+                rest_round=done.round,
+                seconds=done.seconds + (observation_seconds if done.round == 0 else 0.0),
+            )
+            for done in registered
+        ]
+
+
+_worker_registrar: _Registrar | None = None  # this worker process's, set by _start_worker
+
+
+def _start_worker(registrar: _Registrar) -> None:
+    """A worker process's set-up: one torch thread (the workers share the cores) and its registrar."""
+    import torch
+
+    global _worker_registrar
+    torch.set_num_threads(1)
+    _worker_registrar = registrar
+
+
+def _register_in_worker(frame: _Frame, k: int, detection: tuple) -> list[InstancePose]:
+    return _worker_registrar(frame, k, detection)
 
 
 def _mark_duplicates(instances: list[InstancePose], min_distance_m: float) -> list[InstancePose]:
@@ -357,6 +478,10 @@ def prediction_record(prediction: FramePrediction, camera: PinholeCamera) -> dic
             }
             for i in prediction.instances
         ],
+        "rejected": [
+            {"detection_score": r.detection_score, "box_xyxy": [float(v) for v in r.box_xyxy], "extent_m": r.extent_m}
+            for r in prediction.rejected
+        ],
     }
 
 
@@ -364,7 +489,8 @@ def overlay_image(
     rgb: np.ndarray, camera: PinholeCamera, prediction: FramePrediction, predictor: Predictor
 ) -> np.ndarray:
     """(H, W, 3) uint8: each instance's mask tinted; for each pose the template's points and the object
-    frame's axes (x red, y green, z blue, 5 cm) projected, with the score written beside it."""
+    frame's axes (x red, y green, z blue, 5 cm) projected, with the score written beside it; each
+    rejected detection's box in grey with its extent."""
     image = rgb.astype(np.float32)
     palette = [
         (31, 119, 180),
@@ -379,6 +505,10 @@ def overlay_image(
         colour = np.array(palette[k % len(palette)] if instance.status == "ok" else (128, 128, 128), np.float32)
         image[instance.mask] = 0.6 * image[instance.mask] + 0.4 * colour
     out = np.ascontiguousarray(image.round().clip(0, 255).astype(np.uint8))
+    for r in prediction.rejected:
+        x0, y0, x1, y1 = (int(round(v)) for v in r.box_xyxy)
+        cv2.rectangle(out, (x0, y0), (x1, y1), (160, 160, 160), 1)
+        cv2.putText(out, f"{r.extent_m:.2f} m", (x0 + 2, y0 + 12), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (160, 160, 160), 1)
     T_model_template = invert_transform(predictor.templates.T_template_model)
     for k, instance in enumerate(prediction.instances):
         if instance.status != "ok":

@@ -19,6 +19,9 @@ Conventions, stated once:
   coordinates in units of ``ORACLE_UNIT_M``, an upper bound on what descriptors can give; the
   template's are its points' coordinates in the template shoe's object frame; background pixels
   get ``ORACLE_BACKGROUND``, far from every shoe).
+- A Mask R-CNN mask (with or without SLIC) spanning more than ``detection.max_extent_ratio`` times
+  the class template's length in that depth is no shoe (:mod:`shoepose.pose.size_check`): it is
+  not registered, and the summary counts it among the ``rejected`` detections.
 - Each mask is registered, then the rest of it that the pose leaves unexplained, when that is large
   enough (:mod:`shoepose.pose.mask_rest`, ``mask_rest.*``): one mask can give more than one
   estimate. Of an image's estimates of one shoe only the best-scoring is written
@@ -70,6 +73,7 @@ from shoepose.pose.duplicates import duplicate_poses
 from shoepose.pose.mask_rest import register_mask
 from shoepose.pose.observation import Observation, observe, without_support_plane
 from shoepose.pose.registration import Template, subsample_template
+from shoepose.pose.size_check import check_sizes, class_length_m
 from shoepose.pose.turn_check import DepthView
 from shoepose.segmentation.maskrcnn import drop_duplicates, load_maskrcnn, predict
 from shoepose.segmentation.slic import refine_detection
@@ -233,6 +237,8 @@ class _ImageEstimator:
         self.segmenter = _Segmenter(Path(maskrcnn_model_path) if uses_maskrcnn else None, maskrcnn, detection, slic)
         self.network = load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors)
         self.templates = class_templates(Path(template_dir), Path(single_scenes_dir), registration)
+        # a Mask R-CNN mask spanning more than this in depth is no shoe (0: no check)
+        self.max_extent_m = detection.max_extent_ratio * class_length_m(self.templates.points_m)
         self.scenes: dict[Path, BopScene] = {}
 
     def __call__(self, scene_dir: Path, im_id: int) -> dict[str, tuple[list[PoseEstimate], dict[str, float]]]:
@@ -265,6 +271,12 @@ class _ImageEstimator:
             mask_list, mask_seconds = masks[mask_source]
             source_registration = registration_for_source(registration, descriptor_source)
             source_depth_m = observed_depth[descriptor_source]
+            rejected = 0
+            if mask_source in ("maskrcnn", "maskrcnn_slic"):
+                start = time.perf_counter()
+                keep, _ = check_sizes(camera, source_depth_m, mask_list, self.max_extent_m)
+                mask_list, rejected = [m for m, k in zip(mask_list, keep) if k], int((~keep).sum())
+                mask_seconds += time.perf_counter() - start
             observe_mask = observer(
                 camera, source_depth_m, rgb, descriptor_images[descriptor_source], self.network, source_registration
             )
@@ -274,6 +286,7 @@ class _ImageEstimator:
                 observations.append((mask, observe_mask(mask), time.perf_counter() - start))
             for combo in group:
                 stats = dict.fromkeys(_STATS, 0)
+                stats["rejected"] = rejected
                 image_estimates = []
                 seconds = plane_seconds[descriptor_source] + mask_seconds + descriptor_seconds[descriptor_source]
                 rng = np.random.default_rng([source_registration.seed, int(scene_dir.name), im_id])
@@ -308,7 +321,15 @@ class _ImageEstimator:
 
 
 # an image's counts, summed over the images per combination
-_STATS = ("registrations", "rest_registrations", "ok", "duplicates", "registration_seconds", "image_seconds")
+_STATS = (
+    "rejected",
+    "registrations",
+    "rest_registrations",
+    "ok",
+    "duplicates",
+    "registration_seconds",
+    "image_seconds",
+)
 
 _worker_estimator: _ImageEstimator | None = None  # this worker process's, set by _start_worker
 
@@ -343,9 +364,9 @@ def estimate_poses(
     workers: int = 1,
 ) -> dict[str, float]:
     """Write ``out_dir/<method>-<masks>-<descriptors>.csv`` for every combination and
-    ``out_dir/summary.json`` (per combination: registrations, of them those of a mask's rest, those
-    that succeeded, estimates, mean seconds per image and ms per registration); returns those as
-    flat metrics.
+    ``out_dir/summary.json`` (per combination: the detections rejected by their size, registrations,
+    of them those of a mask's rest, those that succeeded, estimates, mean seconds per image and ms
+    per registration); returns those as flat metrics.
 
     ``workers`` > 1 registers that many images at once, each in its own process (started with
     ``spawn``, so a script that calls this must keep its work under ``if __name__ == "__main__"``)
@@ -400,6 +421,7 @@ def estimate_poses(
         s = stats[combo.name]
         summary[combo.name] = {
             "images": len(images),
+            "rejected_detections": s["rejected"],
             "registrations": s["registrations"],
             "rest_registrations": s["rest_registrations"],
             "registered": s["ok"],
