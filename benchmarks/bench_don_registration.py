@@ -59,6 +59,8 @@ SETTINGS = {  # name -> changes of registration.don (dotted keys below it)
     "demo": {},
     "no_turn_check": {"turn_check.turns": "none"},
     "turn_check_length_axis": {"turn_check.turns": "length_axis"},
+    "turn_check_kept3": {"turn_check.kept": 3},
+    "turn_check_kept5": {"turn_check.kept": 5},
     "hypotheses_half_turns": {"hypotheses.turns": "half_turns"},
     "hypotheses_unturned": {"hypotheses.turns": "none"},
     "one_template": {"extra_templates": False},

@@ -55,7 +55,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from shoepose.config import Config, RegistrationSourcesConfig, read_config
+from shoepose.config import Config, RegistrationConfig, read_config
 from shoepose.descriptors.network import DenseDescriptorNet, compute_descriptors, load_descriptor_net
 from shoepose.errors import DataFileError
 from shoepose.geometry.camera import PinholeCamera, project
@@ -294,11 +294,12 @@ class Predictor:
         frame = _Frame(rgb, depth_m, observed_depth_m, camera, descriptor_image, descriptor_source, seed)
         if self.workers > 1 and len(detections) > 1:
             per_detection = self._pool().map(
-                _register_in_worker, itertools.repeat(frame), range(len(detections)), detections
-            )
+                _register_in_worker, itertools.repeat(registration), itertools.repeat(frame), range(len(detections)),
+                detections,
+            )  # fmt: skip
         else:
             registrar = self._registrar()
-            per_detection = (registrar(frame, k, d) for k, d in enumerate(detections))
+            per_detection = (registrar(registration, frame, k, d) for k, d in enumerate(detections))
         instances = [instance for registered in per_detection for instance in registered]
         instances.sort(key=lambda i: -i.score)
         instances = _mark_duplicates(instances, registration.duplicate_distance_m)
@@ -337,12 +338,12 @@ class Predictor:
         return out
 
     def _registrar(self) -> _Registrar:
-        return _Registrar(self.config.registration, self.method, self.templates, self.network)
+        return _Registrar(self.method, self.templates, self.network)
 
     def _pool(self) -> ProcessPoolExecutor:
         """The worker processes, started at the first frame that needs them, each with one torch
-        thread and its own copy of the registration settings, the templates and the descriptor
-        network as they are then."""
+        thread and its own copy of the templates and the descriptor network (the registration
+        settings go with each frame)."""
         if self._executor is None:
             self._executor = ProcessPoolExecutor(
                 max_workers=self.workers,
@@ -383,20 +384,20 @@ class _Frame:
 
 @dataclass(frozen=True)
 class _Registrar:
-    """What registering a detection needs besides its frame: the settings of every descriptor
-    source, the registration method, the class templates and the descriptor network (a worker
-    process gets a copy)."""
+    """What registering a detection needs besides its frame and settings: the registration method,
+    the class templates and the descriptor network (a worker process holds a copy)."""
 
-    registration: RegistrationSourcesConfig
     method: str
     templates: ClassTemplates
     network: DenseDescriptorNet
 
-    def __call__(self, frame: _Frame, k: int, detection: tuple[float, np.ndarray, np.ndarray]) -> list[InstancePose]:
-        """The instances of detection ``k`` of ``frame`` (score, box, mask): its mask's and its rests',
-        drawn from the generator of ``(seed of the source's settings, the frame's seed, k)``."""
+    def __call__(
+        self, registration: RegistrationConfig, frame: _Frame, k: int, detection: tuple[float, np.ndarray, np.ndarray]
+    ) -> list[InstancePose]:
+        """The instances of detection ``k`` of ``frame`` (score, box, mask), with the settings of its
+        descriptor source: its mask's and its rests', drawn from the generator of ``(the settings'
+        seed, the frame's seed, k)``."""
         score, box, mask = detection
-        registration = registration_for_source(self.registration, frame.descriptor_source)
         observe_mask = observer(
             frame.camera, frame.observed_depth_m, frame.rgb, frame.descriptor_image, self.network, registration
         )
@@ -439,8 +440,10 @@ def _start_worker(registrar: _Registrar) -> None:
     _worker_registrar = registrar
 
 
-def _register_in_worker(frame: _Frame, k: int, detection: tuple) -> list[InstancePose]:
-    return _worker_registrar(frame, k, detection)
+def _register_in_worker(
+    registration: RegistrationConfig, frame: _Frame, k: int, detection: tuple
+) -> list[InstancePose]:
+    return _worker_registrar(registration, frame, k, detection)
 
 
 def _mark_duplicates(instances: list[InstancePose], min_distance_m: float) -> list[InstancePose]:
