@@ -57,7 +57,8 @@ SETTINGS = {
     "demo_roi_sampling1": [*DEMO_1000, "maskrcnn.colour_jitter_prob=0"],
     "demo_colour_jitter": DEMO_1000,
     "demo_negatives2000": ["composite_coco.photo_negatives=2000"],
-    "demo_trainable4": ["maskrcnn.trainable_layers=4"],
+    "demo_trainable4": ["maskrcnn.trainable_layers=4", "maskrcnn.iterations=1200", "maskrcnn.lr_steps=[900,1080]"],
+    "demo_1800": ["maskrcnn.iterations=1800", "maskrcnn.lr_steps=[1350,1620]"],
 }
 KEPT = ("AP", "AP50", "AP75")
 

@@ -172,7 +172,9 @@ def test_predict_with_a_template_of_its_own(results, predictor, tmp_path):
 
 def test_worker_processes_give_the_same_instances(results, predictor):
     """``workers=2`` registers a frame's detections in two processes: the same instances as one
-    process (each detection draws from its own generator), within float noise."""
+    process (each detection draws from its own generator), within float noise (the workers' one
+    torch thread sums the descriptors in another order: 1e-5 here, a wrong hypothesis is centimetres
+    off)."""
     scene = _scene(results)
     im_id = next(iter(scene.images))
     masks = [m for m in (scene.mask_visib(im_id, k) for k in range(len(scene.images[im_id].gts))) if m.any()]
@@ -187,7 +189,7 @@ def test_worker_processes_give_the_same_instances(results, predictor):
     for a, b in zip(one.instances, two.instances):
         assert np.array_equal(a.mask, b.mask) and a.rest_round == b.rest_round
         if a.status in POSED_STATUSES:
-            np.testing.assert_allclose(b.T_camera_model, a.T_camera_model, atol=1e-5)
+            np.testing.assert_allclose(b.T_camera_model, a.T_camera_model, atol=1e-3)
     with pytest.raises(ValueError, match="workers: expected at least 1"):
         Predictor(results, workers=0)
 

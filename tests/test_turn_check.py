@@ -170,7 +170,7 @@ def standing_shoe():
     settings = dataclasses.replace(
         don,
         multilink=dataclasses.replace(don.multilink, sigma_descriptor=0.05),
-        # the rotation group: its 23 turns are screened (more than the 8 kept)
+        # the rotation group: its 23 turns, screened unless the test says otherwise
         turn_check=dataclasses.replace(don.turn_check, turns="rotation_group", agreement_weight=0.0),
     )
     template = subsample_template(Template(points, np.asarray(samples.normals), descriptors), settings.template_points)
@@ -185,20 +185,20 @@ def _errors(T: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
     return rotation_angle_deg(T[:3, :3], T_true[:3, :3]), float(np.linalg.norm(T[:3, 3] - T_true[:3, 3]))
 
 
-@pytest.mark.parametrize("screen_iterations", [0, 3])
+@pytest.mark.parametrize("screen_iterations, kept", [(0, 8), (3, 8), (3, 3)])
 @pytest.mark.parametrize("turns", ["rotation_group", "length_axis"])
 @pytest.mark.parametrize("turn", range(1, 8))
-def test_a_shoe_rolled_or_turned_end_for_end_is_turned_back(standing_shoe, turn, turns, screen_iterations):
+def test_a_shoe_rolled_or_turned_end_for_end_is_turned_back(standing_shoe, turn, turns, screen_iterations, kept):
     """Each of the 7 turns that keep the shoe's length on its line (quarter and half turns about it,
-    half-turns end for end), by either turn set that holds them, every turn refined in full or the
-    rotation group's screened first (the length axis's 7 are fewer than the 8 kept)."""
+    half-turns end for end), by either turn set that holds them, every turn refined in full, or
+    screened first down to 8 (the rotation group's 23; the length axis's 7 are fewer) or to 3 (the
+    demo's)."""
     template, T_true, observation, view, settings = standing_shoe
-    assert settings.turn_check.turns == "rotation_group" and settings.refine.enabled and settings.turn_check.kept == 8
+    assert settings.turn_check.turns == "rotation_group" and settings.refine.enabled
     T_turned = T_true @ principal_turns(template.points_m, "length_axis")[turn]
     assert _errors(T_turned, T_true)[0] > 85
-    settings = dataclasses.replace(
-        settings, turn_check=dataclasses.replace(settings.turn_check, turns=turns, screen_iterations=screen_iterations)
-    )
+    turn_check = dataclasses.replace(settings.turn_check, turns=turns, screen_iterations=screen_iterations, kept=kept)
+    settings = dataclasses.replace(settings, turn_check=turn_check)
     T, _ = check_turns(
         template.points_m,
         template.normals,

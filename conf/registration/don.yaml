@@ -20,3 +20,4 @@ refine:
   method: filterreg  # geometric FilterReg (multi-link EM on geometry alone)
 turn_check:
   turns: length_axis  # turns tried by the turn check: the 7 that keep the length on its line (rotation_group: all 23)
+  kept: 3  # turns of best view score after screening refined in full
