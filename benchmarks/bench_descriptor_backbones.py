@@ -1,11 +1,13 @@
 """Which descriptor backbone: each setting of ``SETTINGS`` trained on the demo's scenes, scored.
 
 Each setting is a list of Hydra overrides on top of the ``demo`` profile. It trains the descriptor
-network and colours the demo's template with it (``bench_object_coordinates.trained_results``),
-then scores it as the DAG does: ``eval_descriptors``' best-match pixel errors on the held-out
-scenes (within a scene and across instances), the report's Table III (multi-link, median ms per
-registration), and multi-link on the first 30 images of the validation scenes with the true masks
-and with the demo's Mask R-CNN + SLIC masks (10 deg / 2 cm). Reports the wall time of the training and the template.
+network and colours the demo's template with it (``bench_object_coordinates.trained_results``);
+the setting ``demo`` takes ``results/demo``'s own network and template instead, the baseline of
+the others with the same Mask R-CNN. Each is scored as the DAG does: ``eval_descriptors``'
+best-match pixel errors on the held-out scenes (within a scene and across instances), the report's
+Table III (multi-link, median ms per registration), and multi-link on the first 30 images of the
+validation scenes with the true masks and with the demo's Mask R-CNN + SLIC masks (10 deg / 2 cm).
+Reports the wall time of the training and the template.
 
 Needs the demo's shoes, scenes, Mask R-CNN and SLIC search (``make demo``); it says so and writes
 nothing when they are absent. Run: ``.venv/bin/python benchmarks/bench_descriptor_backbones.py
@@ -23,12 +25,13 @@ from pathlib import Path
 
 from bench_don_registration import validation_set
 from bench_object_coordinates import NEEDED, table3_row, trained_results, validation_row
-from common import RESULTS_DIR, write_result
+from common import DEMO_RESULTS, RESULTS_DIR, write_result
 
-from shoepose.config import compose
+from shoepose.config import compose, read_config
 from shoepose.descriptors.evaluation import evaluate_descriptors
 
 SETTINGS = {
+    "demo": None,  # results/demo as make demo trained it
     "resnet18_scratch": ["descriptors.backbone=resnet18", "descriptors.weights=null", "descriptors.base_lr=0.0003"],
     "lite0_imagenet_lr1e-4": [
         "descriptors.backbone=efficientnet_lite0",
@@ -40,14 +43,23 @@ SETTINGS = {
         "descriptors.pair_mix.within_scene=0.7",
         "descriptors.pair_mix.synthetic_multi_object=0.3",
     ],
+    "lite0_different_object_0.3": [
+        "descriptors.pair_mix.within_scene=0.7",
+        "descriptors.pair_mix.different_object=0.3",
+    ],
+    "lite0_coordinate_weight3": ["descriptors.coordinate_loss_weight=3.0"],
+    "lite0_lr3e-4": ["descriptors.base_lr=0.0003"],
 }
 KEPT = ("pixel_error_median", "pixel_error_p90", "error_3d_cm_median")
 
 
-def run_setting(overrides: list[str], root: Path, validation: tuple) -> dict:
-    cfg = compose(["profile=demo", *overrides])
+def run_setting(overrides: list[str] | None, root: Path, validation: tuple) -> dict:
+    """The figures of one setting; ``overrides`` None: ``results/demo``'s own network, no training."""
     start = time.perf_counter()
-    paths = trained_results(overrides, root)
+    if overrides is None:
+        cfg, paths = read_config(DEMO_RESULTS.config_yaml), DEMO_RESULTS
+    else:
+        cfg, paths = compose(["profile=demo", *overrides]), trained_results(overrides, root)
     wall = time.perf_counter() - start
     metrics = evaluate_descriptors(
         cfg.eval_descriptors,
@@ -58,7 +70,7 @@ def run_setting(overrides: list[str], root: Path, validation: tuple) -> dict:
     )
     return {
         "overrides": overrides,
-        "train_and_template_minutes": round(wall / 60, 1),
+        "train_and_template_minutes": round(wall / 60, 1) if overrides is not None else None,
         **{key: round(value, 4) for key, value in metrics.items() if key.endswith(KEPT)},
         **table3_row(paths),
         **validation_row(paths, *validation),

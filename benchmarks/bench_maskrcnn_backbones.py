@@ -43,22 +43,27 @@ REPORT_COMPOSITES = [
 ]
 # the 1,000-iteration schedule of the rows measured before channels-last convolutions made room for 1,200
 DEMO_1000 = ["maskrcnn.iterations=1000", "maskrcnn.lr_steps=[750,900]", "maskrcnn.rpn_post_nms_top_n_train=1000"]
+# the inference of the rows before 300 test proposals (they also kept 20 detections per image, not 100)
+PREVIOUS_INFERENCE = ["maskrcnn.rpn_post_nms_top_n_test=100", "eval_maskrcnn.score_threshold=0.05"]
+DEMO_1200 = [*PREVIOUS_INFERENCE, "maskrcnn.iterations=1200", "maskrcnn.lr_steps=[900,1080]"]
 SETTINGS = {
-    "lite0_frozen3_600": [*SHORT, *REPORT_COMPOSITES],
-    "lite0_frozen3_600_photos": [*SHORT, "composite_coco.photo_negatives=600"],
-    "lite0_frozen3_600_negatives3000": [*SHORT, "composite_coco.photo_negatives=3000"],
+    "lite0_frozen3_600": [*PREVIOUS_INFERENCE, *SHORT, *REPORT_COMPOSITES],
+    "lite0_frozen3_600_photos": [*PREVIOUS_INFERENCE, *SHORT, "composite_coco.photo_negatives=600"],
+    "lite0_frozen3_600_negatives3000": [*PREVIOUS_INFERENCE, *SHORT, "composite_coco.photo_negatives=3000"],
     "demo": [],
     "demo_no_distractors": [
+        *PREVIOUS_INFERENCE,
         *DEMO_1000,
         "maskrcnn.roi_sampling_ratio=2",
         "maskrcnn.colour_jitter_prob=0",
         "render_clutter_train.distractors_range=[0,0]",
     ],
-    "demo_roi_sampling1": [*DEMO_1000, "maskrcnn.colour_jitter_prob=0"],
-    "demo_colour_jitter": DEMO_1000,
-    "demo_negatives2000": ["composite_coco.photo_negatives=2000"],
-    "demo_trainable4": ["maskrcnn.trainable_layers=4", "maskrcnn.iterations=1200", "maskrcnn.lr_steps=[900,1080]"],
-    "demo_1800": ["maskrcnn.iterations=1800", "maskrcnn.lr_steps=[1350,1620]"],
+    "demo_roi_sampling1": [*PREVIOUS_INFERENCE, *DEMO_1000, "maskrcnn.colour_jitter_prob=0"],
+    "demo_colour_jitter": [*PREVIOUS_INFERENCE, *DEMO_1000],
+    "demo_negatives2000": [*DEMO_1200, "composite_coco.photo_negatives=2000"],
+    "demo_trainable4": [*DEMO_1200, "maskrcnn.trainable_layers=4"],
+    "demo_1400": [*PREVIOUS_INFERENCE, "maskrcnn.iterations=1400", "maskrcnn.lr_steps=[1050,1260]"],
+    "demo_1800_proposals100": PREVIOUS_INFERENCE,
 }
 KEPT = ("AP", "AP50", "AP75")
 

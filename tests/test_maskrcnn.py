@@ -165,10 +165,11 @@ def test_predict_finds_nothing_on_an_empty_table(ci_cfg):
 def test_predict_gives_full_resolution_detections_best_first(trained, coco_dir):
     _, out_dir, _, _ = trained
     model, _ = load_maskrcnn(out_dir / "model.pt")
-    model.roi_heads.score_thresh = 0.0  # 20 iterations leave every class score below torchvision's 0.05
     rgb = cv2.imread(str(coco_dir / "images" / "000001.png"))[:, :, ::-1].copy()
     detections = predict(model, rgb, score_threshold=0.0, mask_threshold=0.5)
     assert detections, "a threshold of 0 keeps every detection"
+    assert min(d.score for d in detections) < 0.05, "boxes below torchvision's own threshold pass too"
+    assert model.roi_heads.score_thresh == 0.05, "predict restores the model's box threshold"
     assert all(isinstance(d, Detection) for d in detections)
     assert [d.score for d in detections] == sorted((d.score for d in detections), reverse=True)
     assert all(
@@ -249,7 +250,6 @@ def test_missing_or_corrupt_model_file_is_a_data_file_error(tmp_path):
 def test_shoe_free_images_count_the_detections_the_pose_stages_would_take(trained, tmp_path):
     _, out_dir, _, _ = trained
     model, _ = load_maskrcnn(out_dir / "model.pt")
-    model.roi_heads.score_thresh = 0.0
     folder = tmp_path / "rooms"
     folder.mkdir()
     rng = np.random.default_rng(3)

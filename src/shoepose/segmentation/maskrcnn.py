@@ -88,8 +88,8 @@ RESUME_FREE_KEYS = ("checkpoint_every", "log_every", "num_workers", "device")
 # image 64 (at most 16 positives) is plenty; measured on 2 CPU cores, ResNet-18-FPN, 4 images of
 # 320x240: 512 -> 7.3 s/iteration, 128 -> 3.0, 64 -> 2.6 (the mask head runs on every positive).
 ROI_BATCH_PER_IMAGE = 64
-# detections kept per image (torchvision: 100); a composite holds at most a handful of shoes
-DETECTIONS_PER_IMAGE = 20
+# detections kept per image (torchvision's and COCOeval's 100); the caller's score threshold keeps far fewer
+DETECTIONS_PER_IMAGE = 100
 # the strides of an EfficientNet-Lite backbone's maps that the FPN takes (anchors 32-256 px)
 FPN_STRIDES = (8, 16, 32)
 IMAGENET_MEAN, IMAGENET_STD = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)  # torchvision's ResNet
@@ -523,11 +523,17 @@ def predict_batch(
         _check_rgb(rgb, f"images[{i}]")
     device = next(model.parameters()).device
     model.eval()
-    with torch.inference_mode():
-        tensors = [
-            torch.from_numpy(np.ascontiguousarray(rgb)).to(device).permute(2, 0, 1).float().div_(255) for rgb in images
-        ]
-        outputs = model(tensors)
+    # boxes below the threshold leave before NMS, so no mask is computed and pasted for them
+    default_threshold, model.roi_heads.score_thresh = model.roi_heads.score_thresh, score_threshold
+    try:
+        with torch.inference_mode():
+            tensors = [
+                torch.from_numpy(np.ascontiguousarray(rgb)).to(device).permute(2, 0, 1).float().div_(255)
+                for rgb in images
+            ]
+            outputs = model(tensors)
+    finally:
+        model.roi_heads.score_thresh = default_threshold
     results = []
     for output in outputs:
         scores = output["scores"].cpu().numpy()
@@ -564,7 +570,8 @@ def drop_duplicates(detections: Sequence[Detection], max_mask_iou: float) -> lis
 
 
 def predict(model: MaskRCNN, rgb: np.ndarray, score_threshold: float, mask_threshold: float) -> list[Detection]:
-    """The shoes in one (H, W, 3) uint8 RGB image scoring at least ``score_threshold``, best first.
+    """The shoes in one (H, W, 3) uint8 RGB image scoring at least ``score_threshold``, best first
+    (at most :data:`DETECTIONS_PER_IMAGE`).
 
     Each mask is the full-resolution mask probability at least ``mask_threshold``; [] when none.
     """
