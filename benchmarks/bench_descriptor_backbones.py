@@ -51,7 +51,6 @@ SETTINGS = {
     "lite0_lr3e-4": ["descriptors.base_lr=0.0003"],
     "lite0_coordinate_weight0.5": ["descriptors.coordinate_loss_weight=0.5"],
     "lite0_d6": ["descriptors.descriptor_dim=6"],
-    "lite0_crop224": ["descriptors.crop_size=224"],
 }
 KEPT = ("pixel_error_median", "pixel_error_p90", "error_3d_cm_median")
 

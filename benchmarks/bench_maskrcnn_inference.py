@@ -17,25 +17,37 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 from common import DEMO_RESULTS, RESULTS_DIR, write_result
 
-from shoepose.config import read_config
+from shoepose.config import compose, read_config
 from shoepose.io.coco import read_coco
 from shoepose.paths import ResultPaths
-from shoepose.segmentation.maskrcnn import load_maskrcnn
+from shoepose.segmentation.maskrcnn import DETECTIONS_PER_IMAGE, load_maskrcnn
 from shoepose.segmentation.maskrcnn_eval import evaluate_set, first_images
 
-# name -> (proposals after the RPN's NMS, box NMS IoU, detections per image, lowest score scored)
+
+class Inference(NamedTuple):
+    proposals: int  # kept per image after the RPN's NMS
+    box_nms_iou: float
+    detections_per_image: int
+    score_threshold: float  # the lowest score COCOeval sees
+
+
+_DEMO = compose(["profile=demo"])
+KEPT_INFERENCE = Inference(  # the demo's settings; box NMS is torchvision's 0.5
+    _DEMO.maskrcnn.rpn_post_nms_top_n_test, 0.5, DETECTIONS_PER_IMAGE, _DEMO.eval_maskrcnn.score_threshold
+)
 SETTINGS = {
-    "kept": (300, 0.5, 100, 0.001),
-    "proposals_100": (100, 0.5, 100, 0.001),
-    "proposals_500": (500, 0.5, 100, 0.001),
-    "proposals_1000": (1000, 0.5, 100, 0.001),
-    "box_nms_0.6": (300, 0.6, 100, 0.001),
-    "detections_20": (300, 0.5, 20, 0.001),
-    "score_0.05": (300, 0.5, 100, 0.05),
-    "previous": (100, 0.5, 20, 0.05),
+    "kept": KEPT_INFERENCE,
+    "proposals_100": KEPT_INFERENCE._replace(proposals=100),
+    "proposals_500": KEPT_INFERENCE._replace(proposals=500),
+    "proposals_1000": KEPT_INFERENCE._replace(proposals=1000),
+    "box_nms_0.6": KEPT_INFERENCE._replace(box_nms_iou=0.6),
+    "detections_20": KEPT_INFERENCE._replace(detections_per_image=20),
+    "score_0.05": KEPT_INFERENCE._replace(score_threshold=0.05),
+    "previous": Inference(100, 0.5, 20, 0.05),
 }
 KEPT = ("AP", "AP50", "AP75")
 
@@ -50,16 +62,13 @@ def main(results: ResultPaths) -> None:
     val = first_images(read_coco(val_dir / "annotations.json"), cfg.eval_maskrcnn.max_val_images)
     paths = [val_dir / image["file_name"] for image in val["images"]]
     runs = {}
-    for name, (proposals, box_nms_iou, detections, score) in SETTINGS.items():
-        model.rpn._post_nms_top_n["testing"] = proposals
-        model.roi_heads.nms_thresh = box_nms_iou
-        model.roi_heads.detections_per_img = detections
-        summary, _ = evaluate_set(model, name, val, paths, score, cfg.detection.mask_threshold)
+    for name, setting in SETTINGS.items():
+        model.rpn._post_nms_top_n["testing"] = setting.proposals
+        model.roi_heads.nms_thresh = setting.box_nms_iou
+        model.roi_heads.detections_per_img = setting.detections_per_image
+        summary, _ = evaluate_set(model, name, val, paths, setting.score_threshold, cfg.detection.mask_threshold)
         runs[name] = {
-            "proposals": proposals,
-            "box_nms_iou": box_nms_iou,
-            "detections_per_image": detections,
-            "score_threshold": score,
+            **setting._asdict(),
             **{f"val_{kind}_{stat}": round(summary[kind][stat], 4) for kind in ("bbox", "segm") for stat in KEPT},
             "inference_ms_per_image": round(summary["inference_ms_per_image"], 1),
         }
