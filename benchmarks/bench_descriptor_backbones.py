@@ -5,8 +5,11 @@ network and colours the demo's template with it (``bench_object_coordinates.trai
 the setting ``demo`` takes ``results/demo``'s own network and template instead, the baseline of
 the others with the same Mask R-CNN. Each is scored as the DAG does: ``eval_descriptors``'
 best-match pixel errors on the held-out scenes (within a scene and across instances), the report's
-Table III (multi-link, median ms per registration), and multi-link on the first 30 images of the
-validation scenes with the true masks and with the demo's Mask R-CNN + SLIC masks (10 deg / 2 cm).
+Table III (multi-link, median ms per registration) on the test scenes and on the validation
+scenes (``validation_table3_*``: the same draw of 30 occluded views, from the validation scenes, so
+a setting can be chosen on Table III without the test scenes), and multi-link on the first 30
+images of the validation scenes with the true masks and with the demo's Mask R-CNN + SLIC masks
+(10 deg / 2 cm).
 Reports the wall time of the training and the template.
 
 Needs the demo's shoes, scenes, Mask R-CNN and SLIC search (``make demo``); it says so and writes
@@ -51,6 +54,14 @@ SETTINGS = {
     "lite0_lr3e-4": ["descriptors.base_lr=0.0003"],
     "lite0_coordinate_weight0.5": ["descriptors.coordinate_loss_weight=0.5"],
     "lite0_d6": ["descriptors.descriptor_dim=6"],
+    "lite0_seed1": ["descriptors.seed=1"],
+    "lite0_multi_object_0.3_seed1": [
+        "descriptors.pair_mix.within_scene=0.7",
+        "descriptors.pair_mix.synthetic_multi_object=0.3",
+        "descriptors.seed=1",
+    ],
+    "lite0_coordinate_weight3_seed1": ["descriptors.coordinate_loss_weight=3.0", "descriptors.seed=1"],
+    "lite1": ["descriptors.backbone=efficientnet_lite1"],
 }
 KEPT = ("pixel_error_median", "pixel_error_p90", "error_3d_cm_median")
 
@@ -73,8 +84,10 @@ def run_setting(overrides: list[str] | None, root: Path, validation: tuple) -> d
     return {
         "overrides": overrides,
         "train_and_template_minutes": round(wall / 60, 1) if overrides is not None else None,
+        "registration_sigma_descriptor": cfg.registration.don.multilink.sigma_descriptor,
         **{key: round(value, 4) for key, value in metrics.items() if key.endswith(KEPT)},
         **table3_row(paths),
+        **table3_row(paths, validation[0], prefix="validation_table3_"),
         **validation_row(paths, *validation),
     }
 

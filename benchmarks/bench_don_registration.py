@@ -17,8 +17,10 @@ nor Mask R-CNN's training scenes), with the true visible masks and with Mask R-C
 occluded views, background left in, other shoes taken out, no initial pose): successes and median
 ms of multi-link and feature ICP.
 Run: ``.venv/bin/python benchmarks/bench_don_registration.py [name ...] [--masks gt maskrcnn_slic none]
-[--no-table3]`` (or ``make bench``: every setting, true and Mask R-CNN + SLIC masks, Table III); about
-40 minutes on the 2-core VM. ``none`` registers the whole image (the ablation's row without masks).
+[--no-table3] [--table3-views N] [--name FILE]`` (or ``make bench``: every setting, true and Mask
+R-CNN + SLIC masks, Table III); about 40 minutes on the 2-core VM. ``none`` registers the whole
+image (the ablation's row without masks); ``--masks`` with no source runs Table III alone, about a
+minute a setting on all 56 validation views (``--table3-views 1000``).
 """
 
 from __future__ import annotations
@@ -69,6 +71,17 @@ SETTINGS = {  # name -> changes of registration.don (dotted keys below it)
     "lean": _LEAN,
     "lean_turn_check": {**_LEAN, "turn_check.turns": "rotation_group"},
     "lean_hypotheses": {**_LEAN, "hypotheses.turns": "rotation_group"},
+    "sigma_descriptor_0.1": {"multilink.sigma_descriptor": 0.1},
+    "sigma_descriptor_0.15": {"multilink.sigma_descriptor": 0.15},
+    "sigma_descriptor_0.2": {"multilink.sigma_descriptor": 0.2},
+    "sigma_descriptor_0.25": {"multilink.sigma_descriptor": 0.25},
+    "sigma_descriptor_0.3": {"multilink.sigma_descriptor": 0.3},
+    "outlier_weight_0.9": {"multilink.outlier_weight": 0.9},
+    "outlier_weight_0.95": {"multilink.outlier_weight": 0.95},
+    "sigma_init_0.05": {"multilink.sigma_init_m": 0.05},
+    "sigma_init_0.15": {"multilink.sigma_init_m": 0.15},
+    "agreement_weight_2": {"turn_check.agreement_weight": 2.0},
+    "agreement_weight_3": {"turn_check.agreement_weight": 3.0},
 }
 MASK_SOURCES = ("gt", "maskrcnn_slic", "none")  # true masks, the predictor's, the whole image
 
@@ -166,11 +179,14 @@ def table3_counts(table: dict[str, dict], prefix: str = "") -> dict:
     }
 
 
-def table3_rows(scenes_dir: Path, names: list[str]) -> list[dict]:
+def table3_rows(scenes_dir: Path, names: list[str], views: int | None = None) -> list[dict]:
+    """Table III of each setting of ``names`` on ``views`` views of ``scenes_dir`` (None:
+    ``evaluate_poses.table3_views``), drawn as ``evaluate_poses`` draws them."""
     cfg = read_config(DEMO_RESULTS.config_yaml)
     network = load_descriptor_net(DEMO_RESULTS.descriptors_model, expected_cfg=cfg.descriptors)
-    descriptor_image_of = network_descriptor_images(network)  # the same 30 views for every setting
-    cases = select_cases(scenes_dir, cfg.evaluate_poses)
+    descriptor_image_of = network_descriptor_images(network)  # the same views for every setting
+    selection = cfg.evaluate_poses if views is None else dataclasses.replace(cfg.evaluate_poses, table3_views=views)
+    cases = select_cases(scenes_dir, selection)
     rows = []
     for name in names:
         registration = with_setting(cfg.registration, SETTINGS[name])
@@ -190,8 +206,12 @@ def table3_rows(scenes_dir: Path, names: list[str]) -> list[dict]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("settings", nargs="*", help=f"some of {', '.join(SETTINGS)} (default: all)")
-    parser.add_argument("--masks", nargs="+", choices=MASK_SOURCES, default=list(MASK_SOURCES[:2]))
+    parser.add_argument(
+        "--masks", nargs="*", choices=MASK_SOURCES, default=list(MASK_SOURCES[:2]), help="none given: Table III alone"
+    )
     parser.add_argument("--no-table3", action="store_true", help="leave Table III out")
+    parser.add_argument("--table3-views", type=int, help="Table III's views (default: evaluate_poses.table3_views)")
+    parser.add_argument("--name", help="the result file's name (default: don_registration[_<masks>])")
     args = parser.parse_args()
     names = args.settings or list(SETTINGS)
     if unknown := sorted(set(names) - set(SETTINGS)):
@@ -206,7 +226,7 @@ def main() -> None:
             for name in names:
                 rows.append(run_setting(predictor, base, scenes_dir, images, mask_source, name, model_points))
                 print(rows[-1], flush=True)
-        table3 = [] if args.no_table3 else table3_rows(scenes_dir, names)
+        table3 = [] if args.no_table3 else table3_rows(scenes_dir, names, args.table3_views)
     result = {
         "validation_scenes": {"count": VALIDATION_SCENES, "seed": VALIDATION_SEED},
         "images": len(images),
@@ -215,7 +235,8 @@ def main() -> None:
         "table3": table3,
     }
     partial = args.masks != list(MASK_SOURCES[:2])  # a run of other masks keeps the full run's file
-    print(write_result("don_registration" + ("_" + "_".join(args.masks) if partial else ""), result))
+    suffix = ("_" + "_".join(args.masks or ["table3"])) if partial else ""
+    print(write_result(args.name or "don_registration" + suffix, result))
 
 
 if __name__ == "__main__":

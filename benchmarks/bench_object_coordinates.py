@@ -78,11 +78,13 @@ def trained_results(overrides: list[str], root: Path) -> ResultPaths:
     return paths
 
 
-def table3_row(paths: ResultPaths) -> dict:
-    """Table III of the descriptors of ``paths``: successes and median ms of each method."""
+def table3_row(paths: ResultPaths, clutter_dir: Path | None = None, prefix: str = "table3_") -> dict:
+    """Table III of the descriptors of ``paths``: successes and median ms of each method, on the views
+    ``evaluate_poses`` draws from ``clutter_dir`` (default: the test scenes of ``paths``), keyed
+    ``<prefix><method>_<key>``."""
     cfg = read_config(paths.config_yaml)
     network = load_descriptor_net(paths.descriptors_model, expected_cfg=cfg.descriptors)
-    cases = select_cases(paths.clutter_scenes_dir, cfg.evaluate_poses)
+    cases = select_cases(clutter_dir or paths.clutter_scenes_dir, cfg.evaluate_poses)
     templates = class_templates(paths.templates_dir, paths.single_scenes_dir, cfg.registration)
     table = run_table3(
         cases,
@@ -91,7 +93,7 @@ def table3_row(paths: ResultPaths) -> dict:
         templates.T_template_model,
         registration_for_source(cfg.registration, "don"),
     )
-    return table3_counts(table, prefix="table3_")
+    return table3_counts(table, prefix=prefix)
 
 
 def validation_row(paths: ResultPaths, scenes_dir: Path, images: list, model_points: tuple) -> dict:
