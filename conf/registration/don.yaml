@@ -4,7 +4,7 @@ defaults:
   - _self_
 extra_templates: true  # the extra templates of fuse_template.extra_scenes registered too
 multilink:
-  sigma_descriptor: 0.1  # descriptor kernel width (DON units: its hinge margin is 0.5)
+  sigma_descriptor: 0.2  # descriptor kernel width (DON units: its hinge margin is 0.5)
   sigma_init_m: 0.1  # spatial kernel width at the start (m)
   scale_min: 0.9  # template scale lower bound (the demo's shoes: 0.88-1.28 of the template's length)
   scale_max: 1.3  # template scale upper bound
