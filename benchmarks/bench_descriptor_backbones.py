@@ -55,12 +55,6 @@ SETTINGS = {
     "lite0_coordinate_weight0.5": ["descriptors.coordinate_loss_weight=0.5"],
     "lite0_d6": ["descriptors.descriptor_dim=6"],
     "lite0_seed1": ["descriptors.seed=1"],
-    "lite0_multi_object_0.3_seed1": [
-        "descriptors.pair_mix.within_scene=0.7",
-        "descriptors.pair_mix.synthetic_multi_object=0.3",
-        "descriptors.seed=1",
-    ],
-    "lite0_coordinate_weight3_seed1": ["descriptors.coordinate_loss_weight=3.0", "descriptors.seed=1"],
     "lite1": ["descriptors.backbone=efficientnet_lite1"],
 }
 KEPT = ("pixel_error_median", "pixel_error_p90", "error_3d_cm_median")

@@ -82,6 +82,10 @@ SETTINGS = {  # name -> changes of registration.don (dotted keys below it)
     "sigma_init_0.15": {"multilink.sigma_init_m": 0.15},
     "agreement_weight_2": {"turn_check.agreement_weight": 2.0},
     "agreement_weight_3": {"turn_check.agreement_weight": 3.0},
+    "inlier_distance_0.005": {"score.inlier_distance_m": 0.005},
+    "inlier_distance_0.015": {"score.inlier_distance_m": 0.015},
+    "hypotheses_iterations_20": {"hypotheses.iterations": 20},
+    "template_points_300": {"template_points": 300},
 }
 MASK_SOURCES = ("gt", "maskrcnn_slic", "none")  # true masks, the predictor's, the whole image
 
