@@ -75,7 +75,6 @@ SETTINGS = {  # name -> changes of registration.don (dotted keys below it)
     "sigma_descriptor_0.15": {"multilink.sigma_descriptor": 0.15},
     "sigma_descriptor_0.2": {"multilink.sigma_descriptor": 0.2},
     "sigma_descriptor_0.25": {"multilink.sigma_descriptor": 0.25},
-    "sigma_descriptor_0.3": {"multilink.sigma_descriptor": 0.3},
     "outlier_weight_0.9": {"multilink.outlier_weight": 0.9},
     "outlier_weight_0.95": {"multilink.outlier_weight": 0.95},
     "sigma_init_0.05": {"multilink.sigma_init_m": 0.05},
