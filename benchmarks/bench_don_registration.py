@@ -73,7 +73,6 @@ SETTINGS = {  # name -> changes of registration.don (dotted keys below it)
     "lean_hypotheses": {**_LEAN, "hypotheses.turns": "rotation_group"},
     "sigma_descriptor_0.1": {"multilink.sigma_descriptor": 0.1},
     "sigma_descriptor_0.15": {"multilink.sigma_descriptor": 0.15},
-    "sigma_descriptor_0.2": {"multilink.sigma_descriptor": 0.2},
     "sigma_descriptor_0.25": {"multilink.sigma_descriptor": 0.25},
     "outlier_weight_0.9": {"multilink.outlier_weight": 0.9},
     "outlier_weight_0.95": {"multilink.outlier_weight": 0.95},
