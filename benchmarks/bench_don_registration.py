@@ -74,6 +74,8 @@ SETTINGS = {  # name -> changes of registration.don (dotted keys below it)
     "sigma_descriptor_0.1": {"multilink.sigma_descriptor": 0.1},
     "sigma_descriptor_0.15": {"multilink.sigma_descriptor": 0.15},
     "sigma_descriptor_0.25": {"multilink.sigma_descriptor": 0.25},
+    "outlier_weight_0.6": {"multilink.outlier_weight": 0.6},
+    "outlier_weight_0.7": {"multilink.outlier_weight": 0.7},
     "outlier_weight_0.9": {"multilink.outlier_weight": 0.9},
     "outlier_weight_0.95": {"multilink.outlier_weight": 0.95},
     "sigma_init_0.05": {"multilink.sigma_init_m": 0.05},
@@ -84,6 +86,8 @@ SETTINGS = {  # name -> changes of registration.don (dotted keys below it)
     "inlier_distance_0.015": {"score.inlier_distance_m": 0.015},
     "hypotheses_iterations_20": {"hypotheses.iterations": 20},
     "template_points_300": {"template_points": 300},
+    "no_foreground": {"observation.foreground_distance_m": 0.0},
+    **{f"foreground_{d}": {"observation.foreground_distance_m": d} for d in (0.2, 0.3, 0.35, 0.4, 0.45, 0.5)},
 }
 MASK_SOURCES = ("gt", "maskrcnn_slic", "none")  # true masks, the predictor's, the whole image
 
@@ -199,6 +203,7 @@ def table3_rows(scenes_dir: Path, names: list[str], views: int | None = None) ->
             templates.registration["don"],
             templates.T_template_model,
             registration_for_source(registration, "don"),
+            network=network,
         )
         rows.append({"setting": name, **SETTINGS[name], **table3_counts(table)})
         print(rows[-1], flush=True)

@@ -92,6 +92,7 @@ def table3_row(paths: ResultPaths, clutter_dir: Path | None = None, prefix: str 
         templates.registration["don"],
         templates.T_template_model,
         registration_for_source(cfg.registration, "don"),
+        network=network,
     )
     return table3_counts(table, prefix=prefix)
 

@@ -36,7 +36,7 @@ from shoepose.io.bop import read_bop_scene  # noqa: E402
 from shoepose.io.don import GROUND_TRUTH_DIR  # noqa: E402
 from shoepose.io.images import read_json, read_yaml  # noqa: E402
 from shoepose.pose.observation import observe  # noqa: E402
-from shoepose.pose.pipeline import registration_templates, template_to_model  # noqa: E402
+from shoepose.pose.pipeline import observed_pixels, registration_templates, template_to_model  # noqa: E402
 from shoepose.pose.registration import Template, register  # noqa: E402
 
 SCALE_RANGES = ((1.0, 1.0), (0.85, 1.3), (0.9, 1.3), (0.9, 1.2))  # rigid, and ranges about the class's 0.88-1.28
@@ -69,7 +69,8 @@ def register_shoes(scenes_dir: Path, scale_range: tuple[float, float], cfg: Conf
                 if image.gt_info[g]["visib_fract"] < MIN_VISIBLE or not mask.any():
                     continue
                 descriptors = compute_descriptors(network, rgb, mask)
-                observation = observe(image.camera, depth_m, mask, descriptors, registration)
+                observed = observed_pixels(mask, descriptors, network, registration)
+                observation = observe(image.camera, depth_m, observed, descriptors, registration)
                 rng = np.random.default_rng([registration.seed, int(scene.scene_dir.name), im_id, g])
                 result = register("multilink", template, observation, registration, rng=rng)
                 T = result.T_camera_template @ T_template_model

@@ -30,6 +30,7 @@ FLAT_TO_NESTED = {
     "min_points": "observation.min_points",
     "support_plane_distance_m": "observation.support_plane_distance_m",
     "support_plane_min_fraction": "observation.support_plane_min_fraction",
+    "foreground_distance_m": "observation.foreground_distance_m",
     "inlier_distance_m": "score.inlier_distance_m",
     "free_space_margin_m": "score.free_space_margin_m",
     "score_free_space_weight": "score.free_space_weight",
@@ -95,11 +96,24 @@ def test_override_reaches_the_typed_config():
         ("registration.don.mask_rest.rounds=two", r"registration\.don\.mask_rest\.rounds"),
         ("registration.oracle.score.inlier_distance_m=2", r"registration\.oracle\.score\.inlier_distance_m = 2\.0"),
         ("registration.sigma_descriptor=0.1", r"registration\.sigma_descriptor"),  # the flat layout's
+        (
+            "registration.oracle.observation.foreground_distance_m=0.3",
+            r"registration\.oracle\.observation\.foreground_distance_m = 0\.3: expected 0",
+        ),
     ],
 )
 def test_bad_values_name_key_value_and_expectation(override, message):
     with pytest.raises(ConfigError, match=message):
         compose(["profile=ci", override])
+
+
+def test_the_foreground_gate_needs_the_coordinate_channels():
+    assert compose(["profile=demo"]).registration.don.observation.foreground_distance_m > 0
+    assert compose(["profile=paper"]).registration.don.observation.foreground_distance_m == 0  # DON's own network
+    with pytest.raises(
+        ConfigError, match=r"registration\.don\.observation\.foreground_distance_m = 0\.25: .*object_coordinates"
+    ):
+        compose(["profile=ci", "descriptors.object_coordinates=false"])
 
 
 def test_read_config_round_trip_and_unknown_key(tmp_path):

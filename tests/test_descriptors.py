@@ -40,6 +40,7 @@ from shoepose.descriptors.loss import pixelwise_contrastive_loss
 from shoepose.descriptors.network import (
     build_descriptor_net,
     descriptor_channels,
+    foreground_pixels,
     load_descriptor_net,
     save_descriptor_net,
 )
@@ -58,6 +59,7 @@ from shoepose.geometry.transforms import make_transform
 from shoepose.imagenet_backbone import VARIANTS, imagenet_checkpoint
 from shoepose.io.don import GROUND_TRUTH_DIR, read_don_scene
 from shoepose.io.images import read_object_coords
+from shoepose.pose.pipeline import observed_pixels
 from shoepose.synth.objects import make_objects
 from shoepose.synth.scenes import render_single_scenes
 
@@ -413,6 +415,44 @@ def test_a_model_of_the_other_decoder_is_refused(tmp_path):
         load_descriptor_net(
             tmp_path / "model.pt", expected_cfg=_descriptors("descriptors.backbone=resnet18", "descriptors.decoder=fpn")
         )
+
+
+def test_foreground_is_where_the_coordinates_leave_the_background_target():
+    cfg = _descriptors("descriptors.backbone=resnet18", "descriptors.weights=null")
+    model = build_descriptor_net(cfg)
+    unit = cfg.coordinate_unit_m
+    image = np.zeros((4, 6, descriptor_channels(cfg.descriptor_dim, True)), np.float32)
+    image[..., -3:] = np.asarray(BACKGROUND_COORDINATES_M) / unit  # every pixel on the background target
+    image[1, :, -3:] = (0.1, 0.0, 0.4) / np.float32(unit)  # 0.224 m from it
+    image[2, :, -3:] = 0.0  # the class origin: 0.6 m from it
+    image[3, :3] = np.nan  # outside a crop network's box
+    foreground = foreground_pixels(model, image, 0.25)
+    assert foreground.shape == (4, 6) and foreground.dtype == bool
+    assert foreground[2].all() and not foreground[[0, 1, 3]].any()
+    assert foreground_pixels(model, image, 0.2)[1].all()
+    with pytest.raises(ValueError, match=r"expected an \(H, W, 6\) image of this network, got shape \(4, 6, 3\)"):
+        foreground_pixels(model, image[..., :3], 0.25)
+    without = build_descriptor_net(dataclasses.replace(cfg, object_coordinates=False))
+    with pytest.raises(ValueError, match="foreground_distance_m to 0"):
+        foreground_pixels(without, image[..., :3], 0.25)
+
+
+def test_the_observed_pixels_are_the_masks_foreground_where_the_settings_ask():
+    cfg = _descriptors("descriptors.backbone=resnet18", "descriptors.weights=null")
+    model = build_descriptor_net(cfg)
+    registration = compose(["profile=ci"]).registration.don  # foreground_distance_m 0.25
+    image = np.zeros((3, 5, descriptor_channels(cfg.descriptor_dim, True)), np.float32)
+    image[:, :2, -3:] = np.asarray(BACKGROUND_COORDINATES_M) / cfg.coordinate_unit_m
+    mask = np.zeros((3, 5), bool)
+    mask[1:, 1:4] = True
+    observed = observed_pixels(mask, image, model, registration)
+    assert observed.sum() == 4 and (observed == (mask & foreground_pixels(model, image, 0.25))).all()
+    off = dataclasses.replace(
+        registration, observation=dataclasses.replace(registration.observation, foreground_distance_m=0.0)
+    )
+    assert (observed_pixels(mask, image, None, off) == mask).all()
+    with pytest.raises(ValueError, match="foreground_distance_m = 0.25 needs the descriptor network"):
+        observed_pixels(mask, image, None, registration)
 
 
 # --------------------------------------------------------------------------- training pairs

@@ -55,3 +55,7 @@ eval_descriptors:
 fuse_template:
   frames: 60
   extra_scenes: []  # the report's one template
+registration:
+  don:
+    observation:
+      foreground_distance_m: 0  # DON's descriptors alone hold no object coordinates to tell the background by

@@ -13,6 +13,7 @@ observation:
   min_points: 50  # fewer observation points: status too_few_points
   support_plane_distance_m: 0.01  # the table's pixels within this of its plane dropped (m); 0: kept
   support_plane_min_fraction: 0.2  # share of valid pixels the dominant plane needs to count as the table
+  foreground_distance_m: 0  # pixels whose estimated object coordinates lie nearer the background target dropped (m); 0: none
 score:
   inlier_distance_m: 0.01  # fitness and coverage: vertices within this of the observation (m)
   free_space_margin_m: 0.01  # a template point this far in front of the depth reading is in free space (m)

@@ -2,6 +2,8 @@
 defaults:
   - base
   - _self_
+observation:
+  foreground_distance_m: 0.25  # the network's background pixels left out: coordinates this near its background target (m)
 extra_templates: true  # the extra templates of fuse_template.extra_scenes registered too
 multilink:
   sigma_descriptor: 0.2  # descriptor kernel width (DON units: its hinge margin is 0.5)

@@ -570,7 +570,10 @@ class ObservationConfig:
     voxel of ``voxel_size_m`` (0: none), points whose mean distance to their ``outlier_neighbours``
     nearest (0: no removal) is more than ``outlier_std_ratio`` standard deviations above the mean
     dropped, normals from the ``normal_neighbours`` nearest; fewer than ``min_points`` points left:
-    status too_few_points.
+    status too_few_points. ``foreground_distance_m`` > 0 (DON's only, with
+    ``descriptors.object_coordinates``): a mask's pixels whose estimated object coordinates lie
+    nearer than this to the background target are left out before all that
+    (:func:`shoepose.descriptors.network.foreground_pixels`); 0: none.
     """
 
     voxel_size_m: float = _bounded(ge=0, le=0.1)
@@ -580,6 +583,7 @@ class ObservationConfig:
     min_points: int = _bounded(ge=3)
     support_plane_distance_m: float = _bounded(ge=0, le=1)
     support_plane_min_fraction: float = _bounded(ge=0, le=1)
+    foreground_distance_m: float = _bounded(ge=0, le=10)
 
 
 @dataclass
@@ -785,6 +789,25 @@ class Config:
     estimate_poses: EstimatePosesConfig = field(default_factory=EstimatePosesConfig)
     evaluate_poses: EvaluatePosesConfig = field(default_factory=EvaluatePosesConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
+
+    def cross_checks(self) -> list[tuple[str, str]]:
+        """(field, expectation) for each setting that does not fit those of another group."""
+        problems = []
+        if self.registration.oracle.observation.foreground_distance_m:
+            problems.append(
+                (
+                    "registration.oracle.observation.foreground_distance_m",
+                    "0: it reads the network's coordinate channels",
+                )
+            )
+        if self.registration.don.observation.foreground_distance_m and not self.descriptors.object_coordinates:
+            problems.append(
+                (
+                    "registration.don.observation.foreground_distance_m",
+                    "0 while descriptors.object_coordinates is false",
+                )
+            )
+        return problems
 
 
 ConfigStore.instance().store(name="shoepose_schema", node=Config)

@@ -18,7 +18,9 @@ The loss of one image::
 Why: DON's contrastive descriptors are learnt within one scene at a time, so nothing ties a heel of
 one shoe to the heel of another; the class template needs exactly that. The coordinate channels
 are told it. The background target, 60 cm above the class origin and more than 40 cm from every point
-of a shoe in coordinate space, keeps a table or wall from borrowing a shoe's coordinates.
+of a shoe in coordinate space, keeps a table or wall from borrowing a shoe's coordinates, and so
+tells the pose stage which pixels are background
+(:func:`~shoepose.descriptors.network.foreground_pixels`).
 """
 
 from __future__ import annotations

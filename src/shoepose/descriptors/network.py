@@ -7,7 +7,9 @@ Conventions, stated once:
   the last three channels then estimate the class frame's object coordinates of the pixel's surface
   point in units of ``coordinate_unit_m`` (:mod:`shoepose.descriptors.coordinate_loss`). A network
   trained on object crops (``crop_size`` > 0) describes the pixels of one object's crop box and is
-  NaN elsewhere (:func:`compute_descriptors`).
+  NaN elsewhere (:func:`compute_descriptors`). The coordinate channels are trained towards
+  ``BACKGROUND_COORDINATES_M`` on every background pixel, so their distance from it tells a shoe's
+  pixel from the background's (:func:`foreground_pixels`).
   Batched tensors are (B, 3, H, W) in, (B, D, H, W) out.
 - The network normalises its input itself, so callers pass raw [0, 1] RGB: a ResNet with DON's
   image statistics (``DON_IMAGE_MEAN``, ``DON_IMAGE_STD``, per channel, of RGB in [0, 1]), an
@@ -29,6 +31,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from shoepose.config import DescriptorsConfig
+from shoepose.descriptors.coordinate_loss import BACKGROUND_COORDINATES_M
 from shoepose.descriptors.crops import crop_image, crop_to_image, mask_box
 from shoepose.errors import DataFileError
 from shoepose.imagenet_backbone import IMAGENET, INPUT_MEAN, INPUT_STD, VARIANTS, EfficientNetLiteTrunk, imagenet_record
@@ -62,6 +65,8 @@ class DenseDescriptorNet(nn.Module):
     maps at :data:`FPN_STRIDES`, 1x1 lateral convs to ``FPN_CHANNELS``, a top-down sum with
     bilinear upsampling, one 3x3 conv.
 
+    ``coordinate_unit_m``: the unit of the coordinate channels (it changes no weight).
+
     ``forward`` takes (B, 3, H, W) float RGB in [0, 1] and returns (B, D, H, W) descriptors.
     """
 
@@ -75,9 +80,11 @@ class DenseDescriptorNet(nn.Module):
         trunk_norm: str = "batch_norm",
         pretrained: bool = False,
         trainable_layers: int = 5,
+        coordinate_unit_m: float = 1.0,
     ) -> None:
         super().__init__()
         self.crop_size = crop_size
+        self.object_coordinates, self.coordinate_unit_m = object_coordinates, coordinate_unit_m
         channels = descriptor_channels(descriptor_dim, object_coordinates)
         if decoder not in ("dilated", "fpn"):
             raise ValueError(f"decoder: expected 'dilated' or 'fpn', got {decoder!r}")
@@ -202,6 +209,7 @@ def _network(cfg: dict[str, Any], pretrained: bool) -> DenseDescriptorNet:
         trunk_norm="frozen_batch_norm" if cfg["weights"] == IMAGENET else "batch_norm",
         pretrained=pretrained,
         trainable_layers=cfg["trainable_layers"],
+        coordinate_unit_m=cfg["coordinate_unit_m"],
     )
 
 
@@ -237,12 +245,12 @@ def load_descriptor_net(path: Path, expected_cfg: DescriptorsConfig | None = Non
     DataFileError when the file is missing or corrupt, or was trained with another architecture
     (:data:`ARCHITECTURE_KEYS`) than ``expected_cfg`` (the message names them). A file written
     before ``object_coordinates`` or ``trainable_layers`` existed is a network without the one and
-    with every stride group trained.
+    with every stride group trained (and coordinate unit 1, unused without coordinate channels).
     """
     stored = load_torch_file(path)
     config, state = stored.get("config"), stored.get("state_dict")
     if isinstance(config, dict):
-        config = {"object_coordinates": False, "trainable_layers": 5} | config
+        config = {"object_coordinates": False, "trainable_layers": 5, "coordinate_unit_m": 1.0} | config
     if not isinstance(config, dict) or not isinstance(state, dict) or not all(k in config for k in ARCHITECTURE_KEYS):
         raise DataFileError(path, f"expected {{'config': dict with {list(ARCHITECTURE_KEYS)}, 'state_dict': dict}}")
     if expected_cfg is not None:
@@ -304,3 +312,23 @@ def compute_descriptors(model: DenseDescriptorNet, rgb: np.ndarray, mask: np.nda
         out = model(rgb_to_tensor(network_input).unsqueeze(0).to(device))[0]
     descriptors = out.permute(1, 2, 0).cpu().numpy().astype(np.float32)
     return descriptors if box is None else crop_to_image(descriptors, box, rgb.shape[:2])
+
+
+def foreground_pixels(model: DenseDescriptorNet, descriptor_image: np.ndarray, min_distance_m: float) -> np.ndarray:
+    """(H, W) bool: the pixels of ``descriptor_image`` (H, W, D), ``model``'s output, whose object
+    coordinates (its coordinate channels times ``coordinate_unit_m``) lie at least ``min_distance_m``
+    metres from ``BACKGROUND_COORDINATES_M``, the target of every background pixel in training; a
+    NaN pixel (outside a crop network's box) is not one of them."""
+    if not model.object_coordinates:
+        raise ValueError(
+            "foreground_pixels: the network has no object-coordinate channels (descriptors.object_coordinates "
+            "= false); set registration.don.observation.foreground_distance_m to 0"
+        )
+    if descriptor_image.ndim != 3 or descriptor_image.shape[2] != model.head.out_channels:
+        raise ValueError(
+            f"descriptor_image: expected an (H, W, {model.head.out_channels}) image of this network, "
+            f"got shape {descriptor_image.shape}"
+        )
+    coordinates_m = descriptor_image[..., -COORDINATE_CHANNELS:].astype(np.float64) * model.coordinate_unit_m
+    with np.errstate(invalid="ignore"):
+        return np.linalg.norm(coordinates_m - np.asarray(BACKGROUND_COORDINATES_M), axis=-1) >= min_distance_m

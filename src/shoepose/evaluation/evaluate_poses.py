@@ -275,12 +275,12 @@ def evaluate_poses(
     cases = select_cases(Path(clutter_dir), cfg)
     table3 = {}
     for source in estimate.descriptor_sources:
+        network = None
         if source == "oracle":
             descriptor_image_of = oracle_descriptor_image
         else:
-            descriptor_image_of = network_descriptor_images(
-                load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors)
-            )
+            network = load_descriptor_net(Path(descriptor_model_path), expected_cfg=descriptors)
+            descriptor_image_of = network_descriptor_images(network)
         table3[source] = run_table3(
             cases,
             descriptor_image_of,
@@ -288,6 +288,7 @@ def evaluate_poses(
             templates.T_template_model,
             registration_for_source(registration, source),
             symmetries=symmetries,
+            network=network,
         )
 
     paired = paired_rows(all_results, estimate)

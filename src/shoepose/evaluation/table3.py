@@ -10,7 +10,9 @@ that lands on a neighbour has found a shoe, and this benchmark asks whether the 
 found despite occlusion and outliers, not which instance a box meant (with them left in, the
 oracle's multi-link success fell from 29/30 to 14/30, nearly every failure a neighbour's pose).
 No initial pose is given. Descriptors come from each source (:func:`network_descriptor_images`,
-:func:`oracle_descriptor_image`). A registration succeeds at the headline
+:func:`oracle_descriptor_image`); with DON's, the pixels the network calls background are left
+out as they are in the pipeline (:func:`~shoepose.pose.pipeline.observed_pixels`): what remains of
+the table and the rest is the outliers the registration faces. A registration succeeds at the headline
 threshold (10 deg, 2 cm) of the object frame.
 """
 
@@ -29,7 +31,7 @@ from shoepose.evaluation.pose_evaluation import HEADLINE
 from shoepose.geometry.symmetry import Symmetries
 from shoepose.io.bop import BopScene, read_bop_scene
 from shoepose.pose.observation import observe
-from shoepose.pose.pipeline import oracle_descriptors
+from shoepose.pose.pipeline import observed_pixels, oracle_descriptors
 from shoepose.pose.registration import METHODS, Template, register_templates
 from shoepose.pose.turn_check import DepthView
 
@@ -114,6 +116,7 @@ def run_table3(
     registration: RegistrationConfig,
     repeats: int = 1,
     symmetries: dict[int, Symmetries] | None = None,
+    network: DenseDescriptorNet | None = None,
 ) -> dict[str, dict]:
     """Register every case with every method with ``registration``, one descriptor source's settings
     (refinement too, as its ``refine`` says).
@@ -121,7 +124,8 @@ def run_table3(
     ``descriptor_image_of(scene, im_id, region) -> (H, W, D)`` gives the descriptors that
     ``templates``' are matched against, at least over ``region`` (:func:`observed_region`);
     ``templates`` are registered by :func:`~shoepose.pose.registration.register_templates`, all in
-    one template frame, whose object frame ``T_template_model`` places. Each
+    one template frame, whose object frame ``T_template_model`` places; ``network``: the one whose
+    output the descriptors are, where ``registration`` leaves its background out. Each
     registration runs ``repeats`` times (the same one: its hypotheses are drawn from a seed of the
     case) and keeps its fastest time, which other jobs on the machine can only lengthen. Returns,
     per method: successes, cases, success rate, median and mean ms per registration, and the
@@ -138,9 +142,9 @@ def run_table3(
         image = scene.images[case.im_id]
         region = observed_region(scene, case)
         view = DepthView(image.camera, scene.depth_m(case.im_id))
-        observation = observe(
-            image.camera, view.depth_m, region, descriptor_image_of(scene, case.im_id, region), registration
-        )
+        descriptor_image = descriptor_image_of(scene, case.im_id, region)
+        observed = observed_pixels(region, descriptor_image, network, registration)
+        observation = observe(image.camera, view.depth_m, observed, descriptor_image, registration)
         T_gt = image.gts[case.gt_index].T_camera_model
         symmetry = symmetries.get(image.gts[case.gt_index].obj_id, Symmetries.none())
         for method in METHODS:

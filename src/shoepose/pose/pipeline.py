@@ -10,7 +10,9 @@ Conventions, stated once:
 - Each descriptor source is registered with its own settings, ``registration.<source>``
   (:func:`registration_for_source`); the keys below are of those.
 - Every mask is observed in the image's depth without its support plane, the table
-  (:func:`~shoepose.pose.observation.without_support_plane`, ``observation.support_plane_*``).
+  (:func:`~shoepose.pose.observation.without_support_plane`, ``observation.support_plane_*``),
+  and with DON's descriptors without the pixels the network calls background
+  (:func:`observed_pixels`, ``observation.foreground_distance_m``).
 - Mask sources: ``none`` (every pixel with depth, one observation per image: the report's failing
   case, here every shoe of the image at once, the table taken out), ``maskrcnn`` (detections at
   ``detection.score_threshold``), ``maskrcnn_slic`` (each detection refined by Algorithm 1 with k*
@@ -59,7 +61,12 @@ from shoepose.config import (
     RegistrationSourcesConfig,
     SlicConfig,
 )
-from shoepose.descriptors.network import DenseDescriptorNet, compute_descriptors, load_descriptor_net
+from shoepose.descriptors.network import (
+    DenseDescriptorNet,
+    compute_descriptors,
+    foreground_pixels,
+    load_descriptor_net,
+)
 from shoepose.errors import DataFileError
 from shoepose.fusion.fuse_template import FusedTemplate, read_templates
 from shoepose.geometry.camera import PinholeCamera
@@ -165,6 +172,20 @@ def oracle_descriptors(scene: BopScene, im_id: int) -> np.ndarray:
     return coords
 
 
+def observed_pixels(
+    mask: np.ndarray, descriptor_image: np.ndarray, network: DenseDescriptorNet | None, cfg: RegistrationConfig
+) -> np.ndarray:
+    """(H, W) bool: the pixels of ``mask`` (H, W) bool that are observed, all of them unless
+    ``cfg.observation.foreground_distance_m`` > 0 leaves out those of ``descriptor_image`` (H, W, D),
+    ``network``'s output, that the network calls background (:func:`foreground_pixels`)."""
+    min_distance_m = cfg.observation.foreground_distance_m
+    if not min_distance_m:
+        return mask
+    if network is None:
+        raise ValueError(f"network: observation.foreground_distance_m = {min_distance_m} needs the descriptor network")
+    return mask & foreground_pixels(network, descriptor_image, min_distance_m)
+
+
 def observer(
     camera: PinholeCamera,
     depth_m: np.ndarray,
@@ -173,12 +194,13 @@ def observer(
     network: DenseDescriptorNet,
     cfg: RegistrationConfig,
 ) -> Callable[[np.ndarray], Observation]:
-    """``observe_mask(mask)``: the :class:`Observation` of ``mask`` (H, W) bool in this frame, its
-    descriptors from ``descriptor_image`` (H, W, D), or with None from ``network`` on the mask's crop."""
+    """``observe_mask(mask)``: the :class:`Observation` of ``mask``'s observed pixels
+    (:func:`observed_pixels`) in this frame, their descriptors from ``descriptor_image`` (H, W, D),
+    or with None from ``network`` on the mask's crop."""
 
     def observe_mask(mask: np.ndarray) -> Observation:
         image = compute_descriptors(network, rgb, mask) if descriptor_image is None else descriptor_image
-        return observe(camera, depth_m, mask, image, cfg)
+        return observe(camera, depth_m, observed_pixels(mask, image, network, cfg), image, cfg)
 
     return observe_mask
 
