@@ -36,10 +36,12 @@ from shoepose.paths import ResultPaths
 from shoepose.pose.pipeline import class_templates, registration_for_source
 from shoepose.predict import Predictor
 
+# without the coordinate channels the pose stage has no foreground gate either
+WITHOUT_COORDINATES = ["descriptors.object_coordinates=false", "registration.don.observation.foreground_distance_m=0"]
 VARIANTS = {
-    "don": ["descriptors.object_coordinates=false"],
+    "don": WITHOUT_COORDINATES,
     "don + object coordinates": [],
-    "untrained (3 iterations), for the floor": ["descriptors.object_coordinates=false", "descriptors.iterations=3"],
+    "untrained (3 iterations), for the floor": [*WITHOUT_COORDINATES, "descriptors.iterations=3"],
 }
 SEEDS = (0, 1)
 NEEDED = (

@@ -104,6 +104,10 @@ def small_scenes(tmp_path_factory) -> Path:
     return _render(tmp_path_factory.mktemp("small_scenes"), "render_single.views_per_scene=2", *SMALL_CAMERA)
 
 
+# a network without the coordinate channels, and so without the pose stage's foreground gate
+WITHOUT_COORDINATES = ("descriptors.object_coordinates=false", "registration.don.observation.foreground_distance_m=0")
+
+
 def _descriptors(*overrides: str):
     return compose(
         [
@@ -398,7 +402,7 @@ def test_imagenet_descriptor_settings_that_cannot_be_built_are_named():
 
 
 def test_a_model_file_from_before_object_coordinates_is_a_network_without_them(tmp_path):
-    cfg = _descriptors("descriptors.object_coordinates=false")
+    cfg = _descriptors(*WITHOUT_COORDINATES)
     save_descriptor_net(tmp_path / "model.pt", build_descriptor_net(cfg), cfg)
     stored = torch.load(tmp_path / "model.pt", weights_only=True)
     del stored["config"]["object_coordinates"]
@@ -563,7 +567,7 @@ def test_training_lowers_the_loss_and_logs_every_step(small_scenes, tmp_path):
         "descriptors.rotate_180_prob=0",
         "descriptors.colour_jitter_prob=0",
         "descriptors.crop_size=0",  # whole images: a jittered crop would differ at every step
-        "descriptors.object_coordinates=false",
+        *WITHOUT_COORDINATES,
     )
     # the DON layout alone trains: the renderer's ground truth is left behind
     don_scenes = tmp_path / "don_scenes"
@@ -603,7 +607,7 @@ def test_object_coordinate_channels_train_beside_the_descriptors(small_scenes, t
         out = model(torch.rand(1, 3, cfg.crop_size, cfg.crop_size))
     assert out.shape[1] == cfg.descriptor_dim + 3 and metrics["coordinate_loss"] > 0
     with pytest.raises(DataFileError, match=r"object_coordinates \(file True, config False\)"):
-        load_descriptor_net(tmp_path / "model.pt", expected_cfg=_descriptors("descriptors.object_coordinates=false"))
+        load_descriptor_net(tmp_path / "model.pt", expected_cfg=_descriptors(*WITHOUT_COORDINATES))
 
 
 @pytest.fixture(scope="module")
