@@ -42,6 +42,7 @@ from shoepose.evaluation.pose_evaluation import InstanceResult, evaluate_estimat
 from shoepose.evaluation.table3 import network_descriptor_images, run_table3, select_cases
 from shoepose.io.bop import read_bop_scene
 from shoepose.io.bop_results import PoseEstimate
+from shoepose.paths import ResultPaths
 from shoepose.pose.pipeline import CLASS_OBJ_ID, class_templates, registration_for_source
 from shoepose.predict import Predictor
 from shoepose.synth.scenes import render_clutter_scenes
@@ -185,19 +186,21 @@ def table3_counts(table: dict[str, dict], prefix: str = "") -> dict:
     }
 
 
-def table3_rows(scenes_dir: Path, names: list[str], views: int | None = None) -> list[dict]:
-    """Table III of each setting of ``names`` on ``views`` views of ``scenes_dir`` (None:
-    ``evaluate_poses.table3_views``), drawn as ``evaluate_poses`` draws them."""
-    cfg = read_config(DEMO_RESULTS.config_yaml)
-    network = load_descriptor_net(DEMO_RESULTS.descriptors_model, expected_cfg=cfg.descriptors)
-    descriptor_image_of = network_descriptor_images(network)  # the same views for every setting
+def table3_tables(
+    paths: ResultPaths, scenes_dir: Path, registrations: dict[str, RegistrationSourcesConfig], views: int | None = None
+) -> dict[str, dict]:
+    """``run_table3``'s table of the network of ``paths`` with each named registration of
+    ``registrations``, on ``views`` views of ``scenes_dir`` (None: ``evaluate_poses.table3_views``)
+    drawn as ``evaluate_poses`` draws them; the views' descriptors are computed once for all."""
+    cfg = read_config(paths.config_yaml)
+    network = load_descriptor_net(paths.descriptors_model, expected_cfg=cfg.descriptors)
+    descriptor_image_of = network_descriptor_images(network)
     selection = cfg.evaluate_poses if views is None else dataclasses.replace(cfg.evaluate_poses, table3_views=views)
     cases = select_cases(scenes_dir, selection)
-    rows = []
-    for name in names:
-        registration = with_setting(cfg.registration, SETTINGS[name])
-        templates = class_templates(DEMO_RESULTS.templates_dir, DEMO_RESULTS.single_scenes_dir, registration)
-        table = run_table3(
+    tables = {}
+    for name, registration in registrations.items():
+        templates = class_templates(paths.templates_dir, paths.single_scenes_dir, registration)
+        tables[name] = run_table3(
             cases,
             descriptor_image_of,
             templates.registration["don"],
@@ -205,6 +208,15 @@ def table3_rows(scenes_dir: Path, names: list[str], views: int | None = None) ->
             registration_for_source(registration, "don"),
             network=network,
         )
+    return tables
+
+
+def table3_rows(scenes_dir: Path, names: list[str], views: int | None = None) -> list[dict]:
+    """:func:`table3_tables` of the demo with each setting of ``names``, one result row each."""
+    base = read_config(DEMO_RESULTS.config_yaml).registration
+    registrations = {name: with_setting(base, SETTINGS[name]) for name in names}
+    rows = []
+    for name, table in table3_tables(DEMO_RESULTS, scenes_dir, registrations, views).items():
         rows.append({"setting": name, **SETTINGS[name], **table3_counts(table)})
         print(rows[-1], flush=True)
     return rows

@@ -24,16 +24,13 @@ import dataclasses
 import tempfile
 from pathlib import Path
 
-from bench_don_registration import predict_and_evaluate, rates_row, table3_counts, validation_set
+from bench_don_registration import predict_and_evaluate, rates_row, table3_counts, table3_tables, validation_set
 from common import DEMO_RESULTS, write_result
 
 from shoepose.config import compose, read_config, to_yaml
-from shoepose.descriptors.network import load_descriptor_net
 from shoepose.descriptors.training import train_descriptors
-from shoepose.evaluation.table3 import network_descriptor_images, run_table3, select_cases
 from shoepose.fusion.fuse_template import fuse_template
 from shoepose.paths import ResultPaths
-from shoepose.pose.pipeline import class_templates, registration_for_source
 from shoepose.predict import Predictor
 
 # without the coordinate channels the pose stage has no foreground gate either
@@ -84,18 +81,8 @@ def table3_row(paths: ResultPaths, clutter_dir: Path | None = None, prefix: str 
     """Table III of the descriptors of ``paths``: successes and median ms of each method, on the views
     ``evaluate_poses`` draws from ``clutter_dir`` (default: the test scenes of ``paths``), keyed
     ``<prefix><method>_<key>``."""
-    cfg = read_config(paths.config_yaml)
-    network = load_descriptor_net(paths.descriptors_model, expected_cfg=cfg.descriptors)
-    cases = select_cases(clutter_dir or paths.clutter_scenes_dir, cfg.evaluate_poses)
-    templates = class_templates(paths.templates_dir, paths.single_scenes_dir, cfg.registration)
-    table = run_table3(
-        cases,
-        network_descriptor_images(network),
-        templates.registration["don"],
-        templates.T_template_model,
-        registration_for_source(cfg.registration, "don"),
-        network=network,
-    )
+    registration = read_config(paths.config_yaml).registration
+    table = table3_tables(paths, clutter_dir or paths.clutter_scenes_dir, {"kept": registration})["kept"]
     return table3_counts(table, prefix=prefix)
 
 
