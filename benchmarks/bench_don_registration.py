@@ -83,6 +83,8 @@ SETTINGS = {  # name -> changes of registration.don (dotted keys below it)
     "sigma_init_0.15": {"multilink.sigma_init_m": 0.15},
     "agreement_weight_2": {"turn_check.agreement_weight": 2.0},
     "agreement_weight_3": {"turn_check.agreement_weight": 3.0},
+    "agreement_weight_5": {"turn_check.agreement_weight": 5.0},
+    "agreement_weight_10": {"turn_check.agreement_weight": 10.0},
     "inlier_distance_0.005": {"score.inlier_distance_m": 0.005},
     "inlier_distance_0.015": {"score.inlier_distance_m": 0.015},
     "hypotheses_iterations_20": {"hypotheses.iterations": 20},
