@@ -55,11 +55,12 @@ from shoepose.descriptors.training import (
     train_descriptors,
 )
 from shoepose.errors import ConfigError, DataFileError
+from shoepose.geometry.camera import PinholeCamera
 from shoepose.geometry.transforms import make_transform
 from shoepose.imagenet_backbone import VARIANTS, imagenet_checkpoint
 from shoepose.io.don import GROUND_TRUTH_DIR, read_don_scene
 from shoepose.io.images import read_object_coords
-from shoepose.pose.pipeline import observed_pixels
+from shoepose.pose.pipeline import observed_pixels, observer
 from shoepose.synth.objects import make_objects
 from shoepose.synth.scenes import render_single_scenes
 
@@ -405,9 +406,11 @@ def test_a_model_file_from_before_object_coordinates_is_a_network_without_them(t
     cfg = _descriptors(*WITHOUT_COORDINATES)
     save_descriptor_net(tmp_path / "model.pt", build_descriptor_net(cfg), cfg)
     stored = torch.load(tmp_path / "model.pt", weights_only=True)
-    del stored["config"]["object_coordinates"]
+    for key in ("object_coordinates", "trainable_layers", "coordinate_unit_m"):
+        del stored["config"][key]
     torch.save(stored, tmp_path / "old.pt")
-    assert load_descriptor_net(tmp_path / "old.pt", expected_cfg=cfg).head.out_channels == cfg.descriptor_dim
+    old = load_descriptor_net(tmp_path / "old.pt", expected_cfg=cfg)
+    assert old.head.out_channels == cfg.descriptor_dim and not old.object_coordinates and old.coordinate_unit_m == 1.0
     with pytest.raises(DataFileError, match=r"object_coordinates \(file False, config True\)"):
         load_descriptor_net(tmp_path / "old.pt", expected_cfg=_descriptors())
 
@@ -450,13 +453,33 @@ def test_the_observed_pixels_are_the_masks_foreground_where_the_settings_ask():
     mask = np.zeros((3, 5), bool)
     mask[1:, 1:4] = True
     observed = observed_pixels(mask, image, model, registration)
-    assert observed.sum() == 4 and (observed == (mask & foreground_pixels(model, image, 0.25))).all()
+    assert observed.dtype == bool and (np.argwhere(observed) == [[1, 2], [1, 3], [2, 2], [2, 3]]).all()
     off = dataclasses.replace(
         registration, observation=dataclasses.replace(registration.observation, foreground_distance_m=0.0)
     )
     assert (observed_pixels(mask, image, None, off) == mask).all()
     with pytest.raises(ValueError, match="foreground_distance_m = 0.25 needs the descriptor network"):
         observed_pixels(mask, image, None, registration)
+    with pytest.raises(ValueError, match=r"mask: expected shape \(3, 5\) to match descriptor_image, got \(3, 4\)"):
+        observed_pixels(mask[:, :4], image, model, registration)
+
+
+def test_the_observer_leaves_the_networks_background_out():
+    cfg = _descriptors("descriptors.backbone=resnet18", "descriptors.weights=null")
+    model = build_descriptor_net(cfg)
+    registration = compose(["profile=ci"]).registration.don
+    camera = PinholeCamera(40, 30, 50.0, 50.0, 19.5, 14.5)
+    depth_m = np.full((30, 40), 0.5, np.float32)
+    image = np.zeros((30, 40, descriptor_channels(cfg.descriptor_dim, True)), np.float32)
+    image[:, :20, -3:] = np.asarray(BACKGROUND_COORDINATES_M) / cfg.coordinate_unit_m  # the left half: background
+    rgb, mask = np.zeros((30, 40, 3), np.uint8), np.ones((30, 40), bool)
+    gated = observer(camera, depth_m, rgb, image, model, registration)(mask)
+    assert gated.status == "ok" and (gated.points_camera_m[:, 0] > 0).all()  # only the right half's points
+    off = dataclasses.replace(
+        registration, observation=dataclasses.replace(registration.observation, foreground_distance_m=0.0)
+    )
+    whole = observer(camera, depth_m, rgb, image, model, off)(mask)
+    assert (whole.points_camera_m[:, 0] < 0).any() and len(whole.points_camera_m) > len(gated.points_camera_m)
 
 
 # --------------------------------------------------------------------------- training pairs

@@ -19,7 +19,9 @@ Conventions, stated once:
   ``registration.<source>`` (:func:`~shoepose.pose.pipeline.registration_for_source`); the keys
   below are of those.
 - Every mask is observed in the frame's depth without its support plane, the table or floor
-  (``observation.support_plane_*``; 0 keeps it, for frames without one).
+  (``observation.support_plane_*``; 0 keeps it, for frames without one), and with DON's
+  descriptors without the pixels the network calls background (``observation.foreground_distance_m``,
+  :func:`~shoepose.pose.pipeline.observed_pixels`).
 - A detection whose mask spans more than ``detection.max_extent_ratio`` times the class template's
   length in that depth is no shoe (:mod:`shoepose.pose.size_check`): it is not registered, and the
   frame's record lists it among its ``rejected`` detections with its extent. Masks the caller gives,
@@ -249,7 +251,9 @@ class Predictor:
         empty mask gives no instance (as a detection that vanished would).
         ``descriptor_image`` (H, W, D): descriptors of the caller's own instead of the network's, matched
         against the template's ``descriptor_source`` descriptors (``"don"`` or ``"oracle"``, the object
-        coordinates that the synthetic scenes carry). ``seed`` draws the registration's hypotheses.
+        coordinates that the synthetic scenes carry); a ``"don"`` image is read as the network's
+        output, its last three channels the object coordinates the foreground gate reads.
+        ``seed`` draws the registration's hypotheses.
         """
         _check_frame(rgb, depth_m, camera)
         if descriptor_source not in self.templates.registration:

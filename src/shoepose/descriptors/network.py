@@ -330,5 +330,4 @@ def foreground_pixels(model: DenseDescriptorNet, descriptor_image: np.ndarray, m
             f"got shape {descriptor_image.shape}"
         )
     coordinates_m = descriptor_image[..., -COORDINATE_CHANNELS:].astype(np.float64) * model.coordinate_unit_m
-    with np.errstate(invalid="ignore"):
-        return np.linalg.norm(coordinates_m - np.asarray(BACKGROUND_COORDINATES_M), axis=-1) >= min_distance_m
+    return np.linalg.norm(coordinates_m - np.asarray(BACKGROUND_COORDINATES_M), axis=-1) >= min_distance_m

@@ -183,6 +183,10 @@ def observed_pixels(
         return mask
     if network is None:
         raise ValueError(f"network: observation.foreground_distance_m = {min_distance_m} needs the descriptor network")
+    if np.shape(mask) != np.shape(descriptor_image)[:2]:
+        raise ValueError(
+            f"mask: expected shape {np.shape(descriptor_image)[:2]} to match descriptor_image, got {np.shape(mask)}"
+        )
     return mask & foreground_pixels(network, descriptor_image, min_distance_m)
 
 
