@@ -28,15 +28,14 @@ from common import DEMO_RESULTS, RESULTS_DIR, demo_run_missing, with_changes, wr
 from tqdm import tqdm  # noqa: E402
 
 from shoepose.config import Config, read_config  # noqa: E402
-from shoepose.descriptors.network import DenseDescriptorNet, compute_descriptors, load_descriptor_net  # noqa: E402
+from shoepose.descriptors.network import DenseDescriptorNet, load_descriptor_net  # noqa: E402
 from shoepose.evaluation.pose_errors import rotation_error_deg, translation_error_cm  # noqa: E402
 from shoepose.evaluation.pose_evaluation import HEADLINE  # noqa: E402
 from shoepose.fusion.fuse_template import read_template  # noqa: E402
 from shoepose.io.bop import read_bop_scene  # noqa: E402
 from shoepose.io.don import GROUND_TRUTH_DIR  # noqa: E402
 from shoepose.io.images import read_json, read_yaml  # noqa: E402
-from shoepose.pose.observation import observe  # noqa: E402
-from shoepose.pose.pipeline import observed_pixels, registration_templates, template_to_model  # noqa: E402
+from shoepose.pose.pipeline import observer, registration_templates, template_to_model  # noqa: E402
 from shoepose.pose.registration import Template, register  # noqa: E402
 
 SCALE_RANGES = ((1.0, 1.0), (0.85, 1.3), (0.9, 1.3), (0.9, 1.2))  # rigid, and ranges about the class's 0.88-1.28
@@ -68,9 +67,7 @@ def register_shoes(scenes_dir: Path, scale_range: tuple[float, float], cfg: Conf
                 mask = scene.mask_visib(im_id, g)
                 if image.gt_info[g]["visib_fract"] < MIN_VISIBLE or not mask.any():
                     continue
-                descriptors = compute_descriptors(network, rgb, mask)
-                observed = observed_pixels(mask, descriptors, network, registration)
-                observation = observe(image.camera, depth_m, observed, descriptors, registration)
+                observation = observer(image.camera, depth_m, rgb, None, network, registration)(mask)
                 rng = np.random.default_rng([registration.seed, int(scene.scene_dir.name), im_id, g])
                 result = register("multilink", template, observation, registration, rng=rng)
                 T = result.T_camera_template @ T_template_model
