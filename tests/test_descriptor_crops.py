@@ -9,7 +9,15 @@ import pytest
 
 from shoepose.colour_jitter import jitter_colours
 from shoepose.config import compose
-from shoepose.descriptors.crops import CROP_MARGIN, crop_coordinates, crop_image, crop_to_image, image_to_crop, mask_box
+from shoepose.descriptors.crops import (
+    CROP_MARGIN,
+    crop_coordinates,
+    crop_image,
+    crop_to_image,
+    image_to_crop,
+    jittered_box,
+    mask_box,
+)
 from shoepose.descriptors.network import (
     build_descriptor_net,
     compute_descriptors,
@@ -45,6 +53,20 @@ def test_box_is_the_square_around_the_mask_with_its_margin():
         mask_box(np.zeros((4, 4), bool))
     with pytest.raises(ValueError, match="bool"):
         mask_box(np.zeros((4, 4), np.uint8))
+
+
+def test_jittered_boxes_span_the_scale_range_about_a_shifted_centre():
+    box = mask_box(_mask(120, 160, 40, 50, 100, 70))
+    rng = np.random.default_rng(0)
+    boxes = np.array([jittered_box(box, (0.8, 1.8), 0.1, rng) for _ in range(500)])
+    factors = boxes[:, 2] / box[2]
+    assert factors.min() >= 0.8 and factors.max() <= 1.8
+    assert factors.min() < 0.85 and factors.max() > 1.75  # drawn across the whole range
+    centres = boxes[:, :2] + (boxes[:, 2:] - 1) / 2
+    shift = np.abs(centres - (np.array(box[:2]) + (box[2] - 1) / 2)) / boxes[:, 2:]
+    assert shift.max() <= 0.1 and shift.max() > 0.09
+    fixed = jittered_box(box, (1.0, 1.0), 0.0, rng)
+    assert fixed == pytest.approx(box)
 
 
 def test_crop_pixels_show_the_image_pixels_the_map_sends_there():
@@ -106,7 +128,7 @@ def test_cropped_pair_indices_follow_their_pixels(rotate):
     shown_a = cropped.rgb_a.reshape(-1, 3)[index_a, :2].astype(float)  # the image (u, v) each index shows
     shown_b = cropped.rgb_b.reshape(-1, 3)[index_b, :2].astype(float)
     # half a crop pixel's diagonal, in image pixels of the larger (jittered) box, and the uint8 rounding
-    largest_side = 1.2 * max(mask_box(mask_a)[2], mask_box(mask_b)[2])
+    largest_side = cfg.crop_scale_range[1] * max(mask_box(mask_a)[2], mask_box(mask_b)[2])
     tolerance = 2 * (0.71 * largest_side / size + 0.5)
     assert np.abs(shown_a - shown_b).max() <= tolerance
 

@@ -28,6 +28,7 @@ pair_mix:  # relative frequency of each kind of training pair
 background_replace_prob: 0.5  # probability of replacing an image's background
 colour_jitter_prob: 0.8  # probability of turning an image's hue at random
 rotate_180_prob: 0.5  # probability of turning a crop by 180 degrees
+crop_scale_range: [0.8, 1.2]  # the training crop box's side times a factor drawn from this range
 checkpoint_every: 100  # iterations between checkpoints
 log_every: 10  # iterations between logged losses
 num_workers: 0  # data-loader worker processes

@@ -337,7 +337,8 @@ class DescriptorsConfig:
     Augmentation: background replaced by a random other image with ``background_replace_prob``,
     the hue of each image turned at random (and its saturation and brightness scaled) with
     ``colour_jitter_prob``, each image rotated by 180 degrees with ``rotate_180_prob``; with
-    ``crop_size`` > 0 the crop box is jittered in size and position.
+    ``crop_size`` > 0 the crop box's side is scaled by a factor drawn uniformly from
+    ``crop_scale_range`` and its position jittered.
     """
 
     backbone: str = _choice(
@@ -368,6 +369,7 @@ class DescriptorsConfig:
     background_replace_prob: float = _bounded(ge=0, le=1)
     colour_jitter_prob: float = _bounded(ge=0, le=1)
     rotate_180_prob: float = _bounded(ge=0, le=1)
+    crop_scale_range: list[float] = _range(ge=0.1, le=10)
     checkpoint_every: int = _bounded(ge=1)
     log_every: int = _bounded(ge=1)
     num_workers: int = _bounded(ge=0, le=64)

@@ -36,13 +36,16 @@ def mask_box(mask: np.ndarray, margin: float = CROP_MARGIN) -> tuple[float, floa
 
 
 def jittered_box(
-    box: tuple[float, float, float], scale_jitter: float, shift_jitter: float, rng: np.random.Generator
+    box: tuple[float, float, float],
+    scale_range: tuple[float, float],
+    shift_jitter: float,
+    rng: np.random.Generator,
 ) -> tuple[float, float, float]:
-    """``box`` with its side times U(1 - scale_jitter, 1 + scale_jitter) and its centre moved by up to
-    ``shift_jitter`` of the side in u and v (training augmentation)."""
+    """``box`` with its side times U(``scale_range``) and its centre moved by up to ``shift_jitter``
+    of the new side in u and v (training augmentation)."""
     u0, v0, side = box
     centre = np.array([u0, v0]) + (side - 1) / 2
-    side = side * rng.uniform(1 - scale_jitter, 1 + scale_jitter)
+    side = side * rng.uniform(*scale_range)
     centre = centre + rng.uniform(-shift_jitter, shift_jitter, 2) * side
     return float(centre[0] - (side - 1) / 2), float(centre[1] - (side - 1) / 2), float(side)
 

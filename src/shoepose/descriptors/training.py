@@ -40,8 +40,8 @@ Conventions, stated once:
   random angle and its saturation and brightness scaled (:func:`jitter_colours`; our shoes differ
   mostly in colour, and a network that matches by colour does not carry over to another shoe).
   With ``crop_size`` > 0 it becomes the crop of its mask's box (:mod:`shoepose.descriptors.crops`),
-  the box's side scaled by up to ``CROP_SCALE_JITTER`` and its centre moved by up to
-  ``CROP_SHIFT_JITTER`` of the side; matches and non-matches follow their pixels into the crops,
+  the box's side scaled by a factor drawn uniformly from ``crop_scale_range`` and its centre moved
+  by up to ``CROP_SHIFT_JITTER`` of the side; matches and non-matches follow their pixels into the crops,
   and one with a pixel outside either crop is dropped (so background non-matches lie near the
   shoe). With ``rotate_180_prob`` the image is rotated by 180 degrees (DON's only geometric
   augmentation); flat index i becomes N - 1 - i for an image of N pixels.
@@ -112,9 +112,7 @@ PAIR_KINDS = ("within_scene", "different_object", "synthetic_multi_object")
 MAX_VIEW_DRAWS = 10
 CROSS_OBJECT_SAMPLES_PER_MATCH = 2
 BACKGROUND_NOISE = 50
-# the training crop's box: side x U(0.8, 1.2), centre moved by up to 0.1 of the side
-CROP_SCALE_JITTER = 0.2
-CROP_SHIFT_JITTER = 0.1
+CROP_SHIFT_JITTER = 0.1  # the training crop box's centre moves by up to this share of its side
 RECENT_ITERATIONS = 20  # returned losses are means over this many last iterations
 LOGGED = LOSS_NAMES + ("hard_negative_fraction",)
 COORDINATE_LOSS = "coordinate_loss"  # logged beside LOGGED with descriptors.object_coordinates
@@ -316,7 +314,7 @@ def _augmented(
         if rng.random() < cfg.colour_jitter_prob:
             rgbs[side] = jitter_colours(rgbs[side], rng)
         if cfg.crop_size:
-            boxes[side] = jittered_box(mask_box(mask), CROP_SCALE_JITTER, CROP_SHIFT_JITTER, rng)
+            boxes[side] = jittered_box(mask_box(mask), cfg.crop_scale_range, CROP_SHIFT_JITTER, rng)
             rgbs[side] = crop_image(rgbs[side], boxes[side], cfg.crop_size)
             if coords[side] is not None:
                 coords[side] = crop_coordinates(coords[side], boxes[side], cfg.crop_size)
