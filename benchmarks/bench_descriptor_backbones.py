@@ -56,6 +56,13 @@ SETTINGS = {
     "lite0_d6": ["descriptors.descriptor_dim=6"],
     "lite0_seed1": ["descriptors.seed=1"],
     "lite1": ["descriptors.backbone=efficientnet_lite1"],
+    "lite0_crop_scale_1.8": ["descriptors.crop_scale_range=[0.8,1.8]"],
+    "lite0_seed2": ["descriptors.seed=2"],
+    "lite0_seed3": ["descriptors.seed=3"],
+    "lite0_crop192": ["descriptors.crop_size=192"],
+    "lite0_crop128": ["descriptors.crop_size=128"],
+    "lite0_trainable3": ["descriptors.trainable_layers=3"],
+    "lite0_trainable4": ["descriptors.trainable_layers=4"],
 }
 KEPT = ("pixel_error_median", "pixel_error_p90", "error_3d_cm_median")
 
