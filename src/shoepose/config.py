@@ -267,7 +267,7 @@ class MaskRCNNConfig:
 @dataclass
 class DetectionConfig:
     """Group ``detection``: how later stages use the trained Mask R-CNN. A detection is kept when
-    its score is at least ``score_threshold``; its mask is the pixels whose mask probability is at
+    its score is above ``score_threshold``; its mask is the pixels whose mask probability is at
     least ``mask_threshold``. The pose stages (``estimate_poses``, ``shoepose predict``) then drop
     each detection whose mask has an IoU above ``duplicate_mask_iou`` with a better-scoring kept one
     (1 keeps them all), and each whose mask spans more than ``max_extent_ratio`` times the class

@@ -523,7 +523,7 @@ def predict_batch(
         _check_rgb(rgb, f"images[{i}]")
     device = next(model.parameters()).device
     model.eval()
-    # boxes below the threshold leave before NMS, so no mask is computed and pasted for them
+    # torchvision drops boxes scoring at or below the threshold before NMS, so no mask is computed for them
     default_threshold, model.roi_heads.score_thresh = model.roi_heads.score_thresh, score_threshold
     try:
         with torch.inference_mode():
@@ -539,8 +539,7 @@ def predict_batch(
         scores = output["scores"].cpu().numpy()
         boxes = output["boxes"].cpu().numpy().astype(np.float64)
         masks = (output["masks"][:, 0] >= mask_threshold).cpu().numpy()
-        keep = [i for i in np.argsort(-scores, kind="stable") if scores[i] >= score_threshold]
-        results.append([Detection(float(scores[i]), boxes[i], masks[i]) for i in keep])
+        results.append([Detection(float(scores[i]), boxes[i], masks[i]) for i in np.argsort(-scores, kind="stable")])
     return results
 
 
@@ -570,7 +569,7 @@ def drop_duplicates(detections: Sequence[Detection], max_mask_iou: float) -> lis
 
 
 def predict(model: MaskRCNN, rgb: np.ndarray, score_threshold: float, mask_threshold: float) -> list[Detection]:
-    """The shoes in one (H, W, 3) uint8 RGB image scoring at least ``score_threshold``, best first
+    """The shoes in one (H, W, 3) uint8 RGB image scoring above ``score_threshold``, best first
     (at most :data:`DETECTIONS_PER_IMAGE`).
 
     Each mask is the full-resolution mask probability at least ``mask_threshold``; [] when none.
