@@ -424,9 +424,22 @@ def test_a_model_of_the_other_decoder_is_refused(tmp_path):
         )
 
 
-def test_foreground_is_where_the_coordinates_leave_the_background_target():
+@pytest.fixture(scope="module")
+def coordinate_net():
+    """(settings, network) of a small untrained network with the coordinate channels."""
     cfg = _descriptors("descriptors.backbone=resnet18", "descriptors.weights=null")
-    model = build_descriptor_net(cfg)
+    return cfg, build_descriptor_net(cfg)
+
+
+def _without_gate(registration):
+    """``registration`` with observation.foreground_distance_m 0."""
+    return dataclasses.replace(
+        registration, observation=dataclasses.replace(registration.observation, foreground_distance_m=0.0)
+    )
+
+
+def test_foreground_is_where_the_coordinates_leave_the_background_target(coordinate_net):
+    cfg, model = coordinate_net
     unit = cfg.coordinate_unit_m
     image = np.zeros((4, 6, descriptor_channels(cfg.descriptor_dim, True)), np.float32)
     image[..., -3:] = np.asarray(BACKGROUND_COORDINATES_M) / unit  # every pixel on the background target
@@ -444,9 +457,8 @@ def test_foreground_is_where_the_coordinates_leave_the_background_target():
         foreground_pixels(without, image[..., :3], 0.25)
 
 
-def test_the_observed_pixels_are_the_masks_foreground_where_the_settings_ask():
-    cfg = _descriptors("descriptors.backbone=resnet18", "descriptors.weights=null")
-    model = build_descriptor_net(cfg)
+def test_the_observed_pixels_are_the_masks_foreground_where_the_settings_ask(coordinate_net):
+    cfg, model = coordinate_net
     registration = compose(["profile=ci"]).registration.don  # foreground_distance_m 0.25
     image = np.zeros((3, 5, descriptor_channels(cfg.descriptor_dim, True)), np.float32)
     image[:, :2, -3:] = np.asarray(BACKGROUND_COORDINATES_M) / cfg.coordinate_unit_m
@@ -454,19 +466,15 @@ def test_the_observed_pixels_are_the_masks_foreground_where_the_settings_ask():
     mask[1:, 1:4] = True
     observed = observed_pixels(mask, image, model, registration)
     assert observed.dtype == bool and (np.argwhere(observed) == [[1, 2], [1, 3], [2, 2], [2, 3]]).all()
-    off = dataclasses.replace(
-        registration, observation=dataclasses.replace(registration.observation, foreground_distance_m=0.0)
-    )
-    assert (observed_pixels(mask, image, None, off) == mask).all()
+    assert (observed_pixels(mask, image, None, _without_gate(registration)) == mask).all()
     with pytest.raises(ValueError, match="foreground_distance_m = 0.25 needs the descriptor network"):
         observed_pixels(mask, image, None, registration)
     with pytest.raises(ValueError, match=r"mask: expected shape \(3, 5\) to match descriptor_image, got \(3, 4\)"):
         observed_pixels(mask[:, :4], image, model, registration)
 
 
-def test_the_observer_leaves_the_networks_background_out():
-    cfg = _descriptors("descriptors.backbone=resnet18", "descriptors.weights=null")
-    model = build_descriptor_net(cfg)
+def test_the_observer_leaves_the_networks_background_out(coordinate_net):
+    cfg, model = coordinate_net
     registration = compose(["profile=ci"]).registration.don
     camera = PinholeCamera(40, 30, 50.0, 50.0, 19.5, 14.5)
     depth_m = np.full((30, 40), 0.5, np.float32)
@@ -475,10 +483,7 @@ def test_the_observer_leaves_the_networks_background_out():
     rgb, mask = np.zeros((30, 40, 3), np.uint8), np.ones((30, 40), bool)
     gated = observer(camera, depth_m, rgb, image, model, registration)(mask)
     assert gated.status == "ok" and (gated.points_camera_m[:, 0] > 0).all()  # only the right half's points
-    off = dataclasses.replace(
-        registration, observation=dataclasses.replace(registration.observation, foreground_distance_m=0.0)
-    )
-    whole = observer(camera, depth_m, rgb, image, model, off)(mask)
+    whole = observer(camera, depth_m, rgb, image, model, _without_gate(registration))(mask)
     assert (whole.points_camera_m[:, 0] < 0).any() and len(whole.points_camera_m) > len(gated.points_camera_m)
 
 
