@@ -16,6 +16,8 @@ Conventions, stated once:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import cv2
 import numpy as np
 
@@ -37,11 +39,11 @@ def mask_box(mask: np.ndarray, margin: float = CROP_MARGIN) -> tuple[float, floa
 
 def jittered_box(
     box: tuple[float, float, float],
-    scale_range: tuple[float, float],
+    scale_range: Sequence[float],
     shift_jitter: float,
     rng: np.random.Generator,
 ) -> tuple[float, float, float]:
-    """``box`` with its side times U(``scale_range``) and its centre moved by up to ``shift_jitter``
+    """``box`` with its side times U(low, high) of ``scale_range`` and its centre moved by up to ``shift_jitter``
     of the new side in u and v (training augmentation)."""
     u0, v0, side = box
     centre = np.array([u0, v0]) + (side - 1) / 2
