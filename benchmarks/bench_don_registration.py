@@ -17,8 +17,10 @@ nor Mask R-CNN's training scenes), with the true visible masks and with Mask R-C
 occluded views, background left in, other shoes taken out, no initial pose): successes and median
 ms of multi-link and feature ICP.
 Run: ``.venv/bin/python benchmarks/bench_don_registration.py [name ...] [--masks gt maskrcnn_slic none]
-[--no-table3] [--table3-views N] [--name FILE]`` (or ``make bench``: every setting, true and Mask
-R-CNN + SLIC masks, Table III); about 40 minutes on the 2-core VM. ``none`` registers the whole
+[--no-table3] [--table3-views N] [--name FILE] [--results DIR]`` (or ``make bench``: every setting,
+true and Mask R-CNN + SLIC masks, Table III); about 40 minutes on the 2-core VM. ``--results``
+measures another results folder's descriptor network, templates and settings (one that
+``bench_object_coordinates.trained_results`` made) on the same scenes. ``none`` registers the whole
 image (the ablation's row without masks); ``--masks`` with no source runs Table III alone, about a
 minute a setting on all 56 validation views (``--table3-views 1000``).
 """
@@ -213,12 +215,13 @@ def table3_tables(
     return tables
 
 
-def table3_rows(scenes_dir: Path, names: list[str], views: int | None = None) -> list[dict]:
-    """:func:`table3_tables` of the demo with each setting of ``names``, one result row each."""
-    base = read_config(DEMO_RESULTS.config_yaml).registration
+def table3_rows(paths: ResultPaths, scenes_dir: Path, names: list[str], views: int | None = None) -> list[dict]:
+    """:func:`table3_tables` of the results folder ``paths`` with each setting of ``names`` in its
+    ``registration``, one result row each."""
+    base = read_config(paths.config_yaml).registration
     registrations = {name: with_setting(base, SETTINGS[name]) for name in names}
     rows = []
-    for name, table in table3_tables(DEMO_RESULTS, scenes_dir, registrations, views).items():
+    for name, table in table3_tables(paths, scenes_dir, registrations, views).items():
         rows.append({"setting": name, **SETTINGS[name], **table3_counts(table)})
         print(rows[-1], flush=True)
     return rows
@@ -233,6 +236,12 @@ def main() -> None:
     parser.add_argument("--no-table3", action="store_true", help="leave Table III out")
     parser.add_argument("--table3-views", type=int, help="Table III's views (default: evaluate_poses.table3_views)")
     parser.add_argument("--name", help="the result file's name (default: don_registration[_<masks>])")
+    parser.add_argument(
+        "--results",
+        type=Path,
+        default=DEMO_RESULTS.results_dir,
+        help="the results folder whose descriptor network, templates and settings are measured (default: the demo's)",
+    )
     args = parser.parse_args()
     names = args.settings or list(SETTINGS)
     if unknown := sorted(set(names) - set(SETTINGS)):
@@ -242,13 +251,14 @@ def main() -> None:
     with validation_set() as (scenes_dir, images, model_points):
         rows = []
         for mask_source in args.masks:
-            predictor = Predictor(DEMO_RESULTS.results_dir, mask_source="none" if mask_source == "gt" else mask_source)
+            predictor = Predictor(args.results, mask_source="none" if mask_source == "gt" else mask_source)
             base = predictor.config.registration
             for name in names:
                 rows.append(run_setting(predictor, base, scenes_dir, images, mask_source, name, model_points))
                 print(rows[-1], flush=True)
-        table3 = [] if args.no_table3 else table3_rows(scenes_dir, names, args.table3_views)
+        table3 = [] if args.no_table3 else table3_rows(ResultPaths(args.results), scenes_dir, names, args.table3_views)
     result = {
+        "results": str(args.results),
         "validation_scenes": {"count": VALIDATION_SCENES, "seed": VALIDATION_SEED},
         "images": len(images),
         "method": "multilink",
