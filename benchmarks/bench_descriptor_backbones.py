@@ -14,14 +14,15 @@ Reports the wall time of the training and the template.
 
 Needs the demo's shoes, scenes, Mask R-CNN and SLIC search (``make demo``); it says so and writes
 nothing when they are absent. Run: ``.venv/bin/python benchmarks/bench_descriptor_backbones.py
-[NAME ...]`` (the named settings only; each result is merged into
-``benchmarks/results/descriptor_backbones.json``).
+[NAME ...] [--keep DIR]`` (the named settings only; each result is merged into
+``benchmarks/results/descriptor_backbones.json``). ``--keep`` keeps each trained setting's results
+folder as ``DIR/<name>``, which ``bench_don_registration.py --results`` measures further.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -93,22 +94,29 @@ def run_setting(overrides: list[str] | None, root: Path, validation: tuple) -> d
     }
 
 
-def main(names: list[str]) -> None:
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("settings", nargs="*", help=f"some of {', '.join(SETTINGS)} (default: all)")
+    parser.add_argument(
+        "--keep",
+        type=Path,
+        help="keep each trained setting's results folder as KEEP/<name> (default: a temporary folder, removed)",
+    )
+    args = parser.parse_args()
     missing = [str(path) for path in NEEDED if not path.exists()]
     if missing:
         print(f"bench_descriptor_backbones: skipped: missing {', '.join(missing)} (run `make demo` first)")
         return
-    unknown = sorted(set(names) - set(SETTINGS))
-    if unknown:
-        raise SystemExit(f"bench_descriptor_backbones: unknown settings {unknown}; expected some of {sorted(SETTINGS)}")
+    if unknown := sorted(set(args.settings) - set(SETTINGS)):
+        parser.error(f"unknown settings {unknown}; expected some of {sorted(SETTINGS)}")
     path = RESULTS_DIR / "descriptor_backbones.json"
     runs = json.loads(path.read_text())["runs"] if path.is_file() else {}
     with validation_set() as validation, tempfile.TemporaryDirectory() as tmp:
-        for name in names or list(SETTINGS):
-            runs[name] = run_setting(SETTINGS[name], Path(tmp) / name, validation)
+        for name in args.settings or list(SETTINGS):
+            runs[name] = run_setting(SETTINGS[name], (args.keep or Path(tmp)) / name, validation)
             print(name, json.dumps(runs[name]), flush=True)
             write_result("descriptor_backbones", {"runs": runs})
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    main()
