@@ -12,6 +12,7 @@ import dataclasses
 import itertools
 import shutil
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -39,6 +40,7 @@ from shoepose.descriptors.correspondences import (
 from shoepose.descriptors.loss import pixelwise_contrastive_loss
 from shoepose.descriptors.network import (
     build_descriptor_net,
+    compute_descriptors,
     descriptor_channels,
     foreground_pixels,
     load_descriptor_net,
@@ -55,6 +57,7 @@ from shoepose.descriptors.training import (
     train_descriptors,
 )
 from shoepose.errors import ConfigError, DataFileError
+from shoepose.evaluation.table3 import box_pixels, network_descriptor_images
 from shoepose.geometry.camera import PinholeCamera
 from shoepose.geometry.transforms import make_transform
 from shoepose.imagenet_backbone import VARIANTS, imagenet_checkpoint
@@ -471,6 +474,22 @@ def test_the_observed_pixels_are_the_masks_foreground_where_the_settings_ask(coo
         observed_pixels(mask, image, None, registration)
     with pytest.raises(ValueError, match=r"mask: expected shape \(3, 5\) to match descriptor_image, got \(3, 4\)"):
         observed_pixels(mask[:, :4], image, model, registration)
+
+
+def test_table3_describes_the_shoe_from_its_visible_box_and_the_rest_of_the_region_from_the_regions(coordinate_net):
+    """As the pipeline describes a detection from the crop of its mask's box."""
+    _, model = coordinate_net
+    rgb = np.random.default_rng(0).integers(0, 256, (60, 80, 3), dtype=np.uint8)
+    scene = SimpleNamespace(scene_dir=Path("scene"), rgb=lambda im_id: rgb)
+    region, shoe_box = box_pixels(60, 80, (5, 5, 75, 55)), box_pixels(60, 80, (30, 20, 50, 40))
+    described = network_descriptor_images(model)(scene, 0, region, shoe_box)
+    from_shoe, from_region = compute_descriptors(model, rgb, shoe_box), compute_descriptors(model, rgb, region)
+    in_shoe_crop = ~np.isnan(from_shoe[..., 0])
+    rest = region & ~in_shoe_crop
+    assert rest.any() and not np.allclose(from_shoe[in_shoe_crop], from_region[in_shoe_crop])
+    np.testing.assert_array_equal(described[in_shoe_crop], from_shoe[in_shoe_crop])
+    np.testing.assert_array_equal(described[rest], from_region[rest])
+    assert np.isnan(described[~region & ~in_shoe_crop]).all()
 
 
 def test_the_observer_leaves_the_networks_background_out(coordinate_net):

@@ -10,9 +10,14 @@ that lands on a neighbour has found a shoe, and this benchmark asks whether the 
 found despite occlusion and outliers, not which instance a box meant (with them left in, the
 oracle's multi-link success fell from 29/30 to 14/30, nearly every failure a neighbour's pose).
 No initial pose is given. Descriptors come from each source (:func:`network_descriptor_images`,
-:func:`oracle_descriptor_image`); with DON's, the pixels the network calls background are left
-out as they are in the pipeline (:func:`~shoepose.pose.pipeline.observed_pixels`): what remains of
-the table and the rest is the outliers the registration faces. A registration succeeds at the headline
+:func:`oracle_descriptor_image`). A crop network describes the shoe from the crop of its visible
+box, as the pipeline describes each detection from the crop of its mask's box (a Mask R-CNN +
+SLIC mask's box is a median 1.00 times its shoe's visible box), and the rest of the box from the
+crop of the whole box: the network sees the shoe at the scale it sees it in the pipeline, and the
+registration faces the same outliers. With DON's descriptors, the pixels the network calls
+background are left out as they are in the pipeline
+(:func:`~shoepose.pose.pipeline.observed_pixels`): what remains of the table and the rest is the
+outliers the registration faces. A registration succeeds at the headline
 threshold (10 deg, 2 cm) of the object frame.
 """
 
@@ -41,13 +46,15 @@ REPORT_TABLE3 = {"multilink": (29, 13.0), "feature_icp": (25, 34.0)}
 
 @dataclass(frozen=True)
 class Table3Case:
-    """One benchmark view: the scene, image and ground-truth index, and the pixel box observed."""
+    """One benchmark view: the scene, image and ground-truth index, the pixel box observed (the
+    visible box grown by the context) and the shoe's visible box (x0, y0, x1, y1), x1 and y1 past the last pixel."""
 
     scene_dir: Path
     im_id: int
     gt_index: int
     visib_fract: float
     box_xyxy: tuple[int, int, int, int]
+    visible_box_xyxy: tuple[int, int, int, int]
 
 
 def select_cases(clutter_dir: Path, cfg: EvaluatePosesConfig) -> list[Table3Case]:
@@ -67,7 +74,8 @@ def select_cases(clutter_dir: Path, cfg: EvaluatePosesConfig) -> list[Table3Case
                         min(image.camera.width, x + w + 1 + c),
                         min(image.camera.height, y + h + 1 + c),
                     )
-                    candidates.append(Table3Case(scene_dir, im_id, g, float(info["visib_fract"]), box))
+                    visible_box = (x, y, x + w + 1, y + h + 1)
+                    candidates.append(Table3Case(scene_dir, im_id, g, float(info["visib_fract"]), box, visible_box))
     rng = np.random.default_rng(cfg.seed)
     picks = (
         rng.choice(len(candidates), size=min(cfg.table3_views, len(candidates)), replace=False) if candidates else []
@@ -75,37 +83,53 @@ def select_cases(clutter_dir: Path, cfg: EvaluatePosesConfig) -> list[Table3Case
     return [candidates[i] for i in sorted(picks)]
 
 
-def network_descriptor_images(network: DenseDescriptorNet) -> Callable[[BopScene, int, np.ndarray], np.ndarray]:
-    """``descriptor_image_of(scene, im_id, region) -> (H, W, D)`` for :func:`run_table3`: the
-    network's descriptors of that clutter image (a crop network's, ``crop_size`` > 0, of the crop
-    around ``region`` (H, W) bool), each computed once, so runs over the same cases share them."""
+def network_descriptor_images(
+    network: DenseDescriptorNet,
+) -> Callable[[BopScene, int, np.ndarray, np.ndarray], np.ndarray]:
+    """``descriptor_image_of(scene, im_id, region, shoe_box) -> (H, W, D)`` for :func:`run_table3`:
+    the network's descriptors of that clutter image. A crop network's (``crop_size`` > 0) are those
+    of the crop around ``shoe_box`` (H, W) bool, the shoe's visible box, and, at the pixels of
+    ``region`` (H, W) bool outside that crop, those of the crop around ``region``; each image is
+    computed once, so runs over the same cases share them."""
     cache: dict[tuple[Path, int, bytes], np.ndarray] = {}
 
-    def descriptor_image_of(scene: BopScene, im_id: int, region: np.ndarray) -> np.ndarray:
-        key = (scene.scene_dir, im_id, region.tobytes() if network.crop_size else b"")
+    def descriptor_image_of(scene: BopScene, im_id: int, region: np.ndarray, shoe_box: np.ndarray) -> np.ndarray:
+        key = (scene.scene_dir, im_id, region.tobytes() + shoe_box.tobytes() if network.crop_size else b"")
         if key not in cache:
-            cache[key] = compute_descriptors(network, scene.rgb(im_id), region)
+            rgb = scene.rgb(im_id)
+            descriptors = compute_descriptors(network, rgb, shoe_box if network.crop_size else None)
+            outside = region & np.isnan(descriptors[..., 0])
+            if outside.any():
+                descriptors[outside] = compute_descriptors(network, rgb, region)[outside]
+            cache[key] = descriptors
         return cache[key]
 
     return descriptor_image_of
 
 
-def oracle_descriptor_image(scene: BopScene, im_id: int, region: np.ndarray) -> np.ndarray:
+def oracle_descriptor_image(scene: BopScene, im_id: int, region: np.ndarray, shoe_box: np.ndarray) -> np.ndarray:
     """``descriptor_image_of`` for :func:`run_table3` with the oracle's descriptors: the object
-    coordinates of the whole image (:func:`shoepose.pose.pipeline.oracle_descriptors`; ``region`` unused)."""
+    coordinates of the whole image (:func:`shoepose.pose.pipeline.oracle_descriptors`; ``region``
+    and ``shoe_box`` unused)."""
     return oracle_descriptors(scene, im_id)
 
 
 def observed_region(scene: BopScene, case: Table3Case) -> np.ndarray:
     """(H, W) bool: the case's box less the visible pixels of the image's other shoes."""
     image = scene.images[case.im_id]
-    x0, y0, x1, y1 = case.box_xyxy
-    region = np.zeros((image.camera.height, image.camera.width), bool)
-    region[y0:y1, x0:x1] = True
+    region = box_pixels(image.camera.height, image.camera.width, case.box_xyxy)
     for g in range(len(image.gts)):
         if g != case.gt_index:
             region &= ~scene.mask_visib(case.im_id, g)
     return region
+
+
+def box_pixels(height: int, width: int, box_xyxy: tuple[int, int, int, int]) -> np.ndarray:
+    """(height, width) bool: True inside ``box_xyxy`` (x0, y0, x1, y1; x1 and y1 past the last pixel)."""
+    x0, y0, x1, y1 = box_xyxy
+    pixels = np.zeros((height, width), bool)
+    pixels[y0:y1, x0:x1] = True
+    return pixels
 
 
 def run_table3(
@@ -121,8 +145,9 @@ def run_table3(
     """Register every case with every method with ``registration``, one descriptor source's settings
     (refinement too, as its ``refine`` says).
 
-    ``descriptor_image_of(scene, im_id, region) -> (H, W, D)`` gives the descriptors that
-    ``templates``' are matched against, at least over ``region`` (:func:`observed_region`);
+    ``descriptor_image_of(scene, im_id, region, shoe_box) -> (H, W, D)`` gives the descriptors that
+    ``templates``' are matched against, at least over ``region`` (:func:`observed_region`), with
+    ``shoe_box`` the case's visible box (:func:`network_descriptor_images`);
     ``templates`` are registered by :func:`~shoepose.pose.registration.register_templates`, all in
     one template frame, whose object frame ``T_template_model`` places; ``network``: the one whose
     output the descriptors are, where ``registration`` leaves its background out. Each
@@ -142,7 +167,8 @@ def run_table3(
         image = scene.images[case.im_id]
         region = observed_region(scene, case)
         view = DepthView(image.camera, scene.depth_m(case.im_id))
-        descriptor_image = descriptor_image_of(scene, case.im_id, region)
+        shoe_box = box_pixels(image.camera.height, image.camera.width, case.visible_box_xyxy)
+        descriptor_image = descriptor_image_of(scene, case.im_id, region, shoe_box)
         observed = observed_pixels(region, descriptor_image, network, registration)
         observation = observe(image.camera, view.depth_m, observed, descriptor_image, registration)
         T_gt = image.gts[case.gt_index].T_camera_model
