@@ -69,6 +69,7 @@ SETTINGS = {  # name -> changes of registration.don (dotted keys below it)
     "hypotheses_half_turns": {"hypotheses.turns": "half_turns"},
     "hypotheses_unturned": {"hypotheses.turns": "none"},
     "one_template": {"extra_templates": False},
+    "one_template_no_turn_check": {"extra_templates": False, "turn_check.turns": "none"},
     "no_mask_rest": {"mask_rest.rounds": 0},
     "rigid": {"multilink.scale_min": 1.0, "multilink.scale_max": 1.0},
     "lean": _LEAN,
