@@ -72,6 +72,8 @@ SETTINGS = {  # name -> changes of registration.don (dotted keys below it)
     "one_template_no_turn_check": {"extra_templates": False, "turn_check.turns": "none"},
     "no_mask_rest": {"mask_rest.rounds": 0},
     "rigid": {"multilink.scale_min": 1.0, "multilink.scale_max": 1.0},
+    "scale_min_0.85": {"multilink.scale_min": 0.85},
+    "scale_min_0.95": {"multilink.scale_min": 0.95},
     "lean": _LEAN,
     "lean_turn_check": {**_LEAN, "turn_check.turns": "rotation_group"},
     "lean_hypotheses": {**_LEAN, "hypotheses.turns": "rotation_group"},
