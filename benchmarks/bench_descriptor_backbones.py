@@ -22,6 +22,7 @@ folder as ``DIR/<name>``, which ``bench_don_registration.py --results`` measures
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import tempfile
 import time
@@ -111,9 +112,10 @@ def main() -> None:
         parser.error(f"unknown settings {unknown}; expected some of {sorted(SETTINGS)}")
     path = RESULTS_DIR / "descriptor_backbones.json"
     runs = json.loads(path.read_text())["runs"] if path.is_file() else {}
-    with validation_set() as validation, tempfile.TemporaryDirectory() as tmp:
+    root = contextlib.nullcontext(args.keep) if args.keep else tempfile.TemporaryDirectory()
+    with validation_set() as validation, root as folder:
         for name in args.settings or list(SETTINGS):
-            runs[name] = run_setting(SETTINGS[name], (args.keep or Path(tmp)) / name, validation)
+            runs[name] = run_setting(SETTINGS[name], Path(folder) / name, validation)
             print(name, json.dumps(runs[name]), flush=True)
             write_result("descriptor_backbones", {"runs": runs})
 
