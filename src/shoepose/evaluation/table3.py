@@ -35,9 +35,9 @@ from shoepose.evaluation.pose_errors import symmetric_rotation_translation_error
 from shoepose.evaluation.pose_evaluation import HEADLINE
 from shoepose.geometry.symmetry import Symmetries
 from shoepose.io.bop import BopScene, read_bop_scene
-from shoepose.pose.observation import observe
+from shoepose.pose.observation import Observation, observe
 from shoepose.pose.pipeline import observed_pixels, oracle_descriptors
-from shoepose.pose.registration import METHODS, Template, register_templates
+from shoepose.pose.registration import METHODS, RegistrationResult, Template, register_templates
 from shoepose.pose.turn_check import DepthView
 
 # the report's Table III: successes of 30 and milliseconds per registration
@@ -132,6 +132,52 @@ def box_pixels(height: int, width: int, box_xyxy: tuple[int, int, int, int]) -> 
     return pixels
 
 
+@dataclass(frozen=True)
+class Table3View:
+    """What a case's registration sees: its observation, the image's depth for the turn check, and
+    the descriptor image (H, W, D) the observation's descriptors come from."""
+
+    observation: Observation
+    view: DepthView
+    descriptor_image: np.ndarray
+
+
+def case_view(
+    scene: BopScene,
+    case: Table3Case,
+    descriptor_image_of,
+    registration: RegistrationConfig,
+    network: DenseDescriptorNet | None = None,
+) -> Table3View:
+    """The case's observation (:func:`observed_region`, less what ``network`` calls background where
+    ``registration`` leaves it out) with the descriptors of ``descriptor_image_of`` (:func:`run_table3`)."""
+    image = scene.images[case.im_id]
+    region = observed_region(scene, case)
+    view = DepthView(image.camera, scene.depth_m(case.im_id))
+    shoe_box = box_pixels(image.camera.height, image.camera.width, case.visible_box_xyxy)
+    descriptor_image = descriptor_image_of(scene, case.im_id, region, shoe_box)
+    observed = observed_pixels(region, descriptor_image, network, registration)
+    observation = observe(image.camera, view.depth_m, observed, descriptor_image, registration)
+    return Table3View(observation, view, descriptor_image)
+
+
+def case_rng(registration: RegistrationConfig, case: Table3Case) -> np.random.Generator:
+    """The generator a case's registration draws its hypotheses from: a seed of the case, so every
+    run of it registers alike."""
+    return np.random.default_rng([registration.seed, case.im_id, case.gt_index])
+
+
+def case_errors(
+    result: RegistrationResult, T_template_model: np.ndarray, T_camera_model_gt: np.ndarray, symmetry: Symmetries
+) -> tuple[float, float]:
+    """(degrees, cm) of ``result``'s object pose (its template pose times ``T_template_model``, both
+    (4, 4)) from the truth, symmetry-aware; (NaN, NaN) when the registration is not "ok"."""
+    if result.status != "ok":
+        return float("nan"), float("nan")
+    T_est = result.T_camera_template @ T_template_model
+    return symmetric_rotation_translation_errors(T_est, T_camera_model_gt, symmetry)
+
+
 def run_table3(
     cases: list[Table3Case],
     descriptor_image_of,
@@ -164,27 +210,17 @@ def run_table3(
     scenes = {scene_dir: read_bop_scene(scene_dir) for scene_dir in sorted({case.scene_dir for case in cases})}
     for case in cases:
         scene = scenes[case.scene_dir]
-        image = scene.images[case.im_id]
-        region = observed_region(scene, case)
-        view = DepthView(image.camera, scene.depth_m(case.im_id))
-        shoe_box = box_pixels(image.camera.height, image.camera.width, case.visible_box_xyxy)
-        descriptor_image = descriptor_image_of(scene, case.im_id, region, shoe_box)
-        observed = observed_pixels(region, descriptor_image, network, registration)
-        observation = observe(image.camera, view.depth_m, observed, descriptor_image, registration)
-        T_gt = image.gts[case.gt_index].T_camera_model
-        symmetry = symmetries.get(image.gts[case.gt_index].obj_id, Symmetries.none())
+        seen = case_view(scene, case, descriptor_image_of, registration, network)
+        gt = scene.images[case.im_id].gts[case.gt_index]
+        symmetry = symmetries.get(gt.obj_id, Symmetries.none())
         for method in METHODS:
             results = [
-                register_templates(method, templates, observation, registration, view=view,
-                                   rng=np.random.default_rng([registration.seed, case.im_id, case.gt_index]))[0]
+                register_templates(method, templates, seen.observation, registration, view=seen.view,
+                                   rng=case_rng(registration, case))[0]
                 for _ in range(repeats)
             ]  # fmt: skip
             result, seconds = results[0], min(r.seconds for r in results)
-            if result.status == "ok":
-                T_est = result.T_camera_template @ T_template_model
-                rows[method].append((*symmetric_rotation_translation_errors(T_est, T_gt, symmetry), seconds))
-            else:
-                rows[method].append((float("nan"), float("nan"), seconds))
+            rows[method].append((*case_errors(result, T_template_model, gt.T_camera_model, symmetry), seconds))
     out: dict[str, dict] = {}
     for method, method_rows in rows.items():
         success = [bool(deg < HEADLINE.deg and cm < HEADLINE.cm) for deg, cm, _ in method_rows]
