@@ -98,6 +98,7 @@ SETTINGS = {  # name -> changes of registration.don (dotted keys below it)
     "inlier_distance_0.015": {"score.inlier_distance_m": 0.015},
     "hypotheses_iterations_20": {"hypotheses.iterations": 20},
     "hypotheses_kept_6": {"hypotheses.kept": 6},
+    "hypotheses_kept_24": {"hypotheses.kept": 24},
     "hypotheses_voxel_0.02": {"hypotheses.voxel_size_m": 0.02},
     "hypotheses_voxel_0.03": {"hypotheses.voxel_size_m": 0.03},
     "hypotheses_voxel_0.04": {"hypotheses.voxel_size_m": 0.04},

@@ -43,7 +43,7 @@ from shoepose.pose.observation import build_observation, facing_camera, observat
 from shoepose.pose.pipeline import registration_for_source
 from shoepose.pose.refine import geometric_filterreg, refine
 from shoepose.pose.registration import Template, register, register_templates, subsample_template
-from shoepose.pose.turn_check import DepthView
+from shoepose.pose.turn_check import DepthView, view_score
 from shoepose.synth.shoes import generate_shoe
 
 SCAN = Path(__file__).resolve().parents[1].parent / "shared" / "realdata" / "Feature" / "cloud_bin_0.pcd"
@@ -599,10 +599,15 @@ def don_view(shoe, cfg, don_cfg):
     return T_true, observation, settings
 
 
-def test_register_returns_the_kept_hypothesis_of_best_fitness(template, don_view):
-    """With several kept hypotheses, each is refined and the one of best fitness is the result."""
+@pytest.mark.parametrize("with_view", [False, True])
+def test_register_returns_the_kept_hypothesis_of_best_view_score_or_fitness(template, don_view, with_view):
+    """With several kept hypotheses, each is refined and the result is the one of best view score
+    given the frame's depth (here without the turn check, which would turn it further), of best
+    fitness without it."""
     T_true, observation, settings = don_view
+    settings = dataclasses.replace(settings, turn_check=dataclasses.replace(settings.turn_check, turns="none"))
     assert settings.hypotheses.kept > 1 and settings.refine.enabled
+    view = z_buffer_view(observation.points_camera_m) if with_view else None
     kept = multilink(
         template.points_m, template.normals, template.descriptors, observation.points_camera_m, observation.descriptors,
         None, settings, np.random.default_rng(settings.seed), template.centre_m,
@@ -612,13 +617,17 @@ def test_register_returns_the_kept_hypothesis_of_best_fitness(template, don_view
     refined = refine(template.points_m, template.normals, template.centre_m, observation.points_camera_m,
                      observation.normals_camera, [(T, scale) for T, _, scale in kept], settings)  # fmt: skip
     distance_m = settings.score.inlier_distance_m
-    scores = [fitness(scale_about(template.points_m, template.centre_m, scale), T, tree, distance_m)
-              for T, scale in refined]  # fmt: skip
-    result = register("multilink", template, observation, settings)
-    assert result.fitness == max(scores)
-    T_best, scale_best = refined[int(np.argmax(scores))]
+    posed = [scale_about(template.points_m, template.centre_m, scale) for _, scale in refined]
+    fitnesses = [fitness(points, T, tree, distance_m) for points, (T, _) in zip(posed, refined)]
+    view_scores = [
+        view_score(transform_points(T, points), template.descriptors, observation, view, settings)
+        for points, (T, _) in zip(posed, refined)
+    ] if with_view else fitnesses  # fmt: skip
+    result = register("multilink", template, observation, settings, view=view)
+    best = int(np.argmax(view_scores))
+    T_best, scale_best = refined[best]
     np.testing.assert_allclose(result.T_camera_template, T_best, atol=1e-12)
-    assert result.scale == scale_best
+    assert result.scale == scale_best and result.fitness == fitnesses[best]
     degrees, metres = pose_errors(result.T_camera_template, T_true)
     assert degrees < 5.0 and metres < 0.01, (degrees, metres)
 

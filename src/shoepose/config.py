@@ -665,7 +665,8 @@ class RefineConfig:
     """``refine``: a local geometric refinement of each kept pose after either method
     (:mod:`shoepose.pose.refine`), when ``enabled``, by ``method``: ``icp`` (point-to-plane ICP,
     links up to ``max_distance_m``) or ``filterreg`` (multi-link EM on geometry alone from
-    ``sigma_init_m``), at most ``iterations``; the kept pose of best fitness is returned.
+    ``sigma_init_m``), at most ``iterations``; the kept pose of best view score is returned (best
+    fitness without the frame's depth; :func:`shoepose.pose.registration.register`).
     """
 
     enabled: bool = MISSING
@@ -680,7 +681,7 @@ class TurnCheckConfig:
     """``turn_check``: the kept pose against its turns (:mod:`shoepose.pose.turn_check`, global
     registrations given the frame's depth).
 
-    The kept pose of best fitness also turned by ``turns`` (one of ``HYPOTHESIS_TURNS``; ``none``: no
+    The kept pose of best view score also turned by ``turns`` (one of ``HYPOTHESIS_TURNS``; ``none``: no
     check), refined, and the one of best view score returned: coverage - ``free_space_weight`` x its
     free-space fraction (``score.free_space_margin_m``) + ``agreement_weight`` x the descriptors'
     agreement (coverage with each observation point weighted by the ``multilink.sigma_descriptor``

@@ -10,12 +10,13 @@ and ``"multilink"`` (:mod:`shoepose.pose.multilink`), each followed by a local g
 With ``cfg.multilink.scale_min < cfg.multilink.scale_max`` multi-link also fits the template's size
 (:mod:`shoepose.pose.multilink`, "Scale"), and so does geometric FilterReg refinement, after
 either method; feature ICP and ICP refinement keep the size they start from. Multi-link may keep
-several hypotheses (``cfg.hypotheses.kept``): each is refined, and the one of best fitness is
-returned. A pose from which geometric FilterReg's kernel reaches no observation
-point is dropped; with none left the status is ``"no_correspondences"``. Given the frame's depth
-(a :class:`~shoepose.pose.turn_check.DepthView`) and ``cfg.turn_check.turns`` other than ``"none"``, a
-global registration then returns that pose or one of its turns, the one of best view score
-(:mod:`shoepose.pose.turn_check`).
+several hypotheses (``cfg.hypotheses.kept``): each is refined, and the one of best view score
+(:func:`~shoepose.pose.turn_check.view_score`) is returned given the frame's depth (a
+:class:`~shoepose.pose.turn_check.DepthView`), the one of best fitness without it. A pose from
+which geometric FilterReg's kernel reaches no observation point is dropped; with none left the
+status is ``"no_correspondences"``. Given the frame's depth and ``cfg.turn_check.turns`` other
+than ``"none"``, a global registration then returns that pose or one of its turns, the one of best
+view score (:mod:`shoepose.pose.turn_check`).
 
 Several templates of the class (the extra templates of ``fuse_template.extra_scenes``, each given
 in the first one's template frame): :func:`register_templates` registers each as :func:`register`
@@ -135,7 +136,8 @@ def register(
     view: DepthView | None = None,
 ) -> RegistrationResult:
     """Register ``template`` to ``observation`` with ``method`` (one of ``METHODS``), then refine when
-    ``cfg.refine.enabled``; of several kept poses, the one of best fitness.
+    ``cfg.refine.enabled``; of several kept poses, the one of best view score given ``view`` (best
+    fitness without it).
 
     ``T_init`` (4, 4) ``T_camera_template``: start there (local registration); None: global
     registration from the descriptors alone. ``rng`` draws multi-link's hypotheses (default:
@@ -189,10 +191,14 @@ def register(
     def fitness_of(T: np.ndarray, scale: float) -> float:
         return fitness(scale_about(template.points_m, template.centre_m, scale), T, tree, cfg.score.inlier_distance_m)
 
-    scores = [fitness_of(T, scale) for T, _, scale in poses]
-    best = int(np.argmax(scores))
+    def view_score_of(T: np.ndarray, scale: float) -> float:
+        posed = transform_points(T, scale_about(template.points_m, template.centre_m, scale))
+        return view_score(posed, template.descriptors, observation, view, cfg)
+
+    rank = fitness_of if view is None else view_score_of
+    best = int(np.argmax([rank(T, scale) for T, _, scale in poses])) if len(poses) > 1 else 0
     T, iterations, scale = poses[best]
-    score = scores[best]
+    score = fitness_of(T, scale)
     if view is not None and T_init is None and cfg.turn_check.turns != "none":
         T, scale = check_turns(
             template.points_m,
