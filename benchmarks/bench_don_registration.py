@@ -99,6 +99,8 @@ SETTINGS = {  # name -> changes of registration.don (dotted keys below it)
     "hypotheses_iterations_20": {"hypotheses.iterations": 20},
     "hypotheses_kept_6": {"hypotheses.kept": 6},
     "hypotheses_kept_24": {"hypotheses.kept": 24},
+    "hypotheses_kept_24_iterations_10": {"hypotheses.kept": 24, "multilink.iterations": 10},
+    **{f"multilink_iterations_{n}": {"multilink.iterations": n} for n in (10, 15, 20)},
     "hypotheses_voxel_0.02": {"hypotheses.voxel_size_m": 0.02},
     "hypotheses_voxel_0.03": {"hypotheses.voxel_size_m": 0.03},
     "hypotheses_voxel_0.04": {"hypotheses.voxel_size_m": 0.04},
