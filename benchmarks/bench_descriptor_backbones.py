@@ -65,6 +65,13 @@ SETTINGS = {
     "lite0_crop128": ["descriptors.crop_size=128"],
     "lite0_trainable3": ["descriptors.trainable_layers=3"],
     "lite0_trainable4": ["descriptors.trainable_layers=4"],
+    "lite0_clutter_0.3": ["descriptors.pair_mix.clutter=0.3"],
+    "lite0_clutter_1": ["descriptors.pair_mix.clutter=1.0"],
+    "lite0_clutter_0.3_2600_iterations": [
+        "descriptors.pair_mix.clutter=0.3",
+        "descriptors.iterations=2600",
+        "descriptors.lr_decay_every=650",
+    ],
 }
 KEPT = ("pixel_error_median", "pixel_error_p90", "error_3d_cm_median")
 
@@ -111,13 +118,13 @@ def main() -> None:
     if unknown := sorted(set(args.settings) - set(SETTINGS)):
         parser.error(f"unknown settings {unknown}; expected some of {sorted(SETTINGS)}")
     path = RESULTS_DIR / "descriptor_backbones.json"
-    runs = json.loads(path.read_text())["runs"] if path.is_file() else {}
     root = contextlib.nullcontext(args.keep) if args.keep else tempfile.TemporaryDirectory()
     with validation_set() as validation, root as folder:
         for name in args.settings or list(SETTINGS):
-            runs[name] = run_setting(SETTINGS[name], Path(folder) / name, validation)
-            print(name, json.dumps(runs[name]), flush=True)
-            write_result("descriptor_backbones", {"runs": runs})
+            row = run_setting(SETTINGS[name], Path(folder) / name, validation)
+            print(name, json.dumps(row), flush=True)
+            runs = json.loads(path.read_text())["runs"] if path.is_file() else {}  # read late: runs side by side merge
+            write_result("descriptor_backbones", {"runs": runs | {name: row}})
 
 
 if __name__ == "__main__":

@@ -65,7 +65,12 @@ def trained_results(overrides: list[str], root: Path) -> ResultPaths:
     paths.config_yaml.write_text(to_yaml(cfg))
     for name in ("objects", "scenes", "maskrcnn", "slic"):
         (root / name).symlink_to(DEMO_RESULTS.results_dir / name)
-    train_descriptors(cfg.descriptors, paths.single_scenes_dir, paths.descriptors_model.parent)
+    train_descriptors(
+        cfg.descriptors,
+        paths.single_scenes_dir,
+        paths.descriptors_model.parent,
+        clutter_scenes_dir=paths.clutter_train_scenes_dir,
+    )
     fuse_template(
         cfg.fuse_template,
         cfg.descriptors,

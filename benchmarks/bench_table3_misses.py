@@ -52,11 +52,9 @@ from shoepose.evaluation.table3 import (  # noqa: E402
 from shoepose.geometry.symmetry import Symmetries  # noqa: E402
 from shoepose.geometry.transforms import invert_transform, scale_about, transform_points  # noqa: E402
 from shoepose.io.bop import read_bop_scene  # noqa: E402
-from shoepose.io.images import read_object_coords  # noqa: E402
 from shoepose.pose.pipeline import class_templates, registration_for_source  # noqa: E402
 from shoepose.pose.registration import Template, register_templates, subsample_template  # noqa: E402
 from shoepose.pose.turn_check import view_score  # noqa: E402
-from shoepose.synth.scenes import OBJECT_COORDS_DIR  # noqa: E402
 
 AXES = ("length", "width", "height")  # the class frame's x, y, z
 R_DECISIVE = 0.5  # |r| of the length coordinate below which it carries no heel-to-toe direction
@@ -142,7 +140,7 @@ def diagnose_case(case, scene, descriptor_image_of, templates, T_template_model,
         }
     record["truth_view_score"] = truth_view_score(tried, T_camera_template_gt, seen, registration)
     shoe = scene.mask_visib(case.im_id, case.gt_index)
-    true_m = read_object_coords(scene.scene_dir / OBJECT_COORDS_DIR / f"{case.im_id:06d}.png")[shoe]
+    true_m = scene.object_coords_m(case.im_id)[shoe]
     predicted_m = seen.descriptor_image[shoe][:, -COORDINATE_CHANNELS:] * network.coordinate_unit_m
     known = np.isfinite(true_m).all(axis=1) & np.isfinite(predicted_m).all(axis=1)
     record["coordinates"] = coordinate_agreement(predicted_m[known], true_m[known])

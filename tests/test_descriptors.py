@@ -48,8 +48,10 @@ from shoepose.descriptors.network import (
 )
 from shoepose.descriptors.scenes import split_scenes
 from shoepose.descriptors.training import (
+    CLUTTER_MIN_VISIBLE_FRACTION,
     PAIR_KINDS,
     TrainingScenes,
+    check_pairs_possible,
     paste_object,
     random_offset,
     replace_background,
@@ -65,7 +67,7 @@ from shoepose.io.don import GROUND_TRUTH_DIR, read_don_scene
 from shoepose.io.images import read_object_coords
 from shoepose.pose.pipeline import observed_pixels, observer
 from shoepose.synth.objects import make_objects
-from shoepose.synth.scenes import render_single_scenes
+from shoepose.synth.scenes import render_clutter_scenes, render_single_scenes
 
 # at 160x120 a pixel is 3-7 mm on the shoe; matches snap to the nearest pixel centre in B, so their
 # true points differ by up to about half a pixel diagonal there (measured: at most 6.9 mm)
@@ -108,6 +110,21 @@ def small_scenes(tmp_path_factory) -> Path:
     return _render(tmp_path_factory.mktemp("small_scenes"), "render_single.views_per_scene=2", *SMALL_CAMERA)
 
 
+@pytest.fixture(scope="module")
+def ci_clutter(ci_scenes) -> Path:
+    """Two clutter scenes of the two training shoes of ``ci_scenes`` (render_clutter_train's, at 160x120)."""
+    cfg = compose(["profile=ci", "render.sensor.enabled=false"])
+    out_dir = ci_scenes.parent / "clutter"
+    render_clutter_scenes(cfg.render, cfg.render_clutter_train, ci_scenes.parent / "models", out_dir, obj_ids=[1, 2])
+    return out_dir
+
+
+CLUTTER_ALONE = (
+    "descriptors.pair_mix.within_scene=0",
+    "descriptors.pair_mix.different_object=0",
+    "descriptors.pair_mix.synthetic_multi_object=0",
+    "descriptors.pair_mix.clutter=1",
+)
 # a network without the coordinate channels, and so without the pose stage's foreground gate
 WITHOUT_COORDINATES = ("descriptors.object_coordinates=false", "registration.don.observation.foreground_distance_m=0")
 
@@ -509,19 +526,19 @@ def test_the_observer_leaves_the_networks_background_out(coordinate_net):
 # --------------------------------------------------------------------------- training pairs
 
 
-def test_pairs_of_every_kind_index_their_images(ci_scenes):
+def test_pairs_of_every_kind_index_their_images(ci_scenes, ci_clutter):
     whole = ("descriptors.crop_size=0", "descriptors.colour_jitter_prob=0", "descriptors.background_replace_prob=0")
-    cfg = _descriptors(*whole, "descriptors.rotate_180_prob=0")
-    rotated_cfg = _descriptors(*whole, "descriptors.rotate_180_prob=1")
-    scenes = TrainingScenes(split_scenes(ci_scenes, cfg.val_scenes)[0])
+    cfg = _descriptors(*whole, "descriptors.rotate_180_prob=0", "descriptors.pair_mix.clutter=1")
+    rotated_cfg = _descriptors(*whole, "descriptors.rotate_180_prob=1", "descriptors.pair_mix.clutter=1")
+    scenes = TrainingScenes(split_scenes(ci_scenes, cfg.val_scenes)[0], clutter_dirs=sorted(ci_clutter.iterdir()))
     pixels = scenes.width * scenes.height
     seen = set()
-    for iteration in range(12):
+    for iteration in range(16):
         pair, rotated = sample_pair(scenes, cfg, iteration, 0), sample_pair(scenes, rotated_cfg, iteration, 0)
         seen.add(pair.kind)
         assert pair.rgb_a.shape == pair.rgb_b.shape == (scenes.height, scenes.width, 3)
-        assert (len(pair.matches[0]) > 0) == (pair.kind != "different_object")
-        kinds = {"different_object": {"cross_object"}, "within_scene": {"object", "background"}}
+        assert (len(pair.matches[0]) > 0) == (pair.kind in ("within_scene", "synthetic_multi_object"))
+        kinds = {"different_object": {"cross_object"}, "within_scene": {"object", "background"}, "clutter": set()}
         assert set(pair.non_matches) == kinds.get(pair.kind, {"object", "background", "cross_object"})
         for index_a, index_b in [pair.matches, *pair.non_matches.values()]:
             assert index_a.dtype == index_b.dtype == np.int64 and len(index_a) == len(index_b)
@@ -552,7 +569,7 @@ def test_object_coordinates_follow_their_pixels_through_every_augmentation(ci_sc
         if "cross_object" in pair.non_matches:
             cross_a, cross_b = pair.non_matches["cross_object"]
             cross_coords += [coords_a[cross_a], coords_b[cross_b]]
-    assert seen == set(PAIR_KINDS)
+    assert seen == set(PAIR_KINDS) - {"clutter"}  # the ci profile's mix: clutter pairs have tests of their own
     # A shrunk crop's pixel takes one of the image pixels it covers, and a pixel index the nearest crop
     # pixel: on a silhouette the two may differ, a neighbour on the background or on the far side of the
     # shoe (measured: 5 % of matches; the median match 3-7 mm apart, as without crops).
@@ -562,6 +579,50 @@ def test_object_coordinates_follow_their_pixels_through_every_augmentation(ci_sc
     assert len(differences) > 200 and on_object.mean() > 0.9
     assert np.median(errors_m) < MATCH_TOLERANCE_M and np.mean(errors_m < 2 * MATCH_TOLERANCE_M) > 0.9
     assert np.isfinite(np.concatenate(cross_coords)).all(axis=1).mean() > 0.95
+
+
+def test_clutter_pairs_crop_an_occluded_shoe_in_its_own_surroundings(ci_scenes, ci_clutter):
+    # a crop around one shoe's visible mask with what lies around it left in: its other shoes keep their
+    # own coordinates, and a replaced background would leave nothing of the scene to learn from
+    cfg = _descriptors(*CLUTTER_ALONE)
+    scenes = TrainingScenes(split_scenes(ci_scenes, cfg.val_scenes)[0], True, sorted(ci_clutter.iterdir()))
+    assert scenes.clutter_shoes and scenes.clutter_obj_ids == [1, 2]
+    for s, im_id, g in scenes.clutter_shoes:
+        assert scenes.clutter_scenes[s].images[im_id].gt_info[g]["visib_fract"] >= CLUTTER_MIN_VISIBLE_FRACTION
+    replacing = dataclasses.replace(cfg, background_replace_prob=1.0)
+    shoe_shares = []
+    for iteration in range(6):
+        pair = sample_pair(scenes, cfg, iteration, 0)
+        assert pair.kind == "clutter" and len(pair.matches[0]) == 0 and pair.non_matches == {}
+        np.testing.assert_array_equal(sample_pair(scenes, replacing, iteration, 0).rgb_a, pair.rgb_a)
+        for coords in (pair.coords_a, pair.coords_b):
+            assert coords.shape == (cfg.crop_size, cfg.crop_size, 3)
+            shoe_shares.append(np.isfinite(coords).all(axis=2).mean())
+    # the crop box is the visible mask's, grown by 30 % and jittered: shoe pixels fill a good part of it
+    assert min(shoe_shares) > 0.05 and np.median(shoe_shares) > 0.2
+
+
+def test_clutter_pairs_refuse_held_out_shoes_and_a_missing_folder(ci_scenes, ci_clutter, tmp_path):
+    cfg = _descriptors("descriptors.pair_mix.clutter=1")
+    scenes = TrainingScenes(split_scenes(ci_scenes, cfg.val_scenes)[0], True, sorted(ci_clutter.iterdir()))
+    with pytest.raises(ConfigError, match=r"descriptors.pair_mix.clutter = 1.0: .*held-out shoes \['000002'\]"):
+        check_pairs_possible(scenes, cfg, ["000002"])
+    with pytest.raises(ConfigError, match=r"descriptors.pair_mix.clutter = 1.0: expected 0 without clutter scenes"):
+        train_descriptors(cfg, ci_scenes, tmp_path)
+    with pytest.raises(ConfigError, match=r"pair_mix.clutter = 1.0: expected 0 while object_coordinates is false"):
+        _descriptors("descriptors.pair_mix.clutter=1", *WITHOUT_COORDINATES)
+    with pytest.raises(ConfigError, match=r"descriptors.pair_mix.clutter = 1.0: expected 0 while render_clutter_train"):
+        _descriptors("descriptors.pair_mix.clutter=1", "render_clutter_train.num_scenes=0")
+
+
+def test_clutter_pairs_train_the_coordinate_channels_alone(ci_scenes, ci_clutter, tmp_path):
+    cfg = _descriptors("descriptors.iterations=2", *CLUTTER_ALONE)
+    run = RecordingRun()
+    metrics = train_descriptors(cfg, ci_scenes, tmp_path, run=run, clutter_scenes_dir=ci_clutter)
+    for _, values in run.metrics:
+        assert values["coordinate_loss"] > 0 and values["match_loss"] == values["non_match_loss"] == 0
+        assert values["loss"] == pytest.approx(cfg.coordinate_loss_weight * values["coordinate_loss"], rel=1e-6)
+    assert metrics["matches_per_pair"] == 0 and (tmp_path / "model.pt").is_file()
 
 
 def test_scenes_without_object_coordinates_name_the_setting(small_scenes, tmp_path):

@@ -18,7 +18,7 @@ from shoepose.io.images import read_mask, read_object_coords, read_yaml
 from shoepose.pose.pipeline import ORACLE_UNIT_M
 from shoepose.pose.registration import Template, subsample_template
 from shoepose.synth.objects import load_objects, make_objects
-from shoepose.synth.scenes import OBJECT_COORDS_DIR, render_clutter_scenes, render_single_scenes
+from shoepose.synth.scenes import render_clutter_scenes, render_single_scenes
 
 TABLE_TOLERANCE_M = 0.001
 PENETRATION_TOLERANCE_M = 0.003
@@ -97,7 +97,7 @@ def test_clutter_visible_fractions_match_masks(rendered):
         assert 1 <= len(scene.images) <= cfg.render_clutter.views_range[1]
         for im_id, image in scene.images.items():
             assert cfg.render_clutter.objects_range[0] <= len(image.gts) <= cfg.render_clutter.objects_range[1]
-            coords = read_object_coords(scene_dir / OBJECT_COORDS_DIR / f"{im_id:06d}.png")
+            coords = scene.object_coords_m(im_id)
             union = np.zeros(coords.shape[:2], dtype=bool)
             for g, info in enumerate(image.gt_info):
                 mask, visib = scene.mask(im_id, g), scene.mask_visib(im_id, g)
@@ -133,7 +133,7 @@ def test_distractors_hide_shoes_but_change_nothing_else_of_the_scene(rendered, t
                 assert not (visib_busy & ~visib).any()
                 hidden_px += int((visib & ~visib_busy).sum())
                 shoes |= visib
-            coords = read_object_coords(busy_dir / OBJECT_COORDS_DIR / f"{im_id:06d}.png")
+            coords = busy.object_coords_m(im_id)
             assert not (~np.isnan(coords[..., 0]) & ~shoes).any(), "object coordinates only on the shoes"
             changed_px += int((np.abs(plain.rgb(im_id).astype(int) - busy.rgb(im_id)).sum(axis=2) > 60)[~shoes].sum())
     assert hidden_px > 0 and changed_px > 500

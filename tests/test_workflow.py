@@ -24,6 +24,16 @@ def test_dry_run_lists_every_rule(tmp_path):
     assert planned_rules(result) == RULES
 
 
+def test_clutter_pairs_make_the_descriptor_training_wait_for_the_clutter_scenes(tmp_path):
+    def upstream(overrides: str) -> set[str]:
+        result = snakemake(tmp_path, "-n", "train_descriptors", overrides=overrides)
+        assert result.returncode == 0, result.stderr
+        return planned_rules(result)
+
+    assert "render_clutter_train" not in upstream("profile=ci")
+    assert "render_clutter_train" in upstream("profile=ci,descriptors.pair_mix.clutter=1")
+
+
 def test_lint_is_clean():
     result = subprocess.run(
         [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "--lint", "--config", "overrides=[profile=ci]"],

@@ -25,6 +25,7 @@ pair_mix:  # relative frequency of each kind of training pair
   within_scene: 1.0
   different_object: 0.0
   synthetic_multi_object: 0.0
+  clutter: 0.0  # crops of render_clutter_train's shoes, occluded as at test time; coordinate loss alone
 background_replace_prob: 0.5  # probability of replacing an image's background
 colour_jitter_prob: 0.8  # probability of turning an image's hue at random
 rotate_180_prob: 0.5  # probability of turning a crop by 180 degrees

@@ -301,11 +301,13 @@ class EvalMaskRCNNConfig:
 
 @dataclass
 class PairMixConfig:
-    """Relative frequencies of the three kinds of training pair (normalised to sum to 1)."""
+    """Relative frequencies of the four kinds of training pair (normalised to sum to 1); ``clutter``:
+    crops of shoes in render_clutter_train's scenes, for the coordinate channels alone."""
 
     within_scene: float = _bounded(ge=0)
     different_object: float = _bounded(ge=0)
     synthetic_multi_object: float = _bounded(ge=0)
+    clutter: float = _bounded(ge=0)
 
 
 @dataclass
@@ -379,8 +381,12 @@ class DescriptorsConfig:
     def cross_checks(self) -> list[tuple[str, str]]:
         """(field, expectation) for each setting that does not fit the others."""
         mix = self.pair_mix
-        if mix.within_scene + mix.different_object + mix.synthetic_multi_object <= 0:
+        if mix.within_scene + mix.different_object + mix.synthetic_multi_object + mix.clutter <= 0:
             return [("pair_mix", "at least one kind of pair with a frequency > 0")]
+        if mix.clutter and not self.object_coordinates:
+            return [
+                ("pair_mix.clutter", "0 while object_coordinates is false: clutter pairs train the coordinates alone")
+            ]
         return []
 
 
@@ -803,6 +809,8 @@ class Config:
                     "0: it reads the network's coordinate channels",
                 )
             )
+        if self.descriptors.pair_mix.clutter and not self.render_clutter_train.num_scenes:
+            problems.append(("descriptors.pair_mix.clutter", "0 while render_clutter_train.num_scenes is 0"))
         if self.registration.don.observation.foreground_distance_m and not self.descriptors.object_coordinates:
             problems.append(
                 (

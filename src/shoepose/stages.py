@@ -224,18 +224,22 @@ def optimize_slic_stage(config: Config, paths: ResultPaths, out_dir: Path | None
 
 
 def train_descriptors_stage(config: Config, paths: ResultPaths) -> None:
-    """The ``train_descriptors`` rule: the Dense Object Net on the single-shoe scenes.
+    """The ``train_descriptors`` rule: the Dense Object Net on the single-shoe scenes (and with
+    ``descriptors.pair_mix.clutter`` > 0 on render_clutter_train's scenes).
 
     Resumable like :func:`train_maskrcnn_stage`: checkpoints in
-    ``descriptors/train_state/<hash of the settings and the single-shoe scenes>/``.
+    ``descriptors/train_state/<hash of the settings and the scenes trained on>/``.
     """
     from shoepose.descriptors.training import MODEL_NAME, RESUME_FREE_KEYS, train_descriptors
 
     cfg = config.descriptors
+    clutter_dir = paths.clutter_train_scenes_dir if cfg.pair_mix.clutter else None
     data = folder_fingerprint(paths.single_scenes_dir)
+    if clutter_dir is not None:
+        data = {"single": data, "clutter": folder_fingerprint(clutter_dir)}
     state_dir = paths.descriptors_train_state_dir / settings_hash(as_dict(cfg) | {"data": data}, RESUME_FREE_KEYS)
     with stage_run("train_descriptors", config.tracking, config.profile_name, {"descriptors": as_dict(cfg)}) as run:
-        metrics = train_descriptors(cfg, paths.single_scenes_dir, state_dir, run=run)
+        metrics = train_descriptors(cfg, paths.single_scenes_dir, state_dir, run=run, clutter_scenes_dir=clutter_dir)
         losses = [name for name in metrics if name.endswith("loss")]
         _publish_training(
             run, metrics, losses, paths.descriptors_loss_curve, state_dir / MODEL_NAME, paths.descriptors_model

@@ -120,15 +120,13 @@ def single_scenes_sheet(scenes_dir: Path, path: Path) -> None:
 def clutter_scenes_sheet(scenes_dir: Path, path: Path, class_plural: str) -> None:
     """A row per clutter scene (up to four): RGB, sensor depth, visible masks (titled with
     ``class_plural``, "shoes"), object coordinates."""
-    from shoepose.synth.scenes import OBJECT_COORDS_DIR
-
     rows = []
     for scene_dir in sorted(p for p in Path(scenes_dir).iterdir() if p.is_dir())[:MAX_ROWS]:
         scene = read_bop_scene(scene_dir)
         im_id = next(iter(scene.images))
         image = scene.images[im_id]
         masks = [scene.mask_visib(im_id, g) for g in range(len(image.gts))]
-        coords = read_object_coords(scene_dir / OBJECT_COORDS_DIR / f"{im_id:06d}.png")
+        coords = scene.object_coords_m(im_id)
         rows.append(
             [
                 (f"scene {scene_dir.name} rgb", scene.rgb(im_id)),

@@ -1,6 +1,7 @@
 rule train_descriptors:
     input:
         scenes=rules.render_single.output.scenes,
+        clutter_scenes=[rules.render_clutter_train.output.scenes] if CFG.descriptors.pair_mix.clutter else [],
     output:
         model=str(P.descriptors_model),
         curve=report(str(P.descriptors_loss_curve), category="4 Descriptors"),

@@ -31,6 +31,14 @@ Conventions, stated once:
     image; object (on the union of both masks) and background non-matches, and cross-object
     non-matches between the first object in one image and the second in the other, both ways.
 
+  * ``clutter``: two shoes drawn at random from the views of ``clutter_scenes_dir`` (our renderer's
+    BOP scenes of render_clutter_train, with their ``object_coords/``), each shoe at least
+    ``CLUTTER_MIN_VISIBLE_FRACTION`` visible. Each image is the crop around that shoe's visible mask,
+    as at inference around a Mask R-CNN mask, with the other shoes, the distractors and the table
+    that occlude or surround it left in (no background replacement). No matches or non-matches:
+    the pair trains the coordinate channels alone, on shoes that the single-shoe scenes never show
+    occluded, their neighbours keeping their own coordinates and the rest the background target.
+
   A view pair that yields no match is redrawn, up to ``MAX_VIEW_DRAWS`` times.
 - Augmentation, per image: with ``background_replace_prob`` everything outside its object mask
   becomes a random solid colour or two-colour gradient, half the time with uniform noise of
@@ -95,10 +103,11 @@ from shoepose.descriptors.correspondences import (
 from shoepose.descriptors.crops import crop_coordinates, crop_image, image_to_crop, jittered_box, mask_box
 from shoepose.descriptors.loss import LOSS_NAMES, pixelwise_contrastive_loss
 from shoepose.descriptors.network import build_descriptor_net, save_descriptor_net
-from shoepose.descriptors.scenes import object_id_of, split_scenes
+from shoepose.descriptors.scenes import object_id_of, scene_dirs, split_scenes
 from shoepose.devices import start_distributed, torch_device
 from shoepose.errors import ConfigError, DataFileError
 from shoepose.imagenet_backbone import imagenet_record
+from shoepose.io.bop import BopScene, read_bop_scene
 from shoepose.io.don import GROUND_TRUTH_DIR, DonScene, object_coords_name, read_don_scene
 from shoepose.io.images import read_object_coords
 
@@ -108,7 +117,9 @@ MODEL_NAME = "model.pt"
 CHECKPOINT_NAME = "checkpoint.pt"
 # settings a resumed run may change without changing its result
 RESUME_FREE_KEYS = ("checkpoint_every", "log_every", "num_workers", "device")
-PAIR_KINDS = ("within_scene", "different_object", "synthetic_multi_object")
+PAIR_KINDS = ("within_scene", "different_object", "synthetic_multi_object", "clutter")
+MATCHED_KINDS = ("within_scene", "synthetic_multi_object")  # the kinds whose pairs have matches
+CLUTTER_MIN_VISIBLE_FRACTION = 0.1  # a clutter pair's shoes show at least this share of their silhouette
 MAX_VIEW_DRAWS = 10
 CROSS_OBJECT_SAMPLES_PER_MATCH = 2
 BACKGROUND_NOISE = 50
@@ -136,9 +147,10 @@ class Frame:
 
 class TrainingScenes:
     """The training scenes: cameras, poses and object names read up front, frames on demand (with
-    their object coordinates when ``object_coordinates``)."""
+    their object coordinates when ``object_coordinates``); the shoes of the clutter scenes
+    ``clutter_dirs`` (BOP layout) that clutter pairs draw from."""
 
-    def __init__(self, scene_dirs: list[Path], object_coordinates: bool = False) -> None:
+    def __init__(self, scene_dirs: list[Path], object_coordinates: bool = False, clutter_dirs: list[Path] = ()) -> None:
         self.object_coordinates = object_coordinates
         self.scenes: list[DonScene] = [read_don_scene(d) for d in scene_dirs]
         self.object_ids = [object_id_of(d) for d in scene_dirs]
@@ -156,6 +168,17 @@ class TrainingScenes:
                     f"{first.width}x{first.height}: all training scenes must share one size",
                 )
         self.width, self.height = first.width, first.height
+        self.clutter_scenes: list[BopScene] = [read_bop_scene(d) for d in clutter_dirs]
+        self.clutter_shoes = [  # (scene number, im_id, gt index) of each shoe visible enough
+            (s, im_id, g)
+            for s, scene in enumerate(self.clutter_scenes)
+            for im_id, image in scene.images.items()
+            for g, info in enumerate(image.gt_info)
+            if info["visib_fract"] >= CLUTTER_MIN_VISIBLE_FRACTION
+        ]
+        self.clutter_obj_ids = sorted(
+            {gt.obj_id for scene in self.clutter_scenes for image in scene.images.values() for gt in image.gts}
+        )
 
     def __len__(self) -> int:
         return len(self.scenes)
@@ -174,6 +197,19 @@ class TrainingScenes:
                 )
             coords = read_object_coords(path)
         return Frame(don.rgb(index), don.depth_m(index), don.mask(index), don.frames[index].T_world_camera, coords)
+
+    def clutter_shoe(self, shoe: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rgb (H, W, 3) uint8, its visible mask (H, W) bool, object_coords_m (H, W, 3) float32, NaN off
+        every shoe) of clutter shoe number ``shoe`` of :attr:`clutter_shoes`."""
+        s, im_id, g = self.clutter_shoes[shoe]
+        scene = self.clutter_scenes[s]
+        path = scene.object_coords_path(im_id)
+        if not path.is_file():
+            raise DataFileError(
+                path,
+                "missing: descriptors.pair_mix.clutter > 0 trains on our renderer's clutter scenes, which have one",
+            )
+        return scene.rgb(im_id), scene.mask_visib(im_id, g), scene.object_coords_m(im_id)
 
     def other_objects(self, scene: int) -> np.ndarray:
         """The scene numbers showing another object than scene number ``scene``."""
@@ -301,14 +337,21 @@ def _non_matches(
 
 
 def _augmented(
-    pair: TrainingPair, mask_a: np.ndarray, mask_b: np.ndarray, cfg: DescriptorsConfig, rng: np.random.Generator
+    pair: TrainingPair,
+    mask_a: np.ndarray,
+    mask_b: np.ndarray,
+    cfg: DescriptorsConfig,
+    rng: np.random.Generator,
+    background_replace_prob: float | None = None,
 ) -> TrainingPair:
-    """Background replacement, colour jitter, the object crop and 180-degree rotation of each image
-    (module docstring), the pixel indices following."""
+    """Background replacement (with ``background_replace_prob``, default ``cfg``'s), colour jitter,
+    the object crop and 180-degree rotation of each image (module docstring), the pixel indices following."""
+    if background_replace_prob is None:
+        background_replace_prob = cfg.background_replace_prob
     rgbs, rotated, boxes = [pair.rgb_a, pair.rgb_b], [False, False], [None, None]
     coords = [pair.coords_a, pair.coords_b]
     for side, mask in enumerate((mask_a, mask_b)):
-        replace, rotated[side] = rng.random() < cfg.background_replace_prob, rng.random() < cfg.rotate_180_prob
+        replace, rotated[side] = rng.random() < background_replace_prob, rng.random() < cfg.rotate_180_prob
         if replace:
             rgbs[side] = replace_background(rgbs[side], mask, rng)
         if rng.random() < cfg.colour_jitter_prob:
@@ -422,10 +465,20 @@ def synthetic_multi_object_pair(
     return _augmented(pair, union_1, union_2, cfg, rng)
 
 
+def clutter_pair(scenes: TrainingScenes, cfg: DescriptorsConfig, rng: np.random.Generator) -> TrainingPair:
+    """Two random clutter shoes, each in its own view's crop with its surroundings (module docstring), augmented."""
+    (rgb_a, mask_a, coords_a), (rgb_b, mask_b, coords_b) = (
+        scenes.clutter_shoe(int(rng.integers(len(scenes.clutter_shoes)))) for _ in range(2)
+    )
+    pair = TrainingPair("clutter", rgb_a, rgb_b, _no_pixels(), {}, coords_a, coords_b)
+    return _augmented(pair, mask_a, mask_b, cfg, rng, background_replace_prob=0.0)
+
+
 _PAIR_MAKERS = {
     "within_scene": within_scene_pair,
     "different_object": different_object_pair,
     "synthetic_multi_object": synthetic_multi_object_pair,
+    "clutter": clutter_pair,
 }
 
 
@@ -436,9 +489,12 @@ def sample_pair(scenes: TrainingScenes, cfg: DescriptorsConfig, iteration: int, 
     return _PAIR_MAKERS[kind](scenes, cfg, rng)
 
 
-def check_pairs_possible(scenes: TrainingScenes, cfg: DescriptorsConfig) -> None:
-    """ConfigError naming the setting when a pair kind of non-zero frequency cannot be drawn from ``scenes``."""
+def check_pairs_possible(scenes: TrainingScenes, cfg: DescriptorsConfig, held_out_objects: list[str] = ()) -> None:
+    """ConfigError naming the setting when a pair kind of non-zero frequency cannot be drawn from ``scenes``,
+    or when its clutter scenes show a shoe of ``held_out_objects`` (the held-out scenes' object names)."""
     probabilities = dict(zip(PAIR_KINDS, pair_kind_probabilities(cfg.pair_mix)))
+    if probabilities["clutter"] > 0:
+        _check_clutter_possible(scenes, cfg, held_out_objects)
     objects = sorted(set(scenes.object_ids))
     for kind in ("different_object", "synthetic_multi_object"):
         if probabilities[kind] > 0 and len(objects) < 2:
@@ -454,6 +510,31 @@ def check_pairs_possible(scenes: TrainingScenes, cfg: DescriptorsConfig) -> None
             except ValueError as error:
                 setting = f"descriptors.min_camera_motion_m = {cfg.min_camera_motion_m}"
                 raise ConfigError(f"{setting}: {scene.scene_dir}: {error}") from None
+
+
+def _check_clutter_possible(scenes: TrainingScenes, cfg: DescriptorsConfig, held_out_objects: list[str]) -> None:
+    setting = f"descriptors.pair_mix.clutter = {cfg.pair_mix.clutter!r}"
+    if not scenes.clutter_shoes:
+        raise ConfigError(
+            f"{setting}: expected clutter scenes with a shoe at least {CLUTTER_MIN_VISIBLE_FRACTION:.0%} visible, "
+            f"found none in {len(scenes.clutter_scenes)} scenes"
+        )
+    seen_held_out = sorted({f"{i:06d}" for i in scenes.clutter_obj_ids} & set(held_out_objects))
+    if seen_held_out:
+        raise ConfigError(
+            f"{setting}: the clutter scenes show the held-out shoes {seen_held_out} of descriptors.val_scenes; "
+            "expected render_clutter_train to show training shoes alone (composite_coco.val_scene_fraction "
+            "holding out at least descriptors.val_scenes scenes)"
+        )
+    if not cfg.crop_size:
+        for scene in scenes.clutter_scenes:
+            camera = next(iter(scene.images.values())).camera
+            if (camera.width, camera.height) != (scenes.width, scenes.height):
+                raise DataFileError(
+                    scene.scene_dir,
+                    f"images are {camera.width}x{camera.height}, the single-shoe scenes' {scenes.width}x"
+                    f"{scenes.height}: whole-image training (descriptors.crop_size = 0) needs one size",
+                )
 
 
 class _IterationPairs(torch.utils.data.Dataset):
@@ -478,9 +559,14 @@ def _as_list(batch: list) -> list:
 
 
 def train_descriptors(
-    cfg: DescriptorsConfig, single_scenes_dir: Path, out_dir: Path, run: Any = None
+    cfg: DescriptorsConfig,
+    single_scenes_dir: Path,
+    out_dir: Path,
+    run: Any = None,
+    clutter_scenes_dir: Path | None = None,
 ) -> dict[str, float]:
-    """Train the descriptor network on the training scenes of ``single_scenes_dir`` (module docstring).
+    """Train the descriptor network on the training scenes of ``single_scenes_dir`` (module docstring),
+    and with ``pair_mix.clutter`` > 0 on the shoes of the BOP scenes of ``clutter_scenes_dir``.
 
     Writes ``out_dir/checkpoint.pt`` every ``checkpoint_every`` iterations and at the end, and
     ``out_dir/model.pt``. A ``checkpoint.pt`` already in ``out_dir`` is resumed; its config must
@@ -497,12 +583,16 @@ def train_descriptors(
     number of matches of this call's within-scene and synthetic pairs; 0 without any).
     """
     single_scenes_dir, out_dir = Path(single_scenes_dir), Path(out_dir)
+    if cfg.pair_mix.clutter and clutter_scenes_dir is None:
+        raise ConfigError(f"descriptors.pair_mix.clutter = {cfg.pair_mix.clutter!r}: expected 0 without clutter scenes")
     rank, world, local_rank, started = start_distributed()
     try:
         if cfg.batch_size % world:
             raise ConfigError(f"descriptors.batch_size = {cfg.batch_size}: expected a multiple of the {world} ranks")
         device = torch_device(cfg.device, "descriptors.device", local_rank)
-        return _train(cfg, single_scenes_dir, out_dir, run if rank == 0 else None, rank, world, device)
+        return _train(
+            cfg, single_scenes_dir, clutter_scenes_dir, out_dir, run if rank == 0 else None, rank, world, device
+        )
     finally:
         if started:
             dist.destroy_process_group()
@@ -549,15 +639,17 @@ def _mean_over_ranks(values: dict[str, float], world: int, device: torch.device)
 def _train(
     cfg: DescriptorsConfig,
     single_scenes_dir: Path,
+    clutter_scenes_dir: Path | None,
     out_dir: Path,
     run: Any,
     rank: int,
     world: int,
     device: torch.device,
 ) -> dict[str, float]:
-    train_dirs, _ = split_scenes(single_scenes_dir, cfg.val_scenes)
-    scenes = TrainingScenes(train_dirs, cfg.object_coordinates)
-    check_pairs_possible(scenes, cfg)
+    train_dirs, held_out_dirs = split_scenes(single_scenes_dir, cfg.val_scenes)
+    clutter_dirs = scene_dirs(clutter_scenes_dir) if cfg.pair_mix.clutter else []
+    scenes = TrainingScenes(train_dirs, cfg.object_coordinates, clutter_dirs)
+    check_pairs_possible(scenes, cfg, [object_id_of(d) for d in held_out_dirs])
     logged = LOGGED + ((COORDINATE_LOSS,) if cfg.object_coordinates else ())
     torch.manual_seed(cfg.seed)  # the same initial weights on every rank
     model = build_descriptor_net(cfg).to(device)
@@ -616,7 +708,7 @@ def _train(
         values = {name: torch.stack([terms[name].detach() for terms in losses]).mean().item() for name in logged}
         values = _mean_over_ranks(values, world, device)
         for pair, terms in zip(pairs, losses):
-            if pair.kind != "different_object":
+            if pair.kind in MATCHED_KINDS:
                 match_counts += torch.tensor([float(terms["matches"]), 1.0], dtype=torch.float64)
         recent = (recent + [values])[-RECENT_ITERATIONS:]
         bar.set_postfix(loss=f"{values['loss']:.3f}", lr=f"{lr:.2g}")

@@ -12,6 +12,8 @@ A scene folder::
                                    cam_R_m2c, cam_t_m2c is T_camera_model
     scene_gt_info.json             {"im_id": [{bbox_obj, bbox_visib, px_count_all, px_count_valid,
                                    px_count_visib, visib_fract}]} (see gt_info)
+    object_coords/NNNNNN.png       our renderer's scenes: the class frame's object coordinates of every
+                                   shoe pixel (:func:`~shoepose.io.images.write_object_coords`; optional)
 
 Files hold millimetres; in code translations and depth are metres.
 """
@@ -35,12 +37,15 @@ from shoepose.io.images import (
     read_depth_m,
     read_json,
     read_mask,
+    read_object_coords,
     read_rgb,
     write_depth_m,
     write_json,
     write_mask,
     write_rgb,
 )
+
+OBJECT_COORDS_DIR = "object_coords"
 
 
 @dataclass
@@ -134,6 +139,14 @@ class BopScene:
     def mask_visib(self, im_id: int, gt_index: int) -> np.ndarray:
         """(H, W) bool visible part of ground truth ``gt_index`` of image ``im_id``."""
         return read_mask(self.scene_dir / "mask_visib" / _mask_name(im_id, gt_index))
+
+    def object_coords_m(self, im_id: int) -> np.ndarray:
+        """(H, W, 3) float32 class-frame object coordinates (metres) of image ``im_id``, NaN off the shoes."""
+        return read_object_coords(self.object_coords_path(im_id))
+
+    def object_coords_path(self, im_id: int) -> Path:
+        """The object-coordinate PNG of image ``im_id`` (our renderer's scenes have one)."""
+        return self.scene_dir / OBJECT_COORDS_DIR / _image_name(im_id)
 
 
 # --- reading ------------------------------------------------------------------------------------

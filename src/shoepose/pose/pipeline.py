@@ -74,7 +74,7 @@ from shoepose.geometry.transforms import invert_transform, rotate_vectors, trans
 from shoepose.io.bop import BopScene, read_bop_scene
 from shoepose.io.bop_results import PoseEstimate, write_bop_results
 from shoepose.io.don import GROUND_TRUTH_DIR
-from shoepose.io.images import read_json, read_object_coords, read_yaml, write_json
+from shoepose.io.images import read_json, read_yaml, write_json
 from shoepose.pose.combinations import combinations
 from shoepose.pose.duplicates import duplicate_poses
 from shoepose.pose.mask_rest import register_mask
@@ -84,7 +84,6 @@ from shoepose.pose.size_check import check_sizes, class_length_m
 from shoepose.pose.turn_check import DepthView
 from shoepose.segmentation.maskrcnn import drop_duplicates, load_maskrcnn, predict
 from shoepose.segmentation.slic import refine_detection
-from shoepose.synth.scenes import OBJECT_COORDS_DIR
 
 log = logging.getLogger(__name__)
 
@@ -167,7 +166,7 @@ def registration_for_source(cfg: RegistrationSourcesConfig, descriptor_source: s
 
 def oracle_descriptors(scene: BopScene, im_id: int) -> np.ndarray:
     """(H, W, 3) oracle descriptor image: object coordinates / ORACLE_UNIT_M, background ORACLE_BACKGROUND."""
-    coords = read_object_coords(scene.scene_dir / OBJECT_COORDS_DIR / f"{im_id:06d}.png") / ORACLE_UNIT_M
+    coords = scene.object_coords_m(im_id) / ORACLE_UNIT_M
     coords[~np.isfinite(coords).all(axis=-1)] = ORACLE_BACKGROUND
     return coords
 

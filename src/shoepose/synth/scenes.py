@@ -41,7 +41,7 @@ from shoepose.geometry.transforms import (
     make_transform,
     transform_points,
 )
-from shoepose.io.bop import BopGt, BopSceneWriter
+from shoepose.io.bop import OBJECT_COORDS_DIR, BopGt, BopSceneWriter
 from shoepose.io.don import GROUND_TRUTH_DIR, DonSceneWriter, object_coords_name
 from shoepose.io.images import PartialFolder, write_depth_m, write_mask, write_object_coords, write_yaml
 from shoepose.synth.distractors import random_distractor
@@ -53,7 +53,6 @@ log = logging.getLogger(__name__)
 
 MASK_BOX_HEIGHT_M = 0.5  # the DON-style mask box reaches this high above the table
 CLEAN_DEPTH_DIR = "depth_clean"  # BOP scenes: the noise-free depth, beside the sensor's depth/
-OBJECT_COORDS_DIR = "object_coords"  # BOP scenes: object-frame coordinates of the visible surface
 
 
 def camera_of(render: RenderConfig) -> PinholeCamera:
