@@ -16,7 +16,8 @@ Needs the demo's shoes, scenes, Mask R-CNN and SLIC search (``make demo``); it s
 nothing when they are absent. Run: ``.venv/bin/python benchmarks/bench_descriptor_backbones.py
 [NAME ...] [--keep DIR]`` (the named settings only; each result is merged into
 ``benchmarks/results/descriptor_backbones.json``). ``--keep`` keeps each trained setting's results
-folder as ``DIR/<name>``, which ``bench_don_registration.py --results`` measures further.
+folder as ``DIR/<name>``, which ``bench_don_registration.py --results`` measures further; a
+setting's training left there (stopped, or started by hand) resumes.
 """
 
 from __future__ import annotations

@@ -55,16 +55,18 @@ MASK_SOURCES = {"validation": "gt", "validation_maskrcnn_slic": "maskrcnn_slic"}
 def trained_results(overrides: list[str], root: Path) -> ResultPaths:
     """A results folder in ``root`` with the demo's shoes, scenes, Mask R-CNN and SLIC search (linked,
     with the settings they were made with), and the descriptor network and template of
-    ``profile=demo`` with ``overrides``, made here."""
+    ``profile=demo`` with ``overrides``, made here (a training of the same settings left in ``root``
+    resumes)."""
     demo = read_config(DEMO_RESULTS.config_yaml)
     cfg = dataclasses.replace(
         compose(["profile=demo", *overrides]), maskrcnn=demo.maskrcnn, detection=demo.detection, slic=demo.slic
     )
     paths = ResultPaths(root)
-    root.mkdir(parents=True)
+    root.mkdir(parents=True, exist_ok=True)
     paths.config_yaml.write_text(to_yaml(cfg))
     for name in ("objects", "scenes", "maskrcnn", "slic"):
-        (root / name).symlink_to(DEMO_RESULTS.results_dir / name)
+        if not (root / name).is_symlink():
+            (root / name).symlink_to(DEMO_RESULTS.results_dir / name)
     train_descriptors(
         cfg.descriptors,
         paths.single_scenes_dir,
