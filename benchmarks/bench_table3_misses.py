@@ -21,13 +21,17 @@ Each miss (not within 10 deg and 2 cm) falls in one of ``CAUSES``, by its length
 the true pose has a higher view score than the search's pick (the score would take the truth: the
 search did not offer it) and ``objective`` where it does not. Writes ``benchmarks/results/table3_misses.json`` and ``table3_misses.png`` (each
 view's length-coordinate r against its spread ratio, successes and misses by cause).
-Run: ``.venv/bin/python benchmarks/bench_table3_misses.py``; about a minute on the 2-core VM.
+Run: ``.venv/bin/python benchmarks/bench_table3_misses.py [--results DIR] [--name NAME]``; about a
+minute on the 2-core VM. ``--results`` diagnoses another results folder (one that
+``bench_descriptor_backbones.py --keep`` kept), into ``NAME.json`` and ``NAME.png``.
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import statistics
+from pathlib import Path
 
 import matplotlib
 
@@ -52,6 +56,7 @@ from shoepose.evaluation.table3 import (  # noqa: E402
 from shoepose.geometry.symmetry import Symmetries  # noqa: E402
 from shoepose.geometry.transforms import invert_transform, scale_about, transform_points  # noqa: E402
 from shoepose.io.bop import read_bop_scene  # noqa: E402
+from shoepose.paths import ResultPaths  # noqa: E402
 from shoepose.pose.pipeline import class_templates, registration_for_source  # noqa: E402
 from shoepose.pose.registration import Template, register_templates, subsample_template  # noqa: E402
 from shoepose.pose.turn_check import view_score  # noqa: E402
@@ -198,12 +203,22 @@ def plot(records: list[dict], path) -> None:
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--results",
+        type=Path,
+        default=DEMO_RESULTS.results_dir,
+        help="the results folder whose network, templates and settings are diagnosed (default: the demo's)",
+    )
+    parser.add_argument("--name", default="table3_misses", help="the result files' name (default: table3_misses)")
+    args = parser.parse_args()
     if demo_run_missing("bench_table3_misses"):
         return
-    cfg = read_config(DEMO_RESULTS.config_yaml)
-    network: DenseDescriptorNet = load_descriptor_net(DEMO_RESULTS.descriptors_model, expected_cfg=cfg.descriptors)
+    paths = ResultPaths(args.results)
+    cfg = read_config(paths.config_yaml)
+    network: DenseDescriptorNet = load_descriptor_net(paths.descriptors_model, expected_cfg=cfg.descriptors)
     registration = registration_for_source(cfg.registration, "don")
-    templates = class_templates(DEMO_RESULTS.templates_dir, DEMO_RESULTS.single_scenes_dir, cfg.registration)
+    templates = class_templates(paths.templates_dir, paths.single_scenes_dir, cfg.registration)
     descriptor_image_of = network_descriptor_images(network)
     with validation_set() as (scenes_dir, _, _):
         cases = select_cases(scenes_dir, dataclasses.replace(cfg.evaluate_poses, table3_views=ALL_VIEWS))
@@ -217,8 +232,8 @@ def main() -> None:
         ]  # fmt: skip
     result = {"r_decisive": R_DECISIVE, "summary": summary(records, registration.multilink.scale_min)}
     print(result["summary"])
-    plot(records, RESULTS_DIR / "table3_misses.png")
-    print(write_result("table3_misses", {**result, "views": records}))
+    plot(records, RESULTS_DIR / f"{args.name}.png")
+    print(write_result(args.name, {**result, "results": str(args.results), "views": records}))
 
 
 if __name__ == "__main__":

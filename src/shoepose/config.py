@@ -336,6 +336,9 @@ class DescriptorsConfig:
     of each object pixel in units of ``coordinate_unit_m`` (background pixels a point far from every
     shoe), their loss weighted by ``coordinate_loss_weight`` beside the contrastive one; it needs the
     renderer's per-frame object coordinates (:mod:`shoepose.descriptors.coordinate_loss`).
+    ``pair_mix``: how often each kind of pair is drawn (:mod:`shoepose.descriptors.training`); its
+    ``clutter`` pairs are crops of render_clutter_train's shoes, occluded and surrounded as at test
+    time, that train the coordinate channels alone.
     Augmentation: background replaced by a random other image with ``background_replace_prob``,
     the hue of each image turned at random (and its saturation and brightness scaled) with
     ``colour_jitter_prob``, each image rotated by 180 degrees with ``rotate_180_prob``; with
