@@ -40,7 +40,7 @@ slic:
   examples: 2
 descriptors:
   val_scenes: 1
-  pair_mix: {within_scene: 1.0, different_object: 1.0, synthetic_multi_object: 1.0}  # every kind runs in the tests
+  pair_mix: {within_scene: 1.0, different_object: 1.0, synthetic_multi_object: 1.0}  # every single-shoe kind runs; clutter pairs have tests of their own
   iterations: 4
   crop_size: 64
   matches_per_pair: 300
