@@ -342,17 +342,15 @@ def _augmented(
     mask_b: np.ndarray,
     cfg: DescriptorsConfig,
     rng: np.random.Generator,
-    background_replace_prob: float | None = None,
+    replace_backgrounds: bool = True,
 ) -> TrainingPair:
-    """Background replacement (with ``background_replace_prob``, default ``cfg``'s), colour jitter,
-    the object crop and 180-degree rotation of each image (module docstring), the pixel indices following."""
-    if background_replace_prob is None:
-        background_replace_prob = cfg.background_replace_prob
+    """Background replacement (never without ``replace_backgrounds``), colour jitter, the object crop
+    and 180-degree rotation of each image (module docstring), the pixel indices following."""
     rgbs, rotated, boxes = [pair.rgb_a, pair.rgb_b], [False, False], [None, None]
     coords = [pair.coords_a, pair.coords_b]
     for side, mask in enumerate((mask_a, mask_b)):
-        replace, rotated[side] = rng.random() < background_replace_prob, rng.random() < cfg.rotate_180_prob
-        if replace:
+        replace, rotated[side] = rng.random() < cfg.background_replace_prob, rng.random() < cfg.rotate_180_prob
+        if replace and replace_backgrounds:
             rgbs[side] = replace_background(rgbs[side], mask, rng)
         if rng.random() < cfg.colour_jitter_prob:
             rgbs[side] = jitter_colours(rgbs[side], rng)
@@ -471,7 +469,7 @@ def clutter_pair(scenes: TrainingScenes, cfg: DescriptorsConfig, rng: np.random.
         scenes.clutter_shoe(int(rng.integers(len(scenes.clutter_shoes)))) for _ in range(2)
     )
     pair = TrainingPair("clutter", rgb_a, rgb_b, _no_pixels(), {}, coords_a, coords_b)
-    return _augmented(pair, mask_a, mask_b, cfg, rng, background_replace_prob=0.0)
+    return _augmented(pair, mask_a, mask_b, cfg, rng, replace_backgrounds=False)
 
 
 _PAIR_MAKERS = {
