@@ -146,14 +146,17 @@ class Frame:
 
 
 class TrainingScenes:
-    """The training scenes: cameras, poses and object names read up front, frames on demand (with
-    their object coordinates when ``object_coordinates``); the shoes of the clutter scenes
-    ``clutter_dirs`` (BOP layout) that clutter pairs draw from."""
+    """The training scenes: the single-shoe scenes ``single_dirs`` (DON layout) with cameras, poses
+    and object names read up front, frames on demand (with their object coordinates when
+    ``object_coordinates``); the shoes of the clutter scenes ``clutter_dirs`` (BOP layout) that
+    clutter pairs draw from."""
 
-    def __init__(self, scene_dirs: list[Path], object_coordinates: bool = False, clutter_dirs: list[Path] = ()) -> None:
+    def __init__(
+        self, single_dirs: list[Path], object_coordinates: bool = False, clutter_dirs: list[Path] = ()
+    ) -> None:
         self.object_coordinates = object_coordinates
-        self.scenes: list[DonScene] = [read_don_scene(d) for d in scene_dirs]
-        self.object_ids = [object_id_of(d) for d in scene_dirs]
+        self.scenes: list[DonScene] = [read_don_scene(d) for d in single_dirs]
+        self.object_ids = [object_id_of(d) for d in single_dirs]
         self.frame_indices = [sorted(scene.frames) for scene in self.scenes]
         self.T_world_cameras = [
             np.stack([scene.frames[i].T_world_camera for i in indices])
