@@ -68,6 +68,7 @@ SETTINGS = {
     "lite0_trainable4": ["descriptors.trainable_layers=4"],
     "lite0_clutter_0.3": ["descriptors.pair_mix.clutter=0.3"],
     "lite0_clutter_1": ["descriptors.pair_mix.clutter=1.0"],
+    "lite0_batch2": ["descriptors.batch_size=2"],
     "lite0_clutter_0.3_2600_iterations": [
         "descriptors.pair_mix.clutter=0.3",
         "descriptors.iterations=2600",
