@@ -4,13 +4,13 @@ norm: frozen_batch_norm  # the backbone's batch norms: frozen_batch_norm, batch_
 weights: imagenet  # imagenet (from the backbone's package), a local checkpoint path, or null (random)
 trainable_layers: 3  # backbone stages trained (of 5, from the deepest)
 fpn_channels: 128  # channels of the FPN and the heads' input
-iterations: 1800
+iterations: 2400
 batch_size: 4
 optimizer: sgd
 base_lr: 0.02
 momentum: 0.9
 weight_decay: 0.0001
-lr_steps: [1350, 1620]
+lr_steps: [1800, 2160]
 gamma: 0.1
 warmup_iterations: 50
 warmup_factor: 0.001
