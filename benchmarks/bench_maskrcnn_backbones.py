@@ -46,6 +46,7 @@ DEMO_1000 = ["maskrcnn.iterations=1000", "maskrcnn.lr_steps=[750,900]", "maskrcn
 # the inference of the rows before 300 test proposals (they also kept 20 detections per image, not 100)
 PREVIOUS_INFERENCE = ["maskrcnn.rpn_post_nms_top_n_test=100", "eval_maskrcnn.score_threshold=0.05"]
 DEMO_1200 = [*PREVIOUS_INFERENCE, "maskrcnn.iterations=1200", "maskrcnn.lr_steps=[900,1080]"]
+DEMO_1800 = ["maskrcnn.iterations=1800", "maskrcnn.lr_steps=[1350,1620]"]  # the kept schedule before 2,400
 SETTINGS = {
     "lite0_frozen3_600": [*PREVIOUS_INFERENCE, *SHORT, *REPORT_COMPOSITES],
     "lite0_frozen3_600_photos": [*PREVIOUS_INFERENCE, *SHORT, "composite_coco.photo_negatives=600"],
@@ -63,7 +64,8 @@ SETTINGS = {
     "demo_negatives2000": [*DEMO_1200, "composite_coco.photo_negatives=2000"],
     "demo_trainable4": [*DEMO_1200, "maskrcnn.trainable_layers=4"],
     "demo_1400": [*PREVIOUS_INFERENCE, "maskrcnn.iterations=1400", "maskrcnn.lr_steps=[1050,1260]"],
-    "demo_1800_proposals100": PREVIOUS_INFERENCE,
+    "demo_1800_proposals100": [*PREVIOUS_INFERENCE, *DEMO_1800],
+    "demo_1800": DEMO_1800,
 }
 KEPT = ("AP", "AP50", "AP75")
 
