@@ -13,7 +13,8 @@ selection with all such views, 56), with ``results/demo``'s network, templates a
 - the view score of the true pose itself, the best over the templates and a grid of scales
   (``SCALE_STEP`` apart in the fitted scale's range): what the search would have to offer for the
   score to pick the truth;
-- the same registration started from the true pose (``T_init``, no search), its error and view score.
+- the same registration started from the true pose (``T_init``, no search), its error and view score;
+- whether the shoe lies on its side (:func:`on_side`).
 
 Each miss (not within 10 deg and 2 cm) falls in one of ``CAUSES``, by its length coordinate's ``r``:
 ``swapped`` (r < -``R_DECISIVE``: the network has heel and toe the wrong way round),
@@ -65,6 +66,7 @@ AXES = ("length", "width", "height")  # the class frame's x, y, z
 R_DECISIVE = 0.5  # |r| of the length coordinate below which it carries no heel-to-toe direction
 CAUSES = ("swapped", "uninformative", "search", "objective")
 SCALE_STEP = 0.05
+ON_SIDE_DEG = 45.0  # a shoe whose up is farther than this from the table's lies on its side
 ALL_VIEWS = 1000  # more than there are: every view in the visible-fraction range
 
 
@@ -104,6 +106,15 @@ def truth_view_score(
     )  # fmt: skip
 
 
+def on_side(T_camera_world: np.ndarray, T_camera_model: np.ndarray) -> bool:
+    """Whether the shoe lies on its side: its class frame's up (z) more than :data:`ON_SIDE_DEG` from
+    the world's, the table's normal; both poses (4, 4)."""
+    if T_camera_world is None:
+        raise ValueError("on_side: the image has no camera pose (scene_camera.json's cam_R_w2c, cam_t_w2c)")
+    up_world = (invert_transform(T_camera_world) @ T_camera_model)[:3, 2]
+    return bool(np.degrees(np.arccos(np.clip(up_world[2], -1.0, 1.0))) > ON_SIDE_DEG)
+
+
 def cause_of(record: dict) -> str | None:
     """The record's :data:`CAUSES` entry (module docstring); None for a success."""
     if record["search"]["success"]:
@@ -133,6 +144,7 @@ def diagnose_case(case, scene, descriptor_image_of, templates, T_template_model,
     }
     record = {"scene": case.scene_dir.name, "im_id": case.im_id, "gt_index": case.gt_index}
     record["visib_fract"] = case.visib_fract
+    record["on_side"] = on_side(scene.images[case.im_id].T_camera_world, gt.T_camera_model)
     for name, (result, index) in runs.items():
         deg, cm = case_errors(result, T_template_model, gt.T_camera_model, Symmetries.none())
         record[name] = {
@@ -156,8 +168,8 @@ def diagnose_case(case, scene, descriptor_image_of, templates, T_template_model,
 def summary(records: list[dict], scale_min: float) -> dict:
     """Counts by cause, and per group (``success`` and each cause): the length coordinate's median r
     and spread ratio (a hedging network's spread is small, a confused one's is not), the views whose
-    fitted scale is ``scale_min``, those the run from the truth gets right and those whose true pose
-    has a higher view score than the search's pick."""
+    fitted scale is ``scale_min``, those the run from the truth gets right, those whose true pose
+    has a higher view score than the search's pick and the shoes lying on their side."""
 
     def median(values: list[float]) -> float | None:
         return round(statistics.median(values), 3) if values else None
@@ -173,6 +185,7 @@ def summary(records: list[dict], scale_min: float) -> dict:
             "at_scale_min": sum(abs(r["search"]["scale"] - scale_min) < 1e-3 for r in group),
             "from_truth_successes": sum(r["from_truth"]["success"] for r in group),
             "truth_scores_higher": sum(r["truth_view_score"] > r["search"]["view_score"] for r in group),
+            "on_side": sum(r["on_side"] for r in group),
         }
     return out
 
